@@ -1,0 +1,517 @@
+//! Command-line parsing and the commands' glue.
+
+use std::io::Write as _;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context as _};
+use clap::{Args, Parser, Subcommand};
+
+use chorus::analysis;
+use chorus::protocol::{Drives, Frame, Framer, Message, Role};
+use chorus::quorum::{self, ServerConfig};
+use chorus::robot::{self, trace::read_trace, RobotConfig};
+use chorus::sync::{Integrator, Prediction};
+
+/// Synchronization runtime and choreography studio for a swarm of NAO robots.
+#[derive(Parser, Debug)]
+#[command(name = "chorus", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// The quorum server: broadcasts the group mean to every robot.
+    Server(ServerArgs),
+    /// One robot agent: an oscillator coupled through the quorum server.
+    Robot(RobotArgs),
+    /// A headless demo: an embedded server, simulated robots at scattered
+    /// phases, and the group's phase spread printed as it converges.
+    Demo(DemoArgs),
+    /// Set the coupling strength κ on a running server (operator).
+    Kappa(KappaArgs),
+    /// Stop a running server (operator).
+    Stop(OperatorArgs),
+    /// How synchronized a set of robot traces was.
+    Analyze(AnalyzeArgs),
+}
+
+#[derive(Args, Debug)]
+struct ServerArgs {
+    /// Address to listen on (port 0 picks a free one; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:7400")]
+    listen: String,
+    /// Initial coupling strength κ.
+    #[arg(long, default_value_t = 1.0)]
+    kappa: f64,
+    /// Broadcasts per second.
+    #[arg(long, default_value_t = 50.0)]
+    rate: f64,
+    /// A state older than this many seconds stops counting.
+    #[arg(long, default_value_t = 1.0)]
+    stale: f64,
+    /// Token that operator commands (κ, stop) must carry; without one they are refused.
+    #[arg(long, env = "CHORUS_OPERATOR_TOKEN", hide_env_values = true)]
+    operator_token: Option<String>,
+    /// How states are carried to the broadcast time: none, linear (the paper) or rotation.
+    #[arg(long, default_value = "linear")]
+    prediction: Prediction,
+    /// Connections held at most.
+    #[arg(long, default_value_t = 16_384)]
+    max_connections: usize,
+}
+
+#[derive(Args, Debug)]
+struct RobotArgs {
+    /// The quorum server.
+    #[arg(long, default_value = "127.0.0.1:7400")]
+    server: String,
+    /// Oscillator period T in seconds.
+    #[arg(long, default_value_t = 2.0)]
+    period: f64,
+    /// Name announced to the server (1 to 32 of A-Z a-z 0-9 _ . -).
+    #[arg(long, default_value = "robot")]
+    name: String,
+    /// Run as the leader: share the state, never be pulled.
+    #[arg(long)]
+    leader: bool,
+    /// Phase to start at (radians) when there is no group to join, or at once with --no-join.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    initial_phase: f64,
+    /// Start at --initial-phase at once instead of joining through the paper's initialization.
+    #[arg(long)]
+    no_join: bool,
+    /// States sent per second.
+    #[arg(long, default_value_t = 50.0)]
+    send_rate: f64,
+    /// Oscillator loop iterations per second.
+    #[arg(long, default_value_t = 100.0)]
+    loop_rate: f64,
+    /// A mean older than this many seconds is ignored.
+    #[arg(long, default_value_t = 1.0)]
+    stale: f64,
+    /// Write a CSV row per oscillator step to this file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Integrator: euler (the paper) or stable.
+    #[arg(long, default_value = "stable")]
+    integrator: Integrator,
+    /// How the mean is carried to the state's time: none, linear (the paper) or rotation.
+    #[arg(long, default_value = "linear")]
+    prediction: Prediction,
+}
+
+#[derive(Args, Debug)]
+struct DemoArgs {
+    /// Number of simulated robots.
+    #[arg(long, default_value_t = 8)]
+    robots: usize,
+    /// Oscillator period T in seconds.
+    #[arg(long, default_value_t = 2.0)]
+    period: f64,
+    /// Coupling strength κ.
+    #[arg(long, default_value_t = 1.0)]
+    kappa: f64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+#[derive(Args, Debug)]
+struct OperatorArgs {
+    /// The quorum server.
+    #[arg(long, default_value = "127.0.0.1:7400")]
+    server: String,
+    /// The server's operator token.
+    #[arg(long, env = "CHORUS_OPERATOR_TOKEN", hide_env_values = true)]
+    operator_token: String,
+}
+
+#[derive(Args, Debug)]
+struct KappaArgs {
+    /// New coupling strength (zero or more).
+    kappa: f64,
+    #[command(flatten)]
+    operator: OperatorArgs,
+}
+
+#[derive(Args, Debug)]
+struct AnalyzeArgs {
+    /// Oscillator period T in seconds (for milliseconds and tempo).
+    #[arg(long, default_value_t = 2.0)]
+    period: f64,
+    /// Converged when the widest phase gap stays under this many milliseconds.
+    #[arg(long, default_value_t = 10.0)]
+    epsilon_ms: f64,
+    /// Robot trace files (CSV from `chorus robot --trace`).
+    #[arg(required = true)]
+    traces: Vec<PathBuf>,
+}
+
+/// Parses the command line and runs the command.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match cli.command {
+        Some(Command::Server(a)) => server(a),
+        Some(Command::Robot(a)) => robot_cmd(a),
+        Some(Command::Demo(a)) => demo(a),
+        None => demo(DemoArgs {
+            robots: 8,
+            period: 2.0,
+            kappa: 1.0,
+            duration: None,
+        }),
+        Some(Command::Kappa(a)) => operator(
+            &a.operator,
+            Message::SetKappa {
+                token: a.operator.operator_token.clone(),
+                kappa: a.kappa,
+            },
+        ),
+        Some(Command::Stop(a)) => operator(
+            &a,
+            Message::Stop {
+                token: a.operator_token.clone(),
+            },
+        ),
+        Some(Command::Analyze(a)) => analyze(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("chorus: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        bail!("{name} must be a positive number, got {v}")
+    }
+}
+
+fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
+    if !(a.kappa.is_finite() && a.kappa >= 0.0) {
+        bail!("--kappa must be zero or a positive number, got {}", a.kappa);
+    }
+    if let Some(t) = &a.operator_token {
+        if Message::parse(format!("stop:{t}").as_bytes()).is_err() {
+            bail!("the operator token must be 1 to 64 printable characters without ':' or ';'");
+        }
+    }
+    Ok(ServerConfig {
+        kappa: a.kappa,
+        rate_hz: positive("--rate", a.rate)?,
+        stale_s: positive("--stale", a.stale)?,
+        operator_token: a.operator_token.clone(),
+        prediction: a.prediction,
+        max_connections: a.max_connections.max(1),
+    })
+}
+
+fn server(a: ServerArgs) -> anyhow::Result<()> {
+    let config = server_config(&a)?;
+    let rt = tokio::runtime::Runtime::new().context("starting the runtime")?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&a.listen)
+            .await
+            .with_context(|| format!("listening on {}", a.listen))?;
+        let addr = listener.local_addr()?;
+        println!("listening on {addr}");
+        std::io::stdout().flush()?;
+        tracing::info!(%addr, kappa = config.kappa, rate_hz = config.rate_hz, "quorum server up");
+        let ctrl_c = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        quorum::run(listener, config, ctrl_c).await?;
+        Ok(())
+    })
+}
+
+/// A stop flag that Ctrl-C sets.
+fn stop_on_ctrl_c() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let spawned = std::thread::Builder::new()
+        .name("chorus-signal".into())
+        .spawn(move || {
+            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                rt.block_on(async {
+                    let _ = tokio::signal::ctrl_c().await;
+                });
+                flag.store(true, Ordering::Relaxed);
+            }
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("Ctrl-C will not stop cleanly: {e}");
+    }
+    stop
+}
+
+fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
+    if Message::parse(format!("hello:{}:robot:none", a.name).as_bytes()).is_err() {
+        bail!(
+            "--name must be 1 to 32 of A-Z a-z 0-9 _ . -, got `{}`",
+            a.name
+        );
+    }
+    if !a.initial_phase.is_finite() {
+        bail!("--initial-phase must be a finite number of radians");
+    }
+    let config = RobotConfig {
+        server: a.server,
+        name: a.name,
+        period_s: positive("--period", a.period)?,
+        leader: a.leader,
+        initial_phase: a.initial_phase,
+        join: !a.no_join,
+        send_rate_hz: positive("--send-rate", a.send_rate)?,
+        loop_rate_hz: positive("--loop-rate", a.loop_rate)?,
+        stale_s: positive("--stale", a.stale)?,
+        drives: if a.trace.is_some() {
+            Drives::Trace
+        } else {
+            Drives::None
+        },
+        trace: a.trace,
+        duration_s: a.duration.map(|d| positive("--duration", d)).transpose()?,
+        integrator: a.integrator,
+        prediction: a.prediction,
+        join_wait_s: 2.0,
+    };
+    let summary = robot::run(config, stop_on_ctrl_c())?;
+    tracing::info!(?summary, "robot stopped");
+    Ok(())
+}
+
+fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
+    use std::io::Read as _;
+    let mut stream = std::net::TcpStream::connect(&a.server)
+        .with_context(|| format!("connecting to {}", a.server))?;
+    stream.set_read_timeout(Some(Duration::from_secs(3)))?;
+    let hello = Message::Hello {
+        name: "operator".into(),
+        role: Role::Operator,
+        drives: Drives::None,
+    };
+    stream.write_all(format!("{hello}{message}").as_bytes())?;
+    let mut framer = Framer::new();
+    let mut buf = [0u8; 1024];
+    loop {
+        let n = stream
+            .read(&mut buf)
+            .context("waiting for the server's reply")?;
+        if n == 0 {
+            bail!("the server closed the connection without answering");
+        }
+        let mut reply = None;
+        framer.push(&buf[..n], |f| {
+            if let Frame::Message(m @ (Message::Ok { .. } | Message::Error { .. })) = f {
+                reply.get_or_insert(m);
+            }
+        });
+        match reply {
+            Some(Message::Ok { what }) => {
+                println!("ok: {what}");
+                return Ok(());
+            }
+            Some(Message::Error { code, text }) => {
+                bail!("the server refused ({}): {text}", code.as_str())
+            }
+            _ => {}
+        }
+    }
+}
+
+fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
+    let omega = std::f64::consts::TAU / positive("--period", a.period)?;
+    let mut traces = Vec::new();
+    for p in &a.traces {
+        let rows = read_trace(p)?;
+        if rows.len() < 2 {
+            bail!("{}: fewer than two rows", p.display());
+        }
+        traces.push(rows);
+    }
+    let from = traces
+        .iter()
+        .map(|r| r[0].time)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let to = traces
+        .iter()
+        .map(|r| r[r.len() - 1].time)
+        .fold(f64::INFINITY, f64::min);
+    if !(to > from) {
+        bail!("the traces do not overlap in time");
+    }
+    let refs: Vec<&[_]> = traces.iter().map(|t| t.as_slice()).collect();
+    let samples = analysis::timeline(&refs, from, to, 0.01, omega, refs.len());
+    println!("robots: {}   common span: {:.2} s", refs.len(), to - from);
+    match analysis::convergence_time(&samples, a.epsilon_ms) {
+        Some(t) => println!(
+            "converged (widest gap < {} ms) after {:.3} s",
+            a.epsilon_ms,
+            t - from
+        ),
+        None => println!("never converged under {} ms", a.epsilon_ms),
+    }
+    let half = from + (to - from) / 2.0;
+    let last_half: Vec<_> = samples.iter().copied().filter(|s| s.t >= half).collect();
+    if let Some((rms, max)) = analysis::steady_spread_ms(&last_half) {
+        println!("steady spread over the last half: rms {rms:.3} ms, max {max:.3} ms");
+    }
+    let tempo: Vec<f64> = refs
+        .iter()
+        .filter_map(|r| analysis::tempo_error_percent(r, half, to, omega))
+        .collect();
+    if !tempo.is_empty() {
+        println!(
+            "tempo error over the last half: {:+.4} %",
+            tempo.iter().sum::<f64>() / tempo.len() as f64
+        );
+    }
+    Ok(())
+}
+
+fn demo(a: DemoArgs) -> anyhow::Result<()> {
+    use std::io::Read as _;
+    let period = positive("--period", a.period)?;
+    if a.robots == 0 {
+        bail!("--robots must be at least 1");
+    }
+    let stop = stop_on_ctrl_c();
+    // The embedded server, on a free loopback port.
+    let (addr_tx, addr_rx) = std::sync::mpsc::channel::<anyhow::Result<SocketAddr>>();
+    let server_stop = stop.clone();
+    let kappa = a.kappa;
+    std::thread::Builder::new()
+        .name("chorus-server".into())
+        .spawn(move || {
+            let run = || -> anyhow::Result<()> {
+                let rt = tokio::runtime::Runtime::new()?;
+                rt.block_on(async {
+                    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+                    let _ = addr_tx.send(Ok(listener.local_addr()?));
+                    let config = ServerConfig {
+                        kappa,
+                        ..ServerConfig::default()
+                    };
+                    let until_stopped = async {
+                        while !server_stop.load(Ordering::Relaxed) {
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                        }
+                    };
+                    quorum::run(listener, config, until_stopped).await?;
+                    Ok(())
+                })
+            };
+            if let Err(e) = run() {
+                tracing::error!("embedded server: {e:#}");
+            }
+        })?;
+    let addr = addr_rx
+        .recv()
+        .context("the embedded server did not start")??;
+    println!(
+        "embedded quorum server on {addr}; {} simulated robots, T = {period} s, κ = {kappa}",
+        a.robots
+    );
+    let mut robots = Vec::new();
+    for i in 0..a.robots {
+        let config = RobotConfig {
+            server: addr.to_string(),
+            name: format!("sim{}", i + 1),
+            period_s: period,
+            initial_phase: 0.8 * i as f64,
+            join: false,
+            drives: Drives::Sim,
+            duration_s: a.duration,
+            ..RobotConfig::default()
+        };
+        let stop = stop.clone();
+        robots.push(std::thread::spawn(move || robot::run(config, stop)));
+    }
+    // Watch the quorum as the studio will: peer lines, then the mean.
+    let mut stream = std::net::TcpStream::connect(addr)?;
+    stream.set_read_timeout(Some(Duration::from_millis(200)))?;
+    stream.write_all(b"hello:demo:observer:none;watch;")?;
+    let omega = std::f64::consts::TAU / period;
+    let started = std::time::Instant::now();
+    let mut framer = Framer::new();
+    let mut buf = [0u8; 8192];
+    let mut phases = Vec::new();
+    let mut last_print = started - Duration::from_secs(1);
+    while !stop.load(Ordering::Relaxed)
+        && a.duration
+            .is_none_or(|d| started.elapsed().as_secs_f64() < d)
+    {
+        let n = match stream.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let mut frames = Vec::new();
+        framer.push(&buf[..n], |f| frames.push(f));
+        for f in frames {
+            match f {
+                Frame::Message(Message::Peer(p)) => phases.push(p.state.y.atan2(p.state.x)),
+                Frame::Message(Message::Mean(m)) => {
+                    if last_print.elapsed() >= Duration::from_millis(500) && !phases.is_empty() {
+                        let s = chorus::sync::phase_spread(&phases, omega);
+                        println!(
+                            "t = {:5.1} s   N = {}   κ = {}   spread rms {:8.2} ms   max {:8.2} ms   r = {:.4}",
+                            started.elapsed().as_secs_f64(),
+                            m.n,
+                            m.kappa,
+                            s.rms_ms,
+                            s.max_ms,
+                            s.order
+                        );
+                        last_print = std::time::Instant::now();
+                    }
+                    phases.clear();
+                }
+                _ => {}
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    for r in robots {
+        match r.join() {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => tracing::warn!("robot: {e:#}"),
+            Err(_) => tracing::error!("a robot thread panicked"),
+        }
+    }
+    Ok(())
+}

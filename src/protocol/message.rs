@@ -1,0 +1,793 @@
+//! Every message of the protocol: one enum, one parser, one formatter,
+//! shared by the server, the robots and the studio.
+
+use std::fmt::{self, Write as _};
+
+use thiserror::Error;
+
+use crate::sync::{GroupMean, TimedState, Vec2};
+
+/// The longest message accepted, terminator excluded, in bytes. A peer line
+/// (the longest message) is well under it; anything longer is an error.
+pub const MAX_MESSAGE_LEN: usize = 256;
+
+/// The longest participant name, in bytes.
+pub const MAX_NAME_LEN: usize = 32;
+
+/// The longest operator token, in bytes.
+pub const MAX_TOKEN_LEN: usize = 64;
+
+/// A robot's state, `time:x:ẋ:y:ẏ;` (the paper's message to the server).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateMsg {
+    /// Time the state was computed, Unix seconds on the shared clock.
+    pub time: f64,
+    /// x.
+    pub x: f64,
+    /// ẋ (the free flow at the state).
+    pub dx: f64,
+    /// y.
+    pub y: f64,
+    /// ẏ.
+    pub dy: f64,
+}
+
+impl StateMsg {
+    /// As a timed state of the sync core.
+    pub fn timed(&self) -> TimedState {
+        TimedState {
+            time: self.time,
+            pos: Vec2::new(self.x, self.y),
+            vel: Vec2::new(self.dx, self.dy),
+        }
+    }
+
+    /// From a timed state of the sync core.
+    pub fn from_timed(s: &TimedState) -> Self {
+        Self {
+            time: s.time,
+            x: s.pos.x,
+            dx: s.vel.x,
+            y: s.pos.y,
+            dy: s.vel.y,
+        }
+    }
+}
+
+/// The server's answer, `time:m_x:ṁ_x:m_y:ṁ_y:N:κ;`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeanMsg {
+    /// Time the mean was evaluated at (time₂).
+    pub time: f64,
+    /// m_x.
+    pub mx: f64,
+    /// ṁ_x.
+    pub dmx: f64,
+    /// m_y.
+    pub my: f64,
+    /// ṁ_y.
+    pub dmy: f64,
+    /// Number of fresh participants in the mean.
+    pub n: u32,
+    /// The coupling strength κ.
+    pub kappa: f64,
+}
+
+impl MeanMsg {
+    /// As a group mean of the sync core.
+    pub fn group_mean(&self) -> GroupMean {
+        GroupMean {
+            time: self.time,
+            pos: Vec2::new(self.mx, self.my),
+            vel: Vec2::new(self.dmx, self.dmy),
+            n: self.n,
+        }
+    }
+
+    /// From a group mean and κ.
+    pub fn from_mean(m: &GroupMean, kappa: f64) -> Self {
+        Self {
+            time: m.time,
+            mx: m.pos.x,
+            dmx: m.vel.x,
+            my: m.pos.y,
+            dmy: m.vel.y,
+            n: m.n,
+            kappa,
+        }
+    }
+}
+
+/// What a participant is in the quorum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    /// A follower: counted in the mean and pulled by it.
+    Robot,
+    /// The leader (the music): counted in the mean, never pulled.
+    Leader,
+    /// Watches the quorum; sends no state.
+    Observer,
+    /// Steers the server (κ, stop) with the operator token.
+    Operator,
+}
+
+impl Role {
+    /// The word on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Robot => "robot",
+            Self::Leader => "leader",
+            Self::Observer => "observer",
+            Self::Operator => "operator",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "robot" => Self::Robot,
+            "leader" => Self::Leader,
+            "observer" => Self::Observer,
+            "operator" => Self::Operator,
+            _ => return None,
+        })
+    }
+}
+
+/// What a participant moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Drives {
+    /// Nothing physical: the studio, an observer, the music.
+    None,
+    /// A simulated robot.
+    Sim,
+    /// A robot agent that records its joint commands to a file.
+    Trace,
+    /// A real NAO.
+    Nao,
+}
+
+impl Drives {
+    /// The word on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Sim => "sim",
+            Self::Trace => "trace",
+            Self::Nao => "nao",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "none" => Self::None,
+            "sim" => Self::Sim,
+            "trace" => Self::Trace,
+            "nao" => Self::Nao,
+            _ => return None,
+        })
+    }
+}
+
+/// One participant as the server streams it to observers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeerMsg {
+    /// The server's id for the connection.
+    pub id: u64,
+    /// The participant's name (from its hello, or `anon-ID`).
+    pub name: String,
+    /// Its role.
+    pub role: Role,
+    /// What it drives.
+    pub drives: Drives,
+    /// Seconds since the server received its latest state (server clock).
+    pub age_s: f64,
+    /// Its latest state.
+    pub state: StateMsg,
+}
+
+/// Why a message was refused, as the error reply names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorCode {
+    /// Not a message of the protocol.
+    Malformed,
+    /// Longer than [`MAX_MESSAGE_LEN`].
+    TooLong,
+    /// A number that is NaN or infinite.
+    NonFinite,
+    /// The wrong number of fields for the message.
+    FieldCount,
+    /// An operator command with a missing or wrong token.
+    Unauthorized,
+    /// Allowed in the protocol but not in this role or state.
+    Refused,
+}
+
+impl ErrorCode {
+    /// The word on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Malformed => "malformed",
+            Self::TooLong => "too-long",
+            Self::NonFinite => "non-finite",
+            Self::FieldCount => "field-count",
+            Self::Unauthorized => "unauthorized",
+            Self::Refused => "refused",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "malformed" => Self::Malformed,
+            "too-long" => Self::TooLong,
+            "non-finite" => Self::NonFinite,
+            "field-count" => Self::FieldCount,
+            "unauthorized" => Self::Unauthorized,
+            "refused" => Self::Refused,
+            _ => return None,
+        })
+    }
+}
+
+/// Every message of the protocol.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Message {
+    /// `time:x:ẋ:y:ẏ;` — a participant's state (version 1).
+    State(StateMsg),
+    /// `time:m_x:ṁ_x:m_y:ṁ_y:N:κ;` — the group mean (version 1).
+    Mean(MeanMsg),
+    /// `hello:NAME:ROLE:DRIVES;` — who is on this connection.
+    Hello {
+        /// Name, `[A-Za-z0-9_.-]`, 1 to 32 bytes.
+        name: String,
+        /// Role.
+        role: Role,
+        /// What it drives.
+        drives: Drives,
+    },
+    /// `kappa:TOKEN:K;` — the operator sets κ (finite, ≥ 0).
+    SetKappa {
+        /// The operator token.
+        token: String,
+        /// New κ.
+        kappa: f64,
+    },
+    /// `stop:TOKEN;` — the operator stops the server.
+    Stop {
+        /// The operator token.
+        token: String,
+    },
+    /// `watch;` — subscribe to the peer stream.
+    Watch,
+    /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
+    /// to observers before each mean.
+    Peer(PeerMsg),
+    /// `ok:WHAT;` — an operator command was honoured.
+    Ok {
+        /// The command word (`kappa`, `stop`).
+        what: String,
+    },
+    /// `error:CODE:TEXT;` — a message was refused; TEXT quotes it, sanitized.
+    Error {
+        /// Why.
+        code: ErrorCode,
+        /// What was refused, with `:` `;` and non-printable bytes replaced.
+        text: String,
+    },
+    /// `ping:T;` — the sender's clock at sending.
+    Ping {
+        /// Sender's time.
+        t: f64,
+    },
+    /// `pong:T:S;` — T echoed, S the answering side's clock.
+    Pong {
+        /// The ping's time, echoed.
+        t: f64,
+        /// The answering side's time at receipt.
+        server_t: f64,
+    },
+}
+
+/// Why a message could not be parsed. Each variant carries the offending
+/// text (truncated to a readable length).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ParseError {
+    /// Longer than [`MAX_MESSAGE_LEN`].
+    #[error("message of {len} bytes exceeds the {max}-byte cap: `{text}`")]
+    TooLong {
+        /// Its length.
+        len: usize,
+        /// The cap.
+        max: usize,
+        /// Its start.
+        text: String,
+    },
+    /// A byte that is not printable ASCII.
+    #[error("message is not printable ASCII: `{text}`")]
+    NotAscii {
+        /// The message, sanitized.
+        text: String,
+    },
+    /// A field that should be a number is not one.
+    #[error("field {field} is not a number: `{value}` in `{text}`")]
+    NotANumber {
+        /// Field index, from 1.
+        field: usize,
+        /// The field.
+        value: String,
+        /// The message.
+        text: String,
+    },
+    /// A number that is NaN or infinite.
+    #[error("field {field} is not finite: `{value}` in `{text}`")]
+    NonFinite {
+        /// Field index, from 1.
+        field: usize,
+        /// The field.
+        value: String,
+        /// The message.
+        text: String,
+    },
+    /// The wrong number of fields.
+    #[error("expected {expected} fields, found {found}: `{text}`")]
+    FieldCount {
+        /// What the message needs.
+        expected: &'static str,
+        /// What it had.
+        found: usize,
+        /// The message.
+        text: String,
+    },
+    /// An unknown word or a bad value.
+    #[error("{what}: `{text}`")]
+    Invalid {
+        /// What is wrong.
+        what: String,
+        /// The message.
+        text: String,
+    },
+}
+
+impl ParseError {
+    /// The error code to reply with.
+    pub fn code(&self) -> ErrorCode {
+        match self {
+            Self::TooLong { .. } => ErrorCode::TooLong,
+            Self::NonFinite { .. } => ErrorCode::NonFinite,
+            Self::FieldCount { .. } => ErrorCode::FieldCount,
+            Self::NotAscii { .. } | Self::NotANumber { .. } | Self::Invalid { .. } => {
+                ErrorCode::Malformed
+            }
+        }
+    }
+
+    /// The error reply for it.
+    pub fn reply(&self) -> Message {
+        Message::Error {
+            code: self.code(),
+            text: sanitize(&self.to_string()),
+        }
+    }
+}
+
+/// Text made safe to carry inside a field: printable ASCII without `:` or
+/// `;`, at most 160 bytes.
+pub fn sanitize(s: &str) -> String {
+    s.chars()
+        .map(|c| match c {
+            ':' | ';' => '|',
+            c if c.is_ascii_graphic() || c == ' ' => c,
+            _ => '?',
+        })
+        .take(160)
+        .collect()
+}
+
+fn quote(bytes: &[u8]) -> String {
+    sanitize(&String::from_utf8_lossy(&bytes[..bytes.len().min(80)]))
+}
+
+fn number(fields: &[&str], i: usize, text: &str) -> Result<f64, ParseError> {
+    let value = fields[i];
+    let bad = || ParseError::NotANumber {
+        field: i + 1,
+        value: value.into(),
+        text: text.into(),
+    };
+    // Rust's float parser accepts `inf`, `NaN` and `infinity`, and an
+    // overflowing decimal becomes infinite: all are refused as non-finite.
+    let v: f64 = value.parse().map_err(|_| bad())?;
+    if !v.is_finite() {
+        return Err(ParseError::NonFinite {
+            field: i + 1,
+            value: value.into(),
+            text: text.into(),
+        });
+    }
+    Ok(v)
+}
+
+fn count(fields: &[&str], i: usize, text: &str) -> Result<u32, ParseError> {
+    fields[i].parse().map_err(|_| ParseError::NotANumber {
+        field: i + 1,
+        value: fields[i].into(),
+        text: text.into(),
+    })
+}
+
+fn expect_fields(
+    fields: &[&str],
+    n: usize,
+    expected: &'static str,
+    text: &str,
+) -> Result<(), ParseError> {
+    if fields.len() == n {
+        Ok(())
+    } else {
+        Err(ParseError::FieldCount {
+            expected,
+            found: fields.len(),
+            text: text.into(),
+        })
+    }
+}
+
+fn valid_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= MAX_NAME_LEN
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
+}
+
+fn valid_token(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= MAX_TOKEN_LEN
+        && s.bytes()
+            .all(|b| b.is_ascii_graphic() && b != b':' && b != b';')
+}
+
+impl Message {
+    /// Parses one message: `body` is the text between terminators, without
+    /// the `;` and without surrounding whitespace.
+    pub fn parse(body: &[u8]) -> Result<Self, ParseError> {
+        if body.len() > MAX_MESSAGE_LEN {
+            return Err(ParseError::TooLong {
+                len: body.len(),
+                max: MAX_MESSAGE_LEN,
+                text: quote(body),
+            });
+        }
+        if !body.iter().all(|b| b.is_ascii_graphic() || *b == b' ') {
+            return Err(ParseError::NotAscii { text: quote(body) });
+        }
+        // Checked above: printable ASCII is UTF-8.
+        let text =
+            std::str::from_utf8(body).map_err(|_| ParseError::NotAscii { text: quote(body) })?;
+        let fields: Vec<&str> = text.split(':').collect();
+        let head = fields[0];
+        let starts_with_word = head.bytes().next().is_some_and(|b| b.is_ascii_alphabetic());
+        if !starts_with_word {
+            let f = |i| number(&fields, i, text);
+            return match fields.len() {
+                5 => Ok(Self::State(StateMsg {
+                    time: f(0)?,
+                    x: f(1)?,
+                    dx: f(2)?,
+                    y: f(3)?,
+                    dy: f(4)?,
+                })),
+                7 => {
+                    let kappa = f(6)?;
+                    let mean = MeanMsg {
+                        time: f(0)?,
+                        mx: f(1)?,
+                        dmx: f(2)?,
+                        my: f(3)?,
+                        dmy: f(4)?,
+                        n: count(&fields, 5, text)?,
+                        kappa,
+                    };
+                    Ok(Self::Mean(mean))
+                }
+                found => Err(ParseError::FieldCount {
+                    expected: "5 (state) or 7 (mean)",
+                    found,
+                    text: text.into(),
+                }),
+            };
+        }
+        let invalid = |what: &str| ParseError::Invalid {
+            what: what.into(),
+            text: text.into(),
+        };
+        match head {
+            "hello" => {
+                expect_fields(&fields, 4, "4 (hello:NAME:ROLE:DRIVES)", text)?;
+                if !valid_name(fields[1]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                let role = Role::parse(fields[2])
+                    .ok_or_else(|| invalid("role must be robot, leader, observer or operator"))?;
+                let drives = Drives::parse(fields[3])
+                    .ok_or_else(|| invalid("drives must be none, sim, trace or nao"))?;
+                Ok(Self::Hello {
+                    name: fields[1].into(),
+                    role,
+                    drives,
+                })
+            }
+            "kappa" => {
+                expect_fields(&fields, 3, "3 (kappa:TOKEN:K)", text)?;
+                if !valid_token(fields[1]) {
+                    return Err(invalid("token must be 1 to 64 printable bytes"));
+                }
+                let kappa = number(&fields, 2, text)?;
+                if kappa < 0.0 {
+                    return Err(invalid("kappa must be zero or positive"));
+                }
+                Ok(Self::SetKappa {
+                    token: fields[1].into(),
+                    kappa,
+                })
+            }
+            "stop" => {
+                expect_fields(&fields, 2, "2 (stop:TOKEN)", text)?;
+                if !valid_token(fields[1]) {
+                    return Err(invalid("token must be 1 to 64 printable bytes"));
+                }
+                Ok(Self::Stop {
+                    token: fields[1].into(),
+                })
+            }
+            "watch" => {
+                expect_fields(&fields, 1, "1 (watch)", text)?;
+                Ok(Self::Watch)
+            }
+            "peer" => {
+                expect_fields(
+                    &fields,
+                    11,
+                    "11 (peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ)",
+                    text,
+                )?;
+                let id = fields[1].parse().map_err(|_| ParseError::NotANumber {
+                    field: 2,
+                    value: fields[1].into(),
+                    text: text.into(),
+                })?;
+                if !valid_name(fields[2]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                let role = Role::parse(fields[3]).ok_or_else(|| invalid("unknown role"))?;
+                let drives = Drives::parse(fields[4]).ok_or_else(|| invalid("unknown drives"))?;
+                let f = |i| number(&fields, i, text);
+                let state = StateMsg {
+                    time: f(6)?,
+                    x: f(7)?,
+                    dx: f(8)?,
+                    y: f(9)?,
+                    dy: f(10)?,
+                };
+                Ok(Self::Peer(PeerMsg {
+                    id,
+                    name: fields[2].into(),
+                    role,
+                    drives,
+                    age_s: f(5)?,
+                    state,
+                }))
+            }
+            "ok" => {
+                expect_fields(&fields, 2, "2 (ok:WHAT)", text)?;
+                Ok(Self::Ok {
+                    what: fields[1].into(),
+                })
+            }
+            "error" => {
+                expect_fields(&fields, 3, "3 (error:CODE:TEXT)", text)?;
+                let code =
+                    ErrorCode::parse(fields[1]).ok_or_else(|| invalid("unknown error code"))?;
+                Ok(Self::Error {
+                    code,
+                    text: fields[2].into(),
+                })
+            }
+            "ping" => {
+                expect_fields(&fields, 2, "2 (ping:T)", text)?;
+                Ok(Self::Ping {
+                    t: number(&fields, 1, text)?,
+                })
+            }
+            "pong" => {
+                expect_fields(&fields, 3, "3 (pong:T:S)", text)?;
+                Ok(Self::Pong {
+                    t: number(&fields, 1, text)?,
+                    server_t: number(&fields, 2, text)?,
+                })
+            }
+            _ => Err(invalid("unknown message word")),
+        }
+    }
+
+    /// Appends the message, terminator included, to `out`.
+    pub fn write_to(&self, out: &mut String) {
+        // Writing into a String cannot fail.
+        let _ = write!(out, "{self}");
+    }
+
+    /// The message as bytes on the wire, terminator included.
+    pub fn to_wire(&self) -> String {
+        self.to_string()
+    }
+}
+
+/// A number as the protocol writes it: the shortest text that reads back
+/// as the same `f64`, in plain decimal (`0.8`, `1765670400.125`) unless the
+/// exponent form is shorter (`1e-300` rather than 300 zeros).
+struct Num(f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let plain = format!("{}", self.0);
+        let exp = format!("{:e}", self.0);
+        f.write_str(if exp.len() < plain.len() {
+            &exp
+        } else {
+            &plain
+        })
+    }
+}
+
+impl fmt::Display for Message {
+    /// Numbers are written by [`Num`], so `parse(format(m)) == m` exactly.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::State(s) => write!(
+                f,
+                "{}:{}:{}:{}:{};",
+                Num(s.time),
+                Num(s.x),
+                Num(s.dx),
+                Num(s.y),
+                Num(s.dy)
+            ),
+            Self::Mean(m) => {
+                write!(
+                    f,
+                    "{}:{}:{}:{}:{}:{}:{};",
+                    Num(m.time),
+                    Num(m.mx),
+                    Num(m.dmx),
+                    Num(m.my),
+                    Num(m.dmy),
+                    m.n,
+                    Num(m.kappa)
+                )
+            }
+            Self::Hello { name, role, drives } => {
+                write!(f, "hello:{name}:{}:{};", role.as_str(), drives.as_str())
+            }
+            Self::SetKappa { token, kappa } => write!(f, "kappa:{token}:{};", Num(*kappa)),
+            Self::Stop { token } => write!(f, "stop:{token};"),
+            Self::Watch => f.write_str("watch;"),
+            Self::Peer(p) => {
+                let s = &p.state;
+                write!(
+                    f,
+                    "peer:{}:{}:{}:{}:{}:{}:{}:{}:{}:{};",
+                    p.id,
+                    p.name,
+                    p.role.as_str(),
+                    p.drives.as_str(),
+                    Num(p.age_s),
+                    Num(s.time),
+                    Num(s.x),
+                    Num(s.dx),
+                    Num(s.y),
+                    Num(s.dy)
+                )
+            }
+            Self::Ok { what } => write!(f, "ok:{what};"),
+            Self::Error { code, text } => write!(f, "error:{}:{};", code.as_str(), sanitize(text)),
+            Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
+            Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<Message, ParseError> {
+        Message::parse(s.as_bytes())
+    }
+
+    #[test]
+    fn paper_messages_byte_exact() {
+        for text in [
+            "1765670400.125:0.8:-1.7:0.6:2.5;",
+            "1765670400.14:0.79:-1.71:0.61:2.49:8:1;",
+        ] {
+            let m = parse(&text[..text.len() - 1]).expect("parses");
+            assert_eq!(m.to_wire(), text);
+        }
+        assert!(matches!(parse("1:2:3:4:5"), Ok(Message::State(s)) if s.dy == 5.0));
+        assert!(
+            matches!(parse("1:2:3:4:5:6:7"), Ok(Message::Mean(m)) if m.n == 6 && m.kappa == 7.0)
+        );
+    }
+
+    #[test]
+    fn values_round_trip_exactly() {
+        let s = StateMsg {
+            time: 1765670400.123456789,
+            x: 0.1 + 0.2,
+            dx: -1e-300,
+            y: std::f64::consts::PI,
+            dy: 12345.678,
+        };
+        let wire = Message::State(s).to_wire();
+        assert_eq!(parse(&wire[..wire.len() - 1]), Ok(Message::State(s)));
+    }
+
+    #[test]
+    fn rejections_are_typed_and_carry_the_text() {
+        assert!(matches!(
+            parse("1:nan:3:4:5"),
+            Err(ParseError::NonFinite { field: 2, .. })
+        ));
+        assert!(matches!(
+            parse("1:2:inf:4:5"),
+            Err(ParseError::NonFinite { field: 3, .. })
+        ));
+        assert!(matches!(
+            parse("1:2:3:4:1e999"),
+            Err(ParseError::NonFinite { field: 5, .. })
+        ));
+        assert!(matches!(
+            parse("1:2:3:4"),
+            Err(ParseError::FieldCount { found: 4, .. })
+        ));
+        assert!(matches!(
+            parse("1:2:3:4:5:6.5:7"),
+            Err(ParseError::NotANumber { field: 6, .. })
+        ));
+        assert!(matches!(
+            parse("1:2:x:4:5"),
+            Err(ParseError::NotANumber { field: 3, .. })
+        ));
+        assert!(matches!(
+            parse("hello:a b:robot:sim"),
+            Err(ParseError::Invalid { .. })
+        ));
+        assert!(matches!(
+            parse("hello:a:king:sim"),
+            Err(ParseError::Invalid { .. })
+        ));
+        assert!(matches!(
+            parse("kappa:t:-1"),
+            Err(ParseError::Invalid { .. })
+        ));
+        assert!(matches!(
+            parse("frobnicate"),
+            Err(ParseError::Invalid { .. })
+        ));
+        assert!(matches!(
+            Message::parse(b"1:\xff:3:4:5"),
+            Err(ParseError::NotAscii { .. })
+        ));
+        let long = "1".repeat(MAX_MESSAGE_LEN + 1);
+        assert!(matches!(parse(&long), Err(ParseError::TooLong { .. })));
+        let e = parse("1:2:zz:4:5").expect_err("rejected");
+        assert!(e.to_string().contains("zz"), "{e}");
+        // The reply is itself a valid message.
+        let reply = e.reply().to_wire();
+        assert!(matches!(
+            parse(&reply[..reply.len() - 1]),
+            Ok(Message::Error {
+                code: ErrorCode::Malformed,
+                ..
+            })
+        ));
+    }
+}

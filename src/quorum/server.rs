@@ -1,0 +1,263 @@
+//! The quorum server over TCP (tokio).
+//!
+//! One task per connection reads and frames messages and applies them to
+//! the shared [`QuorumTable`]; one broadcaster computes the mean at a fixed
+//! rate (not one answer per incoming state, which would be O(N²)) and
+//! publishes it through a `watch` channel, which holds only the newest value:
+//! a slow reader skips to the newest answer and never builds a queue.
+
+use std::future::Future;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{mpsc, watch, Notify, Semaphore};
+
+use super::table::{Action, QuorumTable};
+use crate::clock::unix_now;
+use crate::protocol::{Frame, Framer, Message};
+use crate::sync::Prediction;
+
+/// How the server runs.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Initial coupling strength κ.
+    pub kappa: f64,
+    /// Broadcasts per second.
+    pub rate_hz: f64,
+    /// A state older than this (seconds, shared clock) leaves the mean.
+    pub stale_s: f64,
+    /// The token operator commands must carry; `None` refuses them all.
+    pub operator_token: Option<String>,
+    /// How states are carried to the broadcast time (the paper: linear).
+    pub prediction: Prediction,
+    /// Connections held at most; more are answered with an error and closed.
+    pub max_connections: usize,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            kappa: 1.0,
+            rate_hz: 50.0,
+            stale_s: 1.0,
+            operator_token: None,
+            prediction: Prediction::Linear,
+            max_connections: 16_384,
+        }
+    }
+}
+
+/// What one broadcast sends: the mean to everyone, and the peer lines before
+/// it to those who watch.
+#[derive(Debug, Default)]
+struct Broadcast {
+    mean: String,
+    peers: String,
+}
+
+struct Shared {
+    table: Mutex<QuorumTable>,
+    stop: Notify,
+}
+
+impl Shared {
+    fn table(&self) -> MutexGuard<'_, QuorumTable> {
+        // A panic while holding the lock cannot leave the table half-written
+        // in a way that matters more than losing the server: keep serving.
+        self.table.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Serves the quorum on `listener` until `shutdown` completes or an operator
+/// sends a valid stop.
+pub async fn run(
+    listener: TcpListener,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()>,
+) -> std::io::Result<()> {
+    let shared = Arc::new(Shared {
+        table: Mutex::new(QuorumTable::new(
+            config.kappa,
+            config.stale_s,
+            config.prediction,
+            config.operator_token.clone(),
+        )),
+        stop: Notify::new(),
+    });
+    let (tx, rx) = watch::channel(Arc::new(Broadcast::default()));
+    let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz));
+    let slots = Arc::new(Semaphore::new(config.max_connections));
+    let next_id = AtomicU64::new(1);
+    tokio::pin!(shutdown);
+    let result = loop {
+        tokio::select! {
+            _ = &mut shutdown => break Ok(()),
+            _ = shared.stop.notified() => {
+                tracing::info!("stopped by the operator");
+                break Ok(());
+            }
+            accepted = listener.accept() => {
+                let (stream, peer) = match accepted {
+                    Ok(a) => a,
+                    Err(e) => {
+                        // Out of file descriptors and the like: wait, do not spin.
+                        tracing::warn!("accept failed: {e}");
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                };
+                let Ok(permit) = slots.clone().try_acquire_owned() else {
+                    tracing::warn!(%peer, "connection refused: server full");
+                    tokio::spawn(refuse_full(stream));
+                    continue;
+                };
+                let id = next_id.fetch_add(1, Ordering::Relaxed);
+                let shared = shared.clone();
+                let rx = rx.clone();
+                tokio::spawn(async move {
+                    shared.table().connect(id);
+                    tracing::debug!(id, %peer, "connected");
+                    serve_connection(id, stream, &shared, rx).await;
+                    shared.table().disconnect(id);
+                    tracing::debug!(id, %peer, "disconnected");
+                    drop(permit);
+                });
+            }
+        }
+    };
+    broadcaster.abort();
+    result
+}
+
+async fn refuse_full(mut stream: TcpStream) {
+    let reply = Message::Error {
+        code: crate::protocol::ErrorCode::Refused,
+        text: "server full".into(),
+    };
+    let _ = stream.write_all(reply.to_wire().as_bytes()).await;
+}
+
+async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, rate_hz: f64) {
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tick.tick().await;
+        let now = unix_now();
+        let (mean, peers) = {
+            let table = shared.table();
+            let peers = if table.has_watchers() {
+                table.peers(now)
+            } else {
+                Vec::new()
+            };
+            (table.mean(now), peers)
+        };
+        let mut b = Broadcast::default();
+        Message::Mean(mean).write_to(&mut b.mean);
+        for p in peers {
+            Message::Peer(p).write_to(&mut b.peers);
+        }
+        tx.send_replace(Arc::new(b));
+    }
+}
+
+/// Replies queued for one connection beyond which further replies are
+/// dropped (a client that floods garbage and never reads).
+const REPLY_QUEUE: usize = 32;
+
+async fn serve_connection(
+    id: u64,
+    stream: TcpStream,
+    shared: &Shared,
+    mut rx: watch::Receiver<Arc<Broadcast>>,
+) {
+    let _ = stream.set_nodelay(true);
+    let (mut reader, mut writer) = stream.into_split();
+    let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
+    let watching = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer_watching = watching.clone();
+    let write_task = async move {
+        let mut out = String::new();
+        loop {
+            out.clear();
+            tokio::select! {
+                changed = rx.changed() => {
+                    if changed.is_err() {
+                        return;
+                    }
+                    let b = rx.borrow_and_update().clone();
+                    if writer_watching.load(Ordering::Relaxed) {
+                        out.push_str(&b.peers);
+                    }
+                    out.push_str(&b.mean);
+                }
+                reply = reply_rx.recv() => match reply {
+                    Some(m) => m.write_to(&mut out),
+                    None => return,
+                },
+            }
+            if out.is_empty() {
+                continue;
+            }
+            if writer.write_all(out.as_bytes()).await.is_err() {
+                return;
+            }
+        }
+    };
+    let read_task = async {
+        let mut framer = Framer::new();
+        let mut buf = vec![0u8; 4096];
+        let mut stop = false;
+        loop {
+            let n = match reader.read(&mut buf).await {
+                Ok(0) | Err(_) => break,
+                Ok(n) => n,
+            };
+            let now = unix_now();
+            let mut replies = Vec::new();
+            framer.push(&buf[..n], |frame| match frame {
+                Frame::Message(m) => {
+                    if m == Message::Watch {
+                        watching.store(true, Ordering::Relaxed);
+                    }
+                    if let Message::Error { code, text } = &m {
+                        tracing::debug!(id, "client reports {}: {text}", code.as_str());
+                    }
+                    match shared.table().handle(id, m, now) {
+                        Action::None => {}
+                        Action::Reply(r) => replies.push(r),
+                        Action::Stop(r) => {
+                            replies.push(r);
+                            stop = true;
+                        }
+                    }
+                }
+                Frame::Invalid(e) => {
+                    tracing::debug!(id, "dropped a bad message: {e}");
+                    replies.push(e.reply());
+                }
+            });
+            for r in replies {
+                if reply_tx.try_send(r).is_err() {
+                    tracing::debug!(id, "reply queue full: reply dropped");
+                }
+            }
+            if stop {
+                // Let the acknowledgement go out before the server goes.
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                shared.stop.notify_one();
+            }
+        }
+        if framer.pending() > 0 {
+            tracing::debug!(id, bytes = framer.pending(), "hang-up inside a message");
+        }
+    };
+    // Either half ending ends the connection.
+    tokio::select! {
+        _ = write_task => {}
+        _ = read_task => {}
+    }
+}

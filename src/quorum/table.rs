@@ -1,0 +1,355 @@
+//! The server's state and its response to each message, with no I/O, so the
+//! swarm simulator runs the very same aggregation as the TCP server.
+
+use std::collections::BTreeMap;
+
+use crate::protocol::{Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
+use crate::sync::{group_mean, Prediction, TimedState};
+
+/// One connection's participant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Participant {
+    /// Name from its hello, or `anon-ID` for a version-1 robot.
+    pub name: String,
+    /// Role from its hello; a version-1 robot is a [`Role::Robot`].
+    pub role: Role,
+    /// What it drives.
+    pub drives: Drives,
+    /// Whether it subscribed to the peer stream.
+    pub watching: bool,
+    /// Its latest state, if it sent one.
+    pub state: Option<StateMsg>,
+    /// Server clock when that state arrived.
+    pub received_at: f64,
+}
+
+/// What the server must do after a message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Nothing to answer.
+    None,
+    /// Answer this connection with a message.
+    Reply(Message),
+    /// Answer, then stop the server.
+    Stop(Message),
+}
+
+/// Every participant and the quorum's parameters.
+#[derive(Debug, Clone)]
+pub struct QuorumTable {
+    participants: BTreeMap<u64, Participant>,
+    /// The coupling strength broadcast to every robot.
+    pub kappa: f64,
+    /// A state older (or newer) than this, in seconds, leaves the mean.
+    pub stale_s: f64,
+    /// How states are carried to the broadcast time.
+    pub prediction: Prediction,
+    operator_token: Option<String>,
+}
+
+impl QuorumTable {
+    /// An empty quorum. Without an operator token, κ changes and stop are
+    /// always refused.
+    pub fn new(
+        kappa: f64,
+        stale_s: f64,
+        prediction: Prediction,
+        operator_token: Option<String>,
+    ) -> Self {
+        Self {
+            participants: BTreeMap::new(),
+            kappa,
+            stale_s,
+            prediction,
+            operator_token,
+        }
+    }
+
+    /// A new connection with server id `id`.
+    pub fn connect(&mut self, id: u64) {
+        self.participants.insert(
+            id,
+            Participant {
+                name: format!("anon-{id}"),
+                role: Role::Robot,
+                drives: Drives::None,
+                watching: false,
+                state: None,
+                received_at: 0.0,
+            },
+        );
+    }
+
+    /// A connection closed: its state leaves the mean at once.
+    pub fn disconnect(&mut self, id: u64) {
+        self.participants.remove(&id);
+    }
+
+    /// The participant on connection `id`.
+    pub fn participant(&self, id: u64) -> Option<&Participant> {
+        self.participants.get(&id)
+    }
+
+    /// Number of connections.
+    pub fn len(&self) -> usize {
+        self.participants.len()
+    }
+
+    /// No connection at all.
+    pub fn is_empty(&self) -> bool {
+        self.participants.is_empty()
+    }
+
+    /// Applies a message from connection `id` received at server time `now`.
+    pub fn handle(&mut self, id: u64, message: Message, now: f64) -> Action {
+        let Some(p) = self.participants.get_mut(&id) else {
+            return Action::None;
+        };
+        let refuse = |text: &str| {
+            Action::Reply(Message::Error {
+                code: ErrorCode::Refused,
+                text: text.into(),
+            })
+        };
+        match message {
+            Message::State(s) => {
+                if matches!(p.role, Role::Observer | Role::Operator) {
+                    return refuse("an observer or operator sends no state");
+                }
+                p.state = Some(s);
+                p.received_at = now;
+                Action::None
+            }
+            Message::Hello { name, role, drives } => {
+                p.name = name;
+                p.role = role;
+                p.drives = drives;
+                if matches!(role, Role::Observer | Role::Operator) {
+                    p.state = None;
+                }
+                Action::None
+            }
+            Message::Watch => {
+                p.watching = true;
+                Action::None
+            }
+            Message::SetKappa { token, kappa } => {
+                if !self.authorized(&token) {
+                    return self.unauthorized("kappa");
+                }
+                self.kappa = kappa;
+                Action::Reply(Message::Ok {
+                    what: "kappa".into(),
+                })
+            }
+            Message::Stop { token } => {
+                if !self.authorized(&token) {
+                    return self.unauthorized("stop");
+                }
+                Action::Stop(Message::Ok {
+                    what: "stop".into(),
+                })
+            }
+            Message::Ping { t } => Action::Reply(Message::Pong { t, server_t: now }),
+            Message::Mean(_) | Message::Peer(_) | Message::Ok { .. } | Message::Pong { .. } => {
+                refuse("the server does not take this message")
+            }
+            // An error reply from a client is only logged by the caller.
+            Message::Error { .. } => Action::None,
+        }
+    }
+
+    fn authorized(&self, token: &str) -> bool {
+        match &self.operator_token {
+            // Compare every byte so the time taken does not tell how much matched.
+            Some(t) => {
+                t.len() == token.len()
+                    && t.bytes()
+                        .zip(token.bytes())
+                        .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                        == 0
+            }
+            None => false,
+        }
+    }
+
+    fn unauthorized(&self, what: &str) -> Action {
+        let text = match self.operator_token {
+            Some(_) => format!("{what} needs the operator token"),
+            None => format!("{what} refused: the server has no operator token"),
+        };
+        Action::Reply(Message::Error {
+            code: ErrorCode::Unauthorized,
+            text,
+        })
+    }
+
+    /// The mean at shared time `at` over the fresh states, as broadcast.
+    pub fn mean(&self, at: f64) -> MeanMsg {
+        let states: Vec<TimedState> = self
+            .participants
+            .values()
+            .filter_map(|p| p.state.map(|s| s.timed()))
+            .collect();
+        MeanMsg::from_mean(
+            &group_mean(&states, at, self.stale_s, self.prediction),
+            self.kappa,
+        )
+    }
+
+    /// Every participant that has sent a state, in id order, for observers;
+    /// `now` is the server clock, for the ages.
+    pub fn peers(&self, now: f64) -> Vec<PeerMsg> {
+        self.participants
+            .iter()
+            .filter_map(|(&id, p)| {
+                p.state.map(|state| PeerMsg {
+                    id,
+                    name: p.name.clone(),
+                    role: p.role,
+                    drives: p.drives,
+                    age_s: (now - p.received_at).max(0.0),
+                    state,
+                })
+            })
+            .collect()
+    }
+
+    /// Whether anyone subscribed to the peer stream.
+    pub fn has_watchers(&self) -> bool {
+        self.participants.values().any(|p| p.watching)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table() -> QuorumTable {
+        QuorumTable::new(1.0, 1.0, Prediction::Linear, Some("secret".into()))
+    }
+
+    fn state(time: f64, x: f64, y: f64) -> Message {
+        Message::State(StateMsg {
+            time,
+            x,
+            dx: 0.0,
+            y,
+            dy: 0.0,
+        })
+    }
+
+    #[test]
+    fn mean_over_fresh_connected_states() {
+        let mut q = table();
+        for id in 1..=3 {
+            q.connect(id);
+        }
+        q.handle(1, state(100.0, 1.0, 0.0), 100.0);
+        q.handle(2, state(100.0, 0.0, 1.0), 100.0);
+        q.handle(3, state(98.0, 9.0, 9.0), 100.0); // stale at 100.5
+        let m = q.mean(100.5);
+        assert_eq!((m.n, m.mx, m.my, m.kappa), (2, 0.5, 0.5, 1.0));
+        q.disconnect(2);
+        assert_eq!(q.mean(100.5).n, 1);
+    }
+
+    #[test]
+    fn operator_commands_need_the_token() {
+        let mut q = table();
+        q.connect(7);
+        let a = q.handle(
+            7,
+            Message::SetKappa {
+                token: "wrong".into(),
+                kappa: 3.0,
+            },
+            0.0,
+        );
+        assert!(matches!(
+            a,
+            Action::Reply(Message::Error {
+                code: ErrorCode::Unauthorized,
+                ..
+            })
+        ));
+        assert_eq!(q.kappa, 1.0);
+        assert!(matches!(
+            q.handle(
+                7,
+                Message::Stop {
+                    token: "secre".into()
+                },
+                0.0
+            ),
+            Action::Reply(_)
+        ));
+        q.handle(
+            7,
+            Message::SetKappa {
+                token: "secret".into(),
+                kappa: 3.0,
+            },
+            0.0,
+        );
+        assert_eq!(q.kappa, 3.0);
+        assert!(matches!(
+            q.handle(
+                7,
+                Message::Stop {
+                    token: "secret".into()
+                },
+                0.0
+            ),
+            Action::Stop(_)
+        ));
+        let mut open = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);
+        open.connect(1);
+        open.handle(
+            1,
+            Message::SetKappa {
+                token: "anything".into(),
+                kappa: 2.0,
+            },
+            0.0,
+        );
+        assert_eq!(open.kappa, 1.0);
+    }
+
+    #[test]
+    fn observers_are_not_counted_and_see_peers() {
+        let mut q = table();
+        q.connect(1);
+        q.connect(2);
+        q.handle(
+            1,
+            Message::Hello {
+                name: "nao1".into(),
+                role: Role::Robot,
+                drives: Drives::Nao,
+            },
+            0.0,
+        );
+        q.handle(1, state(10.0, 1.0, 0.0), 10.0);
+        q.handle(
+            2,
+            Message::Hello {
+                name: "studio".into(),
+                role: Role::Observer,
+                drives: Drives::None,
+            },
+            0.0,
+        );
+        let refused = q.handle(2, state(10.0, -1.0, 0.0), 10.0);
+        assert!(matches!(refused, Action::Reply(Message::Error { .. })));
+        q.handle(2, Message::Watch, 10.0);
+        assert!(q.has_watchers());
+        assert_eq!(q.mean(10.0).n, 1);
+        let peers = q.peers(10.25);
+        assert_eq!(peers.len(), 1);
+        assert_eq!(
+            (peers[0].name.as_str(), peers[0].drives, peers[0].age_s),
+            ("nao1", Drives::Nao, 0.25)
+        );
+    }
+}

@@ -1,0 +1,352 @@
+//! The robot agent's two threads, over TCP.
+//!
+//! The oscillator thread steps at its own rate, with a step equal to the time
+//! since the last loop began, and never waits on the network: it reads the
+//! latest answer and publishes the latest state through a mutex held for a
+//! copy. The network thread sends the latest state at the send rate, keeps
+//! the latest answer, and reconnects with backoff when the server goes away.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+
+use super::core::{join_target, AgentCore};
+use super::trace::{TraceRow, TraceWriter};
+use crate::clock::unix_now;
+use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::sync::{Integrator, Prediction};
+
+/// How a robot agent runs.
+#[derive(Debug, Clone)]
+pub struct RobotConfig {
+    /// The quorum server, `HOST:PORT`.
+    pub server: String,
+    /// Name announced in the hello.
+    pub name: String,
+    /// Oscillator period T, seconds.
+    pub period_s: f64,
+    /// Run as the leader: share the state, never be pulled.
+    pub leader: bool,
+    /// Start at this phase (radians) when there is no group to join, or at
+    /// once with `join` off.
+    pub initial_phase: f64,
+    /// Join through the paper's initialization (off: start at
+    /// `initial_phase` at once, for experiments).
+    pub join: bool,
+    /// States sent per second.
+    pub send_rate_hz: f64,
+    /// Oscillator loop iterations per second (at least 100 in a show).
+    pub loop_rate_hz: f64,
+    /// A mean older than this (seconds) is ignored.
+    pub stale_s: f64,
+    /// Write a CSV row per oscillator step here.
+    pub trace: Option<PathBuf>,
+    /// Stop after this many seconds (None: until stopped).
+    pub duration_s: Option<f64>,
+    /// How the oscillator is integrated.
+    pub integrator: Integrator,
+    /// How the mean is carried to the state's time.
+    pub prediction: Prediction,
+    /// What this agent drives, as announced in the hello.
+    pub drives: Drives,
+    /// How long to wait for the group's mean before starting alone.
+    pub join_wait_s: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            server: "127.0.0.1:7400".into(),
+            name: "robot".into(),
+            period_s: 2.0,
+            leader: false,
+            initial_phase: 0.0,
+            join: true,
+            send_rate_hz: 50.0,
+            loop_rate_hz: 100.0,
+            stale_s: 1.0,
+            trace: None,
+            duration_s: None,
+            integrator: Integrator::Stable,
+            prediction: Prediction::Linear,
+            drives: Drives::None,
+            join_wait_s: 2.0,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunSummary {
+    /// Oscillator loop iterations.
+    pub steps: u64,
+    /// Of which coupled to a fresh mean.
+    pub coupled_steps: u64,
+    /// Broken states put back on the cycle.
+    pub reinitializations: u64,
+    /// Connections made to the server (1 without outage).
+    pub connections: u64,
+    /// Whether it joined a running group through the initialization.
+    pub joined_group: bool,
+}
+
+/// What the two threads share.
+#[derive(Default)]
+struct Link {
+    /// The latest state, for the network thread to send.
+    state: Option<StateMsg>,
+    /// The latest answer and the local time it arrived.
+    answer: Option<MeanMsg>,
+}
+
+struct Shared {
+    link: Mutex<Link>,
+    stop: Arc<AtomicBool>,
+    connections: AtomicU64,
+}
+
+impl Shared {
+    fn link(&self) -> MutexGuard<'_, Link> {
+        self.link.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Runs the agent until `stop` is set or the duration is over.
+pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
+    anyhow::ensure!(
+        config.period_s.is_finite() && config.period_s > 0.0,
+        "--period must be a positive number of seconds"
+    );
+    anyhow::ensure!(
+        config.loop_rate_hz.is_finite() && config.loop_rate_hz > 0.0,
+        "--loop-rate must be positive"
+    );
+    anyhow::ensure!(
+        config.send_rate_hz.is_finite() && config.send_rate_hz > 0.0,
+        "--send-rate must be positive"
+    );
+    let mut trace = match &config.trace {
+        Some(p) => Some(
+            TraceWriter::create(p)
+                .with_context(|| format!("creating the trace {}", p.display()))?,
+        ),
+        None => None,
+    };
+    let shared = Arc::new(Shared {
+        link: Mutex::new(Link::default()),
+        stop: stop.clone(),
+        connections: AtomicU64::new(0),
+    });
+    let net = {
+        let shared = shared.clone();
+        let config = config.clone();
+        std::thread::Builder::new()
+            .name("chorus-net".into())
+            .spawn(move || network_thread(&config, &shared))?
+    };
+    let result = oscillator_loop(&config, &shared, trace.as_mut());
+    stop.store(true, Ordering::Relaxed);
+    if net.join().is_err() {
+        tracing::error!("the network thread panicked");
+    }
+    if let Some(t) = trace.as_mut() {
+        t.flush().context("flushing the trace")?;
+    }
+    let mut summary = result?;
+    summary.connections = shared.connections.load(Ordering::Relaxed);
+    Ok(summary)
+}
+
+fn sleep_until(t: f64, stop: &AtomicBool) {
+    loop {
+        let left = t - unix_now();
+        if left <= 0.0 || stop.load(Ordering::Relaxed) {
+            return;
+        }
+        std::thread::sleep(Duration::from_secs_f64(left.min(0.05)));
+    }
+}
+
+fn oscillator_loop(
+    config: &RobotConfig,
+    shared: &Shared,
+    mut trace: Option<&mut TraceWriter>,
+) -> anyhow::Result<RunSummary> {
+    let started = unix_now();
+    let deadline = config.duration_s.map(|d| started + d);
+    let omega = std::f64::consts::TAU / config.period_s;
+    let mut summary = RunSummary::default();
+
+    // The paper's initialization: fetch the group's mean, predict the group
+    // one second ahead, take that second to get there, then run.
+    let mut start = (config.initial_phase, unix_now());
+    if config.join && !config.leader {
+        let wait_until = started + config.join_wait_s;
+        let answer = loop {
+            if let Some(a) = shared.link().answer {
+                break Some(a);
+            }
+            if unix_now() >= wait_until || shared.stop.load(Ordering::Relaxed) {
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let now = unix_now();
+        match answer.and_then(|a| join_target(&a, now, omega, 1.0, config.prediction)) {
+            Some(target) => {
+                tracing::info!(
+                    target_phase = target,
+                    "joining the group: one second to reach its predicted phase"
+                );
+                sleep_until(now + 1.0, &shared.stop);
+                start = (target, now + 1.0);
+                summary.joined_group = true;
+            }
+            None if answer.is_some() => tracing::info!("no group yet: starting alone"),
+            None => tracing::warn!(
+                "no answer from the server in {} s: starting alone",
+                config.join_wait_s
+            ),
+        }
+    }
+    let mut core = AgentCore::new(config.period_s, start.0, start.1);
+    core.leader = config.leader;
+    core.integrator = config.integrator;
+    core.prediction = config.prediction;
+    core.stale_s = config.stale_s;
+    shared.link().state = Some(core.state_msg());
+
+    let loop_period = 1.0 / config.loop_rate_hz;
+    let mut next = unix_now();
+    while !shared.stop.load(Ordering::Relaxed) {
+        let now = unix_now();
+        if deadline.is_some_and(|d| now >= d) {
+            break;
+        }
+        let answer = shared.link().answer;
+        let out = core.step(now, answer.as_ref());
+        shared.link().state = Some(out.state);
+        summary.steps += 1;
+        summary.coupled_steps += u64::from(out.coupled);
+        if out.reinitialized {
+            tracing::warn!("oscillator state was not finite: re-initialized");
+        }
+        if let Some(t) = trace.as_deref_mut() {
+            t.write(&TraceRow::from_outcome(&out))
+                .context("writing the trace")?;
+        }
+        next += loop_period;
+        let now = unix_now();
+        if next < now {
+            // Overran (the machine stalled): do not try to catch up in a burst.
+            next = now;
+        }
+        sleep_until(next, &shared.stop);
+    }
+    summary.reinitializations = core.reinitializations();
+    Ok(summary)
+}
+
+fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            tracing::error!("cannot start the network runtime: {e}; running uncoupled");
+            return;
+        }
+    };
+    rt.block_on(async {
+        let mut backoff = Duration::from_millis(100);
+        while !shared.stop.load(Ordering::Relaxed) {
+            match tokio::time::timeout(Duration::from_secs(1), TcpStream::connect(&config.server))
+                .await
+            {
+                Ok(Ok(stream)) => {
+                    shared.connections.fetch_add(1, Ordering::Relaxed);
+                    tracing::info!(server = %config.server, "connected");
+                    backoff = Duration::from_millis(100);
+                    let reason = session(config, shared, stream).await;
+                    // Without a server the robot runs at nominal speed, not
+                    // pulled towards an old mean.
+                    shared.link().answer = None;
+                    if !shared.stop.load(Ordering::Relaxed) {
+                        tracing::warn!(server = %config.server, "connection lost: {reason}");
+                    }
+                }
+                Ok(Err(e)) => tracing::debug!(server = %config.server, "connect failed: {e}"),
+                Err(_) => tracing::debug!(server = %config.server, "connect timed out"),
+            }
+            let until = tokio::time::Instant::now() + backoff;
+            while tokio::time::Instant::now() < until && !shared.stop.load(Ordering::Relaxed) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(2));
+        }
+    });
+}
+
+async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> String {
+    let _ = stream.set_nodelay(true);
+    let (mut reader, mut writer) = stream.into_split();
+    let role = if config.leader {
+        Role::Leader
+    } else {
+        Role::Robot
+    };
+    let hello = Message::Hello {
+        name: config.name.clone(),
+        role,
+        drives: config.drives,
+    };
+    if let Err(e) = writer.write_all(hello.to_wire().as_bytes()).await {
+        return e.to_string();
+    }
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.send_rate_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut framer = Framer::new();
+    let mut buf = vec![0u8; 4096];
+    let mut last_sent = f64::NEG_INFINITY;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                if shared.stop.load(Ordering::Relaxed) {
+                    return "stopping".into();
+                }
+                let state = shared.link().state;
+                if let Some(s) = state.filter(|s| s.time > last_sent) {
+                    last_sent = s.time;
+                    if let Err(e) = writer.write_all(Message::State(s).to_wire().as_bytes()).await {
+                        return e.to_string();
+                    }
+                }
+            }
+            read = reader.read(&mut buf) => {
+                let n = match read {
+                    Ok(0) => return "closed by the server".into(),
+                    Ok(n) => n,
+                    Err(e) => return e.to_string(),
+                };
+                let mut latest = None;
+                framer.push(&buf[..n], |frame| match frame {
+                    Frame::Message(Message::Mean(m)) => latest = Some(m),
+                    Frame::Message(Message::Error { code, text }) => {
+                        tracing::warn!("server refused a message ({}): {text}", code.as_str());
+                    }
+                    Frame::Message(_) => {}
+                    Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
+                });
+                if let Some(m) = latest {
+                    shared.link().answer = Some(m);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,22 @@
+//! The mathematics of the paper, pure: no I/O, no threads, no clock.
+//!
+//! * [`oscillator`]: the Andronov–Hopf oscillator with speed ω, its free flow
+//!   f_ω, the follower law (quorum coupling N·ω·κ·(m − X)) and the leader
+//!   (never pulled), integrated by the paper's explicit Euler step or by a
+//!   step that stays stable however stiff the coupling is.
+//! * [`prediction`]: extrapolation of a timestamped state (or of the group
+//!   mean) to another time, along a straight line (the paper) or along the
+//!   oscillator's rotation.
+//! * [`mean`]: the quorum server's group mean over timestamped states.
+//! * [`metrics`]: phase spread (RMS and max, in radians and milliseconds) and
+//!   the order parameter r.
+
+pub mod mean;
+pub mod metrics;
+pub mod oscillator;
+pub mod prediction;
+
+pub use mean::{group_mean, GroupMean, TimedState};
+pub use metrics::{phase_spread, wrap_angle, PhaseSpread};
+pub use oscillator::{Integrator, Oscillator, Vec2};
+pub use prediction::Prediction;

@@ -41,14 +41,7 @@ pub struct Sample {
 /// The spread every `dt` seconds from `from` to `to`, over the traces that
 /// have a phase at each instant; instants with fewer than `min_members` are
 /// left out.
-pub fn timeline(
-    traces: &[&[TraceRow]],
-    from: f64,
-    to: f64,
-    dt: f64,
-    omega: f64,
-    min_members: usize,
-) -> Vec<Sample> {
+pub fn timeline(traces: &[&[TraceRow]], from: f64, to: f64, dt: f64, omega: f64, min_members: usize) -> Vec<Sample> {
     let mut out = Vec::new();
     if !(dt > 0.0) || !(to >= from) {
         return out;
@@ -73,9 +66,7 @@ pub fn timeline(
 /// The first instant from which the widest gap stays under `epsilon_ms` to
 /// the end of the samples; `None` if it never settles.
 pub fn convergence_time(samples: &[Sample], epsilon_ms: f64) -> Option<f64> {
-    let last_bad = samples
-        .iter()
-        .rposition(|s| !(s.spread.max_ms < epsilon_ms));
+    let last_bad = samples.iter().rposition(|s| !(s.spread.max_ms < epsilon_ms));
     match last_bad {
         None => samples.first().map(|s| s.t),
         Some(i) => samples.get(i + 1).map(|s| s.t),
@@ -88,8 +79,7 @@ pub fn steady_spread_ms(samples: &[Sample]) -> Option<(f64, f64)> {
     if samples.is_empty() {
         return None;
     }
-    let rms = (samples.iter().map(|s| s.spread.rms_ms.powi(2)).sum::<f64>() / samples.len() as f64)
-        .sqrt();
+    let rms = (samples.iter().map(|s| s.spread.rms_ms.powi(2)).sum::<f64>() / samples.len() as f64).sqrt();
     let max = samples.iter().map(|s| s.spread.max_ms).fold(0.0, f64::max);
     Some((rms, max))
 }
@@ -97,10 +87,7 @@ pub fn steady_spread_ms(samples: &[Sample]) -> Option<(f64, f64)> {
 /// The trace's phase speed between `from` and `to` (least squares on the
 /// unwrapped phase), as a percentage off `omega`. `None` with too few rows.
 pub fn tempo_error_percent(rows: &[TraceRow], from: f64, to: f64, omega: f64) -> Option<f64> {
-    let window: Vec<&TraceRow> = rows
-        .iter()
-        .filter(|r| r.time >= from && r.time <= to)
-        .collect();
+    let window: Vec<&TraceRow> = rows.iter().filter(|r| r.time >= from && r.time <= to).collect();
     if window.len() < 10 {
         return None;
     }

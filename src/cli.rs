@@ -251,19 +251,14 @@ fn server(a: ServerArgs) -> anyhow::Result<()> {
 fn stop_on_ctrl_c() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
-    let spawned = std::thread::Builder::new()
-        .name("chorus-signal".into())
-        .spawn(move || {
-            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-            {
-                rt.block_on(async {
-                    let _ = tokio::signal::ctrl_c().await;
-                });
-                flag.store(true, Ordering::Relaxed);
-            }
-        });
+    let spawned = std::thread::Builder::new().name("chorus-signal".into()).spawn(move || {
+        if let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() {
+            rt.block_on(async {
+                let _ = tokio::signal::ctrl_c().await;
+            });
+            flag.store(true, Ordering::Relaxed);
+        }
+    });
     if let Err(e) = spawned {
         tracing::warn!("Ctrl-C will not stop cleanly: {e}");
     }
@@ -272,10 +267,7 @@ fn stop_on_ctrl_c() -> Arc<AtomicBool> {
 
 fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
     if Message::parse(format!("hello:{}:robot:none", a.name).as_bytes()).is_err() {
-        bail!(
-            "--name must be 1 to 32 of A-Z a-z 0-9 _ . -, got `{}`",
-            a.name
-        );
+        bail!("--name must be 1 to 32 of A-Z a-z 0-9 _ . -, got `{}`", a.name);
     }
     if !a.initial_phase.is_finite() {
         bail!("--initial-phase must be a finite number of radians");
@@ -290,11 +282,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         send_rate_hz: positive("--send-rate", a.send_rate)?,
         loop_rate_hz: positive("--loop-rate", a.loop_rate)?,
         stale_s: positive("--stale", a.stale)?,
-        drives: if a.trace.is_some() {
-            Drives::Trace
-        } else {
-            Drives::None
-        },
+        drives: if a.trace.is_some() { Drives::Trace } else { Drives::None },
         trace: a.trace,
         duration_s: a.duration.map(|d| positive("--duration", d)).transpose()?,
         integrator: a.integrator,
@@ -308,8 +296,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
 
 fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
     use std::io::Read as _;
-    let mut stream = std::net::TcpStream::connect(&a.server)
-        .with_context(|| format!("connecting to {}", a.server))?;
+    let mut stream = std::net::TcpStream::connect(&a.server).with_context(|| format!("connecting to {}", a.server))?;
     stream.set_read_timeout(Some(Duration::from_secs(3)))?;
     let hello = Message::Hello {
         name: "operator".into(),
@@ -320,9 +307,7 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
     let mut framer = Framer::new();
     let mut buf = [0u8; 1024];
     loop {
-        let n = stream
-            .read(&mut buf)
-            .context("waiting for the server's reply")?;
+        let n = stream.read(&mut buf).context("waiting for the server's reply")?;
         if n == 0 {
             bail!("the server closed the connection without answering");
         }
@@ -355,26 +340,16 @@ fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
         }
         traces.push(rows);
     }
-    let from = traces
-        .iter()
-        .map(|r| r[0].time)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let to = traces
-        .iter()
-        .map(|r| r[r.len() - 1].time)
-        .fold(f64::INFINITY, f64::min);
-    if !(to > from) {
+    let from = traces.iter().map(|r| r[0].time).fold(f64::NEG_INFINITY, f64::max);
+    let to = traces.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    if to.is_nan() || from.is_nan() || to <= from {
         bail!("the traces do not overlap in time");
     }
     let refs: Vec<&[_]> = traces.iter().map(|t| t.as_slice()).collect();
     let samples = analysis::timeline(&refs, from, to, 0.01, omega, refs.len());
     println!("robots: {}   common span: {:.2} s", refs.len(), to - from);
     match analysis::convergence_time(&samples, a.epsilon_ms) {
-        Some(t) => println!(
-            "converged (widest gap < {} ms) after {:.3} s",
-            a.epsilon_ms,
-            t - from
-        ),
+        Some(t) => println!("converged (widest gap < {} ms) after {:.3} s", a.epsilon_ms, t - from),
         None => println!("never converged under {} ms", a.epsilon_ms),
     }
     let half = from + (to - from) / 2.0;
@@ -431,9 +406,7 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
                 tracing::error!("embedded server: {e:#}");
             }
         })?;
-    let addr = addr_rx
-        .recv()
-        .context("the embedded server did not start")??;
+    let addr = addr_rx.recv().context("the embedded server did not start")??;
     println!(
         "embedded quorum server on {addr}; {} simulated robots, T = {period} s, κ = {kappa}",
         a.robots
@@ -463,21 +436,11 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
     let mut buf = [0u8; 8192];
     let mut phases = Vec::new();
     let mut last_print = started - Duration::from_secs(1);
-    while !stop.load(Ordering::Relaxed)
-        && a.duration
-            .is_none_or(|d| started.elapsed().as_secs_f64() < d)
-    {
+    while !stop.load(Ordering::Relaxed) && a.duration.is_none_or(|d| started.elapsed().as_secs_f64() < d) {
         let n = match stream.read(&mut buf) {
             Ok(0) => break,
             Ok(n) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
-                continue
-            }
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
             Err(e) => return Err(e.into()),
         };
         let mut frames = Vec::new();

@@ -12,6 +12,10 @@
 //! * [`robot`]: the agent: its loop logic (pure), its two threads, its trace.
 //! * [`analysis`]: how synchronized a set of traces is.
 
+// `!(a <= b)` is how this crate says "not known to be within": it is true
+// for NaN, which a plain `a > b` would let through. Deliberate everywhere.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod analysis;
 pub mod clock;
 pub mod protocol;

@@ -354,9 +354,7 @@ impl ParseError {
             Self::TooLong { .. } => ErrorCode::TooLong,
             Self::NonFinite { .. } => ErrorCode::NonFinite,
             Self::FieldCount { .. } => ErrorCode::FieldCount,
-            Self::NotAscii { .. } | Self::NotANumber { .. } | Self::Invalid { .. } => {
-                ErrorCode::Malformed
-            }
+            Self::NotAscii { .. } | Self::NotANumber { .. } | Self::Invalid { .. } => ErrorCode::Malformed,
         }
     }
 
@@ -414,12 +412,7 @@ fn count(fields: &[&str], i: usize, text: &str) -> Result<u32, ParseError> {
     })
 }
 
-fn expect_fields(
-    fields: &[&str],
-    n: usize,
-    expected: &'static str,
-    text: &str,
-) -> Result<(), ParseError> {
+fn expect_fields(fields: &[&str], n: usize, expected: &'static str, text: &str) -> Result<(), ParseError> {
     if fields.len() == n {
         Ok(())
     } else {
@@ -432,17 +425,11 @@ fn expect_fields(
 }
 
 fn valid_name(s: &str) -> bool {
-    !s.is_empty()
-        && s.len() <= MAX_NAME_LEN
-        && s.bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
+    !s.is_empty() && s.len() <= MAX_NAME_LEN && s.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
 }
 
 fn valid_token(s: &str) -> bool {
-    !s.is_empty()
-        && s.len() <= MAX_TOKEN_LEN
-        && s.bytes()
-            .all(|b| b.is_ascii_graphic() && b != b':' && b != b';')
+    !s.is_empty() && s.len() <= MAX_TOKEN_LEN && s.bytes().all(|b| b.is_ascii_graphic() && b != b':' && b != b';')
 }
 
 impl Message {
@@ -460,8 +447,7 @@ impl Message {
             return Err(ParseError::NotAscii { text: quote(body) });
         }
         // Checked above: printable ASCII is UTF-8.
-        let text =
-            std::str::from_utf8(body).map_err(|_| ParseError::NotAscii { text: quote(body) })?;
+        let text = std::str::from_utf8(body).map_err(|_| ParseError::NotAscii { text: quote(body) })?;
         let fields: Vec<&str> = text.split(':').collect();
         let head = fields[0];
         let starts_with_word = head.bytes().next().is_some_and(|b| b.is_ascii_alphabetic());
@@ -507,8 +493,8 @@ impl Message {
                 }
                 let role = Role::parse(fields[2])
                     .ok_or_else(|| invalid("role must be robot, leader, observer or operator"))?;
-                let drives = Drives::parse(fields[3])
-                    .ok_or_else(|| invalid("drives must be none, sim, trace or nao"))?;
+                let drives =
+                    Drives::parse(fields[3]).ok_or_else(|| invalid("drives must be none, sim, trace or nao"))?;
                 Ok(Self::Hello {
                     name: fields[1].into(),
                     role,
@@ -543,12 +529,7 @@ impl Message {
                 Ok(Self::Watch)
             }
             "peer" => {
-                expect_fields(
-                    &fields,
-                    11,
-                    "11 (peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ)",
-                    text,
-                )?;
+                expect_fields(&fields, 11, "11 (peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ)", text)?;
                 let id = fields[1].parse().map_err(|_| ParseError::NotANumber {
                     field: 2,
                     value: fields[1].into(),
@@ -578,14 +559,11 @@ impl Message {
             }
             "ok" => {
                 expect_fields(&fields, 2, "2 (ok:WHAT)", text)?;
-                Ok(Self::Ok {
-                    what: fields[1].into(),
-                })
+                Ok(Self::Ok { what: fields[1].into() })
             }
             "error" => {
                 expect_fields(&fields, 3, "3 (error:CODE:TEXT)", text)?;
-                let code =
-                    ErrorCode::parse(fields[1]).ok_or_else(|| invalid("unknown error code"))?;
+                let code = ErrorCode::parse(fields[1]).ok_or_else(|| invalid("unknown error code"))?;
                 Ok(Self::Error {
                     code,
                     text: fields[2].into(),
@@ -621,15 +599,16 @@ impl Message {
 }
 
 /// A number as the protocol writes it: the shortest text that reads back
-/// as the same `f64`, in plain decimal (`0.8`, `1765670400.125`) unless the
-/// exponent form is shorter (`1e-300` rather than 300 zeros).
+/// as the same `f64`, in plain decimal (`0.8`, `0.004`, `1765670400.125`)
+/// unless that runs past 24 characters and the exponent form is shorter
+/// (`1e-300` rather than 300 zeros).
 struct Num(f64);
 
 impl fmt::Display for Num {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let plain = format!("{}", self.0);
         let exp = format!("{:e}", self.0);
-        f.write_str(if exp.len() < plain.len() {
+        f.write_str(if plain.len() > 24 && exp.len() < plain.len() {
             &exp
         } else {
             &plain
@@ -712,15 +691,13 @@ mod tests {
             assert_eq!(m.to_wire(), text);
         }
         assert!(matches!(parse("1:2:3:4:5"), Ok(Message::State(s)) if s.dy == 5.0));
-        assert!(
-            matches!(parse("1:2:3:4:5:6:7"), Ok(Message::Mean(m)) if m.n == 6 && m.kappa == 7.0)
-        );
+        assert!(matches!(parse("1:2:3:4:5:6:7"), Ok(Message::Mean(m)) if m.n == 6 && m.kappa == 7.0));
     }
 
     #[test]
     fn values_round_trip_exactly() {
         let s = StateMsg {
-            time: 1765670400.123456789,
+            time: 1765670400.1234567,
             x: 0.1 + 0.2,
             dx: -1e-300,
             y: std::f64::consts::PI,
@@ -744,10 +721,7 @@ mod tests {
             parse("1:2:3:4:1e999"),
             Err(ParseError::NonFinite { field: 5, .. })
         ));
-        assert!(matches!(
-            parse("1:2:3:4"),
-            Err(ParseError::FieldCount { found: 4, .. })
-        ));
+        assert!(matches!(parse("1:2:3:4"), Err(ParseError::FieldCount { found: 4, .. })));
         assert!(matches!(
             parse("1:2:3:4:5:6.5:7"),
             Err(ParseError::NotANumber { field: 6, .. })
@@ -756,22 +730,10 @@ mod tests {
             parse("1:2:x:4:5"),
             Err(ParseError::NotANumber { field: 3, .. })
         ));
-        assert!(matches!(
-            parse("hello:a b:robot:sim"),
-            Err(ParseError::Invalid { .. })
-        ));
-        assert!(matches!(
-            parse("hello:a:king:sim"),
-            Err(ParseError::Invalid { .. })
-        ));
-        assert!(matches!(
-            parse("kappa:t:-1"),
-            Err(ParseError::Invalid { .. })
-        ));
-        assert!(matches!(
-            parse("frobnicate"),
-            Err(ParseError::Invalid { .. })
-        ));
+        assert!(matches!(parse("hello:a b:robot:sim"), Err(ParseError::Invalid { .. })));
+        assert!(matches!(parse("hello:a:king:sim"), Err(ParseError::Invalid { .. })));
+        assert!(matches!(parse("kappa:t:-1"), Err(ParseError::Invalid { .. })));
+        assert!(matches!(parse("frobnicate"), Err(ParseError::Invalid { .. })));
         assert!(matches!(
             Message::parse(b"1:\xff:3:4:5"),
             Err(ParseError::NotAscii { .. })

@@ -164,16 +164,12 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     }
 }
 
-/// Replies queued for one connection beyond which further replies are
-/// dropped (a client that floods garbage and never reads).
-const REPLY_QUEUE: usize = 32;
+/// Replies queued for one connection. When it is full the connection's
+/// reader waits: a client that floods messages without reading its replies
+/// only slows itself down, and nothing grows without bound.
+const REPLY_QUEUE: usize = 64;
 
-async fn serve_connection(
-    id: u64,
-    stream: TcpStream,
-    shared: &Shared,
-    mut rx: watch::Receiver<Arc<Broadcast>>,
-) {
+async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: watch::Receiver<Arc<Broadcast>>) {
     let _ = stream.set_nodelay(true);
     let (mut reader, mut writer) = stream.into_split();
     let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
@@ -241,8 +237,8 @@ async fn serve_connection(
                 }
             });
             for r in replies {
-                if reply_tx.try_send(r).is_err() {
-                    tracing::debug!(id, "reply queue full: reply dropped");
+                if reply_tx.send(r).await.is_err() {
+                    return;
                 }
             }
             if stop {

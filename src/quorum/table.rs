@@ -50,12 +50,7 @@ pub struct QuorumTable {
 impl QuorumTable {
     /// An empty quorum. Without an operator token, κ changes and stop are
     /// always refused.
-    pub fn new(
-        kappa: f64,
-        stale_s: f64,
-        prediction: Prediction,
-        operator_token: Option<String>,
-    ) -> Self {
+    pub fn new(kappa: f64, stale_s: f64, prediction: Prediction, operator_token: Option<String>) -> Self {
         Self {
             participants: BTreeMap::new(),
             kappa,
@@ -138,17 +133,13 @@ impl QuorumTable {
                     return self.unauthorized("kappa");
                 }
                 self.kappa = kappa;
-                Action::Reply(Message::Ok {
-                    what: "kappa".into(),
-                })
+                Action::Reply(Message::Ok { what: "kappa".into() })
             }
             Message::Stop { token } => {
                 if !self.authorized(&token) {
                     return self.unauthorized("stop");
                 }
-                Action::Stop(Message::Ok {
-                    what: "stop".into(),
-                })
+                Action::Stop(Message::Ok { what: "stop".into() })
             }
             Message::Ping { t } => Action::Reply(Message::Pong { t, server_t: now }),
             Message::Mean(_) | Message::Peer(_) | Message::Ok { .. } | Message::Pong { .. } => {
@@ -163,11 +154,7 @@ impl QuorumTable {
         match &self.operator_token {
             // Compare every byte so the time taken does not tell how much matched.
             Some(t) => {
-                t.len() == token.len()
-                    && t.bytes()
-                        .zip(token.bytes())
-                        .fold(0u8, |acc, (a, b)| acc | (a ^ b))
-                        == 0
+                t.len() == token.len() && t.bytes().zip(token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
             }
             None => false,
         }
@@ -191,10 +178,7 @@ impl QuorumTable {
             .values()
             .filter_map(|p| p.state.map(|s| s.timed()))
             .collect();
-        MeanMsg::from_mean(
-            &group_mean(&states, at, self.stale_s, self.prediction),
-            self.kappa,
-        )
+        MeanMsg::from_mean(&group_mean(&states, at, self.stale_s, self.prediction), self.kappa)
     }
 
     /// Every participant that has sent a state, in id order, for observers;
@@ -275,13 +259,7 @@ mod tests {
         ));
         assert_eq!(q.kappa, 1.0);
         assert!(matches!(
-            q.handle(
-                7,
-                Message::Stop {
-                    token: "secre".into()
-                },
-                0.0
-            ),
+            q.handle(7, Message::Stop { token: "secre".into() }, 0.0),
             Action::Reply(_)
         ));
         q.handle(
@@ -294,13 +272,7 @@ mod tests {
         );
         assert_eq!(q.kappa, 3.0);
         assert!(matches!(
-            q.handle(
-                7,
-                Message::Stop {
-                    token: "secret".into()
-                },
-                0.0
-            ),
+            q.handle(7, Message::Stop { token: "secret".into() }, 0.0),
             Action::Stop(_)
         ));
         let mut open = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);

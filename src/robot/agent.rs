@@ -131,10 +131,7 @@ pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumm
         "--send-rate must be positive"
     );
     let mut trace = match &config.trace {
-        Some(p) => Some(
-            TraceWriter::create(p)
-                .with_context(|| format!("creating the trace {}", p.display()))?,
-        ),
+        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("creating the trace {}", p.display()))?),
         None => None,
     };
     let shared = Arc::new(Shared {
@@ -208,10 +205,7 @@ fn oscillator_loop(
                 summary.joined_group = true;
             }
             None if answer.is_some() => tracing::info!("no group yet: starting alone"),
-            None => tracing::warn!(
-                "no answer from the server in {} s: starting alone",
-                config.join_wait_s
-            ),
+            None => tracing::warn!("no answer from the server in {} s: starting alone", config.join_wait_s),
         }
     }
     let mut core = AgentCore::new(config.period_s, start.0, start.1);
@@ -237,8 +231,7 @@ fn oscillator_loop(
             tracing::warn!("oscillator state was not finite: re-initialized");
         }
         if let Some(t) = trace.as_deref_mut() {
-            t.write(&TraceRow::from_outcome(&out))
-                .context("writing the trace")?;
+            t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
         }
         next += loop_period;
         let now = unix_now();
@@ -253,10 +246,7 @@ fn oscillator_loop(
 }
 
 fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
-    let rt = match tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-    {
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
             tracing::error!("cannot start the network runtime: {e}; running uncoupled");
@@ -266,9 +256,7 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
     rt.block_on(async {
         let mut backoff = Duration::from_millis(100);
         while !shared.stop.load(Ordering::Relaxed) {
-            match tokio::time::timeout(Duration::from_secs(1), TcpStream::connect(&config.server))
-                .await
-            {
+            match tokio::time::timeout(Duration::from_secs(1), TcpStream::connect(&config.server)).await {
                 Ok(Ok(stream)) => {
                     shared.connections.fetch_add(1, Ordering::Relaxed);
                     tracing::info!(server = %config.server, "connected");
@@ -296,11 +284,7 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
 async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> String {
     let _ = stream.set_nodelay(true);
     let (mut reader, mut writer) = stream.into_split();
-    let role = if config.leader {
-        Role::Leader
-    } else {
-        Role::Robot
-    };
+    let role = if config.leader { Role::Leader } else { Role::Robot };
     let hello = Message::Hello {
         name: config.name.clone(),
         role,

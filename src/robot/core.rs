@@ -84,11 +84,7 @@ impl AgentCore {
     /// Puts the oscillator on its limit cycle at `phase`, standing for `time`
     /// (after a fall, or the paper's initialization).
     pub fn reset(&mut self, phase: f64, time: f64) {
-        let phase = if phase.is_finite() {
-            phase
-        } else {
-            self.last_good_phase
-        };
+        let phase = if phase.is_finite() { phase } else { self.last_good_phase };
         self.osc.state = Vec2::from_phase(phase);
         self.state_time = time;
         self.last_good_phase = phase;
@@ -114,11 +110,8 @@ impl AgentCore {
         let dt = now - self.state_time;
         let coupling = self.coupling(answer, self.state_time);
         if dt.is_finite() && dt > 0.0 {
-            self.osc.step(
-                self.integrator,
-                dt,
-                coupling.map(|(m, gain, _, _)| (m, gain)),
-            );
+            self.osc
+                .step(self.integrator, dt, coupling.map(|(m, gain, _, _)| (m, gain)));
             self.state_time = now;
         } else if dt.is_finite() && dt < 0.0 {
             // The clock went back: keep the state, follow the clock.
@@ -134,11 +127,7 @@ impl AgentCore {
                 .unwrap_or(self.last_good_phase);
             self.reinitializations += 1;
             reinitialized = true;
-            let t = if now.is_finite() {
-                now
-            } else {
-                self.state_time
-            };
+            let t = if now.is_finite() { now } else { self.state_time };
             self.reset(phase, t);
         }
         let phase = self.osc.phase();
@@ -161,13 +150,7 @@ impl AgentCore {
 /// carried to `now` by `prediction`, then turned by ω·lead_s along the limit
 /// cycle (a straight line one second ahead would be far off the circle).
 /// `None` when there is no group to join.
-pub fn join_target(
-    answer: &MeanMsg,
-    now: f64,
-    omega: f64,
-    lead_s: f64,
-    prediction: Prediction,
-) -> Option<f64> {
+pub fn join_target(answer: &MeanMsg, now: f64, omega: f64, lead_s: f64, prediction: Prediction) -> Option<f64> {
     if answer.n == 0 {
         return None;
     }

@@ -128,10 +128,7 @@ pub fn read_trace(path: &Path) -> Result<Vec<TraceRow>, TraceError> {
         source,
     };
     let file = File::open(path).map_err(io)?;
-    let lines: Vec<String> = BufReader::new(file)
-        .lines()
-        .collect::<Result<_, _>>()
-        .map_err(io)?;
+    let lines: Vec<String> = BufReader::new(file).lines().collect::<Result<_, _>>().map_err(io)?;
     let mut rows = Vec::with_capacity(lines.len());
     for (i, line) in lines.iter().enumerate() {
         let lineno = i + 1;
@@ -169,10 +166,7 @@ fn parse_row(line: &str) -> Result<TraceRow, (&'static str, String)> {
     const NAMES: [&str; 7] = ["unix_time", "phi", "x", "y", "coupled", "n", "kappa"];
     let f: Vec<&str> = line.split(',').collect();
     if f.len() != NAMES.len() {
-        return Err((
-            "row",
-            format!("expected {} fields, found {}", NAMES.len(), f.len()),
-        ));
+        return Err(("row", format!("expected {} fields, found {}", NAMES.len(), f.len())));
     }
     let num = |i: usize| -> Result<f64, (&'static str, String)> {
         f[i].parse::<f64>()
@@ -220,21 +214,13 @@ mod tests {
         {
             let mut w = TraceWriter::create(&p).expect("create");
             w.write(&row).expect("write");
-            w.write(&TraceRow {
-                coupled: false,
-                ..row
-            })
-            .expect("write");
+            w.write(&TraceRow { coupled: false, ..row }).expect("write");
         }
         let rows = read_trace(&p).expect("read");
         assert_eq!(rows.len(), 2);
         assert_eq!(rows[0], row);
         assert!(!rows[1].coupled);
-        std::fs::write(
-            &p,
-            format!("{HEADER}\n1,2,3,4,1,4,1\n1,2,x,4,1,4,1\n1,2,3,4,1,4,1\n"),
-        )
-        .expect("write");
+        std::fs::write(&p, format!("{HEADER}\n1,2,3,4,1,4,1\n1,2,x,4,1,4,1\n1,2,3,4,1,4,1\n")).expect("write");
         let e = read_trace(&p).expect_err("bad line");
         assert!(e.to_string().contains(":3: field `x`"), "{e}");
         // A truncated last line (killed mid-write) is skipped.

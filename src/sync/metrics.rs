@@ -45,9 +45,7 @@ pub fn phase_spread(phases: &[f64], omega: f64) -> PhaseSpread {
             order: 0.0,
         };
     }
-    let (s, c) = phases
-        .iter()
-        .fold((0.0, 0.0), |(s, c), p| (s + p.sin(), c + p.cos()));
+    let (s, c) = phases.iter().fold((0.0, 0.0), |(s, c), p| (s + p.sin(), c + p.cos()));
     let mean_phase = s.atan2(c);
     let order = s.hypot(c) / n as f64;
     let mut sum2 = 0.0;

@@ -110,9 +110,7 @@ impl std::str::FromStr for Integrator {
         match s {
             "euler" => Ok(Self::Euler),
             "stable" => Ok(Self::Stable),
-            other => Err(format!(
-                "unknown integrator `{other}` (expected euler or stable)"
-            )),
+            other => Err(format!("unknown integrator `{other}` (expected euler or stable)")),
         }
     }
 }
@@ -163,8 +161,7 @@ impl Oscillator {
         if !(dt.is_finite() && dt > 0.0) {
             return;
         }
-        let coupling =
-            coupling.filter(|(m, gain)| m.is_finite() && gain.is_finite() && *gain > 0.0);
+        let coupling = coupling.filter(|(m, gain)| m.is_finite() && gain.is_finite() && *gain > 0.0);
         self.state = match integrator {
             Integrator::Euler => {
                 let mut d = free_flow(self.omega, self.state);
@@ -238,10 +235,7 @@ mod tests {
         let omega = 1.3;
         let start = Vec2::new(0.2, -0.1);
         let exact = free_flow_exact(omega, start, 1.5);
-        let mut o = Oscillator {
-            omega,
-            state: start,
-        };
+        let mut o = Oscillator { omega, state: start };
         for _ in 0..150_000 {
             o.step(Integrator::Euler, 1e-5, None);
         }
@@ -251,11 +245,7 @@ mod tests {
     #[test]
     fn free_derivative_has_angular_rate_omega_everywhere() {
         let omega = 2.5;
-        for s in [
-            Vec2::new(0.3, 0.1),
-            Vec2::new(-2.0, 1.0),
-            Vec2::new(0.0, 0.9),
-        ] {
+        for s in [Vec2::new(0.3, 0.1), Vec2::new(-2.0, 1.0), Vec2::new(0.0, 0.9)] {
             let d = free_flow(omega, s);
             let rate = (s.x * d.y - s.y * d.x) / s.norm2();
             assert!((rate - omega).abs() < 1e-12);
@@ -280,16 +270,8 @@ mod tests {
         o.step(Integrator::Euler, f64::INFINITY, None);
         o.step(Integrator::Euler, -1.0, None);
         assert_eq!(o, before);
-        o.step(
-            Integrator::Stable,
-            0.01,
-            Some((Vec2::new(f64::NAN, 0.0), 10.0)),
-        );
-        o.step(
-            Integrator::Euler,
-            0.01,
-            Some((Vec2::new(0.0, 0.0), f64::INFINITY)),
-        );
+        o.step(Integrator::Stable, 0.01, Some((Vec2::new(f64::NAN, 0.0), 10.0)));
+        o.step(Integrator::Euler, 0.01, Some((Vec2::new(0.0, 0.0), f64::INFINITY)));
         assert!(o.is_healthy());
     }
 }

@@ -1,0 +1,430 @@
+//! The runtime over real loopback TCP: the built `chorus` binary as the
+//! server and as several robot processes, read back through their traces.
+//! Every process is killed when its guard drops; every wait is bounded.
+
+use std::f64::consts::TAU;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use chorus::analysis::{self, phase_at, tempo_error_percent};
+use chorus::robot::trace::{read_trace, TraceRow};
+use chorus::sync::wrap_angle;
+
+const PERIOD_S: f64 = 2.0;
+const OMEGA: f64 = TAU / PERIOD_S;
+const TOKEN: &str = "test-token";
+
+/// A child process killed on drop.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_chorus"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+/// Starts a server on `listen` and returns it with its address.
+fn server(listen: &str, extra: &[&str]) -> (Proc, String) {
+    let mut child = bin()
+        .args(["server", "--listen", listen, "--operator-token", TOKEN])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn the server");
+    let mut line = String::new();
+    let stdout = child.stdout.take().expect("stdout");
+    BufReader::new(stdout).read_line(&mut line).expect("read the address");
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected server output `{line}`"))
+        .to_string();
+    (Proc(child), addr)
+}
+
+fn robot(addr: &str, name: &str, trace: &Path, extra: &[&str]) -> Proc {
+    let child = bin()
+        .args(["robot", "--server", addr, "--name", name, "--period", "2"])
+        .arg("--trace")
+        .arg(trace)
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn a robot");
+    Proc(child)
+}
+
+fn temp_dir(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chorus-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn traces(paths: &[PathBuf]) -> Vec<Vec<TraceRow>> {
+    paths
+        .iter()
+        .map(|p| read_trace(p).unwrap_or_else(|e| panic!("{e}")))
+        .collect()
+}
+
+fn spread_over(traces: &[Vec<TraceRow>], from: f64, to: f64) -> Vec<analysis::Sample> {
+    let refs: Vec<&[TraceRow]> = traces.iter().map(|t| t.as_slice()).collect();
+    analysis::timeline(&refs, from, to, 0.01, OMEGA, refs.len())
+}
+
+fn max_spread_ms(samples: &[analysis::Sample]) -> f64 {
+    samples.iter().map(|s| s.spread.max_ms).fold(0.0, f64::max)
+}
+
+/// Time from which every robot is running and coupled.
+fn all_coupled_from(traces: &[Vec<TraceRow>]) -> f64 {
+    traces
+        .iter()
+        .map(|t| t.iter().find(|r| r.coupled).map(|r| r.time).expect("a coupled row"))
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// Four robots started with `--no-join` at scattered phases converge to a
+/// spread under 10 ms within the contraction bound plus a margin for the
+/// loop and network delays, stay there, and keep the nominal tempo.
+#[test]
+fn four_robots_converge_within_the_contraction_bound() {
+    let dir = temp_dir("converge");
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let phases = [0.0, 1.2, 2.4, 3.6];
+    let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let robots: Vec<Proc> = phases
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            robot(
+                &addr,
+                &format!("r{i}"),
+                &paths[i],
+                &["--no-join", "--initial-phase", &p.to_string(), "--duration", "8"],
+            )
+        })
+        .collect();
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(20));
+    }
+    let t = traces(&paths);
+    let from = all_coupled_from(&t);
+    let to = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    let samples = spread_over(&t, from, to);
+    let initial = samples.first().expect("samples").spread;
+    let converged_at = analysis::convergence_time(&samples, 10.0).expect("converged under 10 ms") - from;
+
+    // Theory: the distance between two robots decays at least like
+    // e^{−ω(Nκ−1)t}, from the widest initial chord to a 10 ms chord.
+    let d0 = 2.0 * (initial.max_rad / 2.0).sin();
+    let d_eps = 2.0 * (0.010 * OMEGA / 2.0).sin();
+    let bound = (d0 / d_eps).ln() / (OMEGA * (4.0 - 1.0));
+    let margin = 1.0;
+    let half = from + (to - from) / 2.0;
+    let steady: Vec<_> = samples.iter().copied().filter(|s| s.t >= half).collect();
+    let (rms, max) = analysis::steady_spread_ms(&steady).expect("steady samples");
+    let tempo: Vec<f64> = t
+        .iter()
+        .filter_map(|r| tempo_error_percent(r, half, to, OMEGA))
+        .collect();
+    let tempo_mean = tempo.iter().sum::<f64>() / tempo.len() as f64;
+    eprintln!(
+        "FIGURE converge: initial widest gap {:.0} ms; converged (< 10 ms) after {converged_at:.3} s; theory bound {bound:.3} s; \
+         steady spread rms {rms:.3} ms max {max:.3} ms; tempo error {tempo_mean:+.4} %",
+        initial.max_ms
+    );
+    assert!(
+        initial.max_ms > 500.0,
+        "the robots started scattered ({} ms)",
+        initial.max_ms
+    );
+    assert!(
+        converged_at <= bound + margin,
+        "converged after {converged_at:.3} s, bound {bound:.3} s + {margin} s"
+    );
+    assert!(max < 10.0, "steady widest gap {max} ms");
+    assert!(tempo_mean.abs() < 0.5, "tempo error {tempo_mean} %");
+}
+
+fn wait_exit(p: &mut Proc, limit: Duration) {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if let Ok(Some(_)) = p.0.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("a process did not exit within {limit:?}");
+}
+
+/// A robot killed and started again rejoins through the paper's
+/// initialization: its first step is already at the group's phase.
+#[test]
+fn a_killed_robot_rejoins_through_the_initialization() {
+    let dir = temp_dir("rejoin");
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let stayers: Vec<Proc> = (0..3)
+        .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "9"]))
+        .collect();
+    let first = dir.join("late-1.csv");
+    let late = robot(&addr, "late", &first, &["--initial-phase", "2.5"]);
+    std::thread::sleep(Duration::from_secs(3));
+    drop(late); // killed
+    std::thread::sleep(Duration::from_millis(1500));
+    let second = dir.join("late-2.csv");
+    // Its own initial phase is far from the group's; the join must override it.
+    let mut again = robot(&addr, "late", &second, &["--initial-phase", "2.5", "--duration", "3.5"]);
+    wait_exit(&mut again, Duration::from_secs(15));
+    for mut s in stayers {
+        wait_exit(&mut s, Duration::from_secs(15));
+    }
+    let group = traces(&paths);
+    let rejoined = read_trace(&second).expect("trace");
+    let t0 = rejoined[0].time;
+    let group_phases: Vec<f64> = group.iter().filter_map(|g| phase_at(g, t0)).collect();
+    assert_eq!(group_phases.len(), 3);
+    let group_phase = chorus::sync::phase_spread(&group_phases, OMEGA).mean_phase;
+    let first_error_ms = wrap_angle(rejoined[0].phi - group_phase).abs() / OMEGA * 1000.0;
+    let mut all = group.clone();
+    all.push(rejoined.clone());
+    let end = rejoined[rejoined.len() - 1].time;
+    let after = spread_over(&all, t0 + 1.0, end);
+    eprintln!(
+        "FIGURE rejoin: first step {first_error_ms:.2} ms from the group; widest gap from 1 s after: {:.3} ms",
+        max_spread_ms(&after)
+    );
+    assert!(
+        first_error_ms < 25.0,
+        "rejoined {first_error_ms} ms away from the group"
+    );
+    assert!(max_spread_ms(&after) < 10.0);
+}
+
+/// The server killed for three seconds: the robots keep advancing at ω,
+/// reconnect when it is back on the same port, and are synchronized again.
+#[test]
+fn robots_survive_a_server_outage() {
+    let dir = temp_dir("outage");
+    let (server1, addr) = server("127.0.0.1:0", &[]);
+    let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let robots: Vec<Proc> = (0..4)
+        .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "11"]))
+        .collect();
+    std::thread::sleep(Duration::from_secs(3));
+    drop(server1);
+    std::thread::sleep(Duration::from_secs(3));
+    let (_server2, addr2) = server(&addr, &[]);
+    assert_eq!(addr, addr2);
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(20));
+    }
+    let t = traces(&paths);
+    for (i, rows) in t.iter().enumerate() {
+        let first_coupled = rows.iter().position(|r| r.coupled).expect("coupled before");
+        let gap_start = rows[first_coupled..]
+            .iter()
+            .position(|r| !r.coupled)
+            .expect("uncoupled during the outage")
+            + first_coupled;
+        let gap_len = rows[gap_start..]
+            .iter()
+            .position(|r| r.coupled)
+            .expect("coupled again after the restart");
+        let (a, b) = (rows[gap_start].time, rows[gap_start + gap_len - 1].time);
+        assert!(b - a > 2.5, "robot {i}: uncoupled only {:.2} s", b - a);
+        let tempo = tempo_error_percent(rows, a + 0.1, b, OMEGA).expect("rows in the outage");
+        eprintln!(
+            "FIGURE outage: robot {i} uncoupled {:.2} s, tempo during it {tempo:+.4} %",
+            b - a
+        );
+        assert!(tempo.abs() < 0.5, "robot {i} ran at {tempo} % off ω during the outage");
+    }
+    let end = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    let last = spread_over(&t, end - 1.5, end);
+    assert!(
+        max_spread_ms(&last) < 10.0,
+        "after the restart: {} ms",
+        max_spread_ms(&last)
+    );
+}
+
+/// Reads from `stream` until `want` appears or the time is up.
+fn read_until(stream: &mut TcpStream, want: &str, limit: Duration) -> String {
+    stream
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("timeout");
+    let start = Instant::now();
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    while start.elapsed() < limit {
+        match stream.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => got.extend_from_slice(&buf[..n]),
+            Err(_) => {}
+        }
+        if String::from_utf8_lossy(&got).contains(want) {
+            break;
+        }
+    }
+    String::from_utf8_lossy(&got).into_owned()
+}
+
+/// A fifth client sends binary noise, a 100 kB line, NaN and infinity, wrong
+/// field counts and a half message before hanging up: it gets error replies,
+/// the four robots stay synchronized with N = 4, the server keeps answering.
+#[test]
+fn garbage_from_one_client_harms_no_one() {
+    let dir = temp_dir("garbage");
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let robots: Vec<Proc> = (0..4)
+        .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "9"]))
+        .collect();
+    std::thread::sleep(Duration::from_secs(3));
+    let attack_from = chorus::clock::unix_now();
+
+    let mut bad = TcpStream::connect(&addr).expect("connect");
+    let mut noise = vec![0u8; 64 * 1024];
+    let mut seed = 7u32;
+    for b in noise.iter_mut() {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        *b = seed as u8;
+    }
+    bad.write_all(&noise).expect("noise");
+    bad.write_all(b";").expect("end");
+    bad.write_all(&vec![b'1'; 100_000]).expect("long line");
+    bad.write_all(b";1:nan:3:4:5;1:inf:3:4:5;1:2:3;1:2:3:4:5:6:7:8;hello:x:king:sim;ping:42;")
+        .expect("bad fields");
+    let replies = read_until(&mut bad, "pong:42:", Duration::from_secs(3));
+    for code in [
+        "error:too-long:",
+        "error:non-finite:",
+        "error:field-count:",
+        "error:malformed:",
+        "pong:42:",
+    ] {
+        assert!(
+            replies.contains(code),
+            "no `{code}` in the replies: {}",
+            &replies[..replies.len().min(2000)]
+        );
+    }
+    // Still a working connection after all that: it gets the mean.
+    assert!(replies.contains(":4:1;"), "the broadcast still reaches the bad client");
+    drop(bad);
+    let mut half = TcpStream::connect(&addr).expect("connect");
+    half.write_all(b"1765670400.125:0.8:-1.").expect("half");
+    drop(half);
+
+    let mut fresh = TcpStream::connect(&addr).expect("the server still accepts");
+    let answer = read_until(&mut fresh, ";", Duration::from_secs(2));
+    assert!(
+        answer.ends_with(":4:1;") || answer.contains(":4:1;"),
+        "a new client gets the mean of 4: `{answer}`"
+    );
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(20));
+    }
+    let t = traces(&paths);
+    for rows in &t {
+        let after: Vec<&TraceRow> = rows.iter().filter(|r| r.time > attack_from).collect();
+        assert!(after.len() > 300);
+        assert!(
+            after.iter().all(|r| r.coupled && r.n == 4),
+            "a robot lost its coupling or saw N ≠ 4"
+        );
+    }
+    let end = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    let samples = spread_over(&t, attack_from, end);
+    eprintln!(
+        "FIGURE garbage: widest gap during and after the attack {:.3} ms",
+        max_spread_ms(&samples)
+    );
+    assert!(max_spread_ms(&samples) < 10.0);
+}
+
+/// A κ change with the operator token reaches every robot's answers; one
+/// with a wrong token is refused and changes nothing.
+#[test]
+fn kappa_changes_need_the_token_and_reach_every_robot() {
+    let dir = temp_dir("kappa");
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let robots: Vec<Proc> = (0..3)
+        .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "6"]))
+        .collect();
+    std::thread::sleep(Duration::from_secs(2));
+    let refused = bin()
+        .args(["kappa", "9", "--server", &addr, "--operator-token", "wrong"])
+        .output()
+        .expect("run");
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("unauthorized"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let changed_at = chorus::clock::unix_now();
+    let ok = bin()
+        .args(["kappa", "2.5", "--server", &addr, "--operator-token", TOKEN])
+        .output()
+        .expect("run");
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(15));
+    }
+    for rows in traces(&paths) {
+        assert!(rows.iter().all(|r| r.kappa != 9.0), "the refused κ reached a robot");
+        assert!(rows.iter().any(|r| r.coupled && r.kappa == 1.0 && r.time < changed_at));
+        let later: Vec<&TraceRow> = rows.iter().filter(|r| r.coupled && r.time > changed_at + 0.2).collect();
+        assert!(
+            !later.is_empty() && later.iter().all(|r| r.kappa == 2.5),
+            "κ = 2.5 did not reach a robot"
+        );
+    }
+}
+
+/// The server holds thousands of connections at once and counts every one
+/// of their states in the mean it sends to each of them.
+#[test]
+fn the_server_holds_thousands_of_connections() {
+    const CLIENTS: usize = 2000;
+    // States stay fresh for the whole test, however long connecting takes.
+    let (_server, addr) = server("127.0.0.1:0", &["--stale", "60"]);
+    let mut clients = Vec::with_capacity(CLIENTS);
+    for i in 0..CLIENTS {
+        let mut c = TcpStream::connect(&addr).unwrap_or_else(|e| panic!("connection {i}: {e}"));
+        let phi = i as f64 * 0.001;
+        // A fresh state each, all on the limit cycle near phase 0.
+        let now = chorus::clock::unix_now();
+        c.write_all(format!("{now}:{}:0:{}:0;", phi.cos(), phi.sin()).as_bytes())
+            .expect("send a state");
+        clients.push(c);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let want = format!(":{CLIENTS}:1;");
+    let mut counted = 0;
+    for c in clients.iter_mut() {
+        if read_until(c, &want, Duration::from_millis(500)).contains(&want) {
+            counted += 1;
+        }
+    }
+    assert_eq!(counted, CLIENTS, "clients that saw N = {CLIENTS}");
+}

@@ -434,6 +434,7 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let mut framer = Framer::new();
     let mut buf = [0u8; 8192];
+    let mut peers = Vec::new();
     let mut phases = Vec::new();
     let mut last_print = started - Duration::from_secs(1);
     while !stop.load(Ordering::Relaxed) && a.duration.is_none_or(|d| started.elapsed().as_secs_f64() < d) {
@@ -447,8 +448,10 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
         framer.push(&buf[..n], |f| frames.push(f));
         for f in frames {
             match f {
-                Frame::Message(Message::Peer(p)) => phases.push(p.state.y.atan2(p.state.x)),
+                Frame::Message(Message::Peer(p)) => peers.push(p),
                 Frame::Message(Message::Mean(m)) => {
+                    phases.clear();
+                    phases.extend(peers.drain(..).map(|p| p.phase_at(m.time)));
                     if last_print.elapsed() >= Duration::from_millis(500) && !phases.is_empty() {
                         let s = chorus::sync::phase_spread(&phases, omega);
                         println!(
@@ -462,7 +465,6 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
                         );
                         last_print = std::time::Instant::now();
                     }
-                    phases.clear();
                 }
                 _ => {}
             }

@@ -185,6 +185,20 @@ pub struct PeerMsg {
     pub state: StateMsg,
 }
 
+impl PeerMsg {
+    /// The participant's phase at shared time `t`: its state carried along
+    /// its rotation from the time it was computed. Phases of peers whose
+    /// states were computed at different moments are only comparable this
+    /// way.
+    pub fn phase_at(&self, t: f64) -> f64 {
+        self.state
+            .timed()
+            .predicted(crate::sync::Prediction::Rotation, t)
+            .0
+            .phase()
+    }
+}
+
 /// Why a message was refused, as the error reply names it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ErrorCode {

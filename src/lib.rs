@@ -10,6 +10,7 @@
 //!   (pure).
 //! * [`quorum`]: the server: its table (pure) and its tokio TCP loop.
 //! * [`robot`]: the agent: its loop logic (pure), its two threads, its trace.
+//! * [`swarm`]: the whole swarm in virtual time over a simulated network.
 //! * [`analysis`]: how synchronized a set of traces is.
 
 // `!(a <= b)` is how this crate says "not known to be within": it is true
@@ -21,4 +22,5 @@ pub mod clock;
 pub mod protocol;
 pub mod quorum;
 pub mod robot;
+pub mod swarm;
 pub mod sync;

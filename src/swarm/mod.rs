@@ -1,0 +1,680 @@
+//! The swarm lab: N robots and the quorum server in one process, in virtual
+//! time, over a simulated network.
+//!
+//! Only the network and the clocks are simulated. Each robot is the robot
+//! agent's own [`AgentCore`] with the paper's initialization
+//! ([`join_target`]); the server is the TCP server's own [`QuorumTable`].
+//! Messages are datagrams with a latency, a jitter and a loss rate per
+//! message and direction; a robot keeps the newest answer it has received
+//! (by its time), as the agent does. Each robot's clock may be off by a fixed
+//! amount. Deterministic for a seed.
+
+pub mod report;
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use crate::protocol::{MeanMsg, Message, StateMsg};
+use crate::quorum::QuorumTable;
+use crate::robot::{join_target, AgentCore};
+use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
+
+pub use report::{EventReport, Messages, Report};
+
+/// Something that happens to the swarm at a given time.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// The robot falls: its oscillator is lost (reset to a random phase) and
+    /// it rejoins through the paper's initialization.
+    Fall {
+        /// Robot name.
+        robot: String,
+        /// Time, s.
+        t: f64,
+    },
+    /// The robot leaves the show.
+    Leave {
+        /// Robot name.
+        robot: String,
+        /// Time, s.
+        t: f64,
+    },
+    /// The robot (absent until then) joins through the initialization.
+    Join {
+        /// Robot name.
+        robot: String,
+        /// Time, s.
+        t: f64,
+    },
+    /// The server is gone from `from` to `to` and comes back empty.
+    Outage {
+        /// Start, s.
+        from: f64,
+        /// End, s.
+        to: f64,
+    },
+    /// The operator sets κ.
+    KappaAt {
+        /// Time, s.
+        t: f64,
+        /// New κ.
+        kappa: f64,
+    },
+    /// These robots are cut off from the server from `from` to `to`.
+    Partition {
+        /// Robot names.
+        robots: Vec<String>,
+        /// Start, s.
+        from: f64,
+        /// End, s.
+        to: f64,
+    },
+}
+
+impl Event {
+    /// Parses the command-line forms `NAME@T`, `T1..T2`, `T=K` and
+    /// `NAMES@T1..T2` (names comma-separated) for the event `kind`.
+    pub fn parse(kind: &str, text: &str) -> Result<Self, String> {
+        let num = |s: &str, what: &str| -> Result<f64, String> {
+            s.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v >= 0.0)
+                .ok_or_else(|| format!("--{kind} {text}: {what} `{s}` is not a time in seconds"))
+        };
+        let range = |s: &str| -> Result<(f64, f64), String> {
+            let (a, b) = s
+                .split_once("..")
+                .ok_or_else(|| format!("--{kind} {text}: expected T1..T2"))?;
+            let (a, b) = (num(a, "start")?, num(b, "end")?);
+            if b <= a {
+                return Err(format!("--{kind} {text}: the end must come after the start"));
+            }
+            Ok((a, b))
+        };
+        let at = |s: &str| -> Result<(String, String), String> {
+            let (n, t) = s
+                .split_once('@')
+                .ok_or_else(|| format!("--{kind} {text}: expected NAME@T"))?;
+            if n.is_empty() {
+                return Err(format!("--{kind} {text}: no robot name"));
+            }
+            Ok((n.to_string(), t.to_string()))
+        };
+        match kind {
+            "fall" | "leave" | "join" => {
+                let (robot, t) = at(text)?;
+                let t = num(&t, "time")?;
+                Ok(match kind {
+                    "fall" => Self::Fall { robot, t },
+                    "leave" => Self::Leave { robot, t },
+                    _ => Self::Join { robot, t },
+                })
+            }
+            "outage" => {
+                let (from, to) = range(text)?;
+                Ok(Self::Outage { from, to })
+            }
+            "kappa-at" => {
+                let (t, k) = text
+                    .split_once('=')
+                    .ok_or_else(|| format!("--kappa-at {text}: expected T=K"))?;
+                Ok(Self::KappaAt {
+                    t: num(t, "time")?,
+                    kappa: num(k, "kappa")?,
+                })
+            }
+            "partition" => {
+                let (names, r) = at(text)?;
+                let (from, to) = range(&r)?;
+                Ok(Self::Partition {
+                    robots: names.split(',').map(str::to_string).collect(),
+                    from,
+                    to,
+                })
+            }
+            other => Err(format!("unknown event kind `{other}`")),
+        }
+    }
+
+    fn start(&self) -> f64 {
+        match self {
+            Self::Fall { t, .. } | Self::Leave { t, .. } | Self::Join { t, .. } | Self::KappaAt { t, .. } => *t,
+            Self::Outage { from, .. } | Self::Partition { from, .. } => *from,
+        }
+    }
+}
+
+/// A scenario: the swarm, its network and what happens to it.
+#[derive(Debug, Clone)]
+pub struct SwarmConfig {
+    /// Number of robots (named r1, r2, …).
+    pub robots: usize,
+    /// Oscillator period T, s.
+    pub period_s: f64,
+    /// Initial κ.
+    pub kappa: f64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Oscillator loop step, s.
+    pub step_s: f64,
+    /// States sent per second by each robot.
+    pub send_rate_hz: f64,
+    /// Server broadcasts per second.
+    pub rate_hz: f64,
+    /// Staleness limit, s (server and robots).
+    pub stale_s: f64,
+    /// One-way latency per message, s.
+    pub latency_s: f64,
+    /// Jitter: each message's latency is uniform in latency ± jitter (≥ 0), s.
+    pub jitter_s: f64,
+    /// Probability that a message is lost.
+    pub loss: f64,
+    /// Each robot's clock is off by a random amount in ± this, s.
+    pub clock_offset_s: f64,
+    /// Each robot's oscillator runs fast or slow by a random fraction in
+    /// ± this (0.005 is 0.5 %): a local timer that runs off while NTP keeps
+    /// its timestamps right.
+    pub clock_rate_error: f64,
+    /// Add a music leader (named `music`) at fixed speed.
+    pub leader: bool,
+    /// How states and means are carried across time.
+    pub prediction: Prediction,
+    /// How oscillators are integrated.
+    pub integrator: Integrator,
+    /// Run without coupling: every robot starts at the common time 0 at phase
+    /// 0 (the "NTP start" the paper replaced) and is never pulled.
+    pub uncoupled: bool,
+    /// Initial phases are scattered over this many radians (0: all start
+    /// together through the initialization).
+    pub scatter_rad: f64,
+    /// Random seed.
+    pub seed: u64,
+    /// Converged when the widest gap stays under this, ms.
+    pub epsilon_ms: f64,
+    /// What happens.
+    pub events: Vec<Event>,
+    /// Record the spread every this many seconds (time series and plot).
+    pub sample_s: f64,
+}
+
+impl Default for SwarmConfig {
+    fn default() -> Self {
+        Self {
+            robots: 8,
+            period_s: 2.0,
+            kappa: 1.0,
+            duration_s: 30.0,
+            step_s: 0.01,
+            send_rate_hz: 50.0,
+            rate_hz: 50.0,
+            stale_s: 1.0,
+            latency_s: 0.0,
+            jitter_s: 0.0,
+            loss: 0.0,
+            clock_offset_s: 0.0,
+            clock_rate_error: 0.0,
+            leader: false,
+            prediction: Prediction::Linear,
+            integrator: Integrator::Stable,
+            uncoupled: false,
+            scatter_rad: 3.0,
+            seed: 1,
+            epsilon_ms: 10.0,
+            events: Vec::new(),
+            sample_s: 0.01,
+        }
+    }
+}
+
+/// SplitMix64: small, fast, deterministic.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// A generator from a seed.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [−a, a].
+    pub fn symmetric(&mut self, a: f64) -> f64 {
+        (self.unit() * 2.0 - 1.0) * a
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Status {
+    /// Not in the show (before a join, after a leave).
+    Absent,
+    /// Getting up or joining: waiting for an answer, then the paper's 1 s.
+    Joining { ready_at: Option<f64> },
+    /// Dancing.
+    Active,
+}
+
+struct SimRobot {
+    name: String,
+    id: u64,
+    core: AgentCore,
+    status: Status,
+    clock_offset_s: f64,
+    /// Answers in flight.
+    inbox: BinaryHeap<Reverse<Delayed<MeanMsg>>>,
+    answer: Option<MeanMsg>,
+    next_send: f64,
+}
+
+impl SimRobot {
+    fn clock(&self, t: f64) -> f64 {
+        t + self.clock_offset_s
+    }
+}
+
+/// A message in flight, ordered by arrival time (then by sending order), so
+/// that a `BinaryHeap<Reverse<_>>` yields the next to arrive.
+#[derive(Debug, Clone, Copy)]
+struct Delayed<T> {
+    at: f64,
+    seq: u64,
+    msg: T,
+}
+
+impl<T> PartialEq for Delayed<T> {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o) == std::cmp::Ordering::Equal
+    }
+}
+impl<T> Eq for Delayed<T> {}
+impl<T> PartialOrd for Delayed<T> {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl<T> Ord for Delayed<T> {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.at.total_cmp(&o.at).then(self.seq.cmp(&o.seq))
+    }
+}
+
+/// Pops every message that has arrived by `t`.
+fn arrived<T: Copy>(heap: &mut BinaryHeap<Reverse<Delayed<T>>>, t: f64, mut f: impl FnMut(T)) {
+    while heap.peek().is_some_and(|Reverse(d)| d.at <= t) {
+        if let Some(Reverse(d)) = heap.pop() {
+            f(d.msg);
+        }
+    }
+}
+
+/// One recorded instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeriesPoint {
+    /// Simulated time, s.
+    pub t: f64,
+    /// Active followers.
+    pub members: usize,
+    /// Their RMS deviation, ms.
+    pub rms_ms: f64,
+    /// Their widest gap, ms.
+    pub max_ms: f64,
+    /// Order parameter r.
+    pub order: f64,
+    /// Followers' circular mean phase, rad.
+    pub mean_phase: f64,
+    /// The leader's phase, if any.
+    pub leader_phase: Option<f64>,
+}
+
+/// Runs a scenario and reports on it, with the time series.
+pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), String> {
+    validate(config)?;
+    let mut rng = Rng::new(config.seed);
+    let omega = std::f64::consts::TAU / config.period_s;
+    let mut table = QuorumTable::new(config.kappa, config.stale_s, config.prediction, None);
+    let mut robots: Vec<SimRobot> = Vec::new();
+    let names: Vec<String> = (1..=config.robots).map(|i| format!("r{i}")).collect();
+    let joiners: Vec<&str> = config
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Join { robot, .. } => Some(robot.as_str()),
+            _ => None,
+        })
+        .collect();
+    let mut all_names = names.clone();
+    for j in &joiners {
+        if !all_names.iter().any(|n| n == j) {
+            all_names.push((*j).to_string());
+        }
+    }
+    if config.leader {
+        all_names.insert(0, "music".into());
+    }
+    for (i, name) in all_names.iter().enumerate() {
+        let leader = config.leader && i == 0;
+        let offset = if leader {
+            0.0
+        } else {
+            rng.symmetric(config.clock_offset_s)
+        };
+        let rate = if leader {
+            1.0
+        } else {
+            1.0 + rng.symmetric(config.clock_rate_error)
+        };
+        let phase = if config.uncoupled || leader {
+            0.0
+        } else {
+            rng.unit() * config.scatter_rad
+        };
+        let mut core = AgentCore::new(config.period_s / rate, phase, offset);
+        core.leader = leader;
+        core.integrator = config.integrator;
+        core.prediction = config.prediction;
+        core.stale_s = config.stale_s;
+        let joins_later = joiners.contains(&name.as_str());
+        let status = if joins_later { Status::Absent } else { Status::Active };
+        let id = i as u64 + 1;
+        table.connect(id);
+        robots.push(SimRobot {
+            name: name.clone(),
+            id,
+            core,
+            status,
+            clock_offset_s: offset,
+            inbox: BinaryHeap::new(),
+            answer: None,
+            next_send: rng.unit() / config.send_rate_hz,
+        });
+    }
+    for e in &config.events {
+        let who = match e {
+            Event::Fall { robot, .. } | Event::Leave { robot, .. } | Event::Join { robot, .. } => vec![robot.clone()],
+            Event::Partition { robots: r, .. } => r.clone(),
+            _ => vec![],
+        };
+        for w in who {
+            if !robots.iter().any(|r| r.name == w) {
+                return Err(format!("event {e:?} names `{w}`, which is not in the swarm"));
+            }
+        }
+    }
+
+    let mut events = config.events.clone();
+    events.sort_by(|a, b| a.start().total_cmp(&b.start()));
+    let mut pending_events: std::collections::VecDeque<Event> = events.iter().cloned().collect();
+    let mut event_reports: Vec<EventReport> = Vec::new();
+
+    let mut messages = Messages::default();
+    let mut server_inbox: BinaryHeap<Reverse<Delayed<(u64, StateMsg)>>> = BinaryHeap::new();
+    let mut seq = 0u64;
+    let broadcast_period = 1.0 / config.rate_hz;
+    let mut next_broadcast = 0.0;
+    let mut next_sample = 0.0;
+    let mut series = Vec::new();
+    let steps = (config.duration_s / config.step_s).round() as u64;
+
+    let in_outage = |t: f64| {
+        events
+            .iter()
+            .any(|e| matches!(e, Event::Outage { from, to } if t >= *from && t < *to))
+    };
+    let partitioned = |name: &str, t: f64| {
+        events
+            .iter()
+            .any(|e| matches!(e, Event::Partition { robots, from, to } if t >= *from && t < *to && robots.iter().any(|r| r == name)))
+    };
+    let delay = |rng: &mut Rng| -> Option<f64> {
+        if rng.unit() < config.loss {
+            return None;
+        }
+        Some((config.latency_s + rng.symmetric(config.jitter_s)).max(0.0))
+    };
+    let mut was_in_outage = false;
+
+    for k in 0..=steps {
+        let t = k as f64 * config.step_s;
+        // Events due now.
+        while pending_events.front().is_some_and(|e| e.start() <= t) {
+            let Some(e) = pending_events.pop_front() else { break };
+            let (kind, robot) = match &e {
+                Event::Fall { robot, .. } => ("fall", Some(robot.clone())),
+                Event::Leave { robot, .. } => ("leave", Some(robot.clone())),
+                Event::Join { robot, .. } => ("join", Some(robot.clone())),
+                Event::Outage { .. } => ("outage", None),
+                Event::KappaAt { .. } => ("kappa", None),
+                Event::Partition { .. } => ("partition", None),
+            };
+            match &e {
+                Event::Fall { robot, .. } => {
+                    if let Some(r) = robots.iter_mut().find(|r| &r.name == robot) {
+                        let phase = rng.unit() * std::f64::consts::TAU;
+                        let now = r.clock(t);
+                        r.core.reset(phase, now);
+                        r.status = Status::Joining { ready_at: None };
+                        r.answer = None;
+                    }
+                }
+                Event::Leave { robot, .. } => {
+                    if let Some(r) = robots.iter_mut().find(|r| &r.name == robot) {
+                        r.status = Status::Absent;
+                        table.disconnect(r.id);
+                    }
+                }
+                Event::Join { robot, .. } => {
+                    if let Some(r) = robots.iter_mut().find(|r| &r.name == robot) {
+                        r.status = Status::Joining { ready_at: None };
+                        table.connect(r.id);
+                    }
+                }
+                Event::KappaAt { kappa, .. } => table.kappa = *kappa,
+                Event::Outage { .. } | Event::Partition { .. } => {}
+            }
+            event_reports.push(EventReport {
+                t_s: e.start(),
+                kind: kind.into(),
+                robot,
+                recovery_s: None,
+            });
+        }
+        let outage = in_outage(t);
+        if outage && !was_in_outage {
+            // The server process is gone: every robot sees its connection
+            // drop and runs at nominal speed (the agent clears its answer).
+            for r in robots.iter_mut() {
+                r.answer = None;
+                r.inbox.clear();
+            }
+        }
+        if was_in_outage && !outage {
+            // The server comes back empty.
+            let ids: Vec<u64> = robots
+                .iter()
+                .filter(|r| r.status != Status::Absent)
+                .map(|r| r.id)
+                .collect();
+            table = QuorumTable::new(table.kappa, config.stale_s, config.prediction, None);
+            for id in ids {
+                table.connect(id);
+            }
+        }
+        was_in_outage = outage;
+
+        // The server: states that have arrived, then a broadcast when due.
+        arrived(&mut server_inbox, t, |(id, state)| {
+            if outage {
+                messages.dropped += 1;
+            } else {
+                table.handle(id, Message::State(state), t);
+                messages.delivered += 1;
+            }
+        });
+        if t + 1e-12 >= next_broadcast {
+            next_broadcast += broadcast_period;
+            if !outage {
+                let mean = table.mean(t);
+                for r in robots
+                    .iter_mut()
+                    .filter(|r| r.status != Status::Absent && !config.uncoupled)
+                {
+                    messages.sent += 1;
+                    match delay(&mut rng) {
+                        Some(d) if !partitioned(&r.name, t) => {
+                            seq += 1;
+                            r.inbox.push(Reverse(Delayed {
+                                at: t + d,
+                                seq,
+                                msg: mean,
+                            }));
+                        }
+                        _ => messages.dropped += 1,
+                    }
+                }
+            }
+        }
+
+        // Every robot's loop.
+        for r in robots.iter_mut() {
+            let answer = &mut r.answer;
+            arrived(&mut r.inbox, t, |m| {
+                messages.delivered += 1;
+                if answer.is_none_or(|a| m.time >= a.time) {
+                    *answer = Some(m);
+                }
+            });
+            let now = r.clock(t);
+            match r.status {
+                Status::Absent => continue,
+                Status::Joining { ready_at: None } => {
+                    // The paper's initialization, once an answer is in.
+                    let target = r
+                        .answer
+                        .and_then(|a| join_target(&a, now, omega, 1.0, config.prediction));
+                    match (r.answer, target) {
+                        (Some(_), Some(phi)) => {
+                            r.core.reset(phi, now + 1.0);
+                            r.status = Status::Joining {
+                                ready_at: Some(t + 1.0),
+                            };
+                        }
+                        (Some(_), None) => {
+                            r.core.reset(r.core.oscillator().phase(), now);
+                            r.status = Status::Active;
+                        }
+                        _ => {}
+                    }
+                    continue;
+                }
+                Status::Joining { ready_at: Some(ready) } => {
+                    if t + 1e-12 < ready {
+                        continue;
+                    }
+                    r.status = Status::Active;
+                }
+                Status::Active => {}
+            }
+            let answer = if config.uncoupled { None } else { r.answer };
+            let out = r.core.step(now, answer.as_ref());
+            if t + 1e-12 >= r.next_send && !config.uncoupled {
+                r.next_send += 1.0 / config.send_rate_hz;
+                messages.sent += 1;
+                match delay(&mut rng) {
+                    Some(d) if !partitioned(&r.name, t) => {
+                        seq += 1;
+                        server_inbox.push(Reverse(Delayed {
+                            at: t + d,
+                            seq,
+                            msg: (r.id, out.state),
+                        }));
+                    }
+                    _ => messages.dropped += 1,
+                }
+            }
+        }
+
+        if t + 1e-12 >= next_sample {
+            next_sample += config.sample_s;
+            let phases: Vec<f64> = robots
+                .iter()
+                .filter(|r| r.status == Status::Active && !r.core.leader)
+                .map(|r| r.core.oscillator().phase())
+                .collect();
+            let s = phase_spread(&phases, omega);
+            let leader_phase = robots
+                .iter()
+                .find(|r| r.core.leader)
+                .map(|r| r.core.oscillator().phase());
+            series.push(SeriesPoint {
+                t,
+                members: phases.len(),
+                rms_ms: s.rms_ms,
+                max_ms: s.max_ms,
+                order: s.order,
+                mean_phase: s.mean_phase,
+                leader_phase,
+            });
+        }
+    }
+    let followers = robots.iter().filter(|r| !r.core.leader).count();
+    let report = report::build(config, omega, followers, &series, event_reports, messages);
+    Ok((report, series))
+}
+
+fn validate(c: &SwarmConfig) -> Result<(), String> {
+    let pos = |name: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(format!("{name} must be positive, got {v}"))
+        }
+    };
+    let non_neg = |name: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(format!("{name} must be zero or positive, got {v}"))
+        }
+    };
+    pos("--period", c.period_s)?;
+    pos("--duration", c.duration_s)?;
+    pos("--step", c.step_s)?;
+    pos("--send-rate", c.send_rate_hz)?;
+    pos("--rate", c.rate_hz)?;
+    pos("--stale", c.stale_s)?;
+    pos("--epsilon-ms", c.epsilon_ms)?;
+    pos("sample interval", c.sample_s)?;
+    non_neg("--kappa", c.kappa)?;
+    non_neg("--latency", c.latency_s)?;
+    non_neg("--jitter", c.jitter_s)?;
+    non_neg("--clock-offset", c.clock_offset_s)?;
+    non_neg("clock rate error", c.clock_rate_error)?;
+    if !(0.0..=1.0).contains(&c.loss) {
+        return Err(format!("--loss must be between 0 and 1, got {}", c.loss));
+    }
+    if c.robots == 0 && !c.events.iter().any(|e| matches!(e, Event::Join { .. })) {
+        return Err("--robots must be at least 1".into());
+    }
+    if c.duration_s / c.step_s > 1e8 {
+        return Err("--duration / --step is over 10⁸ steps".into());
+    }
+    Ok(())
+}
+
+/// Phase difference `a − b` wrapped, in ms at speed ω.
+pub(crate) fn lag_ms(a: f64, b: f64, omega: f64) -> f64 {
+    wrap_angle(a - b) / omega * 1000.0
+}

@@ -1,0 +1,202 @@
+//! What a swarm run tells: the figures people and tools read.
+
+use serde::Serialize;
+
+use super::{lag_ms, SeriesPoint, SwarmConfig};
+use crate::sync::wrap_angle;
+
+/// Message counts over the run, both directions.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Messages {
+    /// Messages put on the network.
+    pub sent: u64,
+    /// Messages that arrived and were used.
+    pub delivered: u64,
+    /// Lost, cut off by a partition, or sent to a server that was gone.
+    pub dropped: u64,
+}
+
+/// One event and how long the group took to recover from it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EventReport {
+    /// When it began, s.
+    pub t_s: f64,
+    /// `fall`, `leave`, `join`, `outage`, `kappa` or `partition`.
+    pub kind: String,
+    /// The robot concerned, if one.
+    pub robot: Option<String>,
+    /// From the end of the disruption (the event itself, or the end of an
+    /// outage or partition) until the widest gap is under epsilon with every
+    /// expected robot present and stays there until the next event; `None`
+    /// if it never does.
+    pub recovery_s: Option<f64>,
+}
+
+/// The report of `chorus swarm` (`--json` prints it as is).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Followers in the scenario (the leader apart).
+    pub robots: usize,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Time until the widest gap stays under epsilon, up to the first event;
+    /// `None` if it never does.
+    pub convergence_s: Option<f64>,
+    /// The epsilon used, ms.
+    pub epsilon_ms: f64,
+    /// RMS deviation over the last half, ms.
+    pub steady_spread_rms_ms: f64,
+    /// Widest gap over the last half, ms.
+    pub steady_spread_max_ms: f64,
+    /// Mean order parameter r over the last half.
+    pub order_parameter_mean: f64,
+    /// The followers' phase speed over the last half against ω, %.
+    pub tempo_error_percent: f64,
+    /// How far the followers' mean phase is behind the leader over the last
+    /// half, ms (with a leader).
+    pub leader_lag_ms: Option<f64>,
+    /// Every event with its recovery.
+    pub events: Vec<EventReport>,
+    /// Message counts.
+    pub messages: Messages,
+}
+
+pub(super) fn build(
+    config: &SwarmConfig,
+    omega: f64,
+    followers: usize,
+    series: &[SeriesPoint],
+    mut events: Vec<EventReport>,
+    messages: Messages,
+) -> Report {
+    let eps = config.epsilon_ms;
+    let end = config.duration_s;
+    let first_event = config.events.iter().map(|e| e.start()).fold(end, f64::min);
+    let settled_from = |from: f64, to: f64, members: usize| -> Option<f64> {
+        // The window ends just before the next event (at which the group changes).
+        let window: Vec<&SeriesPoint> = series
+            .iter()
+            .filter(|p| p.t >= from && (p.t < to || to >= end))
+            .collect();
+        let bad = |p: &SeriesPoint| !(p.max_ms < eps) || p.members < members;
+        match window.iter().rposition(|p| bad(p)) {
+            None => window.first().map(|p| p.t),
+            Some(i) => window.get(i + 1).map(|p| p.t),
+        }
+    };
+    let members_at = |t: f64| {
+        series
+            .iter()
+            .rev()
+            .find(|p| p.t < t)
+            .map(|p| p.members)
+            .unwrap_or(followers)
+    };
+    let convergence_s = settled_from(0.0, first_event, members_at(first_event).min(followers).max(1));
+
+    let starts: Vec<f64> = events.iter().map(|e| e.t_s).collect();
+    for e in events.iter_mut() {
+        let spec = config
+            .events
+            .iter()
+            .find(|s| s.start() == e.t_s && kind_of(s) == e.kind);
+        let reference = match spec {
+            Some(super::Event::Outage { to, .. }) | Some(super::Event::Partition { to, .. }) => *to,
+            _ => e.t_s,
+        };
+        let next = starts
+            .iter()
+            .copied()
+            .filter(|&s| s > e.t_s)
+            .fold(end, f64::min)
+            .max(reference);
+        let before = members_at(e.t_s);
+        let expected = match e.kind.as_str() {
+            "leave" => before.saturating_sub(1),
+            "join" => before + 1,
+            _ => before,
+        };
+        e.recovery_s = settled_from(reference, next, expected.max(1)).map(|t| t - reference);
+    }
+
+    let half: Vec<&SeriesPoint> = series.iter().filter(|p| p.t >= end / 2.0).collect();
+    let n = half.len().max(1) as f64;
+    let steady_spread_rms_ms = (half.iter().map(|p| p.rms_ms * p.rms_ms).sum::<f64>() / n).sqrt();
+    let steady_spread_max_ms = half.iter().map(|p| p.max_ms).fold(0.0, f64::max);
+    let order_parameter_mean = half.iter().map(|p| p.order).sum::<f64>() / n;
+    let tempo_error_percent = match (half.first(), half.last()) {
+        (Some(a), Some(b)) if b.t > a.t => {
+            let mut turned = 0.0;
+            for w in half.windows(2) {
+                turned += wrap_angle(w[1].mean_phase - w[0].mean_phase);
+            }
+            (turned / (b.t - a.t) / omega - 1.0) * 100.0
+        }
+        _ => 0.0,
+    };
+    let lags: Vec<f64> = half
+        .iter()
+        .filter_map(|p| p.leader_phase.map(|l| lag_ms(l, p.mean_phase, omega)))
+        .collect();
+    let leader_lag_ms = (!lags.is_empty()).then(|| lags.iter().sum::<f64>() / lags.len() as f64);
+    Report {
+        robots: followers,
+        duration_s: end,
+        convergence_s,
+        epsilon_ms: eps,
+        steady_spread_rms_ms,
+        steady_spread_max_ms,
+        order_parameter_mean,
+        tempo_error_percent,
+        leader_lag_ms,
+        events,
+        messages,
+    }
+}
+
+fn kind_of(e: &super::Event) -> &'static str {
+    match e {
+        super::Event::Fall { .. } => "fall",
+        super::Event::Leave { .. } => "leave",
+        super::Event::Join { .. } => "join",
+        super::Event::Outage { .. } => "outage",
+        super::Event::KappaAt { .. } => "kappa",
+        super::Event::Partition { .. } => "partition",
+    }
+}
+
+impl Report {
+    /// The report for people.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let opt = |v: Option<f64>, unit: &str| v.map_or("never".to_string(), |v| format!("{v:.3} {unit}"));
+        s += &format!("robots: {}   simulated: {} s\n", self.robots, self.duration_s);
+        s += &format!(
+            "converged (widest gap < {} ms): {}\n",
+            self.epsilon_ms,
+            opt(self.convergence_s, "s")
+        );
+        s += &format!(
+            "steady spread (last half): rms {:.3} ms, max {:.3} ms; order parameter r = {:.6}\n",
+            self.steady_spread_rms_ms, self.steady_spread_max_ms, self.order_parameter_mean
+        );
+        s += &format!("tempo error: {:+.4} %\n", self.tempo_error_percent);
+        if let Some(l) = self.leader_lag_ms {
+            s += &format!("behind the leader: {l:.3} ms\n");
+        }
+        for e in &self.events {
+            s += &format!(
+                "event at {:.2} s: {}{} — recovered in {}\n",
+                e.t_s,
+                e.kind,
+                e.robot.as_ref().map(|r| format!(" {r}")).unwrap_or_default(),
+                opt(e.recovery_s, "s")
+            );
+        }
+        s += &format!(
+            "messages: {} sent, {} delivered, {} dropped\n",
+            self.messages.sent, self.messages.delivered, self.messages.dropped
+        );
+        s
+    }
+}

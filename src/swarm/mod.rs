@@ -137,6 +137,26 @@ impl Event {
         }
     }
 
+    /// The event's kind as the report names it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Fall { .. } => "fall",
+            Self::Leave { .. } => "leave",
+            Self::Join { .. } => "join",
+            Self::Outage { .. } => "outage",
+            Self::KappaAt { .. } => "kappa",
+            Self::Partition { .. } => "partition",
+        }
+    }
+
+    /// The robot it concerns, if one.
+    pub fn robot(&self) -> Option<&str> {
+        match self {
+            Self::Fall { robot, .. } | Self::Leave { robot, .. } | Self::Join { robot, .. } => Some(robot),
+            _ => None,
+        }
+    }
+
     fn start(&self) -> f64 {
         match self {
             Self::Fall { t, .. } | Self::Leave { t, .. } | Self::Join { t, .. } | Self::KappaAt { t, .. } => *t,
@@ -451,14 +471,6 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         // Events due now.
         while pending_events.front().is_some_and(|e| e.start() <= t) {
             let Some(e) = pending_events.pop_front() else { break };
-            let (kind, robot) = match &e {
-                Event::Fall { robot, .. } => ("fall", Some(robot.clone())),
-                Event::Leave { robot, .. } => ("leave", Some(robot.clone())),
-                Event::Join { robot, .. } => ("join", Some(robot.clone())),
-                Event::Outage { .. } => ("outage", None),
-                Event::KappaAt { .. } => ("kappa", None),
-                Event::Partition { .. } => ("partition", None),
-            };
             match &e {
                 Event::Fall { robot, .. } => {
                     if let Some(r) = robots.iter_mut().find(|r| &r.name == robot) {
@@ -486,8 +498,8 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             }
             event_reports.push(EventReport {
                 t_s: e.start(),
-                kind: kind.into(),
-                robot,
+                kind: e.kind().into(),
+                robot: e.robot().map(str::to_string),
                 recovery_s: None,
             });
         }

@@ -96,10 +96,7 @@ pub(super) fn build(
 
     let starts: Vec<f64> = events.iter().map(|e| e.t_s).collect();
     for e in events.iter_mut() {
-        let spec = config
-            .events
-            .iter()
-            .find(|s| s.start() == e.t_s && kind_of(s) == e.kind);
+        let spec = config.events.iter().find(|s| s.start() == e.t_s && s.kind() == e.kind);
         let reference = match spec {
             Some(super::Event::Outage { to, .. }) | Some(super::Event::Partition { to, .. }) => *to,
             _ => e.t_s,
@@ -151,17 +148,6 @@ pub(super) fn build(
         leader_lag_ms,
         events,
         messages,
-    }
-}
-
-fn kind_of(e: &super::Event) -> &'static str {
-    match e {
-        super::Event::Fall { .. } => "fall",
-        super::Event::Leave { .. } => "leave",
-        super::Event::Join { .. } => "join",
-        super::Event::Outage { .. } => "outage",
-        super::Event::KappaAt { .. } => "kappa",
-        super::Event::Partition { .. } => "partition",
     }
 }
 

@@ -100,7 +100,7 @@ pub struct RunSummary {
 struct Link {
     /// The latest state, for the network thread to send.
     state: Option<StateMsg>,
-    /// The latest answer and the local time it arrived.
+    /// The latest answer from the server (cleared when the connection drops).
     answer: Option<MeanMsg>,
 }
 

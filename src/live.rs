@@ -138,6 +138,52 @@ impl Drop for SimRobot {
     }
 }
 
+/// The music's leader: the robot agent reading its state off a playback
+/// clock, on its own threads.
+pub struct LeaderAgent {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl LeaderAgent {
+    /// Starts the leader named `name`, of period `period_s`, against `server`.
+    pub fn start(
+        server: SocketAddr,
+        name: &str,
+        period_s: f64,
+        clock: Arc<dyn crate::music::playback::MusicClock>,
+    ) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let config = RobotConfig {
+            server: server.to_string(),
+            name: name.to_string(),
+            period_s,
+            drives: Drives::None,
+            ..RobotConfig::default()
+        };
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("chorus-leader".into())
+            .spawn(move || {
+                if let Err(e) = robot::run_music_leader(config, flag, clock) {
+                    tracing::warn!("the music leader stopped: {e:#}");
+                }
+            })?;
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for LeaderAgent {
+    /// Like a simulated robot's: tells it to stop, does not wait.
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        drop(self.thread.take());
+    }
+}
+
 /// What the watcher saw last: one broadcast's peers and mean.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Snapshot {

@@ -69,6 +69,9 @@ enum Command {
     Export(choreo::ExportArgs),
     /// The tempo (BPM) and the beat times of a WAV file.
     Tempo(music::TempoArgs),
+    /// The music as the leader: plays a file (or keeps its time silently)
+    /// and leads the quorum with its phase, 2π·position/T.
+    Leader(music::LeaderArgs),
     /// Write the demo music (assets/demo.wav is made by this).
     #[command(hide = true)]
     MakeDemoMusic {
@@ -209,8 +212,9 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("info,symphonia=warn,symphonia_format_ogg=warn")
+            }),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -259,6 +263,7 @@ pub fn main() -> ExitCode {
         Some(Command::Export(a)) => choreo::export(a),
         Some(Command::MakeDemoDance { output }) => choreo::make_demo_dance(output),
         Some(Command::Tempo(a)) => music::tempo(a),
+        Some(Command::Leader(a)) => music::leader(a, stop_on_ctrl_c()),
         Some(Command::MakeDemoMusic { output }) => music::make_demo_music(output),
     };
     match result {
@@ -270,7 +275,7 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
+pub(crate) fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {

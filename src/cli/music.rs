@@ -1,15 +1,125 @@
-//! `chorus tempo` and `chorus make-demo-music`.
+//! `chorus leader`, `chorus tempo` and `chorus make-demo-music`.
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
-use anyhow::Context as _;
+use anyhow::{bail, Context as _};
 use clap::Args;
 
+use chorus::music::leader::period_from_tempo;
+use chorus::music::playback::{decode_file, Pcm, Playback, PlaybackOptions};
 use chorus::music::{synth, tempo, wav};
+use chorus::robot::{self, RobotConfig};
+
+#[derive(Args, Debug)]
+pub struct LeaderArgs {
+    /// The music: WAV, OGG Vorbis, MP3 or FLAC.
+    #[arg(long)]
+    music: PathBuf,
+    /// The quorum server.
+    #[arg(long, default_value = "127.0.0.1:7400")]
+    server: String,
+    /// Oscillator period T in seconds (default: the choreography's, else one
+    /// bar of four beats at the music's tempo).
+    #[arg(long)]
+    period: Option<f64>,
+    /// Take the period from this dance (duration / cycles).
+    #[arg(long)]
+    choreography: Option<PathBuf>,
+    /// Output latency to take away from the position, ms.
+    #[arg(long, default_value_t = 0.0)]
+    latency_ms: f64,
+    /// Stop at the end of the music instead of looping.
+    #[arg(long)]
+    no_loop: bool,
+    /// Never open a sound device: a silent clock.
+    #[arg(long)]
+    silent: bool,
+    /// Name announced to the server.
+    #[arg(long, default_value = "music")]
+    name: String,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// The leader's period: `--period`, else the dance's, else one bar of the
+/// music's tempo.
+fn leader_period(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(f64, String)> {
+    if let Some(p) = a.period {
+        if !(p.is_finite() && p > 0.0) {
+            bail!("--period must be a positive number of seconds, got {p}");
+        }
+        return Ok((p, "--period".into()));
+    }
+    if let Some(path) = &a.choreography {
+        let dance = chorus::choreo::load(path)?;
+        return Ok((
+            dance.period_s(),
+            format!("{} ({} cycles)", path.display(), dance.cycles),
+        ));
+    }
+    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
+        format!(
+            "{}: too short to find a tempo (needs about 14 s); give --period",
+            a.music.display()
+        )
+    })?;
+    let period = period_from_tempo(analysis.bpm).context("the tempo found is not a positive number")?;
+    Ok((
+        period,
+        format!("the tempo, {:.2} BPM, one bar of 4 beats", analysis.bpm),
+    ))
+}
+
+pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    if !(a.latency_ms.is_finite() && a.latency_ms >= 0.0) {
+        bail!("--latency-ms must be 0 or more, got {}", a.latency_ms);
+    }
+    let pcm = decode_file(&a.music)?;
+    let (period_s, from) = leader_period(&a, &pcm)?;
+    let duration_s = pcm.duration_s();
+    let playback = Playback::open(
+        pcm,
+        &PlaybackOptions {
+            latency_s: a.latency_ms / 1000.0,
+            looping: !a.no_loop,
+            silent: a.silent,
+        },
+    );
+    match playback.no_device_reason() {
+        None => println!("playing {} on the sound device", a.music.display()),
+        Some(why) => println!(
+            "playing {} on a silent clock (no audio device: {why})",
+            a.music.display()
+        ),
+    }
+    println!(
+        "{duration_s:.1} s of music, period {period_s:.3} s from {from}: {:.1} cycles; leading {}",
+        duration_s / period_s,
+        a.server
+    );
+    if (duration_s / period_s - (duration_s / period_s).round()).abs() > 0.01 && !a.no_loop {
+        tracing::warn!("the music is not a whole number of cycles: each loop jolts the phase");
+    }
+    let transport = playback.transport().clone();
+    transport.play();
+    let config = RobotConfig {
+        server: a.server,
+        name: a.name,
+        period_s,
+        duration_s: a.duration.map(|d| super::positive("--duration", d)).transpose()?,
+        ..RobotConfig::default()
+    };
+    let summary = robot::run_music_leader(config, stop, transport)?;
+    tracing::info!(?summary, "leader stopped");
+    Ok(())
+}
 
 #[derive(Args, Debug)]
 pub struct TempoArgs {
-    /// A WAV file (16-bit PCM or 32-bit float, any channels).
+    /// A music file: WAV, OGG Vorbis, MP3 or FLAC.
     file: PathBuf,
     /// Print JSON: {"bpm": .., "beats": [..]}.
     #[arg(long)]
@@ -17,8 +127,8 @@ pub struct TempoArgs {
 }
 
 pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
-    let (samples, rate) = wav::read(&a.file)?;
-    let analysis = tempo::analyze(&samples, rate)
+    let pcm = decode_file(&a.file)?;
+    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate())
         .with_context(|| format!("{}: too short to find a tempo (needs about 14 s)", a.file.display()))?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&analysis)?);

@@ -1,5 +1,6 @@
-//! Music, the pure part: a small synthesizer (the demo music and the test
-//! tracks), WAV files, and tempo and beat detection.
+//! Music: a small synthesizer (the demo music and the test tracks), WAV
+//! files, tempo and beat detection, playback on a clock exact to the sample,
+//! and the leader oscillator that the music's position drives.
 //!
 //! * [`synth`]: drums, bass and chords at a tempo, with swing, noise and a
 //!   tempo-free intro; every beat's time is known.
@@ -7,7 +8,13 @@
 //! * [`tempo`]: onset envelope, tempo by a comb over the envelope's
 //!   autocorrelation, beats by dynamic programming, and the MIREX beat
 //!   F-measure.
+//! * [`playback`]: decoding (WAV, OGG Vorbis, MP3, FLAC), the transport
+//!   (play, pause, seek, loop) and its clock, rodio's device output or a
+//!   silent one. The only part with I/O.
+//! * [`leader`]: the leader's state read off the clock (pure).
 
+pub mod leader;
+pub mod playback;
 pub mod synth;
 pub mod tempo;
 pub mod wav;

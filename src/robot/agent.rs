@@ -15,9 +15,11 @@ use anyhow::Context as _;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
-use super::core::{join_target, AgentCore};
+use super::core::{join_target, AgentCore, StepOutcome};
 use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
+use crate::music::leader::{LeaderState, MusicLeader};
+use crate::music::playback::MusicClock;
 use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::{Integrator, Prediction};
 
@@ -131,6 +133,27 @@ impl Shared {
 
 /// Runs the agent until `stop` is set or the duration is over.
 pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
+    run_with(config, stop, None)
+}
+
+/// Runs the music's leader: the same agent and network thread, but the state
+/// is read off the playback clock every loop (phase 2π·position/T) instead of
+/// integrated, and it is announced as the leader, so it is never pulled.
+pub fn run_music_leader(
+    mut config: RobotConfig,
+    stop: Arc<AtomicBool>,
+    clock: Arc<dyn MusicClock>,
+) -> anyhow::Result<RunSummary> {
+    config.leader = true;
+    config.join = false;
+    run_with(config, stop, Some(clock))
+}
+
+fn run_with(
+    config: RobotConfig,
+    stop: Arc<AtomicBool>,
+    music: Option<Arc<dyn MusicClock>>,
+) -> anyhow::Result<RunSummary> {
     anyhow::ensure!(
         config.period_s.is_finite() && config.period_s > 0.0,
         "--period must be a positive number of seconds"
@@ -159,7 +182,7 @@ pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumm
             .name("chorus-net".into())
             .spawn(move || network_thread(&config, &shared))?
     };
-    let result = oscillator_loop(&config, &shared, trace.as_mut());
+    let result = oscillator_loop(&config, &shared, trace.as_mut(), music.as_deref());
     stop.store(true, Ordering::Relaxed);
     if net.join().is_err() {
         tracing::error!("the network thread panicked");
@@ -186,8 +209,16 @@ fn oscillator_loop(
     config: &RobotConfig,
     shared: &Shared,
     mut trace: Option<&mut TraceWriter>,
+    music: Option<&dyn MusicClock>,
 ) -> anyhow::Result<RunSummary> {
     let started = unix_now();
+    let music = match music {
+        Some(clock) => Some((
+            clock,
+            MusicLeader::new(config.period_s).context("the leader's period must be positive")?,
+        )),
+        None => None,
+    };
     let deadline = config.duration_s.map(|d| started + d);
     let omega = std::f64::consts::TAU / config.period_s;
     let mut summary = RunSummary::default();
@@ -221,6 +252,9 @@ fn oscillator_loop(
             None => tracing::warn!("no answer from the server in {} s: starting alone", config.join_wait_s),
         }
     }
+    if let Some((clock, leader)) = music {
+        start = (leader.at(clock.reading(), start.1).phase, start.1);
+    }
     let mut core = AgentCore::new(config.period_s, start.0, start.1);
     core.leader = config.leader;
     core.integrator = config.integrator;
@@ -235,8 +269,13 @@ fn oscillator_loop(
         if deadline.is_some_and(|d| now >= d) {
             break;
         }
-        let answer = shared.link().fresh_answer(now, config.silence_s);
-        let out = core.step(now, answer.as_ref());
+        let out = match music {
+            Some((clock, leader)) => leader_outcome(leader.at(clock.reading(), now)),
+            None => {
+                let answer = shared.link().fresh_answer(now, config.silence_s);
+                core.step(now, answer.as_ref())
+            }
+        };
         shared.link().state = Some(out.state);
         summary.steps += 1;
         summary.coupled_steps += u64::from(out.coupled);
@@ -256,6 +295,17 @@ fn oscillator_loop(
     }
     summary.reinitializations = core.reinitializations();
     Ok(summary)
+}
+
+fn leader_outcome(l: LeaderState) -> StepOutcome {
+    StepOutcome {
+        state: l.state,
+        phase: l.phase,
+        coupled: false,
+        n: 0,
+        kappa: 0.0,
+        reinitialized: false,
+    }
 }
 
 fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {

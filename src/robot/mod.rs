@@ -14,5 +14,5 @@ pub mod agent;
 pub mod core;
 pub mod trace;
 
-pub use agent::{run, RobotConfig, RunSummary};
+pub use agent::{run, run_music_leader, RobotConfig, RunSummary};
 pub use core::{join_target, AgentCore, StepOutcome};

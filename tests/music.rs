@@ -1,0 +1,297 @@
+//! Music as the leader: decoding, the leader against the sample clock, and
+//! followers that follow the music through a seek and a loop, over loopback.
+
+use std::f64::consts::{PI, TAU};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use chorus::clock::unix_now;
+use chorus::live::{EmbeddedServer, LeaderAgent, SimRobot, Snapshot, Watcher};
+use chorus::music::playback::{decode_file, MusicClock, Pcm, Playback, PlaybackOptions, Transport};
+use chorus::protocol::Role;
+use chorus::quorum::ServerConfig;
+
+const PERIOD_S: f64 = 2.0;
+
+/// The live tests measure time on 2 cores: one at a time.
+static LIVE: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+}
+
+/// One second of a 440 Hz sine at 1/8 amplitude, in each format
+/// (`scripts/make-test-audio.sh`): each decodes to it.
+#[test]
+fn wav_ogg_mp3_and_flac_decode_to_the_same_tone() {
+    for name in ["tone.wav", "tone.flac", "tone.ogg", "tone.mp3"] {
+        let pcm = decode_file(&data(name)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((pcm.rate(), pcm.channels()), (44_100, 1), "{name}");
+        // Lossy codecs pad the ends a little.
+        assert!((pcm.duration_s() - 1.0).abs() < 0.06, "{name}: {} s", pcm.duration_s());
+        let s = pcm.first_channel();
+        let body = &s[2_000..40_000];
+        let rms = (body.iter().map(|v| v * v).sum::<f32>() / body.len() as f32).sqrt();
+        assert!((rms - 0.125 / 2f32.sqrt()).abs() < 0.01, "{name}: RMS {rms}");
+        let rises = body.windows(2).filter(|w| w[0] < 0.0 && w[1] >= 0.0).count();
+        let hz = rises as f64 / (body.len() as f64 / 44_100.0);
+        assert!((hz - 440.0).abs() < 3.0, "{name}: {hz} Hz");
+    }
+}
+
+fn silent_playback(seconds: f64, looping: bool) -> Playback {
+    let rate = 48_000;
+    let pcm = Pcm::mono(rate, vec![0.0; (seconds * f64::from(rate)) as usize]).expect("pcm");
+    Playback::open(
+        pcm,
+        &PlaybackOptions {
+            looping,
+            silent: true,
+            ..PlaybackOptions::default()
+        },
+    )
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(TAU) - PI
+}
+
+/// The widest gap between a follower and the leader, ms, and the leader's
+/// phase, at the time the snapshot's mean stands for.
+fn leader_gap(s: &Snapshot) -> Option<(f64, f64, usize)> {
+    let t = s.mean?.time;
+    let leader = s.peers.iter().find(|p| p.role == Role::Leader)?;
+    let lphase = leader.phase_at(t);
+    let followers: Vec<f64> = s
+        .peers
+        .iter()
+        .filter(|p| p.role == Role::Robot)
+        .map(|p| wrap(p.phase_at(t) - lphase).abs())
+        .collect();
+    let widest = followers.iter().copied().fold(0.0, f64::max);
+    (!followers.is_empty()).then(|| (widest / TAU * PERIOD_S * 1000.0, lphase, followers.len()))
+}
+
+/// Polls the watcher until `done` says so or `limit_s` passes; returns the
+/// seconds it took.
+fn wait_for(w: &Watcher, limit_s: f64, mut done: impl FnMut(&Snapshot) -> bool) -> Option<f64> {
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < limit_s {
+        if done(&w.snapshot()) {
+            return Some(start.elapsed().as_secs_f64());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    None
+}
+
+/// The leader's phase, as the server relays it, against the sample clock
+/// (the frames the silent output has pulled, logged every millisecond):
+/// after the constant offset is taken out, no state is more than 2 ms off.
+#[test]
+fn the_leader_keeps_the_sample_clock_within_2_ms() {
+    let _one = one_at_a_time();
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let playback = silent_playback(10.0, true);
+    let transport: Arc<Transport> = playback.transport().clone();
+    let rate = f64::from(transport.pcm().rate());
+    let (u0, i0) = (unix_now(), Instant::now());
+    transport.play();
+    // The sample clock: (seconds since i0, frames pulled).
+    let log = Arc::new(Mutex::new(Vec::<(f64, u64)>::new()));
+    let logger = {
+        let (log, t) = (log.clone(), transport.clone());
+        std::thread::spawn(move || {
+            while i0.elapsed() < Duration::from_millis(3_600) {
+                log.lock()
+                    .expect("log")
+                    .push((i0.elapsed().as_secs_f64(), t.frames_pulled()));
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        })
+    };
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let mut states = Vec::<(f64, f64)>::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(3) {
+        if let Some(l) = watcher.snapshot().peers.iter().find(|p| p.role == Role::Leader) {
+            let s = l.state.timed();
+            if states.last().is_none_or(|&(t, _)| s.time > t) {
+                states.push((s.time, s.pos.phase()));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(4));
+    }
+    logger.join().expect("logger");
+    let log = log.lock().expect("log").clone();
+    assert!(states.len() > 100, "only {} leader states in 3 s", states.len());
+
+    let omega = TAU / PERIOD_S;
+    let mut unwrapped = 0.0;
+    let mut errors = Vec::new();
+    for (i, &(t, phi)) in states.iter().enumerate() {
+        if i > 0 {
+            unwrapped += wrap(phi - states[i - 1].1);
+        } else {
+            unwrapped = phi;
+        }
+        // The sample clock at the state's time.
+        let at = t - u0;
+        let k = log.partition_point(|&(s, _)| s <= at);
+        if k == 0 || k >= log.len() {
+            continue;
+        }
+        let ((s0, f0), (s1, f1)) = (log[k - 1], log[k]);
+        let frames = f0 as f64 + (f1 as f64 - f0 as f64) * (at - s0) / (s1 - s0).max(1e-9);
+        errors.push(unwrapped / omega - frames / rate);
+    }
+    assert!(errors.len() > 100, "{} states fell inside the log", errors.len());
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    let worst_ms = errors.iter().map(|e| (e - mean).abs()).fold(0.0, f64::max) * 1000.0;
+    let rms_ms = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errors.len() as f64).sqrt() * 1000.0;
+    eprintln!(
+        "leader against the sample clock: {} states, jitter RMS {rms_ms:.3} ms, worst {worst_ms:.3} ms",
+        errors.len()
+    );
+    assert!(worst_ms <= 2.0, "worst {worst_ms:.3} ms");
+}
+
+/// Four followers converge onto the music; a seek of a quarter cycle throws
+/// the leader 500 ms away and they come back. The coherent group feels the
+/// leader's 1/N share of the mean through the gain N·ω·κ, so its phase error
+/// e obeys ė = −ωκ·sin e: from e₀ to ε takes ln(tan(e₀/2)/tan(ε/2))/(ωκ),
+/// 1.32 s for π/2 to 10 ms at ω = π, κ = 1.
+#[test]
+fn followers_follow_the_music_through_a_seek() {
+    let _one = one_at_a_time();
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let playback = silent_playback(30.0, true);
+    let transport = playback.transport().clone();
+    transport.play();
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    std::thread::sleep(Duration::from_millis(300));
+    let robots: Vec<SimRobot> = (1..=4)
+        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+        .collect();
+    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let near = |s: &Snapshot| leader_gap(s).is_some_and(|(gap, _, n)| n == 4 && gap < 10.0);
+    let joined = wait_for(&watcher, 10.0, near);
+    assert!(joined.is_some(), "the followers never came within 10 ms of the music");
+
+    let before = transport.reading().position_s;
+    transport.seek(before + 0.5);
+    let seek = Instant::now();
+    // The jump reaches the robots within a broadcast or two.
+    let off = wait_for(&watcher, 1.0, |s| leader_gap(s).is_some_and(|(gap, _, _)| gap > 300.0));
+    assert!(off.is_some(), "the seek never showed as a gap");
+    let back = wait_for(&watcher, 10.0, near).map(|_| seek.elapsed().as_secs_f64());
+    let omega = TAU / PERIOD_S;
+    let theory = ((PI / 4.0).tan() / (0.01 / PERIOD_S * PI).tan()).ln() / omega;
+    eprintln!("recovery after a 500 ms seek: {back:?} s (theory {theory:.2} s)");
+    let back = back.expect("the followers never came back within 10 ms");
+    // Slower than the continuous equations: the runtime carries each state
+    // along the free flow for the ~30 ms a message is old, and during the
+    // recovery the followers move faster than that flow.
+    assert!(
+        (0.6 * theory..2.0 * theory).contains(&back),
+        "recovered in {back:.2} s, theory {theory:.2} s"
+    );
+    drop(robots);
+}
+
+/// A track of four whole cycles loops under the dance without a jolt: the
+/// phase goes on, only the cycle index starts again.
+#[test]
+fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
+    let _one = one_at_a_time();
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let playback = silent_playback(4.0 * PERIOD_S, true);
+    let transport = playback.transport().clone();
+    transport.seek(4.0 * PERIOD_S - 5.0);
+    transport.play();
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    let robots: Vec<SimRobot> = (1..=3)
+        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+        .collect();
+    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let joined = wait_for(&watcher, 3.8, |s| {
+        leader_gap(s).is_some_and(|(gap, _, n)| n == 3 && gap < 1.0)
+    });
+    assert!(joined.is_some(), "no convergence before the loop");
+    // Watch across the loop point.
+    let mut widest: f64 = 0.0;
+    let mut wrapped_at = None;
+    let mut last = transport.reading().position_s;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(6)
+        && wrapped_at.is_none_or(|t: Instant| t.elapsed().as_secs_f64() < 1.0)
+    {
+        let pos = transport.reading().position_s;
+        if pos < last - 1.0 {
+            wrapped_at = Some(Instant::now());
+        }
+        last = pos;
+        if let Some((gap, _, _)) = leader_gap(&watcher.snapshot()) {
+            widest = widest.max(gap);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eprintln!("widest gap across the loop: {widest:.2} ms");
+    assert!(wrapped_at.is_some(), "the track did not loop");
+    assert!(widest < 2.0, "the loop threw the followers {widest:.2} ms off");
+    drop(robots);
+}
+
+/// When the music pauses, the leader stands and the followers stop too: a
+/// coherent group feels ωκ·(L − X) against its own free flow, which holds it
+/// still for κ ≥ 1 at a point ahead of the leader (309 ms at κ = 1, T = 2 s,
+/// for the continuous equations; the runtime extrapolates the states along
+/// the free flow, so it sits further ahead). On resume they converge again.
+#[test]
+fn followers_stop_when_the_music_pauses_and_go_on_when_it_resumes() {
+    let _one = one_at_a_time();
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let playback = silent_playback(30.0, true);
+    let transport = playback.transport().clone();
+    transport.play();
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    std::thread::sleep(Duration::from_millis(300));
+    let robots: Vec<SimRobot> = (1..=4)
+        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+        .collect();
+    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let near = |s: &Snapshot| leader_gap(s).is_some_and(|(gap, _, n)| n == 4 && gap < 10.0);
+    assert!(wait_for(&watcher, 10.0, near).is_some(), "no convergence");
+    transport.pause();
+    std::thread::sleep(Duration::from_millis(2_500));
+    let follower_phase = |s: &Snapshot| {
+        let t = s.mean.map(|m| m.time)?;
+        Some((t, s.peers.iter().find(|p| p.role == Role::Robot)?.phase_at(t)))
+    };
+    let a = follower_phase(&watcher.snapshot()).expect("a follower");
+    std::thread::sleep(Duration::from_millis(1_000));
+    let s = watcher.snapshot();
+    let b = follower_phase(&s).expect("a follower");
+    let speed = wrap(b.1 - a.1).abs() / (b.0 - a.0);
+    let (ahead_ms, ..) = leader_gap(&s).expect("a gap");
+    eprintln!(
+        "paused: followers at {:.1} % of ω, {ahead_ms:.0} ms ahead of the music",
+        100.0 * speed / PI
+    );
+    assert!(speed < 0.05 * PI, "the followers still move at {speed:.3} rad/s");
+    assert!(
+        (250.0..600.0).contains(&ahead_ms),
+        "stopped {ahead_ms:.0} ms from the music"
+    );
+    transport.play();
+    let back = wait_for(&watcher, 10.0, near);
+    eprintln!("resumed: within 10 ms of the music after {back:?} s");
+    assert!(back.is_some_and(|t| t < 4.0), "no recovery after the pause: {back:?}");
+    drop(robots);
+}

@@ -6,8 +6,9 @@ use std::time::{Duration, Instant};
 
 use chorus::choreo;
 use chorus::live::Snapshot;
+use chorus::music::playback::PlaybackOptions;
 use chorus::protocol::{Drives, MeanMsg, PeerMsg, Role, StateMsg};
-use chorus::studio::{Studio, StudioConfig, DEMO_DANCE};
+use chorus::studio::{Music, Studio, StudioConfig, DEMO_DANCE};
 use egui_kittest::kittest::Queryable as _;
 use egui_kittest::{Harness, SnapshotOptions};
 
@@ -67,8 +68,25 @@ fn fixed_snapshot() -> Snapshot {
     }
 }
 
+fn silent() -> PlaybackOptions {
+    PlaybackOptions {
+        silent: true,
+        ..PlaybackOptions::default()
+    }
+}
+
+/// The demo music, paused at 5 s: the transport panel reads the same every run.
+fn paused_music() -> Music {
+    let pcm = chorus::studio::demo_music().expect("demo music");
+    let music = Music::open(pcm, "demo music".into(), dance().music.as_ref(), &silent());
+    music.transport().seek(5.0);
+    music
+}
+
 fn fixed_studio(cc: &eframe::CreationContext<'_>) -> Studio {
-    Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0)).with_gpu(cc.wgpu_render_state.as_ref())
+    Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+        .with_music(paused_music())
+        .with_gpu(cc.wgpu_render_state.as_ref())
 }
 
 #[test]
@@ -85,6 +103,12 @@ fn main_window_snapshot() {
     // Errors against the leader: r2 is 0.05 rad (15.9 ms) behind.
     h.get_by_label("-15.9 ms");
     h.get_by_label("N = 9 in the quorum");
+    // The transport: paused at 5 s, cycle 2 of T = 2 s, the beats from the
+    // dance's 120 BPM, and no sound device here.
+    h.get_by_label("Play");
+    h.get_by_label("  5.00 / 32.00 s   cycle 2   φ 0.50 turn");
+    h.get_by_label("beats: 120.0 BPM from the dance");
+    h.get_by_label("no audio device");
     assert_eq!(
         h.get_all_by_label("20 ms").count(),
         8,
@@ -136,6 +160,8 @@ fn moving_the_kappa_slider_reaches_the_server() {
         token: "test-token".into(),
         dance: dance(),
         leader: false,
+        music: None,
+        audio: silent(),
     };
     let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
     let mut h = Harness::builder()
@@ -200,6 +226,8 @@ fn a_real_robot_appears_and_greys_out_when_it_stops() {
         token: "t".into(),
         dance: dance(),
         leader: false,
+        music: None,
+        audio: silent(),
     };
     let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
@@ -339,4 +367,57 @@ fn render_phase_circle_draws_the_panel() {
         "orange pixels: {top} at the top, {bottom} at the bottom"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The live studio plays the music as the leader: the leader joins the
+/// quorum, the transport's Pause button stops the music, and seeking moves
+/// the leader's phase.
+#[test]
+fn the_transport_drives_the_music_leader() {
+    let config = StudioConfig {
+        server: None,
+        robots: 0,
+        kappa: 1.0,
+        token: "t".into(),
+        dance: dance(),
+        leader: true,
+        music: Some((chorus::studio::demo_music().expect("demo music"), "demo".into())),
+        audio: silent(),
+    };
+    let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let transport = studio.music().expect("music").transport().clone();
+    assert!(transport.is_playing(), "the studio opens playing");
+    // The leader appears in the server's stream.
+    let start = Instant::now();
+    let leader_phase = |s: &Studio| {
+        let snap = s.snapshot();
+        let t = snap.mean?.time;
+        snap.peers
+            .iter()
+            .find(|p| p.role == Role::Leader)
+            .map(|p| p.phase_at(t))
+    };
+    while leader_phase(&studio).is_none() && start.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(leader_phase(&studio).is_some(), "no leader in the quorum");
+
+    let mut h = Harness::builder()
+        .with_size([1280.0, 720.0])
+        .wgpu()
+        .build_eframe(|_cc| studio);
+    h.run_steps(2);
+    h.get_by_label("no audio device");
+    h.get_by_label("Pause").click();
+    h.run_steps(2);
+    assert!(!transport.is_playing(), "Pause did not pause");
+    h.get_by_label("Play");
+    // Paused and sought to 0.5 s: the leader stands at a quarter turn.
+    transport.seek(0.5);
+    let start = Instant::now();
+    let quarter = |s: &Studio| leader_phase(s).is_some_and(|p| (p - std::f64::consts::FRAC_PI_2).abs() < 0.01);
+    while !quarter(h.state()) && start.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(quarter(h.state()), "leader at {:?}, not π/2", leader_phase(h.state()));
 }

@@ -1,12 +1,13 @@
 //! `chorus` (the studio), `chorus render` and `chorus adapters`.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use clap::Args;
 
 use chorus::choreo::{self, Choreography, Sampler};
+use chorus::music::playback::{decode_file, Pcm, PlaybackOptions};
 use chorus::render::{self, OrbitCamera, RobotView, SceneRenderer, Target};
 use chorus::studio::{Studio, StudioConfig, DEMO_DANCE};
 
@@ -30,6 +31,16 @@ pub struct StudioArgs {
     /// No music leader.
     #[arg(long)]
     no_leader: bool,
+    /// The music: WAV, OGG Vorbis, MP3 or FLAC (default: the dance's music
+    /// file, relative to the dance; the demo music with the demo dance).
+    #[arg(long)]
+    music: Option<PathBuf>,
+    /// Never open a sound device: the music keeps time on a silent clock.
+    #[arg(long)]
+    silent: bool,
+    /// Output latency to take away from the music's position, ms.
+    #[arg(long, default_value_t = 0.0)]
+    latency_ms: f64,
 }
 
 impl StudioArgs {
@@ -43,6 +54,41 @@ impl StudioArgs {
             kappa: 1.0,
             operator_token: std::env::var("CHORUS_OPERATOR_TOKEN").unwrap_or_else(|_| "studio".into()),
             no_leader: false,
+            music: None,
+            silent: false,
+            latency_ms: 0.0,
+        }
+    }
+}
+
+/// The studio's music: `--music`, else the dance's own file (relative to the
+/// dance), else the compiled-in demo music for the demo dance. A file that
+/// will not decode is a warning, not a failure: the studio opens on a
+/// silent clock and says so.
+fn studio_music(a: &StudioArgs, dance: &Choreography) -> Option<(Pcm, String)> {
+    let path = match (&a.music, &a.choreography) {
+        (Some(m), _) => Some(m.clone()),
+        (None, Some(c)) => dance
+            .music
+            .as_ref()
+            .filter(|m| !m.file.is_empty())
+            .map(|m| c.parent().unwrap_or_else(|| Path::new(".")).join(&m.file)),
+        (None, None) => {
+            return match chorus::studio::demo_music() {
+                Ok(pcm) => Some((pcm, "demo music (assets/demo.wav)".into())),
+                Err(e) => {
+                    tracing::warn!("the compiled-in demo music does not decode: {e}");
+                    None
+                }
+            }
+        }
+    };
+    let path = path?;
+    match decode_file(&path) {
+        Ok(pcm) => Some((pcm, path.display().to_string())),
+        Err(e) => {
+            tracing::warn!("{e}: the studio keeps time on a silent clock");
+            None
         }
     }
 }
@@ -55,12 +101,23 @@ fn dance(path: Option<&PathBuf>) -> anyhow::Result<Choreography> {
 }
 
 pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
+    if !(a.latency_ms.is_finite() && a.latency_ms >= 0.0) {
+        bail!("--latency-ms must be 0 or more, got {}", a.latency_ms);
+    }
+    let dance = dance(a.choreography.as_ref())?;
+    let music = studio_music(&a, &dance);
     let config = StudioConfig {
+        music,
+        audio: PlaybackOptions {
+            latency_s: a.latency_ms / 1000.0,
+            looping: true,
+            silent: a.silent,
+        },
         server: a.server,
         robots: a.robots,
         kappa: a.kappa,
         token: a.operator_token,
-        dance: dance(a.choreography.as_ref())?,
+        dance,
         leader: !a.no_leader,
     };
     let options = eframe::NativeOptions {

@@ -82,6 +82,18 @@ impl Pcm {
         })
     }
 
+    /// Silence of `duration_s` (1 s to an hour), mono at 8 kHz: a clock
+    /// for a dance without music.
+    pub fn silence(duration_s: f64) -> Self {
+        const RATE: u32 = 8_000;
+        let frames = (duration_s.clamp(1.0, 3_600.0) * f64::from(RATE)) as usize;
+        Self {
+            rate: RATE,
+            channels: 1,
+            samples: vec![0.0; frames].into(),
+        }
+    }
+
     /// Mono audio.
     pub fn mono(rate: u32, samples: Vec<f32>) -> Option<Self> {
         Self::new(rate, 1, samples)

@@ -7,6 +7,7 @@
 
 pub mod offscreen;
 pub mod phase;
+pub mod transport;
 pub mod view;
 
 use std::collections::{BTreeMap, VecDeque};
@@ -14,15 +15,26 @@ use std::net::SocketAddr;
 use std::sync::{mpsc, Arc};
 
 use crate::choreo::{Choreography, Sampler};
-use crate::live::{Conditions, EmbeddedServer, ImpairedLink, SimRobot, Snapshot, Watcher};
+use crate::live::{Conditions, EmbeddedServer, ImpairedLink, LeaderAgent, SimRobot, Snapshot, Watcher};
+use crate::music::playback::{Pcm, PlaybackOptions};
 use crate::protocol::Role;
 use crate::quorum::ServerConfig;
 use crate::render::{formation_capsules, OrbitCamera, RobotView};
 
+pub use transport::{Beats, Music};
 pub use view::{ViewCallback, ViewResources};
 
 /// The demo dance, compiled in so the studio opens anywhere.
 pub const DEMO_DANCE: &str = include_str!("../../choreographies/demo.ron");
+
+/// The demo music (`assets/demo.wav`), compiled in with the dance.
+pub const DEMO_MUSIC_WAV: &[u8] = include_bytes!("../../assets/demo.wav");
+
+/// The demo music, decoded.
+pub fn demo_music() -> Result<Pcm, String> {
+    let (samples, rate) = crate::music::wav::decode(DEMO_MUSIC_WAV)?;
+    Pcm::mono(rate, samples).ok_or_else(|| "the demo music is empty".to_string())
+}
 
 /// A clock: seconds on the shared (Unix) time line.
 pub type Clock = Box<dyn Fn() -> f64 + Send>;
@@ -39,8 +51,13 @@ pub struct StudioConfig {
     pub token: String,
     /// The dance.
     pub dance: Choreography,
-    /// Add the music's leader (a silent clock until the music lands).
+    /// Add the music's leader.
     pub leader: bool,
+    /// The music and what to call it; `None`: a silent track as long as
+    /// the dance, so the leader still keeps time.
+    pub music: Option<(Pcm, String)>,
+    /// How to play it.
+    pub audio: PlaybackOptions,
 }
 
 /// Where the studio's picture of the quorum comes from. There is one per
@@ -57,7 +74,7 @@ enum Feed {
         robots: Vec<SimRobot>,
         next_robot: usize,
         knock: usize,
-        _leader: Option<SimRobot>,
+        _leader: Option<LeaderAgent>,
         // Dropped last: stops the embedded server after the robots.
         _embedded: Option<EmbeddedServer>,
     },
@@ -82,6 +99,7 @@ pub struct Studio {
     /// arrived: one that has gone stays, greying, for [`FORGET_S`].
     seen: BTreeMap<String, phase::Sighting>,
     gpu: bool,
+    music: Option<Music>,
 }
 
 /// A participant that has left the server's stream is shown (stale) for this long.
@@ -104,8 +122,14 @@ impl Studio {
             .or(embedded.as_ref().map(|e| e.addr))
             .ok_or_else(|| std::io::Error::other("no server"))?;
         let period = config.dance.period_s();
+        let (pcm, label) = match config.music {
+            Some(m) => m,
+            None => (Pcm::silence(config.dance.duration_s), "no music: a silent clock".into()),
+        };
+        let music = Music::open(pcm, label, config.dance.music.as_ref(), &config.audio);
+        music.transport().play();
         let leader = if config.leader {
-            Some(SimRobot::start(server, "music", period, true, Some(0.0))?)
+            Some(LeaderAgent::start(server, "music", period, music.transport().clone())?)
         } else {
             None
         };
@@ -142,6 +166,7 @@ impl Studio {
         );
         s.kappa = config.kappa;
         s.token = config.token;
+        s.music = Some(music);
         s.operator = operator;
         s.status = format!("quorum server on {server}");
         Ok(s)
@@ -172,7 +197,19 @@ impl Studio {
             spread: VecDeque::new(),
             seen: BTreeMap::new(),
             gpu: false,
+            music: None,
         }
+    }
+
+    /// Gives a studio (a fixed one, for tests) its music.
+    pub fn with_music(mut self, music: Music) -> Self {
+        self.music = Some(music);
+        self
+    }
+
+    /// The music, if any.
+    pub fn music(&mut self) -> Option<&mut Music> {
+        self.music.as_mut()
     }
 
     /// Sets up the viewport's GPU resources in egui-wgpu's renderer.
@@ -450,6 +487,14 @@ impl eframe::App for Studio {
                 ui.label(&self.status);
             });
         });
+        if let Some(music) = &mut self.music {
+            let period = self.dance.period_s();
+            egui::Panel::bottom("chorus-transport").show(ui, |ui| {
+                if let Some(line) = music.ui(ui, period) {
+                    self.status = line;
+                }
+            });
+        }
         egui::Panel::left("chorus-operator").default_size(230.0).show(ui, |ui| {
             self.operator_panel(ui, &snapshot, spread_ms, now);
         });

@@ -118,12 +118,16 @@ fn the_shipped_demo_music_and_the_tempo_command() {
         .filter_map(|b| b.as_f64())
         .collect();
     assert!(f_measure(&made.beats, &beats, 0.07) >= 0.9);
-    // A file that is not WAV says so.
+    // A file that is not music says so, and names it.
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["tempo"])
         .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"))
         .output()
         .expect("run");
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a RIFF/WAVE file"));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("Cargo.toml") && err.contains("cannot decode it as WAV, OGG Vorbis, MP3 or FLAC"),
+        "{err}"
+    );
 }

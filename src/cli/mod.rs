@@ -1,7 +1,7 @@
 //! Command-line parsing and the commands' glue.
 
 use std::io::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -19,7 +19,10 @@ mod swarm;
 use chorus::analysis;
 use chorus::protocol::{Drives, Frame, Framer, Message, Role};
 use chorus::quorum::{self, ServerConfig};
-use chorus::robot::{self, trace::read_trace, RobotConfig};
+use chorus::robot::motion::Choreographer;
+use chorus::robot::naoqi::NaoqiSink;
+use chorus::robot::sink::{CommandSink, TraceSink};
+use chorus::robot::{self, trace::read_trace, Dancer, RobotConfig};
 use chorus::sync::{Integrator, Prediction};
 
 /// Synchronization runtime and choreography studio for a swarm of NAO robots.
@@ -119,9 +122,23 @@ struct RobotArgs {
     /// The quorum server.
     #[arg(long, default_value = "127.0.0.1:7400")]
     server: String,
-    /// Oscillator period T in seconds.
-    #[arg(long, default_value_t = 2.0)]
-    period: f64,
+    /// Oscillator period T in seconds (default: the choreography's, else 2).
+    #[arg(long)]
+    period: Option<f64>,
+    /// Dance this choreography: every loop, the pose 150 ms ahead goes to the sink.
+    #[arg(long)]
+    choreography: Option<PathBuf>,
+    /// Where the joint commands go: `trace FILE` (CSV: time, joint, angle,
+    /// duration) or `naoqi` (a NAO, with --nao). Default with a
+    /// choreography: none (the oscillator only).
+    #[arg(long, num_args = 1..=2, value_names = ["KIND", "FILE"])]
+    sink: Vec<String>,
+    /// The NAO for `--sink naoqi`: tcp://HOST:9559.
+    #[arg(long)]
+    nao: Option<String>,
+    /// The Python 3 with libqi's `qi` package, for `--sink naoqi`.
+    #[arg(long, env = "CHORUS_PYTHON", default_value = "python3")]
+    python: String,
     /// Name announced to the server (1 to 32 of A-Z a-z 0-9 _ . -).
     #[arg(long, default_value = "robot")]
     name: String,
@@ -347,10 +364,42 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
     if !a.initial_phase.is_finite() {
         bail!("--initial-phase must be a finite number of radians");
     }
+    let dance = a.choreography.as_ref().map(|p| chorus::choreo::load(p)).transpose()?;
+    let period = match (a.period, &dance) {
+        (Some(p), _) => p,
+        (None, Some(d)) => d.period_s(),
+        (None, None) => 2.0,
+    };
+    let sink: Option<(Drives, Box<dyn CommandSink>)> = match a.sink.first().map(String::as_str) {
+        None => None,
+        Some("trace") => {
+            let file = a
+                .sink
+                .get(1)
+                .context("--sink trace needs a FILE: --sink trace commands.csv")?;
+            Some((Drives::Trace, Box::new(TraceSink::create(Path::new(file))?)))
+        }
+        Some("naoqi") => {
+            if a.sink.len() > 1 {
+                bail!("--sink naoqi takes no file; give the robot with --nao tcp://HOST:9559");
+            }
+            let url = a.nao.as_deref().context("--sink naoqi needs --nao tcp://HOST:9559")?;
+            Some((Drives::Nao, Box::new(NaoqiSink::start(url, &a.python)?)))
+        }
+        Some(other) => bail!("--sink {other}: expected `trace FILE` or `naoqi`"),
+    };
+    if sink.is_some() && dance.is_none() {
+        bail!("--sink needs --choreography: the dance is what it commands");
+    }
+    let drives = match &sink {
+        Some((d, _)) => *d,
+        None if a.trace.is_some() => Drives::Trace,
+        None => Drives::None,
+    };
     let config = RobotConfig {
         server: a.server,
         name: a.name,
-        period_s: positive("--period", a.period)?,
+        period_s: positive("--period", period)?,
         leader: a.leader,
         initial_phase: a.initial_phase,
         join: !a.no_join,
@@ -358,14 +407,25 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         loop_rate_hz: positive("--loop-rate", a.loop_rate)?,
         stale_s: positive("--stale", a.stale)?,
         silence_s: positive("--silence", a.silence)?,
-        drives: if a.trace.is_some() { Drives::Trace } else { Drives::None },
+        drives,
         trace: a.trace,
         duration_s: a.duration.map(|d| positive("--duration", d)).transpose()?,
         integrator: a.integrator,
         prediction: a.prediction,
         join_wait_s: 2.0,
     };
-    let summary = robot::run(config, stop_on_ctrl_c())?;
+    let summary = match (dance, sink) {
+        (Some(dance), Some((_, sink))) => {
+            let choreographer = Choreographer::new(&dance);
+            robot::run_dancing(config, stop_on_ctrl_c(), Dancer { choreographer, sink })?
+        }
+        (Some(dance), None) => {
+            tracing::info!("no --sink: the oscillator runs, no joint is commanded");
+            let _ = dance;
+            robot::run(config, stop_on_ctrl_c())?
+        }
+        _ => robot::run(config, stop_on_ctrl_c())?,
+    };
     tracing::info!(?summary, "robot stopped");
     Ok(())
 }

@@ -16,6 +16,8 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
 use super::core::{join_target, AgentCore, StepOutcome};
+use super::motion::{Choreographer, CycleCounter};
+use super::sink::CommandSink;
 use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
@@ -99,6 +101,8 @@ pub struct RunSummary {
     pub connections: u64,
     /// Whether it joined a running group through the initialization.
     pub joined_group: bool,
+    /// Joint commands handed to the sink.
+    pub commands: u64,
 }
 
 /// What the two threads share.
@@ -133,7 +137,23 @@ impl Shared {
 
 /// Runs the agent until `stop` is set or the duration is over.
 pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
-    run_with(config, stop, None)
+    run_with(config, stop, None, None)
+}
+
+/// A dance and where its joint commands go.
+pub struct Dancer {
+    /// The dance, as commands.
+    pub choreographer: Choreographer,
+    /// Where they go.
+    pub sink: Box<dyn CommandSink>,
+}
+
+/// Runs the agent dancing: every loop, the pose 150 ms ahead goes to the
+/// sink. The sink is started before the first loop (the slow move to the
+/// first pose) and finished after the last, whatever ended the run (the
+/// duration, Ctrl-C, a fatal error): the robot goes to a safe rest.
+pub fn run_dancing(config: RobotConfig, stop: Arc<AtomicBool>, dancer: Dancer) -> anyhow::Result<RunSummary> {
+    run_with(config, stop, None, Some(dancer))
 }
 
 /// Runs the music's leader: the same agent and network thread, but the state
@@ -146,13 +166,14 @@ pub fn run_music_leader(
 ) -> anyhow::Result<RunSummary> {
     config.leader = true;
     config.join = false;
-    run_with(config, stop, Some(clock))
+    run_with(config, stop, Some(clock), None)
 }
 
 fn run_with(
     config: RobotConfig,
     stop: Arc<AtomicBool>,
     music: Option<Arc<dyn MusicClock>>,
+    mut dancer: Option<Dancer>,
 ) -> anyhow::Result<RunSummary> {
     anyhow::ensure!(
         config.period_s.is_finite() && config.period_s > 0.0,
@@ -182,7 +203,13 @@ fn run_with(
             .name("chorus-net".into())
             .spawn(move || network_thread(&config, &shared))?
     };
-    let result = oscillator_loop(&config, &shared, trace.as_mut(), music.as_deref());
+    let result = oscillator_loop(&config, &shared, trace.as_mut(), music.as_deref(), dancer.as_mut());
+    if let Some(d) = dancer.as_mut() {
+        // The safe rest, whatever ended the loop.
+        if let Err(e) = d.sink.finish() {
+            tracing::error!("the safe rest failed: {e}");
+        }
+    }
     stop.store(true, Ordering::Relaxed);
     if net.join().is_err() {
         tracing::error!("the network thread panicked");
@@ -210,6 +237,7 @@ fn oscillator_loop(
     shared: &Shared,
     mut trace: Option<&mut TraceWriter>,
     music: Option<&dyn MusicClock>,
+    mut dancer: Option<&mut Dancer>,
 ) -> anyhow::Result<RunSummary> {
     let started = unix_now();
     let music = match music {
@@ -261,6 +289,13 @@ fn oscillator_loop(
     core.prediction = config.prediction;
     core.stale_s = config.stale_s;
     shared.link().state = Some(core.state_msg());
+    let mut cycles = CycleCounter::new(0);
+    let mut clamped = [false; crate::choreo::nao::JOINT_COUNT];
+    if let Some(d) = dancer.as_deref_mut() {
+        let phase = core.oscillator().state.phase();
+        let (first, _) = d.choreographer.command(unix_now(), phase, cycles.update(phase));
+        d.sink.start(&first).context("starting the robot")?;
+    }
 
     let loop_period = 1.0 / config.loop_rate_hz;
     let mut next = unix_now();
@@ -284,6 +319,23 @@ fn oscillator_loop(
         }
         if let Some(t) = trace.as_deref_mut() {
             t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
+        }
+        if let Some(d) = dancer.as_deref_mut() {
+            let cycle = cycles.update(out.phase);
+            let (command, clamps) = d.choreographer.command(now, out.phase, cycle);
+            for c in clamps {
+                // Once per joint: a dance that leaves a limit does so every loop.
+                if !std::mem::replace(&mut clamped[c.joint.index()], true) {
+                    tracing::warn!(
+                        joint = c.joint.name(),
+                        asked = c.asked,
+                        sent = c.sent,
+                        "the dance leaves the joint's limits: clamped"
+                    );
+                }
+            }
+            d.sink.command(&command).context("sending the joint command")?;
+            summary.commands += 1;
         }
         next += loop_period;
         let now = unix_now();

@@ -9,10 +9,17 @@
 //!   the network thread, which sends the latest state, keeps the latest
 //!   answer and reconnects with backoff.
 //! * [`trace`]: the CSV trace of every oscillator step.
+//! * [`motion`] (pure): the pose 150 ms ahead as a joint command, clamped
+//!   to the joints' limits; the cycle counter.
+//! * [`sink`]: where commands go: a CSV trace, or ([`naoqi`]) a NAO
+//!   through ALMotion, by a supervised bridge on libqi's Python binding.
 
 pub mod agent;
 pub mod core;
+pub mod motion;
+pub mod naoqi;
+pub mod sink;
 pub mod trace;
 
-pub use agent::{run, run_music_leader, RobotConfig, RunSummary};
+pub use agent::{run, run_dancing, run_music_leader, Dancer, RobotConfig, RunSummary};
 pub use core::{join_target, AgentCore, StepOutcome};

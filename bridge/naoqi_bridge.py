@@ -1,0 +1,156 @@
+"""Chorus's NAOqi bridge: ALMotion through libqi's Python binding (`qi`).
+
+The robot agent starts this with the NAO's URL and writes one JSON object
+per line on its stdin:
+
+    {"op": "start", "names": [...], "angles": [...]}   stiffness on, a slow move there
+    {"op": "move", "names": [...], "angles": [...], "duration": 0.15}
+    {"op": "rest"}                                      safe rest, stiffness off, exit
+
+It answers with events, one JSON object per line on stdout:
+{"event": "connected" | "disconnected" | "rested" | "error", ...}.
+
+Only the newest move is kept: while a call is on its way, or while the NAO
+is away, older moves are dropped, never queued. When the NAO comes back, the
+bridge turns the stiffness on again and moves slowly to the newest pose
+before it follows the moves again. End of input (the agent died) is a rest.
+"""
+
+import json
+import sys
+import threading
+import time
+
+import qi
+
+SLOW_MOVE_S = 2.0
+RECONNECT_MOVE_S = 1.0
+
+
+def emit(event, **fields):
+    fields["event"] = event
+    sys.stdout.write(json.dumps(fields) + "\n")
+    sys.stdout.flush()
+
+
+class Inbox:
+    """The newest move, and the control messages in order."""
+
+    def __init__(self):
+        self.cond = threading.Condition()
+        self.move = None
+        self.control = []
+
+    def reader(self):
+        for line in sys.stdin:
+            try:
+                msg = json.loads(line)
+            except ValueError as e:
+                emit("error", text="bad line from the agent: %s" % e)
+                continue
+            with self.cond:
+                if msg.get("op") == "move":
+                    self.move = msg
+                else:
+                    self.control.append(msg)
+                self.cond.notify()
+        with self.cond:
+            self.control.append({"op": "rest", "why": "the agent's input closed"})
+            self.cond.notify()
+
+    def take(self, timeout):
+        with self.cond:
+            if not self.control and self.move is None:
+                self.cond.wait(timeout)
+            if self.control:
+                return self.control.pop(0)
+            msg, self.move = self.move, None
+            return msg
+
+
+def connect(url):
+    session = qi.Session()
+    session.connect(url)
+    return session, session.service("ALMotion")
+
+
+def rest(motion):
+    try:
+        motion.rest()
+    finally:
+        motion.setStiffnesses("Body", 0.0)
+
+
+def main():
+    url = sys.argv[1]
+    inbox = Inbox()
+    threading.Thread(target=inbox.reader, daemon=True).start()
+    session = motion = None
+    started = None  # the pose to go back to after a reconnect
+    newest = None
+    pending = None  # the async call in flight
+    while True:
+        if motion is None:
+            try:
+                session, motion = connect(url)
+                emit("connected", url=url)
+                if started is not None:
+                    motion.setStiffnesses("Body", 1.0)
+                    pose = newest or started
+                    motion.angleInterpolation(pose["names"], pose["angles"], RECONNECT_MOVE_S, True)
+                    # What came in during the slow move is stale.
+                    with inbox.cond:
+                        inbox.move = None
+            except RuntimeError as e:
+                session = motion = None
+                emit("disconnected", reason=str(e))
+                msg = inbox.take(0.5)
+                if msg is not None and msg.get("op") == "rest":
+                    emit("rested", reached=False)
+                    return
+                if msg is not None and msg.get("op") == "start":
+                    started = msg
+                continue
+        msg = inbox.take(0.1)
+        if msg is None:
+            continue
+        try:
+            op = msg.get("op")
+            if op == "start":
+                motion.setStiffnesses("Body", 1.0)
+                motion.angleInterpolation(msg["names"], msg["angles"], SLOW_MOVE_S, True)
+                started = msg
+                with inbox.cond:
+                    inbox.move = None
+            elif op == "move":
+                if pending is not None and not pending.isFinished():
+                    # A call still on its way: this one replaces the next.
+                    with inbox.cond:
+                        if inbox.move is None:
+                            inbox.move = msg
+                    time.sleep(0.002)
+                    continue
+                if pending is not None and pending.hasError():
+                    raise RuntimeError(pending.error())
+                newest = msg
+                pending = motion.angleInterpolation(
+                    msg["names"], msg["angles"], msg["duration"], True, _async=True
+                )
+            elif op == "rest":
+                rest(motion)
+                emit("rested", reached=True)
+                return
+        except RuntimeError as e:
+            emit("disconnected", reason=str(e))
+            try:
+                session.close()
+            except RuntimeError:
+                pass
+            session = motion = pending = None
+            if msg.get("op") == "rest":
+                emit("rested", reached=False)
+                return
+
+
+if __name__ == "__main__":
+    main()

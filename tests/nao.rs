@@ -1,0 +1,248 @@
+//! The robot agent on a NAO, for real: libqi's Python binding (`pip install
+//! qi`) hosts a virtual NAO whose ALMotion records every call
+//! (`tests/virtual_nao.py`), and `chorus robot --sink naoqi` dances the demo
+//! on it through the agent's bridge.
+
+use std::f64::consts::TAU;
+use std::io::{BufRead as _, BufReader, Write as _};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use chorus::choreo::nao::{head_pitch_range, Joint};
+use chorus::live::EmbeddedServer;
+use chorus::quorum::ServerConfig;
+use chorus::robot::motion::Choreographer;
+use chorus::robot::trace::read_trace;
+use serde_json::Value;
+
+/// These tests time a dance on 2 cores: one at a time.
+static ONE: Mutex<()> = Mutex::new(());
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn python() -> String {
+    std::env::var("CHORUS_PYTHON").unwrap_or_else(|_| "python3".into())
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chorus-nao-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d.join(name)
+}
+
+/// A virtual NAO on `port` (0: any); its URL.
+fn virtual_nao(calls: &Path, port: u16) -> (Child, String) {
+    let mut child = Command::new(python())
+        .arg(root().join("tests/virtual_nao.py"))
+        .arg(calls)
+        .arg(port.to_string())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("python3 with the qi package (pip install qi) runs the virtual NAO");
+    // libqi logs on stdout too: the URL is the line that is one; the rest
+    // is drained so the virtual NAO never blocks on a full pipe.
+    let mut out = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut url = None;
+    for _ in 0..50 {
+        let mut line = String::new();
+        if out.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        if line.starts_with("tcp://") {
+            url = Some(line.trim().to_string());
+            break;
+        }
+    }
+    std::thread::spawn(move || std::io::copy(&mut out, &mut std::io::sink()));
+    (child, url.expect("the virtual NAO printed no URL"))
+}
+
+/// Stops a virtual NAO and returns what its ALMotion was asked.
+fn calls_of(mut nao: Child, calls: &Path) -> Vec<Value> {
+    drop(nao.stdin.take());
+    let start = Instant::now();
+    while nao.try_wait().expect("wait").is_none() && start.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = nao.kill();
+    let text = std::fs::read_to_string(calls).expect("the calls file");
+    serde_json::from_str::<Vec<Value>>(&text).expect("JSON calls")
+}
+
+fn dance_on(server: &EmbeddedServer, url: &str, seconds: f64, osc_trace: &Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["robot", "--name", "nao1", "--no-join", "--server"])
+        .arg(server.addr.to_string())
+        .arg("--choreography")
+        .arg(root().join("choreographies/demo.ron"))
+        .args(["--sink", "naoqi", "--nao", url, "--duration"])
+        .arg(seconds.to_string())
+        .arg("--trace")
+        .arg(osc_trace)
+        .env("CHORUS_PYTHON", python())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chorus robot")
+}
+
+fn method(c: &Value) -> &str {
+    c[1].as_str().unwrap_or("")
+}
+
+fn strings(v: &Value) -> Vec<String> {
+    v.as_array()
+        .map(|a| a.iter().filter_map(|s| s.as_str().map(String::from)).collect())
+        .unwrap_or_default()
+}
+
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default()
+}
+
+/// The 150 ms moves: (time received, names, angles).
+fn moves(calls: &[Value]) -> Vec<(f64, Vec<String>, Vec<f64>)> {
+    calls
+        .iter()
+        .filter(|c| method(c) == "angleInterpolation" && (c[4].as_f64().unwrap_or(0.0) - 0.15).abs() < 1e-9)
+        .map(|c| (c[0].as_f64().unwrap_or(0.0), strings(&c[2]), numbers(&c[3])))
+        .collect()
+}
+
+/// Every move is the command the dance gives at the phase 150 ms ahead of a
+/// state the oscillator had just before the call: never an old one.
+fn each_move_is_a_fresh_command(moves: &[(f64, Vec<String>, Vec<f64>)], trace: &Path) {
+    let dance = chorus::choreo::load(&root().join("choreographies/demo.ron")).expect("demo");
+    let ch = Choreographer::new(&dance);
+    let rows = read_trace(trace).expect("oscillator trace");
+    // The cycle of each row, counted from the trace's own wraps.
+    let mut cycle = 0i64;
+    let mut cycles = Vec::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        if i > 0 && r.phi.rem_euclid(TAU) < rows[i - 1].phi.rem_euclid(TAU) - std::f64::consts::PI {
+            cycle += 1;
+        }
+        cycles.push(cycle);
+    }
+    for (t, names, angles) in moves {
+        let fresh = rows.iter().zip(&cycles).any(|(r, &k)| {
+            let lag = t - r.time;
+            (0.0..0.05).contains(&lag) && {
+                let (expected, _) = ch.command(r.time, r.phi, k);
+                expected.names() == *names && expected.angles.iter().zip(angles).all(|(a, b)| (a - b).abs() < 1e-9)
+            }
+        });
+        assert!(
+            fresh,
+            "the move received at {t:.3} is no command of the 50 ms before it"
+        );
+    }
+}
+
+#[test]
+fn the_agent_dances_the_demo_on_a_virtual_nao() {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let calls_file = temp("calls.json");
+    let osc = temp("osc.csv");
+    let (nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on(&server, &url, 5.0, &osc);
+    assert!(robot.wait().expect("robot").success(), "chorus robot failed");
+    let calls = calls_of(nao, &calls_file);
+
+    // Stiffness on, then the slow move to the first pose.
+    assert_eq!(method(&calls[0]), "setStiffnesses", "{:?}", calls[0]);
+    assert_eq!((calls[0][2].as_str(), calls[0][3].as_f64()), (Some("Body"), Some(1.0)));
+    assert_eq!(method(&calls[1]), "angleInterpolation");
+    assert_eq!(calls[1][4].as_f64(), Some(2.0), "the first move is slow");
+    // At the end: the rest, stiffness off.
+    let n = calls.len();
+    assert_eq!(method(&calls[n - 2]), "rest");
+    assert_eq!(method(&calls[n - 1]), "setStiffnesses");
+    assert_eq!(calls[n - 1][3].as_f64(), Some(0.0), "stiffness off at the end");
+
+    let moves = moves(&calls);
+    // About 3 s of dance after the 2 s slow move, at 100 loops a second.
+    assert!(moves.len() > 200, "only {} moves", moves.len());
+    // One command per loop: the moves come every loop (10 ms), never two in one.
+    let mut gaps: Vec<f64> = moves.windows(2).map(|w| w[1].0 - w[0].0).collect();
+    gaps.sort_by(f64::total_cmp);
+    let median = gaps[gaps.len() / 2];
+    eprintln!(
+        "{} moves, median interval {:.1} ms, shortest {:.1} ms",
+        moves.len(),
+        median * 1000.0,
+        gaps[0] * 1000.0
+    );
+    assert!((0.008..0.012).contains(&median), "median interval {median} s");
+    let dance = chorus::choreo::load(&root().join("choreographies/demo.ron")).expect("demo");
+    let animated: Vec<String> = chorus::choreo::Sampler::new(&dance)
+        .animated()
+        .iter()
+        .map(|j| j.name().to_string())
+        .collect();
+    for (_, names, angles) in &moves {
+        assert_eq!(*names, animated, "the joints the dance moves");
+        let yaw = names.iter().position(|n| n == "HeadYaw").map(|i| angles[i]);
+        for (name, &a) in names.iter().zip(angles) {
+            let j = Joint::from_name(name).expect("a NAO joint");
+            let (lo, hi) = match (j, yaw) {
+                (Joint::HeadPitch, Some(y)) => head_pitch_range(y),
+                _ => (j.spec().min, j.spec().max),
+            };
+            assert!((lo..=hi).contains(&a), "{name} = {a} outside [{lo}, {hi}]");
+        }
+    }
+    each_move_is_a_fresh_command(&moves, &osc);
+}
+
+#[test]
+fn the_agent_survives_a_nao_that_goes_away() {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let (first_file, second_file, osc) = (temp("first.json"), temp("second.json"), temp("osc2.csv"));
+    let (nao, url) = virtual_nao(&first_file, port);
+    let mut robot = dance_on(&server, &url, 9.0, &osc);
+    std::thread::sleep(Duration::from_millis(3_500));
+    let before = calls_of(nao, &first_file);
+    let gone_at = chorus::clock::unix_now();
+    std::thread::sleep(Duration::from_millis(1_500));
+    let (nao, _) = virtual_nao(&second_file, port);
+    let back_at = chorus::clock::unix_now();
+    assert!(robot.wait().expect("robot").success(), "chorus robot failed");
+    let after = calls_of(nao, &second_file);
+
+    assert!(moves(&before).len() > 50, "the dance had begun");
+    // Back: stiffness on and a slow move, then the dance again; the end is a rest.
+    assert_eq!(method(&after[0]), "setStiffnesses", "{:?}", after.first());
+    assert_eq!(after[0][3].as_f64(), Some(1.0));
+    assert_eq!(method(&after[1]), "angleInterpolation");
+    assert_eq!(after[1][4].as_f64(), Some(1.0), "a slow move back to the pose");
+    let resumed = moves(&after);
+    assert!(resumed.len() > 100, "only {} moves after the return", resumed.len());
+    assert!(after.iter().any(|c| method(c) == "rest"), "no rest at the end");
+    let reconnect_s = resumed[0].0 - back_at;
+    eprintln!("back at the NAO {reconnect_s:.2} s after it returned (the slow move is 1 s)");
+    // Nothing queued while it was away: every move is a fresh command.
+    each_move_is_a_fresh_command(&resumed, &osc);
+    // The oscillator ran on through the outage, without a gap.
+    let rows = read_trace(&osc).expect("trace");
+    let widest = rows.windows(2).map(|w| w[1].time - w[0].time).fold(0.0, f64::max);
+    assert!(widest < 0.05, "the oscillator stalled for {widest:.3} s");
+    assert!(rows.iter().any(|r| r.time > gone_at && r.time < back_at));
+    // The first file is written; keep the temp dir tidy.
+    let _ = std::fs::remove_file(&first_file);
+    let _ = std::io::stdout().flush();
+}

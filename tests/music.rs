@@ -295,3 +295,84 @@ fn followers_stop_when_the_music_pauses_and_go_on_when_it_resumes() {
     assert!(back.is_some_and(|t| t < 4.0), "no recovery after the pause: {back:?}");
     drop(robots);
 }
+
+/// A robot that joins a 16-cycle show at 21.3 s of the music dances cycle
+/// 10 of the dance, not cycle 0: it takes the cycle index the server relays
+/// from the leader (`cycle:` in docs/protocol.md).
+#[test]
+fn a_robot_that_joins_mid_show_dances_the_music_s_cycle() {
+    use chorus::robot::motion::Choreographer;
+    use chorus::robot::sink::TraceSink;
+    use chorus::robot::{Dancer, RobotConfig};
+
+    let _one = one_at_a_time();
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let dance = chorus::choreo::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("choreographies/demo.ron"))
+        .expect("demo dance");
+    assert_eq!((dance.cycles, dance.period_s()), (16, PERIOD_S));
+    let playback = silent_playback(32.0, true);
+    let transport = playback.transport().clone();
+    transport.seek(21.3);
+    transport.play();
+    let (u_ref, pos_ref) = (unix_now(), transport.reading().position_s);
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    std::thread::sleep(Duration::from_millis(300));
+
+    let commands = std::env::temp_dir().join(format!("chorus-midshow-{}.csv", std::process::id()));
+    let sink = TraceSink::create(&commands).expect("trace sink");
+    let config = RobotConfig {
+        server: server.addr.to_string(),
+        name: "late".into(),
+        period_s: PERIOD_S,
+        duration_s: Some(4.0),
+        ..RobotConfig::default()
+    };
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let dancer = Dancer {
+        choreographer: Choreographer::new(&dance),
+        sink: Box::new(sink),
+    };
+    chorus::robot::run_dancing(config, stop, dancer).expect("the robot danced");
+
+    // The commands of the last second, against the music's own place.
+    let text = std::fs::read_to_string(&commands).expect("commands");
+    let _ = std::fs::remove_file(&commands);
+    let mut by_time: Vec<(f64, Vec<f64>)> = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (t, a): (f64, f64) = (f[0].parse().expect("time"), f[2].parse().expect("angle"));
+        match by_time.last_mut() {
+            Some((last, angles)) if *last == t => angles.push(a),
+            _ => by_time.push((t, vec![a])),
+        }
+    }
+    let end = by_time.last().expect("commands").0;
+    let ch = Choreographer::new(&dance);
+    let (mut worst, mut worst_cycle0): (f64, f64) = (0.0, 0.0);
+    let mut checked = 0;
+    for (t, angles) in by_time.iter().filter(|(t, _)| end - t < 1.0) {
+        let pos = (pos_ref + (t - u_ref)).rem_euclid(32.0);
+        let (k, phi) = ((pos / PERIOD_S).floor(), (pos / PERIOD_S).fract() * TAU);
+        let diff = |cycle: i64| {
+            let (c, _) = ch.command(*t, phi, cycle);
+            c.angles
+                .iter()
+                .zip(angles)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        worst = worst.max(diff(k as i64));
+        worst_cycle0 = worst_cycle0.max(diff(k as i64 % 2));
+        checked += 1;
+    }
+    eprintln!("joined mid-show: worst joint off the music's cycle {worst:.4} rad; against the dance's start {worst_cycle0:.2} rad");
+    assert!(checked > 50, "{checked} commands in the last second");
+    assert!(
+        worst < 0.05,
+        "the late robot is {worst:.3} rad off the music's place in the dance"
+    );
+    assert!(
+        worst_cycle0 > 0.1,
+        "cycles 0–1 and the music's look alike: the check proves nothing"
+    );
+}

@@ -168,6 +168,32 @@ impl Drives {
     }
 }
 
+/// Where a participant is in the dance: cycle `cycle` at phase `phase`, at
+/// shared time `time`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleMsg {
+    /// Shared-clock time.
+    pub time: f64,
+    /// The oscillator cycle index.
+    pub cycle: i64,
+    /// The phase, [0, 2π).
+    pub phase: f64,
+}
+
+impl CycleMsg {
+    /// The cycle that a participant at phase `phase` (any range) is in at
+    /// shared time `now`, by this message, for period `period_s`: the
+    /// sender's turn count carried to `now`, less the participant's part of
+    /// a turn, to the nearest whole cycle. Right while the two phases are
+    /// within half a cycle of each other.
+    pub fn cycle_at(&self, now: f64, phase: f64, period_s: f64) -> Option<i64> {
+        let tau = std::f64::consts::TAU;
+        let turns = self.cycle as f64 + self.phase / tau + (now - self.time) / period_s;
+        let k = (turns - phase.rem_euclid(tau) / tau).round();
+        (k.is_finite() && period_s > 0.0 && k.abs() < 1e15).then_some(k as i64)
+    }
+}
+
 /// One participant as the server streams it to observers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeerMsg {
@@ -287,6 +313,12 @@ pub enum Message {
         /// What was refused, with `:` `;` and non-printable bytes replaced.
         text: String,
     },
+    /// `cycle:TIME:K:PHI;` — at shared time TIME the sender was in
+    /// oscillator cycle K (an integer) at phase PHI ∈ [0, 2π). A robot or
+    /// the leader sends it with its state; the server relays the group's
+    /// (the leader's, else the longest-running member's) after each mean, to
+    /// every connection that said hello.
+    Cycle(CycleMsg),
     /// `ping:T;` — the sender's clock at sending.
     Ping {
         /// Sender's time.
@@ -583,6 +615,21 @@ impl Message {
                     text: fields[2].into(),
                 })
             }
+            "cycle" => {
+                expect_fields(&fields, 4, "4 (cycle:TIME:K:PHI)", text)?;
+                let k: i64 = fields[2]
+                    .parse()
+                    .map_err(|_| invalid("the cycle index must be an integer"))?;
+                let phi = number(&fields, 3, text)?;
+                if !(0.0..std::f64::consts::TAU).contains(&phi) {
+                    return Err(invalid("the cycle's phase must be in [0, 2π)"));
+                }
+                Ok(Self::Cycle(CycleMsg {
+                    time: number(&fields, 1, text)?,
+                    cycle: k,
+                    phase: phi,
+                }))
+            }
             "ping" => {
                 expect_fields(&fields, 2, "2 (ping:T)", text)?;
                 Ok(Self::Ping {
@@ -681,6 +728,7 @@ impl fmt::Display for Message {
             }
             Self::Ok { what } => write!(f, "ok:{what};"),
             Self::Error { code, text } => write!(f, "error:{}:{};", code.as_str(), sanitize(text)),
+            Self::Cycle(c) => write!(f, "cycle:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase)),
             Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
             Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
         }

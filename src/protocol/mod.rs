@@ -18,5 +18,5 @@ pub mod message;
 
 pub use framing::{Frame, Framer};
 pub use message::{
-    Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Role, StateMsg, MAX_MESSAGE_LEN, MAX_NAME_LEN,
+    CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Role, StateMsg, MAX_MESSAGE_LEN, MAX_NAME_LEN,
 };

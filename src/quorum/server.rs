@@ -60,6 +60,8 @@ impl Default for ServerConfig {
 struct Broadcast {
     mean: String,
     peers: String,
+    /// The group's cycle, for connections that said hello.
+    cycle: String,
 }
 
 struct Shared {
@@ -154,17 +156,20 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers) = {
+        let (mean, peers, cycle) = {
             let table = shared.table();
             let peers = if table.has_watchers() {
                 table.peers(now)
             } else {
                 Vec::new()
             };
-            (table.mean(now), peers)
+            (table.mean(now), peers, table.group_cycle(now))
         };
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
+        if let Some(c) = cycle {
+            Message::Cycle(c).write_to(&mut b.cycle);
+        }
         for p in peers {
             Message::Peer(p).write_to(&mut b.peers);
         }
@@ -183,6 +188,10 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
     let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
     let watching = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let writer_watching = watching.clone();
+    // The cycle goes only to those who said hello: a version-1 robot gets
+    // exactly the paper's messages.
+    let greeted = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer_greeted = greeted.clone();
     let write_task = async move {
         let mut out = String::new();
         loop {
@@ -197,6 +206,9 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
                         out.push_str(&b.peers);
                     }
                     out.push_str(&b.mean);
+                    if writer_greeted.load(Ordering::Relaxed) {
+                        out.push_str(&b.cycle);
+                    }
                 }
                 reply = reply_rx.recv() => match reply {
                     Some(m) => m.write_to(&mut out),
@@ -226,6 +238,9 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
                 Frame::Message(m) => {
                     if m == Message::Watch {
                         watching.store(true, Ordering::Relaxed);
+                    }
+                    if matches!(m, Message::Hello { .. }) {
+                        greeted.store(true, Ordering::Relaxed);
                     }
                     if let Message::Error { code, text } = &m {
                         tracing::debug!(id, "client reports {}: {text}", code.as_str());

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::protocol::{Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
+use crate::protocol::{CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
 use crate::sync::{group_mean, Prediction, TimedState};
 
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
@@ -24,6 +24,11 @@ pub struct Participant {
     pub state: Option<StateMsg>,
     /// Server clock when that state arrived.
     pub received_at: f64,
+    /// Its latest cycle report.
+    pub cycle: Option<CycleMsg>,
+    /// Server clock of its hello (or connection): the longest-running
+    /// member has the earliest.
+    pub since: f64,
 }
 
 /// What the server must do after a message.
@@ -81,6 +86,8 @@ impl QuorumTable {
                 watching: false,
                 state: None,
                 received_at: 0.0,
+                cycle: None,
+                since: f64::INFINITY,
             },
         );
     }
@@ -133,6 +140,8 @@ impl QuorumTable {
                 p.role = role;
                 p.drives = drives;
                 p.state = None;
+                p.cycle = None;
+                p.since = now;
                 Action::None
             }
             Message::Watch => {
@@ -151,6 +160,16 @@ impl QuorumTable {
                     return self.unauthorized("stop");
                 }
                 Action::Stop(Message::Ok { what: "stop".into() })
+            }
+            Message::Cycle(c) => {
+                if matches!(p.role, Role::Observer | Role::Operator) {
+                    return refuse("an observer or operator is in no cycle");
+                }
+                p.cycle = Some(c);
+                if !p.since.is_finite() {
+                    p.since = now;
+                }
+                Action::None
             }
             Message::Ping { t } => Action::Reply(Message::Pong { t, server_t: now }),
             Message::Mean(_) | Message::Peer(_) | Message::Ok { .. } | Message::Pong { .. } => {
@@ -180,6 +199,22 @@ impl QuorumTable {
             code: ErrorCode::Unauthorized,
             text,
         })
+    }
+
+    /// The group's cycle, relayed to everyone: the leader's report, else that
+    /// of the longest-running member (the earliest hello) still heard from
+    /// within `silence_s` of `now`.
+    pub fn group_cycle(&self, now: f64) -> Option<CycleMsg> {
+        let heard = |p: &&Participant| p.cycle.is_some() && now - p.received_at <= self.silence_s;
+        let members = || self.participants.values().filter(heard);
+        members()
+            .find(|p| p.role == Role::Leader)
+            .or_else(|| {
+                members()
+                    .filter(|p| p.role == Role::Robot)
+                    .min_by(|a, b| a.since.total_cmp(&b.since))
+            })
+            .and_then(|p| p.cycle)
     }
 
     /// The mean at shared time `at` over the fresh states, as broadcast.
@@ -223,6 +258,51 @@ mod tests {
 
     fn table() -> QuorumTable {
         QuorumTable::new(1.0, 1.0, Prediction::Linear, Some("secret".into()))
+    }
+
+    #[test]
+    fn the_group_cycle_is_the_leaders_else_the_longest_running_robots() {
+        let mut t = table();
+        let hello = |name: &str, role| Message::Hello {
+            name: name.into(),
+            role,
+            drives: Drives::Sim,
+        };
+        let cycle = |k| {
+            Message::Cycle(CycleMsg {
+                time: 10.0,
+                cycle: k,
+                phase: 1.0,
+            })
+        };
+        let state = Message::State(StateMsg {
+            time: 10.0,
+            x: 1.0,
+            dx: 0.0,
+            y: 0.0,
+            dy: 1.0,
+        });
+        for id in 1..=3 {
+            t.connect(id);
+        }
+        t.handle(1, hello("a", Role::Robot), 1.0);
+        t.handle(2, hello("b", Role::Robot), 0.5);
+        for (id, k) in [(1, 7), (2, 5)] {
+            t.handle(id, state.clone(), 10.0);
+            t.handle(id, cycle(k), 10.0);
+        }
+        // b said hello first: the longest-running member.
+        assert_eq!(t.group_cycle(10.0).map(|c| c.cycle), Some(5));
+        // b falls and says hello again: a is now the longest running.
+        t.handle(2, hello("b", Role::Robot), 10.0);
+        assert_eq!(t.group_cycle(10.0).map(|c| c.cycle), Some(7));
+        // The leader's wins over everyone.
+        t.handle(3, hello("music", Role::Leader), 10.0);
+        t.handle(3, state, 10.0);
+        t.handle(3, cycle(2), 10.0);
+        assert_eq!(t.group_cycle(10.0).map(|c| c.cycle), Some(2));
+        // Nobody heard from lately: no cycle.
+        assert_eq!(t.group_cycle(20.0), None);
     }
 
     fn state(time: f64, x: f64, y: f64) -> Message {

@@ -22,7 +22,7 @@ use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
-use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::protocol::{CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::{Integrator, Prediction};
 
 /// How a robot agent runs.
@@ -114,6 +114,10 @@ struct Link {
     answer: Option<MeanMsg>,
     /// Local clock when it arrived.
     answer_received: f64,
+    /// This agent's cycle report, sent with the state.
+    cycle: Option<CycleMsg>,
+    /// The group's cycle, as the server relays it.
+    group_cycle: Option<CycleMsg>,
 }
 
 impl Link {
@@ -293,7 +297,13 @@ fn oscillator_loop(
     let mut clamped = [false; crate::choreo::nao::JOINT_COUNT];
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
-        let (first, _) = d.choreographer.command(unix_now(), phase, cycles.update(phase));
+        let k = shared
+            .link()
+            .group_cycle
+            .and_then(|c| c.cycle_at(unix_now(), phase, config.period_s));
+        cycles.set(k.unwrap_or(0));
+        cycles.update(phase);
+        let (first, _) = d.choreographer.command(unix_now(), phase, cycles.cycle());
         d.sink.start(&first).context("starting the robot")?;
     }
 
@@ -304,14 +314,45 @@ fn oscillator_loop(
         if deadline.is_some_and(|d| now >= d) {
             break;
         }
-        let out = match music {
-            Some((clock, leader)) => leader_outcome(leader.at(clock.reading(), now)),
+        let (out, music_cycle) = match music {
+            Some((clock, leader)) => {
+                let l = leader.at(clock.reading(), now);
+                (leader_outcome(l), Some(l.cycle))
+            }
             None => {
                 let answer = shared.link().fresh_answer(now, config.silence_s);
-                core.step(now, answer.as_ref())
+                (core.step(now, answer.as_ref()), None)
             }
         };
-        shared.link().state = Some(out.state);
+        cycles.update(out.phase);
+        match music_cycle {
+            // The music's position says which cycle it is.
+            Some(k) => cycles.set(k),
+            // A coupled follower takes the group's cycle (design.md §1): a
+            // robot that joins mid-show starts at the right place.
+            None if out.coupled => {
+                let group = shared.link().group_cycle;
+                if let Some(k) = group
+                    .filter(|c| (now - c.time).abs() <= config.stale_s)
+                    .and_then(|c| c.cycle_at(now, out.phase, config.period_s))
+                {
+                    if k != cycles.cycle() {
+                        tracing::info!(from = cycles.cycle(), to = k, "cycle index from the group");
+                        cycles.set(k);
+                    }
+                }
+            }
+            None => {}
+        }
+        {
+            let mut link = shared.link();
+            link.state = Some(out.state);
+            link.cycle = Some(CycleMsg {
+                time: now,
+                cycle: cycles.cycle(),
+                phase: out.phase.rem_euclid(std::f64::consts::TAU),
+            });
+        }
         summary.steps += 1;
         summary.coupled_steps += u64::from(out.coupled);
         if out.reinitialized {
@@ -321,8 +362,7 @@ fn oscillator_loop(
             t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
         }
         if let Some(d) = dancer.as_deref_mut() {
-            let cycle = cycles.update(out.phase);
-            let (command, clamps) = d.choreographer.command(now, out.phase, cycle);
+            let (command, clamps) = d.choreographer.command(now, out.phase, cycles.cycle());
             for c in clamps {
                 // Once per joint: a dance that leaves a limit does so every loop.
                 if !std::mem::replace(&mut clamped[c.joint.index()], true) {
@@ -419,10 +459,17 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                 if shared.stop.load(Ordering::Relaxed) {
                     return "stopping".into();
                 }
-                let state = shared.link().state;
+                let (state, cycle) = {
+                    let link = shared.link();
+                    (link.state, link.cycle)
+                };
                 if let Some(s) = state.filter(|s| s.time > last_sent) {
                     last_sent = s.time;
-                    if let Err(e) = writer.write_all(Message::State(s).to_wire().as_bytes()).await {
+                    let mut out = Message::State(s).to_wire();
+                    if let Some(c) = cycle {
+                        Message::Cycle(c).write_to(&mut out);
+                    }
+                    if let Err(e) = writer.write_all(out.as_bytes()).await {
                         return e.to_string();
                     }
                 }
@@ -434,8 +481,10 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     Err(e) => return e.to_string(),
                 };
                 let mut latest = None;
+                let mut cycle = None;
                 framer.push(&buf[..n], |frame| match frame {
                     Frame::Message(Message::Mean(m)) => latest = Some(m),
+                    Frame::Message(Message::Cycle(c)) => cycle = Some(c),
                     Frame::Message(Message::Error { code, text }) => {
                         tracing::warn!("server refused a message ({}): {text}", code.as_str());
                     }
@@ -446,6 +495,9 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     let mut link = shared.link();
                     link.answer = Some(m);
                     link.answer_received = unix_now();
+                }
+                if let Some(c) = cycle {
+                    shared.link().group_cycle = Some(c);
                 }
             }
         }

@@ -246,3 +246,38 @@ fn the_agent_survives_a_nao_that_goes_away() {
     let _ = std::fs::remove_file(&first_file);
     let _ = std::io::stdout().flush();
 }
+
+/// Ctrl-C in the middle of the dance: the agent puts the NAO to rest and
+/// turns the stiffness off before it exits.
+#[test]
+fn ctrl_c_puts_the_nao_to_rest() {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let (calls_file, osc) = (temp("ctrlc.json"), temp("osc3.csv"));
+    let (nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on(&server, &url, 60.0, &osc);
+    std::thread::sleep(Duration::from_millis(3_000));
+    let interrupted = Command::new("kill")
+        .args(["-INT", &robot.id().to_string()])
+        .status()
+        .expect("kill -INT");
+    assert!(interrupted.success());
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = robot.try_wait().expect("wait") {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "the robot did not stop on Ctrl-C"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "chorus robot exited with {status}");
+    let calls = calls_of(nao, &calls_file);
+    assert!(moves(&calls).len() > 20, "the dance had begun");
+    let n = calls.len();
+    assert_eq!(method(&calls[n - 2]), "rest", "{:?}", &calls[n.saturating_sub(3)..]);
+    assert_eq!(method(&calls[n - 1]), "setStiffnesses");
+    assert_eq!(calls[n - 1][3].as_f64(), Some(0.0), "stiffness off after Ctrl-C");
+}

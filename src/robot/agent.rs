@@ -316,7 +316,9 @@ fn oscillator_loop(
         }
         let (out, music_cycle) = match music {
             Some((clock, leader)) => {
-                let l = leader.at(clock.reading(), now);
+                // The reading and its time stamp, taken back to back.
+                let reading = clock.reading();
+                let l = leader.at(reading, unix_now());
                 (leader_outcome(l), Some(l.cycle))
             }
             None => {

@@ -159,6 +159,7 @@ fn moving_the_kappa_slider_reaches_the_server() {
         kappa: 1.0,
         token: "test-token".into(),
         dance: dance(),
+        dance_path: None,
         leader: false,
         music: None,
         audio: silent(),
@@ -225,6 +226,7 @@ fn a_real_robot_appears_and_greys_out_when_it_stops() {
         kappa: 1.0,
         token: "t".into(),
         dance: dance(),
+        dance_path: None,
         leader: false,
         music: None,
         audio: silent(),
@@ -380,6 +382,7 @@ fn the_transport_drives_the_music_leader() {
         kappa: 1.0,
         token: "t".into(),
         dance: dance(),
+        dance_path: None,
         leader: true,
         music: Some((chorus::studio::demo_music().expect("demo music"), "demo".into())),
         audio: silent(),
@@ -420,4 +423,132 @@ fn the_transport_drives_the_music_leader() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(quarter(h.state()), "leader at {:?}, not π/2", leader_phase(h.state()));
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("chorus-author-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Authoring on the real app: store a pose, drag a key, undo, redo, save,
+/// and read the file back.
+#[test]
+fn author_stores_moves_undoes_redoes_and_saves() {
+    use chorus::choreo::edit::Document;
+    use chorus::studio::timeline::{HEADER_H, NAME_W, ROW_H, RULER_H};
+    let dir = temp_dir("edit");
+    let path = dir.join("dance.ron");
+    Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
+    let doc = Document::open(&path).expect("open");
+    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+            .with_document(doc)
+            .with_gpu(cc.wgpu_render_state.as_ref());
+        s.mode = chorus::studio::Mode::Author;
+        s
+    });
+    h.run();
+    h.get_by_label("Store all").click();
+    h.run();
+    h.get_by_label("26 keys stored at 0.00 s");
+    h.get_by_label("dance.ron •");
+    assert_eq!(h.state_mut().author().doc.dance().tracks.len(), 26);
+
+    // Drag HeadYaw's key (the first row under the Head header) 60 points
+    // right: one second at the default zoom.
+    let sheet = h.get_by_label("dope sheet").rect();
+    let y = sheet.top() + RULER_H + HEADER_H + ROW_H / 2.0;
+    let x0 = sheet.left() + NAME_W;
+    let from = egui::pos2(x0, y);
+    // The stored keys are all selected: a click selects HeadYaw's alone.
+    h.drag_at(from);
+    h.run();
+    h.drop_at(from);
+    h.run();
+    assert_eq!(
+        h.state_mut().author().doc.selection().len(),
+        1,
+        "a click selects one key"
+    );
+    h.drag_at(from);
+    h.run();
+    for dx in [10.0, 30.0, 60.0] {
+        h.hover_at(egui::pos2(x0 + dx, y));
+        h.run();
+    }
+    h.drop_at(egui::pos2(x0 + 60.0, y));
+    h.run();
+    let head_yaw = |s: &mut Studio| {
+        let doc = &s.author().doc;
+        let t = doc.track_of(chorus::choreo::Joint::HeadYaw).expect("HeadYaw track");
+        doc.dance().tracks[t].keys.iter().map(|k| k.t).collect::<Vec<f64>>()
+    };
+    let moved = head_yaw(h.state_mut());
+    assert_eq!(moved.len(), 1, "{moved:?}");
+    assert!((moved[0] - 1.0).abs() < 0.02, "HeadYaw's key at {moved:?}, not 1 s");
+    h.get_by_label("1 keys moved");
+
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.run();
+    assert_eq!(head_yaw(h.state_mut()), vec![0.0], "undo");
+    h.key_press_modifiers(egui::Modifiers::COMMAND | egui::Modifiers::SHIFT, egui::Key::Z);
+    h.run();
+    assert!((head_yaw(h.state_mut())[0] - 1.0).abs() < 0.02, "redo");
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.run();
+    h.get_by_label(&format!("saved {}", path.display()));
+    h.get_by_label("dance.ron");
+    assert!(!h.state_mut().author().doc.is_dirty());
+
+    let back = choreo::load(&path).expect("the saved file");
+    assert_eq!(back.tracks.len(), 26);
+    let t = back.tracks.iter().find(|t| t.joint == "HeadYaw").expect("HeadYaw");
+    assert_eq!(t.keys.len(), 1);
+    assert!((t.keys[0].t - 1.0).abs() < 0.02);
+    assert!(back
+        .tracks
+        .iter()
+        .filter(|t| t.joint != "HeadYaw")
+        .all(|t| t.keys[0].t == 0.0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Vangelis dance (1 721 keys) in the dope sheet and the curve view, with
+/// the right arm's keys of its first 20 s selected.
+#[test]
+fn timeline_and_curve_view_snapshot() {
+    use chorus::choreo::edit::Document;
+    use chorus::studio::timeline::{curve_view, dope_sheet, TimelineState};
+    let fixtures = std::env::var_os("CHORUS_FIXTURES")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/choregraphe"));
+    let fixtures = if fixtures.exists() {
+        fixtures
+    } else {
+        std::path::PathBuf::from("/work/shared/fixtures/choregraphe")
+    };
+    let imported = choreo::choregraphe::import_file(&fixtures.join("vangelis_dance.behavior.xar"), None)
+        .expect("the Vangelis fixture: set CHORUS_FIXTURES to shared/fixtures/choregraphe");
+    let mut doc = Document::new(imported.choreography, None);
+    let tracks: Vec<usize> = ["RShoulderPitch", "RElbowRoll"]
+        .iter()
+        .filter_map(|n| chorus::choreo::Joint::from_name(n).and_then(|j| doc.track_of(j)))
+        .collect();
+    doc.select(doc.keys_in(&tracks, 0.0, 20.0));
+    let sampler = choreo::Sampler::new(doc.dance());
+    let mut state = TimelineState::default();
+    state.zoom = 40.0;
+    state.folded = [false, true, false, true, true];
+    let mut playhead = 6.5;
+    let beats: Vec<f64> = (0..300).map(|i| i as f64 * 0.5).collect();
+    let mut h = Harness::builder()
+        .with_size([1100.0, 620.0])
+        .wgpu()
+        .build_ui(move |ui| {
+            dope_sheet(ui, &mut doc, &mut state, &mut playhead, &beats, 4.0);
+            curve_view(ui, &mut doc, &mut state, &sampler, playhead, 220.0);
+        });
+    h.run();
+    h.snapshot_options("timeline_vangelis", &snapshot_options());
 }

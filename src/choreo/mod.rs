@@ -10,6 +10,7 @@
 
 pub mod choregraphe;
 pub mod demo;
+pub mod edit;
 pub mod file;
 pub mod model;
 pub mod nao;

@@ -118,6 +118,7 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
         kappa: a.kappa,
         token: a.operator_token,
         dance,
+        dance_path: a.choreography.clone(),
         leader: !a.no_leader,
     };
     let options = eframe::NativeOptions {

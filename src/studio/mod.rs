@@ -5,8 +5,10 @@
 //! The UI thread never waits on the network: the watcher and the operator
 //! commands run on threads of their own (see [`crate::live`]).
 
+pub mod author;
 pub mod offscreen;
 pub mod phase;
+pub mod timeline;
 pub mod transport;
 pub mod view;
 
@@ -51,6 +53,8 @@ pub struct StudioConfig {
     pub token: String,
     /// The dance.
     pub dance: Choreography,
+    /// Its file (None: the compiled-in demo, saved with Save as).
+    pub dance_path: Option<std::path::PathBuf>,
     /// Add the music's leader.
     pub leader: bool,
     /// The music and what to call it; `None`: a silent track as long as
@@ -100,6 +104,18 @@ pub struct Studio {
     seen: BTreeMap<String, phase::Sighting>,
     gpu: bool,
     music: Option<Music>,
+    /// Show (the live swarm) or Author (the dance's editor).
+    pub mode: Mode,
+    author: author::Author,
+}
+
+/// What the studio's window is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The live show: the swarm, its phases, the operator.
+    Show,
+    /// Authoring the dance: timeline, curves, poses.
+    Author,
 }
 
 /// A participant that has left the server's stream is shown (stale) for this long.
@@ -167,6 +183,8 @@ impl Studio {
         s.kappa = config.kappa;
         s.token = config.token;
         s.music = Some(music);
+        let doc = crate::choreo::edit::Document::new(s.dance.clone(), config.dance_path);
+        s = s.with_document(doc);
         s.operator = operator;
         s.status = format!("quorum server on {server}");
         Ok(s)
@@ -183,6 +201,7 @@ impl Studio {
 
     fn new(feed: Feed, dance: Choreography, clock: Clock, replies: mpsc::Receiver<String>) -> Self {
         let sampler = Sampler::new(&dance);
+        let dance_for_author = dance.clone();
         Self {
             feed,
             clock,
@@ -198,6 +217,40 @@ impl Studio {
             seen: BTreeMap::new(),
             gpu: false,
             music: None,
+            mode: Mode::Show,
+            author: author::Author::new(crate::choreo::edit::Document::new(dance_for_author, None)),
+        }
+    }
+
+    /// Edits `path` (or the studio's dance when None) in the Author mode.
+    pub fn with_document(mut self, doc: crate::choreo::edit::Document) -> Self {
+        self.author = author::Author::new(doc);
+        self.sync_dance();
+        self
+    }
+
+    /// The authoring state.
+    pub fn author(&mut self) -> &mut author::Author {
+        &mut self.author
+    }
+
+    /// After an edit: the show views use the edited dance.
+    fn sync_dance(&mut self) {
+        if self.author.doc.dance() != &self.dance {
+            self.dance = self.author.doc.dance().clone();
+            self.sampler = Sampler::new(&self.dance);
+        }
+    }
+
+    /// The beats of the music, in dance time.
+    fn dance_beats(&mut self) -> Vec<f64> {
+        let offset = self.dance.music.as_ref().map_or(0.0, |m| m.offset_s);
+        match &mut self.music {
+            Some(m) => {
+                let duration = m.transport().duration_s();
+                m.beats().times(duration).into_iter().map(|b| b - offset).collect()
+            }
+            None => Vec::new(),
         }
     }
 
@@ -448,6 +501,36 @@ impl eframe::App for Studio {
         while let Ok(text) = self.replies.try_recv() {
             self.status = text;
         }
+        let ctx = ui.ctx().clone();
+        if ctx.input(|i| i.viewport().close_requested()) && !self.author.may_close() {
+            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
+        }
+        if self.author.close_confirmed {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+        }
+        if self.mode == Mode::Author {
+            let transport = self.music.as_ref().map(|m| m.transport().clone());
+            let mut toggle = || {
+                if let Some(t) = &transport {
+                    t.toggle();
+                }
+            };
+            if let Some(line) = self.author.shortcuts(&ctx, &mut toggle) {
+                self.status = line;
+            }
+            if let Some(line) = self.author.autosave_if_due() {
+                self.status = line;
+            }
+            let music = transport.as_ref().map(|t| {
+                let r = crate::music::playback::MusicClock::reading(t.as_ref());
+                (r.position_s, r.playing)
+            });
+            let dt = f64::from(ctx.input(|i| i.stable_dt)).min(0.1);
+            self.author.advance(dt, music);
+            if let Some(line) = self.author.dialogs(&ctx) {
+                self.status = line;
+            }
+        }
         let snapshot = self.snapshot();
         let omega = self.omega();
         let (list, _reference, mean_vec) = self.participants(now);
@@ -469,6 +552,11 @@ impl eframe::App for Studio {
         egui::Panel::top("chorus-top").show(ui, |ui| {
             ui.horizontal(|ui| {
                 ui.strong("Chorus studio");
+                ui.separator();
+                ui.selectable_value(&mut self.mode, Mode::Show, "Show")
+                    .on_hover_text("The live swarm, its phases and the operator");
+                ui.selectable_value(&mut self.mode, Mode::Author, "Author")
+                    .on_hover_text("Edit the dance: timeline, curves, poses");
                 ui.separator();
                 ui.label(format!(
                     "{} — {:.0} s, {} cycles of {:.2} s",
@@ -495,15 +583,40 @@ impl eframe::App for Studio {
                 }
             });
         }
-        egui::Panel::left("chorus-operator").default_size(230.0).show(ui, |ui| {
-            self.operator_panel(ui, &snapshot, spread_ms, now);
-        });
-        egui::Panel::right("chorus-phase").default_size(330.0).show(ui, |ui| {
-            ui.heading("Phases");
-            phase::circle(ui, &list, mean_vec, 220.0);
-            ui.label("dot: simulated   square: real robot   ring: leader   grey: stale");
-            phase::table(ui, &list);
-        });
+        if self.mode == Mode::Author {
+            egui::Panel::top("chorus-author-tools").show(ui, |ui| {
+                if let Some(line) = self.author.toolbar(ui) {
+                    self.status = line;
+                }
+            });
+            let beats = self.dance_beats();
+            egui::Panel::bottom("chorus-timeline")
+                .resizable(true)
+                .default_size(360.0)
+                .show(ui, |ui| {
+                    if let Some(line) = self.author.timelines(ui, &beats) {
+                        self.status = line;
+                    }
+                });
+            egui::Panel::left("chorus-pose").default_size(300.0).show(ui, |ui| {
+                ui.heading("Pose");
+                self.author.sliders(ui);
+                ui.separator();
+                ui.heading("Validation");
+                self.author.findings(ui);
+            });
+            self.sync_dance();
+        } else {
+            egui::Panel::left("chorus-operator").default_size(230.0).show(ui, |ui| {
+                self.operator_panel(ui, &snapshot, spread_ms, now);
+            });
+            egui::Panel::right("chorus-phase").default_size(330.0).show(ui, |ui| {
+                ui.heading("Phases");
+                phase::circle(ui, &list, mean_vec, 220.0);
+                ui.label("dot: simulated   square: real robot   ring: leader   grey: stale");
+                phase::table(ui, &list);
+            });
+        }
         egui::CentralPanel::default().show(ui, |ui| {
             let size = ui.available_size();
             let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
@@ -523,7 +636,14 @@ impl eframe::App for Studio {
             }
             if self.gpu {
                 let ppp = ui.ctx().pixels_per_point();
-                let robots = self.robot_views(&list, now);
+                let robots = if self.mode == Mode::Author && self.author.preview == author::Preview::Time {
+                    // By time: the formation holds the pose at the playhead.
+                    let n = list.iter().filter(|p| p.role == Role::Robot).count().max(1);
+                    let pose = self.author.pose();
+                    vec![RobotView { pose, dim: false }; n]
+                } else {
+                    self.robot_views(&list, now)
+                };
                 let capsules = Arc::new(formation_capsules(&robots));
                 let size_px = (
                     (rect.width() * ppp).round() as u32,
@@ -548,7 +668,7 @@ impl eframe::App for Studio {
                 );
             }
         });
-        if matches!(self.feed, Feed::Live { .. }) {
+        if matches!(self.feed, Feed::Live { .. }) || self.author.playing {
             ui.ctx().request_repaint();
         }
     }

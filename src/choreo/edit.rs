@@ -1,0 +1,630 @@
+//! Editing a choreography (pure): the document, its selection, every edit
+//! the studio's timeline makes, undo and redo, and the recovery file.
+//!
+//! Undo keeps whole snapshots of the dance: an edit is one step however many
+//! keys it touches, and undo cannot drift from redo. A 1 721-key dance is
+//! about 70 KB a snapshot; [`UNDO_LIMIT`] of them is a few MB.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+use super::file::{self, FileError};
+use super::model::{Choreography, Key, Tangent, Track};
+use super::nao::{Joint, Part, Pose, ALL};
+use super::validate::{validate, Finding};
+
+/// Undo steps kept.
+pub const UNDO_LIMIT: usize = 200;
+
+/// Two keys of one track are never closer than this (s): a key moved onto
+/// another replaces it.
+pub const MIN_KEY_GAP_S: f64 = 1e-4;
+
+/// A key: the track's index in the dance and the key's in the track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct KeyRef {
+    /// Track index.
+    pub track: usize,
+    /// Key index in the track.
+    pub key: usize,
+}
+
+/// Keys copied: each with its joint and its time relative to the earliest.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Clipboard {
+    keys: Vec<(Joint, Key)>,
+}
+
+impl Clipboard {
+    /// Nothing copied.
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// How many keys.
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+}
+
+/// A choreography being edited.
+#[derive(Debug, Clone)]
+pub struct Document {
+    dance: Choreography,
+    path: Option<PathBuf>,
+    undo: Vec<Choreography>,
+    redo: Vec<Choreography>,
+    /// Edits since the last save (0: clean).
+    changes: u64,
+    selection: BTreeSet<KeyRef>,
+    findings: Vec<Finding>,
+    revision: u64,
+}
+
+impl Document {
+    /// A document for `dance`, saved at `path` (None: never saved).
+    pub fn new(dance: Choreography, path: Option<PathBuf>) -> Self {
+        let findings = validate(&dance);
+        Self {
+            dance,
+            path,
+            undo: Vec::new(),
+            redo: Vec::new(),
+            changes: 0,
+            selection: BTreeSet::new(),
+            findings,
+            revision: 0,
+        }
+    }
+
+    /// An empty dance: `duration_s` long, `cycles` cycles, no keys.
+    pub fn empty(name: &str, duration_s: f64, cycles: u32) -> Self {
+        Self::new(
+            Choreography {
+                format: 1,
+                name: name.to_string(),
+                robot: super::model::NAO_H25.to_string(),
+                duration_s,
+                cycles,
+                music: None,
+                tracks: Vec::new(),
+            },
+            None,
+        )
+    }
+
+    /// Opens a file.
+    pub fn open(path: &Path) -> Result<Self, FileError> {
+        Ok(Self::new(file::load(path)?, Some(path.to_path_buf())))
+    }
+
+    /// The dance.
+    pub fn dance(&self) -> &Choreography {
+        &self.dance
+    }
+
+    /// Where it is saved.
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    /// Whether there are changes since the last save.
+    pub fn is_dirty(&self) -> bool {
+        self.changes > 0
+    }
+
+    /// Grows at every change of the dance (an edit, an undo, a redo): a view
+    /// that caches something of the dance rebuilds it when this moves.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
+    /// The validator's findings for the current dance.
+    pub fn findings(&self) -> &[Finding] {
+        &self.findings
+    }
+
+    /// The selected keys.
+    pub fn selection(&self) -> &BTreeSet<KeyRef> {
+        &self.selection
+    }
+
+    /// Whether there is something to undo / redo.
+    pub fn can_undo(&self) -> bool {
+        !self.undo.is_empty()
+    }
+
+    /// See [`Self::can_undo`].
+    pub fn can_redo(&self) -> bool {
+        !self.redo.is_empty()
+    }
+
+    /// The key at `r`.
+    pub fn key(&self, r: KeyRef) -> Option<&Key> {
+        self.dance.tracks.get(r.track)?.keys.get(r.key)
+    }
+
+    /// The track index of `joint`, if the dance has one.
+    pub fn track_of(&self, joint: Joint) -> Option<usize> {
+        self.dance.tracks.iter().position(|t| t.joint == joint.name())
+    }
+
+    // ----- selection -----
+
+    /// Selects only `keys`.
+    pub fn select(&mut self, keys: impl IntoIterator<Item = KeyRef>) {
+        self.selection = keys.into_iter().filter(|r| self.key(*r).is_some()).collect();
+    }
+
+    /// Adds `keys` to the selection, or takes them out if all are in it
+    /// (shift/ctrl-click).
+    pub fn toggle(&mut self, keys: impl IntoIterator<Item = KeyRef>) {
+        let keys: Vec<KeyRef> = keys.into_iter().filter(|r| self.key(*r).is_some()).collect();
+        if keys.iter().all(|k| self.selection.contains(k)) {
+            for k in keys {
+                self.selection.remove(&k);
+            }
+        } else {
+            self.selection.extend(keys);
+        }
+    }
+
+    /// Every key of `tracks` between `t0` and `t1`.
+    pub fn keys_in(&self, tracks: &[usize], t0: f64, t1: f64) -> Vec<KeyRef> {
+        let (lo, hi) = (t0.min(t1), t0.max(t1));
+        let mut out = Vec::new();
+        for &ti in tracks {
+            if let Some(tr) = self.dance.tracks.get(ti) {
+                for (ki, k) in tr.keys.iter().enumerate() {
+                    if k.t >= lo && k.t <= hi {
+                        out.push(KeyRef { track: ti, key: ki });
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    // ----- edits -----
+
+    /// Runs one edit as one undo step. `edit` returns what to select after
+    /// it, as (track, time) pairs (keys are found again after sorting), and
+    /// a line for the status bar; an edit that changes nothing leaves no
+    /// step.
+    fn apply(&mut self, edit: impl FnOnce(&mut Choreography) -> (Vec<(usize, f64)>, String)) -> String {
+        let before = self.dance.clone();
+        let (select, line) = edit(&mut self.dance);
+        for tr in &mut self.dance.tracks {
+            normalize(&mut tr.keys);
+        }
+        if self.dance == before {
+            return line;
+        }
+        self.undo.push(before);
+        if self.undo.len() > UNDO_LIMIT {
+            self.undo.remove(0);
+        }
+        self.redo.clear();
+        self.changes += 1;
+        self.revision += 1;
+        self.findings = validate(&self.dance);
+        self.selection = select
+            .into_iter()
+            .filter_map(|(track, t)| {
+                let keys = &self.dance.tracks.get(track)?.keys;
+                let key = keys.iter().position(|k| (k.t - t).abs() < MIN_KEY_GAP_S)?;
+                Some(KeyRef { track, key })
+            })
+            .collect();
+        line
+    }
+
+    /// Undoes the last edit; a line for the status bar.
+    pub fn undo(&mut self) -> String {
+        match self.undo.pop() {
+            Some(prev) => {
+                self.redo.push(std::mem::replace(&mut self.dance, prev));
+                self.changes = self.changes.wrapping_add(1);
+                self.after_history();
+                "undone".into()
+            }
+            None => "nothing to undo".into(),
+        }
+    }
+
+    /// Redoes what was undone.
+    pub fn redo(&mut self) -> String {
+        match self.redo.pop() {
+            Some(next) => {
+                self.undo.push(std::mem::replace(&mut self.dance, next));
+                self.changes = self.changes.wrapping_add(1);
+                self.after_history();
+                "redone".into()
+            }
+            None => "nothing to redo".into(),
+        }
+    }
+
+    fn after_history(&mut self) {
+        self.revision += 1;
+        self.selection.clear();
+        self.findings = validate(&self.dance);
+    }
+
+    /// Adds (or replaces) a key of `joint` at `t`.
+    pub fn add_key(&mut self, joint: Joint, t: f64, v: f64) -> String {
+        let t = t.clamp(0.0, self.dance.duration_s);
+        self.apply(|d| {
+            let ti = track_index(d, joint);
+            d.tracks[ti].keys.push(Key::auto(t, v));
+            (vec![(ti, t)], format!("key added: {} at {t:.2} s", joint.name()))
+        })
+    }
+
+    /// "Store joints in keyframe": a key at `t` for every joint of `part`
+    /// (all joints when None) at its value in `pose`.
+    pub fn store_pose(&mut self, t: f64, pose: &Pose, part: Option<Part>) -> String {
+        let t = t.clamp(0.0, self.dance.duration_s);
+        let joints: Vec<Joint> = ALL
+            .iter()
+            .copied()
+            .filter(|j| part.is_none_or(|p| j.spec().part == p) && pose[j.index()].is_finite())
+            .collect();
+        self.apply(|d| {
+            let mut sel = Vec::new();
+            for j in &joints {
+                let ti = track_index(d, *j);
+                d.tracks[ti].keys.push(Key::auto(t, pose[j.index()]));
+                sel.push((ti, t));
+            }
+            (sel, format!("{} keys stored at {t:.2} s", joints.len()))
+        })
+    }
+
+    /// Moves the selected keys by `dt` seconds and `dv` in value (each kept
+    /// in the dance and in its joint's range).
+    pub fn move_selected(&mut self, dt: f64, dv: f64) -> String {
+        let sel: Vec<KeyRef> = self.selection.iter().copied().collect();
+        let n = sel.len();
+        self.apply(|d| {
+            let duration = d.duration_s;
+            let mut out = Vec::new();
+            for r in &sel {
+                let tr = &mut d.tracks[r.track];
+                let range = Joint::from_name(&tr.joint).map(|j| (j.spec().min, j.spec().max));
+                let k = &mut tr.keys[r.key];
+                k.t = (k.t + dt).clamp(0.0, duration);
+                k.v += dv;
+                if let Some((lo, hi)) = range {
+                    k.v = k.v.clamp(lo, hi);
+                }
+                out.push((r.track, k.t));
+            }
+            (out, format!("{n} keys moved"))
+        })
+    }
+
+    /// Deletes the selected keys.
+    pub fn delete_selected(&mut self) -> String {
+        let sel: Vec<KeyRef> = self.selection.iter().rev().copied().collect();
+        let n = sel.len();
+        self.apply(|d| {
+            // Highest index first, so the others stay valid.
+            for r in &sel {
+                d.tracks[r.track].keys.remove(r.key);
+            }
+            d.tracks.retain(|t| !t.keys.is_empty());
+            (Vec::new(), format!("{n} keys deleted"))
+        })
+    }
+
+    /// Copies the selected keys.
+    pub fn copy_selected(&self) -> Clipboard {
+        let mut keys: Vec<(Joint, Key)> = self
+            .selection
+            .iter()
+            .filter_map(|r| {
+                let tr = self.dance.tracks.get(r.track)?;
+                Some((Joint::from_name(&tr.joint)?, *tr.keys.get(r.key)?))
+            })
+            .collect();
+        let t0 = keys.iter().map(|(_, k)| k.t).fold(f64::INFINITY, f64::min);
+        for (_, k) in &mut keys {
+            k.t -= t0;
+        }
+        Clipboard { keys }
+    }
+
+    /// Pastes `clip` with its earliest key at `t`.
+    pub fn paste(&mut self, clip: &Clipboard, t: f64) -> String {
+        let keys = clip.keys.clone();
+        self.apply(|d| {
+            let duration = d.duration_s;
+            let mut sel = Vec::new();
+            for (j, k) in keys {
+                let ti = track_index(d, j);
+                let mut k = k;
+                k.t = (k.t + t).clamp(0.0, duration);
+                d.tracks[ti].keys.push(k);
+                sel.push((ti, k.t));
+            }
+            let n = sel.len();
+            (sel, format!("{n} keys pasted at {t:.2} s"))
+        })
+    }
+
+    /// Mirrors the selected keys left ↔ right: each goes to the other side's
+    /// joint (rolls and yaws change sign), replacing a key there at the
+    /// same time. Joints of the middle (the head) mirror onto themselves.
+    pub fn mirror_selected(&mut self) -> String {
+        let clip = self.copy_selected();
+        let t0 = self
+            .selection
+            .iter()
+            .filter_map(|r| self.key(*r).map(|k| k.t))
+            .fold(f64::INFINITY, f64::min);
+        if !t0.is_finite() {
+            return "nothing selected to mirror".into();
+        }
+        self.apply(|d| {
+            let duration = d.duration_s;
+            let mut sel = Vec::new();
+            for (j, k) in &clip.keys {
+                let (other, sign) = j.mirror();
+                let ti = track_index(d, other);
+                let (lo, hi) = (other.spec().min, other.spec().max);
+                let mirror_tangent = |tg: Tangent| match tg {
+                    Tangent::Bezier(dt, dv) => Tangent::Bezier(dt, dv * sign),
+                    other => other,
+                };
+                let m = Key {
+                    t: (k.t + t0).clamp(0.0, duration),
+                    v: (k.v * sign).clamp(lo, hi),
+                    left: mirror_tangent(k.left),
+                    right: mirror_tangent(k.right),
+                };
+                d.tracks[ti].keys.push(m);
+                sel.push((ti, m.t));
+            }
+            let n = sel.len();
+            (sel, format!("{n} keys mirrored"))
+        })
+    }
+
+    /// Replaces the whole dance (a recovered file, an import into this
+    /// document): one undo step.
+    pub fn replace_dance(&mut self, dance: Choreography) -> String {
+        self.apply(|d| {
+            *d = dance;
+            (Vec::new(), "dance replaced".into())
+        })
+    }
+
+    /// Sets how the selected keys interpolate (both sides).
+    pub fn set_interpolation(&mut self, tangent: Tangent) -> String {
+        let sel: Vec<KeyRef> = self.selection.iter().copied().collect();
+        let n = sel.len();
+        self.apply(|d| {
+            let mut out = Vec::new();
+            for r in &sel {
+                let k = &mut d.tracks[r.track].keys[r.key];
+                k.left = tangent;
+                k.right = tangent;
+                out.push((r.track, k.t));
+            }
+            (out, format!("{n} keys set to {tangent:?}"))
+        })
+    }
+
+    /// Sets one side's Bézier handle of key `r` (a drag in the curve view).
+    pub fn set_handle(&mut self, r: KeyRef, right: bool, dt: f64, dv: f64) -> String {
+        self.apply(|d| {
+            let Some(k) = d.tracks.get_mut(r.track).and_then(|t| t.keys.get_mut(r.key)) else {
+                return (Vec::new(), "no such key".into());
+            };
+            let h = if right {
+                Tangent::Bezier(dt.max(0.0), dv)
+            } else {
+                Tangent::Bezier(dt.min(0.0), dv)
+            };
+            if right {
+                k.right = h;
+            } else {
+                k.left = h;
+            }
+            (vec![(r.track, k.t)], "handle moved".into())
+        })
+    }
+
+    // ----- files -----
+
+    /// Saves where it was opened or last saved (atomically).
+    pub fn save(&mut self) -> Result<String, FileError> {
+        match self.path.clone() {
+            Some(p) => self.save_as(&p),
+            None => Err(FileError::Io {
+                path: PathBuf::from("(untitled)"),
+                source: std::io::Error::other("never saved: use Save as"),
+            }),
+        }
+    }
+
+    /// Saves to `path` (atomically) and makes it the document's file; the
+    /// recovery file goes.
+    pub fn save_as(&mut self, path: &Path) -> Result<String, FileError> {
+        file::save(&self.dance, path)?;
+        self.path = Some(path.to_path_buf());
+        self.changes = 0;
+        let _ = std::fs::remove_file(recovery_path(path));
+        Ok(format!("saved {}", path.display()))
+    }
+
+    /// Writes the recovery file (next to the document, or `untitled` in the
+    /// temporary folder) when there are unsaved changes.
+    pub fn autosave(&self) -> Result<Option<PathBuf>, FileError> {
+        if !self.is_dirty() {
+            return Ok(None);
+        }
+        let path = match &self.path {
+            Some(p) => recovery_path(p),
+            None => std::env::temp_dir().join("chorus-untitled.recovery.ron"),
+        };
+        file::save(&self.dance, &path)?;
+        Ok(Some(path))
+    }
+}
+
+/// The recovery file of a document: `NAME.recovery.ron` beside it.
+pub fn recovery_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.strip_suffix(".ron").unwrap_or(&name);
+    path.with_file_name(format!("{stem}.recovery.ron"))
+}
+
+/// The recovery file of `path`, if it is newer than the file itself (work
+/// that was not saved: offer it on open).
+pub fn newer_recovery(path: &Path) -> Option<PathBuf> {
+    let rec = recovery_path(path);
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let r = modified(&rec)?;
+    let f = modified(path).unwrap_or(SystemTime::UNIX_EPOCH);
+    (r > f).then_some(rec)
+}
+
+fn track_index(d: &mut Choreography, joint: Joint) -> usize {
+    if let Some(i) = d.tracks.iter().position(|t| t.joint == joint.name()) {
+        return i;
+    }
+    d.tracks.push(Track {
+        joint: joint.name().to_string(),
+        mute: false,
+        keys: Vec::new(),
+    });
+    d.tracks.len() - 1
+}
+
+/// Keys in time order, one per instant: of keys closer than
+/// [`MIN_KEY_GAP_S`], the last one written stays.
+fn normalize(keys: &mut Vec<Key>) {
+    // A stable sort keeps the order of writing among equal times.
+    keys.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let mut out: Vec<Key> = Vec::with_capacity(keys.len());
+    for k in keys.drain(..) {
+        match out.last_mut() {
+            Some(last) if (k.t - last.t).abs() < MIN_KEY_GAP_S => *last = k,
+            _ => out.push(k),
+        }
+    }
+    *keys = out;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn doc() -> Document {
+        let mut d = Document::empty("test", 8.0, 4);
+        d.add_key(Joint::LShoulderRoll, 1.0, 0.2);
+        d.add_key(Joint::LShoulderRoll, 2.0, 0.5);
+        d.add_key(Joint::HeadYaw, 1.0, 0.1);
+        d
+    }
+
+    #[test]
+    fn an_edit_is_one_undo_step_and_redo_gives_it_back() {
+        let mut d = doc();
+        assert!(d.is_dirty());
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        d.select([KeyRef { track: tr, key: 0 }, KeyRef { track: tr, key: 1 }]);
+        d.move_selected(0.5, 0.1);
+        let keys = &d.dance().tracks[tr].keys;
+        assert_eq!((keys[0].t, keys[1].t), (1.5, 2.5));
+        assert!((keys[0].v - 0.3).abs() < 1e-12);
+        assert_eq!(d.selection().len(), 2, "the moved keys stay selected");
+        d.undo();
+        assert_eq!(d.dance().tracks[tr].keys[0].t, 1.0);
+        d.redo();
+        assert_eq!(d.dance().tracks[tr].keys[0].t, 1.5);
+        // A new edit after an undo drops the redo.
+        d.undo();
+        d.add_key(Joint::HeadYaw, 3.0, 0.0);
+        assert!(!d.can_redo());
+    }
+
+    #[test]
+    fn a_key_moved_past_another_keeps_the_track_in_order_and_one_onto_it_replaces_it() {
+        let mut d = doc();
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        d.select([KeyRef { track: tr, key: 0 }]);
+        d.move_selected(1.5, 0.0);
+        let ts: Vec<f64> = d.dance().tracks[tr].keys.iter().map(|k| k.t).collect();
+        assert_eq!(ts, vec![2.0, 2.5]);
+        assert_eq!(d.selection().iter().next().map(|r| r.key), Some(1));
+        d.move_selected(-0.5, 0.0);
+        assert_eq!(
+            d.dance().tracks[tr].keys.len(),
+            1,
+            "moved onto the other key: it replaced it"
+        );
+    }
+
+    #[test]
+    fn values_stay_in_the_joint_range_and_times_in_the_dance() {
+        let mut d = doc();
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        d.select([KeyRef { track: tr, key: 1 }]);
+        d.move_selected(100.0, 10.0);
+        let k = d.dance().tracks[tr].keys.last().copied().expect("key");
+        assert_eq!((k.t, k.v), (8.0, Joint::LShoulderRoll.spec().max));
+    }
+
+    #[test]
+    fn copy_paste_mirror_delete_store() {
+        let mut d = doc();
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        d.select(d.keys_in(&[tr], 0.0, 8.0));
+        let clip = d.copy_selected();
+        assert_eq!(clip.len(), 2);
+        d.paste(&clip, 5.0);
+        let ts: Vec<f64> = d.dance().tracks[tr].keys.iter().map(|k| k.t).collect();
+        assert_eq!(ts, vec![1.0, 2.0, 5.0, 6.0]);
+        d.select(d.keys_in(&[tr], 0.0, 2.0));
+        d.mirror_selected();
+        let r = d.track_of(Joint::RShoulderRoll).expect("mirrored track");
+        let rk = &d.dance().tracks[r].keys;
+        assert_eq!(rk.len(), 2);
+        assert!((rk[0].v + 0.2).abs() < 1e-12 && rk[0].t == 1.0, "roll changes sign");
+        d.select(d.keys_in(&[r], 0.0, 8.0));
+        d.delete_selected();
+        assert!(d.track_of(Joint::RShoulderRoll).is_none(), "an emptied track goes");
+        let pose = [0.05; crate::choreo::JOINT_COUNT];
+        let line = d.store_pose(4.0, &pose, Some(Part::Head));
+        assert_eq!(line, "2 keys stored at 4.00 s");
+    }
+
+    #[test]
+    fn save_is_clean_autosave_writes_a_newer_recovery_file() {
+        let dir = std::env::temp_dir().join(format!("chorus-edit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("dance.ron");
+        let mut d = doc();
+        assert!(d.save().is_err(), "untitled: save as first");
+        d.save_as(&path).expect("save");
+        assert!(!d.is_dirty());
+        assert_eq!(d.autosave().expect("autosave"), None, "nothing to recover");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        d.add_key(Joint::HeadPitch, 2.0, 0.1);
+        let rec = d.autosave().expect("autosave").expect("written");
+        assert_eq!(rec, dir.join("dance.recovery.ron"));
+        assert_eq!(newer_recovery(&path), Some(rec.clone()));
+        let recovered = Document::open(&rec).expect("recovery opens");
+        assert_eq!(recovered.dance(), d.dance());
+        d.save().expect("save");
+        assert!(newer_recovery(&path).is_none(), "saving removes the recovery file");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -552,3 +552,75 @@ fn timeline_and_curve_view_snapshot() {
     h.run();
     h.snapshot_options("timeline_vangelis", &snapshot_options());
 }
+
+/// A show has roles: robot 1 dances the main dance mirrored, and the show
+/// saved from the Roles panel says so, beside the dance it names.
+#[test]
+fn roles_are_chosen_in_the_panel_and_saved_with_the_show() {
+    use chorus::choreo::edit::Document;
+    use chorus::choreo::show::Show;
+    let dir = temp_dir("roles");
+    let dance_path = dir.join("dance.ron");
+    choreo::save(&dance(), &dance_path).expect("save the dance");
+    let doc = Document::open(&dance_path).expect("open");
+    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+            .with_document(doc)
+            .with_gpu(cc.wgpu_render_state.as_ref());
+        s.mode = chorus::studio::Mode::Author;
+        s
+    });
+    h.run();
+    h.get_by_label("Roles").click();
+    h.run();
+    h.get_by_label("robot 1").click();
+    h.run();
+    h.get_by_label("main, mirrored").click();
+    h.run();
+    let show_path = dir.join("show.ron");
+    let fields: Vec<_> = h.get_all_by_role(egui::accesskit::Role::TextInput).collect();
+    assert_eq!(fields.len(), 2, "the dance and show path fields");
+    fields[1].focus();
+    drop(fields);
+    h.run();
+    let fields: Vec<_> = h.get_all_by_role(egui::accesskit::Role::TextInput).collect();
+    fields[1].type_text(&show_path.display().to_string());
+    drop(fields);
+    h.run();
+    h.get_by_label("Save show").click_accesskit();
+    h.run();
+    h.get_by_label(&format!("show saved: {}", show_path.display()));
+    let show = Show::load(&show_path).expect("the show file");
+    assert_eq!(show.dance, "dance.ron");
+    assert!(
+        show.roles[0].mirror && show.roles[0].dance.is_none(),
+        "{:?}",
+        show.roles
+    );
+    assert!(show.roles.iter().skip(1).all(|r| !r.mirror));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Author mode's window: toolbar, pose sliders, validation, the 3D
+/// view posed at the playhead, the dope sheet and the curves of the
+/// selected keys.
+#[test]
+fn author_window_snapshot() {
+    use chorus::choreo::edit::Document;
+    let mut doc = Document::new(dance(), None);
+    let t = doc.track_of(chorus::choreo::Joint::LShoulderPitch).expect("track");
+    doc.select(doc.keys_in(&[t], 0.0, 8.0));
+    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+            .with_music(paused_music())
+            .with_document(doc)
+            .with_gpu(cc.wgpu_render_state.as_ref());
+        s.mode = chorus::studio::Mode::Author;
+        s.author().playhead = 1.25;
+        s
+    });
+    h.run();
+    h.get_by_label("Store all");
+    h.get_by_label("untitled");
+    h.snapshot_options("studio_author", &snapshot_options());
+}

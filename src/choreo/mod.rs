@@ -14,6 +14,7 @@ pub mod edit;
 pub mod file;
 pub mod model;
 pub mod nao;
+pub mod show;
 pub mod validate;
 
 pub use file::{load, parse, save, to_ron, FileError};

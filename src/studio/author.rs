@@ -67,6 +67,8 @@ pub struct Author {
     pub playing: bool,
     /// The sliders' pose, while the user poses the robot by hand.
     pub pose_override: Option<Pose>,
+    /// Preview one robot instead of the whole formation.
+    pub solo: bool,
     clipboard: Clipboard,
     sampler: Sampler,
     revision: u64,
@@ -92,6 +94,7 @@ impl Author {
             preview: Preview::Time,
             playing: false,
             pose_override: None,
+            solo: false,
             clipboard: Clipboard::default(),
             sampler,
             last_autosave: Instant::now(),
@@ -406,6 +409,8 @@ impl Author {
             ui.separator();
             ui.checkbox(&mut self.timeline.snap, "Snap")
                 .on_hover_text("Dragged keys snap to beats (hold Alt not to)");
+            ui.checkbox(&mut self.solo, "One robot")
+                .on_hover_text("Preview one robot, not the formation");
             ui.radio_value(&mut self.preview, Preview::Time, "By time");
             ui.radio_value(&mut self.preview, Preview::Phase, "By phase")
                 .on_hover_text("The playhead follows the music's leader, as the robots will");

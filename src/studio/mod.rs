@@ -8,6 +8,7 @@
 pub mod author;
 pub mod offscreen;
 pub mod phase;
+pub mod roles;
 pub mod timeline;
 pub mod transport;
 pub mod view;
@@ -107,6 +108,7 @@ pub struct Studio {
     /// Show (the live swarm) or Author (the dance's editor).
     pub mode: Mode,
     author: author::Author,
+    roles: roles::Roles,
 }
 
 /// What the studio's window is for.
@@ -219,6 +221,7 @@ impl Studio {
             music: None,
             mode: Mode::Show,
             author: author::Author::new(crate::choreo::edit::Document::new(dance_for_author, None)),
+            roles: roles::Roles::default(),
         }
     }
 
@@ -239,6 +242,7 @@ impl Studio {
         if self.author.doc.dance() != &self.dance {
             self.dance = self.author.doc.dance().clone();
             self.sampler = Sampler::new(&self.dance);
+            self.roles.main_changed(&self.dance);
         }
     }
 
@@ -318,20 +322,40 @@ impl Studio {
         let period = self.dance.period_s();
         list.iter()
             .filter(|p| p.role == Role::Robot)
-            .map(|p| {
+            .enumerate()
+            .map(|(i, p)| {
                 // The cycle index: the one this phase falls in on the
-                // shared time line (until the protocol carries it).
+                // shared time line (the studio watches phases, not cycles).
                 let s = p.phase.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU;
                 let cycle = (now / period - s).round().max(0.0) as u64;
-                let mut pose = self.sampler.pose_at_phase(cycle, p.phase);
-                for v in pose.iter_mut() {
-                    if !v.is_finite() {
-                        *v = 0.0;
-                    }
+                let sampler = self.roles.sampler(i).unwrap_or(&self.sampler);
+                RobotView {
+                    pose: finite_pose(sampler.pose_at_phase(cycle, p.phase)),
+                    dim: p.stale,
                 }
-                RobotView { pose, dim: p.stale }
             })
             .collect()
+    }
+
+    /// Opens a show: its main dance for editing and its roles.
+    fn open_show(&mut self, path: &std::path::Path) -> String {
+        let show = match crate::choreo::show::Show::load(path) {
+            Ok(s) => s,
+            Err(e) => return format!("show not opened: {e}"),
+        };
+        let main = crate::choreo::show::Show::resolve(path, &show.dance);
+        match crate::choreo::edit::Document::open(&main) {
+            Ok(doc) => match roles::Roles::from_show(&show, path, doc.dance()) {
+                Ok(r) => {
+                    self.author = author::Author::new(doc);
+                    self.sync_dance();
+                    self.roles = r;
+                    format!("show opened: {} ({} roles)", path.display(), show.roles.len())
+                }
+                Err(e) => format!("show not opened: {e}"),
+            },
+            Err(e) => format!("show not opened: {e}"),
+        }
     }
 
     fn operator_panel(&mut self, ui: &mut egui::Ui, snapshot: &Snapshot, spread_ms: Option<f64>, now: f64) {
@@ -439,6 +463,16 @@ impl Studio {
         ui.label("Widest gap, last minute (ms, log)");
         spread_plot(ui, &self.spread, now);
     }
+}
+
+/// A pose with the joints the dance leaves alone at zero.
+fn finite_pose(mut pose: crate::choreo::Pose) -> crate::choreo::Pose {
+    for v in pose.iter_mut() {
+        if !v.is_finite() {
+            *v = 0.0;
+        }
+    }
+    pose
 }
 
 fn operator_thread(server: SocketAddr, token: String, replies: mpsc::Sender<String>) -> mpsc::Sender<f64> {
@@ -599,11 +633,24 @@ impl eframe::App for Studio {
                     }
                 });
             egui::Panel::left("chorus-pose").default_size(300.0).show(ui, |ui| {
-                ui.heading("Pose");
-                self.author.sliders(ui);
-                ui.separator();
-                ui.heading("Validation");
-                self.author.findings(ui);
+                egui::ScrollArea::vertical().id_salt("author-left").show(ui, |ui| {
+                    ui.heading("Pose");
+                    self.author.sliders(ui);
+                    ui.separator();
+                    egui::CollapsingHeader::new("Roles").default_open(false).show(ui, |ui| {
+                        let robots = list.iter().filter(|p| p.role == Role::Robot).count().max(1);
+                        let (line, open) = self.roles.ui(ui, &self.dance, self.author.doc.path(), robots);
+                        if let Some(l) = line {
+                            self.status = l;
+                        }
+                        if let Some(p) = open {
+                            self.status = self.open_show(&p);
+                        }
+                    });
+                    ui.separator();
+                    ui.heading("Validation");
+                    self.author.findings(ui);
+                });
             });
             self.sync_dance();
         } else {
@@ -640,9 +687,24 @@ impl eframe::App for Studio {
                     // By time: the formation holds the pose at the playhead.
                     let n = list.iter().filter(|p| p.role == Role::Robot).count().max(1);
                     let pose = self.author.pose();
-                    vec![RobotView { pose, dim: false }; n]
+                    let t = self.author.playhead;
+                    (0..n)
+                        .map(|i| RobotView {
+                            // A robot with a role of its own dances it.
+                            pose: match self.roles.sampler(i) {
+                                Some(s) => finite_pose(s.pose(t)),
+                                None => pose,
+                            },
+                            dim: false,
+                        })
+                        .collect()
                 } else {
                     self.robot_views(&list, now)
+                };
+                let robots = if self.mode == Mode::Author && self.author.solo {
+                    robots.into_iter().take(1).collect()
+                } else {
+                    robots
                 };
                 let capsules = Arc::new(formation_capsules(&robots));
                 let size_px = (

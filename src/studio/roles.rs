@@ -1,0 +1,225 @@
+//! The formation's roles in the studio: each robot dances the main dance,
+//! its mirror, or a dance of its own; saved with the show
+//! ([`crate::choreo::show`]).
+
+use std::path::{Path, PathBuf};
+
+use crate::choreo::show::{mirrored, Role, Show};
+use crate::choreo::{Choreography, Sampler};
+
+/// One robot's role and the sampler of what it dances.
+#[derive(Debug, Clone)]
+struct Slot {
+    role: Role,
+    /// Its own dance, when the role names one.
+    own: Option<Choreography>,
+    sampler: Sampler,
+}
+
+/// The roles of the formation.
+#[derive(Debug, Clone, Default)]
+pub struct Roles {
+    slots: Vec<Slot>,
+    /// The path fields of the panel.
+    own_path: String,
+    show_path: String,
+}
+
+fn sampler_for(main: &Choreography, role: &Role, own: Option<&Choreography>) -> Sampler {
+    let d = own.unwrap_or(main);
+    if role.mirror {
+        Sampler::new(&mirrored(d))
+    } else {
+        Sampler::new(d)
+    }
+}
+
+impl Roles {
+    /// The sampler robot `i` dances with, if its role is not the main dance as is.
+    pub fn sampler(&self, i: usize) -> Option<&Sampler> {
+        self.slots
+            .get(i)
+            .filter(|s| s.role.mirror || s.own.is_some())
+            .map(|s| &s.sampler)
+    }
+
+    /// The role of robot `i`.
+    pub fn role(&self, i: usize) -> Role {
+        self.slots.get(i).map(|s| s.role.clone()).unwrap_or_default()
+    }
+
+    /// Sets the role of robot `i` (its own dance already loaded, if any).
+    pub fn set(&mut self, main: &Choreography, i: usize, role: Role, own: Option<Choreography>) {
+        while self.slots.len() <= i {
+            self.slots.push(Slot {
+                role: Role::default(),
+                own: None,
+                sampler: Sampler::new(main),
+            });
+        }
+        let sampler = sampler_for(main, &role, own.as_ref());
+        self.slots[i] = Slot { role, own, sampler };
+    }
+
+    /// The main dance changed: the roles that follow it follow.
+    pub fn main_changed(&mut self, main: &Choreography) {
+        for s in &mut self.slots {
+            if s.own.is_none() && s.role.mirror {
+                s.sampler = sampler_for(main, &s.role, None);
+            }
+        }
+    }
+
+    /// The show file for these roles, with the main dance at `dance_path`.
+    pub fn to_show(&self, show_path: &Path, dance_path: &Path) -> Show {
+        Show {
+            format: 1,
+            dance: relative(show_path, dance_path),
+            roles: self
+                .slots
+                .iter()
+                .map(|s| Role {
+                    dance: s.role.dance.as_ref().map(|f| relative(show_path, Path::new(f))),
+                    mirror: s.role.mirror,
+                })
+                .collect(),
+        }
+    }
+
+    /// Loads the roles of `show` (at `show_path`), the main dance given.
+    pub fn from_show(show: &Show, show_path: &Path, main: &Choreography) -> Result<Self, String> {
+        let mut roles = Self::default();
+        for (i, r) in show.roles.iter().enumerate() {
+            let own = match &r.dance {
+                Some(f) => Some(crate::choreo::load(&Show::resolve(show_path, f)).map_err(|e| e.to_string())?),
+                None => None,
+            };
+            roles.set(main, i, r.clone(), own);
+        }
+        Ok(roles)
+    }
+
+    /// The panel: a line per robot; returns a status line, and the show to
+    /// open (its path) when asked.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        main: &Choreography,
+        main_path: Option<&Path>,
+        robots: usize,
+    ) -> (Option<String>, Option<PathBuf>) {
+        let mut status = None;
+        let mut open = None;
+        for i in 0..robots.max(1) {
+            let role = self.role(i);
+            let current = match (&role.dance, role.mirror) {
+                (None, false) => "main dance".to_string(),
+                (None, true) => "main, mirrored".to_string(),
+                (Some(f), false) => f.clone(),
+                (Some(f), true) => format!("{f}, mirrored"),
+            };
+            ui.horizontal(|ui| {
+                egui::ComboBox::new(("role", i), format!("robot {}", i + 1))
+                    .selected_text(current)
+                    .show_ui(ui, |ui| {
+                        if ui
+                            .selectable_label(role.dance.is_none() && !role.mirror, "main dance")
+                            .clicked()
+                        {
+                            self.set(main, i, Role::default(), None);
+                        }
+                        if ui
+                            .selectable_label(role.dance.is_none() && role.mirror, "main, mirrored")
+                            .clicked()
+                        {
+                            self.set(
+                                main,
+                                i,
+                                Role {
+                                    dance: None,
+                                    mirror: true,
+                                },
+                                None,
+                            );
+                        }
+                        if let Some(own) = self.slots.get(i).and_then(|s| s.own.clone()) {
+                            let f = role.dance.clone();
+                            if ui.selectable_label(!role.mirror, "its own").clicked() {
+                                self.set(
+                                    main,
+                                    i,
+                                    Role {
+                                        dance: f.clone(),
+                                        mirror: false,
+                                    },
+                                    Some(own.clone()),
+                                );
+                            }
+                            if ui.selectable_label(role.mirror, "its own, mirrored").clicked() {
+                                self.set(main, i, Role { dance: f, mirror: true }, Some(own));
+                            }
+                        }
+                    });
+                if ui
+                    .small_button("load")
+                    .on_hover_text("Give this robot the dance in the path field below")
+                    .clicked()
+                {
+                    let path = PathBuf::from(self.own_path.trim());
+                    match crate::choreo::load(&path) {
+                        Ok(d) => {
+                            let name = path.display().to_string();
+                            self.set(
+                                main,
+                                i,
+                                Role {
+                                    dance: Some(name),
+                                    mirror: false,
+                                },
+                                Some(d),
+                            );
+                            status = Some(format!("robot {} dances {}", i + 1, path.display()));
+                        }
+                        Err(e) => status = Some(format!("not loaded: {e}")),
+                    }
+                }
+            });
+        }
+        ui.horizontal(|ui| {
+            let label = ui.label("dance:");
+            ui.text_edit_singleline(&mut self.own_path).labelled_by(label.id);
+        });
+        ui.horizontal(|ui| {
+            let label = ui.label("show:");
+            ui.text_edit_singleline(&mut self.show_path).labelled_by(label.id);
+        });
+        ui.horizontal(|ui| {
+            if ui
+                .button("Save show")
+                .on_hover_text("The roles, beside the main dance's file")
+                .clicked()
+            {
+                let show_path = PathBuf::from(self.show_path.trim());
+                status = Some(match main_path {
+                    None => "save the dance first: the show names its file".into(),
+                    Some(dp) => match self.to_show(&show_path, dp).save(&show_path) {
+                        Ok(()) => format!("show saved: {}", show_path.display()),
+                        Err(e) => format!("show not saved: {e}"),
+                    },
+                });
+            }
+            if ui.button("Open show").clicked() {
+                open = Some(PathBuf::from(self.show_path.trim()));
+            }
+        });
+        (status, open)
+    }
+}
+
+/// `target` relative to the folder of `from` when it lies inside it, else as given.
+fn relative(from: &Path, target: &Path) -> String {
+    let dir = from.parent().unwrap_or_else(|| Path::new(""));
+    let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let (d, t) = (abs(dir), abs(target));
+    t.strip_prefix(&d).unwrap_or(&t).display().to_string()
+}

@@ -209,6 +209,16 @@ impl Document {
         self.changes += 1;
         self.revision += 1;
         self.findings = validate(&self.dance);
+        let errors = self
+            .findings
+            .iter()
+            .filter(|f| f.severity == super::validate::Severity::Error)
+            .count();
+        let line = match errors {
+            0 => line,
+            1 => format!("{line}; 1 error"),
+            n => format!("{line}; {n} errors"),
+        };
         self.selection = select
             .into_iter()
             .filter_map(|(track, t)| {
@@ -604,6 +614,15 @@ mod tests {
         let pose = [0.05; crate::choreo::JOINT_COUNT];
         let line = d.store_pose(4.0, &pose, Some(Part::Head));
         assert_eq!(line, "2 keys stored at 4.00 s");
+    }
+
+    #[test]
+    fn the_status_line_counts_the_errors_an_edit_leaves() {
+        let mut d = doc();
+        // A key beyond the joint's limit is an error.
+        let line = d.add_key(Joint::HeadYaw, 3.0, 5.0);
+        assert!(line.ends_with("error") || line.ends_with("errors"), "{line}");
+        assert!(!d.findings().is_empty());
     }
 
     #[test]

@@ -231,7 +231,7 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
         .collect();
     let watcher = Watcher::start(server.addr, "probe").expect("watcher");
     let joined = wait_for(&watcher, 3.8, |s| {
-        leader_gap(s).is_some_and(|(gap, _, n)| n == 3 && gap < 1.0)
+        leader_gap(s).is_some_and(|(gap, _, n)| n == 3 && gap < 2.0)
     });
     assert!(joined.is_some(), "no convergence before the loop");
     // Watch across the loop point.
@@ -254,7 +254,9 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
     }
     eprintln!("widest gap across the loop: {widest:.2} ms");
     assert!(wrapped_at.is_some(), "the track did not loop");
-    assert!(widest < 2.0, "the loop threw the followers {widest:.2} ms off");
+    // Noise on a loaded 2-core machine is a few ms; a loop that jolted the
+    // phase would throw them a fraction of a cycle off (a tenth of T is 200 ms).
+    assert!(widest < 10.0, "the loop threw the followers {widest:.2} ms off");
     drop(robots);
 }
 

@@ -624,3 +624,58 @@ fn author_window_snapshot() {
     h.get_by_label("untitled");
     h.snapshot_options("studio_author", &snapshot_options());
 }
+
+/// Drag-to-pose: Ctrl-dragging robot 1's left elbow down in the 3D view
+/// turns its left shoulder's pitch, and Store keeps it as a key.
+#[test]
+fn ctrl_drag_in_the_3d_view_poses_the_robot() {
+    use chorus::choreo::edit::Document;
+    use chorus::choreo::Joint;
+    use chorus::render::{formation_position, pose_drag, OrbitCamera};
+    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+            .with_document(Document::new(dance(), None))
+            .with_gpu(cc.wgpu_render_state.as_ref());
+        s.mode = chorus::studio::Mode::Author;
+        s
+    });
+    h.run();
+    let view = h.get_by_label("3D view").rect();
+    let before = h.state_mut().author().pose();
+    // Where the studio draws robot 1's left elbow: the same camera and formation.
+    let camera = OrbitCamera::framing(8);
+    let vp = camera.view_proj(view.width() / view.height());
+    let grips = pose_drag::grips(&before, formation_position(0, 8));
+    let elbow = grips.iter().find(|g| g.name == "left elbow").expect("elbow");
+    let (x, y) = pose_drag::project(vp, elbow.world, (view.width(), view.height())).expect("on screen");
+    let at = egui::pos2(view.left() + x, view.top() + y);
+    h.event(egui::Event::ModifiersChanged(egui::Modifiers::COMMAND));
+    h.drag_at(at);
+    h.run();
+    for dy in [10.0, 20.0, 30.0] {
+        h.hover_at(at + egui::vec2(0.0, dy));
+        h.run();
+    }
+    h.drop_at(at + egui::vec2(0.0, 30.0));
+    h.run();
+    h.event(egui::Event::ModifiersChanged(egui::Modifiers::NONE));
+    let after = h.state_mut().author().pose();
+    let i = Joint::LShoulderPitch.index();
+    assert!(
+        (after[i] - (before[i] + 0.3).min(Joint::LShoulderPitch.spec().max)).abs() < 0.02,
+        "LShoulderPitch {} → {}",
+        before[i],
+        after[i]
+    );
+    h.get_by_label("posing the left elbow (Store to keep it)");
+    h.get_by_label("LArm").click();
+    h.run();
+    let doc = &h.state_mut().author().doc;
+    let t = doc.track_of(Joint::LShoulderPitch).expect("track");
+    let key = doc.dance().tracks[t]
+        .keys
+        .iter()
+        .find(|k| k.t == 0.0)
+        .expect("a key at 0 s");
+    assert!((key.v - after[i]).abs() < 1e-9, "stored {} against {}", key.v, after[i]);
+}

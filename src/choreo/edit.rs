@@ -195,8 +195,11 @@ impl Document {
     fn apply(&mut self, edit: impl FnOnce(&mut Choreography) -> (Vec<(usize, f64)>, String)) -> String {
         let before = self.dance.clone();
         let (select, line) = edit(&mut self.dance);
-        for tr in &mut self.dance.tracks {
-            normalize(&mut tr.keys);
+        // Only the tracks the edit touched: the others stay as they were read.
+        for (i, tr) in self.dance.tracks.iter_mut().enumerate() {
+            if before.tracks.get(i) != Some(tr) {
+                normalize(&mut tr.keys);
+            }
         }
         if self.dance == before {
             return line;

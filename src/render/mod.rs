@@ -4,6 +4,7 @@
 //! `chorus render` reads it back to a PNG.
 
 pub mod gpu;
+pub mod pose_drag;
 pub mod scene;
 
 pub use gpu::{adapters, GpuError, Headless, SceneRenderer, Target};

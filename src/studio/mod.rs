@@ -109,6 +109,8 @@ pub struct Studio {
     pub mode: Mode,
     author: author::Author,
     roles: roles::Roles,
+    /// The point of the robot being posed by a Ctrl-drag in the 3D view.
+    grip: Option<crate::render::pose_drag::Grip>,
 }
 
 /// What the studio's window is for.
@@ -222,6 +224,7 @@ impl Studio {
             mode: Mode::Show,
             author: author::Author::new(crate::choreo::edit::Document::new(dance_for_author, None)),
             roles: roles::Roles::default(),
+            grip: None,
         }
     }
 
@@ -542,6 +545,10 @@ impl eframe::App for Studio {
         if self.author.close_confirmed {
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
+        // Unsaved work goes to the recovery file in either mode.
+        if let Some(line) = self.author.autosave_if_due() {
+            self.status = line;
+        }
         if self.mode == Mode::Author {
             let transport = self.music.as_ref().map(|m| m.transport().clone());
             let mut toggle = || {
@@ -550,9 +557,6 @@ impl eframe::App for Studio {
                 }
             };
             if let Some(line) = self.author.shortcuts(&ctx, &mut toggle) {
-                self.status = line;
-            }
-            if let Some(line) = self.author.autosave_if_due() {
                 self.status = line;
             }
             let music = transport.as_ref().map(|t| {
@@ -667,7 +671,40 @@ impl eframe::App for Studio {
         egui::CentralPanel::default().show(ui, |ui| {
             let size = ui.available_size();
             let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
-            if response.dragged_by(egui::PointerButton::Primary) {
+            response.widget_info(|| egui::WidgetInfo::labeled(egui::Role::Canvas, true, "3D view"));
+            // Author mode, by time: Ctrl-drag a head, an elbow, a hand, a
+            // knee or a foot of robot 1 to pose it.
+            let posing = self.mode == Mode::Author && self.author.preview == author::Preview::Time;
+            let ctrl = ui.input(|i| i.modifiers.command);
+            let shown = if self.author.solo {
+                1
+            } else {
+                list.iter().filter(|p| p.role == Role::Robot).count().max(1)
+            };
+            let view_proj = self.camera.view_proj(rect.width() / rect.height().max(1.0));
+            let screen = (rect.width(), rect.height());
+            let grips = if posing {
+                crate::render::pose_drag::grips(&self.author.pose(), crate::render::formation_position(0, shown))
+            } else {
+                Vec::new()
+            };
+            if posing && ctrl && response.drag_started() {
+                if let Some(p) = ui.input(|i| i.pointer.press_origin()) {
+                    let at = (p.x - rect.left(), p.y - rect.top());
+                    self.grip = crate::render::pose_drag::pick(&grips, view_proj, screen, at, 24.0);
+                    if let Some(g) = &self.grip {
+                        self.status = format!("posing the {} (Store to keep it)", g.name);
+                    }
+                }
+            }
+            if response.drag_stopped() {
+                self.grip = None;
+            }
+            if let (Some(g), true) = (self.grip, response.dragged()) {
+                let d = response.drag_delta();
+                let pose = self.author.pose();
+                self.author.pose_override = Some(crate::render::pose_drag::drag(&pose, &g, d.x, d.y));
+            } else if response.dragged_by(egui::PointerButton::Primary) {
                 let d = response.drag_delta();
                 self.camera.orbit(d.x, d.y);
             }
@@ -720,6 +757,17 @@ impl eframe::App for Studio {
                         size_px,
                     },
                 ));
+                if posing && ctrl {
+                    for g in &grips {
+                        if let Some((x, y)) = crate::render::pose_drag::project(view_proj, g.world, screen) {
+                            ui.painter().circle_stroke(
+                                egui::pos2(rect.left() + x, rect.top() + y),
+                                6.0,
+                                egui::Stroke::new(1.5, egui::Color32::from_rgb(255, 200, 80)),
+                            );
+                        }
+                    }
+                }
             } else {
                 ui.painter().text(
                     rect.center(),

@@ -262,7 +262,8 @@ pub fn dope_sheet(
                     row_of_track.push((ti, y + h / 2.0));
                     let keys = &doc.dance().tracks[ti].keys;
                     let a = keys.partition_point(|k| k.t < visible.0 - 1.0);
-                    let b = keys.partition_point(|k| k.t <= visible.1 + 1.0);
+                    // Keys out of order (a file the validator flags) must not panic the view.
+                    let b = keys.partition_point(|k| k.t <= visible.1 + 1.0).max(a);
                     for (ki, k) in keys[a..b].iter().enumerate() {
                         let r = KeyRef { track: ti, key: a + ki };
                         let selected = doc.selection().contains(&r);

@@ -82,12 +82,40 @@ impl Drop for EmbeddedServer {
     }
 }
 
+/// An agent on a thread of its own, told to stop when dropped. Dropping it
+/// returns at once: the UI thread that removes a robot never waits for its
+/// network thread (which may be in a reconnect backoff); the agent's threads
+/// end by themselves.
+struct AgentThread {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl AgentThread {
+    /// Runs `agent` (given the stop flag) on a thread named `name`.
+    fn spawn(name: String, agent: impl FnOnce(Arc<AtomicBool>) + Send + 'static) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new().name(name).spawn(move || agent(flag))?;
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for AgentThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        drop(self.thread.take());
+    }
+}
+
 /// One simulated robot: the robot agent itself, on its own threads.
 pub struct SimRobot {
     /// Its name.
     pub name: String,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _agent: AgentThread,
 }
 
 impl SimRobot {
@@ -100,7 +128,6 @@ impl SimRobot {
         leader: bool,
         initial_phase: Option<f64>,
     ) -> std::io::Result<Self> {
-        let stop = Arc::new(AtomicBool::new(false));
         let config = RobotConfig {
             server: server.to_string(),
             name: name.to_string(),
@@ -111,38 +138,23 @@ impl SimRobot {
             drives: Drives::Sim,
             ..RobotConfig::default()
         };
-        let flag = stop.clone();
         let label = name.to_string();
-        let thread = std::thread::Builder::new()
-            .name(format!("chorus-{name}"))
-            .spawn(move || {
-                if let Err(e) = robot::run(config, flag) {
-                    tracing::warn!(robot = %label, "simulated robot stopped: {e:#}");
-                }
-            })?;
+        let agent = AgentThread::spawn(format!("chorus-{name}"), move |stop| {
+            if let Err(e) = robot::run(config, stop) {
+                tracing::warn!(robot = %label, "simulated robot stopped: {e:#}");
+            }
+        })?;
         Ok(Self {
             name: name.to_string(),
-            stop,
-            thread: Some(thread),
+            _agent: agent,
         })
     }
 }
 
-impl Drop for SimRobot {
-    /// Tells the agent to stop and returns at once: the UI thread that
-    /// removes a robot never waits for its network thread (which may be in
-    /// a reconnect backoff); the agent's threads end by themselves.
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        drop(self.thread.take());
-    }
-}
-
 /// The music's leader: the robot agent reading its state off a playback
-/// clock, on its own threads.
+/// clock, on its own threads; stopped (without waiting) when dropped.
 pub struct LeaderAgent {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _agent: AgentThread,
 }
 
 impl LeaderAgent {
@@ -153,7 +165,6 @@ impl LeaderAgent {
         period_s: f64,
         clock: Arc<dyn crate::music::playback::MusicClock>,
     ) -> std::io::Result<Self> {
-        let stop = Arc::new(AtomicBool::new(false));
         let config = RobotConfig {
             server: server.to_string(),
             name: name.to_string(),
@@ -161,26 +172,12 @@ impl LeaderAgent {
             drives: Drives::None,
             ..RobotConfig::default()
         };
-        let flag = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name("chorus-leader".into())
-            .spawn(move || {
-                if let Err(e) = robot::run_music_leader(config, flag, clock) {
-                    tracing::warn!("the music leader stopped: {e:#}");
-                }
-            })?;
-        Ok(Self {
-            stop,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for LeaderAgent {
-    /// Like a simulated robot's: tells it to stop, does not wait.
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        drop(self.thread.take());
+        let agent = AgentThread::spawn("chorus-leader".into(), move |stop| {
+            if let Err(e) = robot::run_music_leader(config, stop, clock) {
+                tracing::warn!("the music leader stopped: {e:#}");
+            }
+        })?;
+        Ok(Self { _agent: agent })
     }
 }
 

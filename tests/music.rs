@@ -79,6 +79,37 @@ fn leader_gap(s: &Snapshot) -> Option<(f64, f64, usize)> {
     (!followers.is_empty()).then(|| (widest / TAU * PERIOD_S * 1000.0, lphase, followers.len()))
 }
 
+/// A quorum on loopback: the server, 30 s of silent music playing, its
+/// leader, `followers` robots joining it, and a watcher.
+struct MusicShow {
+    watcher: Watcher,
+    _robots: Vec<SimRobot>,
+    _leader: LeaderAgent,
+    playback: Playback,
+    _server: EmbeddedServer,
+}
+
+impl MusicShow {
+    fn start(followers: usize) -> Self {
+        let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+        let playback = silent_playback(30.0, true);
+        playback.transport().play();
+        let leader = LeaderAgent::start(server.addr, "music", PERIOD_S, playback.transport().clone()).expect("leader");
+        std::thread::sleep(Duration::from_millis(300));
+        let robots = (1..=followers)
+            .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+            .collect();
+        let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+        Self {
+            watcher,
+            _robots: robots,
+            _leader: leader,
+            playback,
+            _server: server,
+        }
+    }
+}
+
 /// Polls the watcher until `done` says so or `limit_s` passes; returns the
 /// seconds it took.
 fn wait_for(w: &Watcher, limit_s: f64, mut done: impl FnMut(&Snapshot) -> bool) -> Option<f64> {
@@ -180,27 +211,19 @@ fn the_leader_keeps_the_sample_clock_within_2_ms() {
 #[test]
 fn followers_follow_the_music_through_a_seek() {
     let _one = one_at_a_time();
-    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let playback = silent_playback(30.0, true);
-    let transport = playback.transport().clone();
-    transport.play();
-    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
-    std::thread::sleep(Duration::from_millis(300));
-    let robots: Vec<SimRobot> = (1..=4)
-        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
-        .collect();
-    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let show = MusicShow::start(4);
+    let (transport, watcher) = (show.playback.transport().clone(), &show.watcher);
     let near = |s: &Snapshot| leader_gap(s).is_some_and(|(gap, _, n)| n == 4 && gap < 10.0);
-    let joined = wait_for(&watcher, 10.0, near);
+    let joined = wait_for(watcher, 10.0, near);
     assert!(joined.is_some(), "the followers never came within 10 ms of the music");
 
     let before = transport.reading().position_s;
     transport.seek(before + 0.5);
     let seek = Instant::now();
     // The jump reaches the robots within a broadcast or two.
-    let off = wait_for(&watcher, 1.0, |s| leader_gap(s).is_some_and(|(gap, _, _)| gap > 300.0));
+    let off = wait_for(watcher, 1.0, |s| leader_gap(s).is_some_and(|(gap, _, _)| gap > 300.0));
     assert!(off.is_some(), "the seek never showed as a gap");
-    let back = wait_for(&watcher, 10.0, near).map(|_| seek.elapsed().as_secs_f64());
+    let back = wait_for(watcher, 10.0, near).map(|_| seek.elapsed().as_secs_f64());
     let omega = TAU / PERIOD_S;
     let theory = ((PI / 4.0).tan() / (0.01 / PERIOD_S * PI).tan()).ln() / omega;
     eprintln!("recovery after a 500 ms seek: {back:?} s (theory {theory:.2} s)");
@@ -212,7 +235,6 @@ fn followers_follow_the_music_through_a_seek() {
         (0.6 * theory..2.0 * theory).contains(&back),
         "recovered in {back:.2} s, theory {theory:.2} s"
     );
-    drop(robots);
 }
 
 /// A track of four whole cycles loops under the dance without a jolt: the
@@ -268,18 +290,10 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
 #[test]
 fn followers_stop_when_the_music_pauses_and_go_on_when_it_resumes() {
     let _one = one_at_a_time();
-    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let playback = silent_playback(30.0, true);
-    let transport = playback.transport().clone();
-    transport.play();
-    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
-    std::thread::sleep(Duration::from_millis(300));
-    let robots: Vec<SimRobot> = (1..=4)
-        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
-        .collect();
-    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let show = MusicShow::start(4);
+    let (transport, watcher) = (show.playback.transport().clone(), &show.watcher);
     let near = |s: &Snapshot| leader_gap(s).is_some_and(|(gap, _, n)| n == 4 && gap < 10.0);
-    assert!(wait_for(&watcher, 10.0, near).is_some(), "no convergence");
+    assert!(wait_for(watcher, 10.0, near).is_some(), "no convergence");
     transport.pause();
     std::thread::sleep(Duration::from_millis(2_500));
     let follower_phase = |s: &Snapshot| {
@@ -302,10 +316,9 @@ fn followers_stop_when_the_music_pauses_and_go_on_when_it_resumes() {
         "stopped {ahead_ms:.0} ms from the music"
     );
     transport.play();
-    let back = wait_for(&watcher, 10.0, near);
+    let back = wait_for(watcher, 10.0, near);
     eprintln!("resumed: within 10 ms of the music after {back:?} s");
     assert!(back.is_some_and(|t| t < 4.0), "no recovery after the pause: {back:?}");
-    drop(robots);
 }
 
 /// A robot that joins a 16-cycle show at 21.3 s of the music dances cycle

@@ -425,6 +425,22 @@ fn the_transport_drives_the_music_leader() {
     assert!(quarter(h.state()), "leader at {:?}, not π/2", leader_phase(h.state()));
 }
 
+/// The studio in Author mode on `doc` (with `music`, if any), 1280×900.
+fn author_harness(doc: chorus::choreo::edit::Document, music: Option<Music>) -> Harness<'static, Studio> {
+    Harness::builder()
+        .with_size([1280.0, 900.0])
+        .wgpu()
+        .build_eframe(move |cc| {
+            let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0));
+            if let Some(m) = music {
+                s = s.with_music(m);
+            }
+            let mut s = s.with_document(doc).with_gpu(cc.wgpu_render_state.as_ref());
+            s.mode = chorus::studio::Mode::Author;
+            s
+        })
+}
+
 fn temp_dir(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("chorus-author-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&d).expect("temp dir");
@@ -441,13 +457,7 @@ fn author_stores_moves_undoes_redoes_and_saves() {
     let path = dir.join("dance.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
     let doc = Document::open(&path).expect("open");
-    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
-        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
-            .with_document(doc)
-            .with_gpu(cc.wgpu_render_state.as_ref());
-        s.mode = chorus::studio::Mode::Author;
-        s
-    });
+    let mut h = author_harness(doc, None);
     h.run();
     h.get_by_label("Store all").click();
     h.run();
@@ -563,13 +573,7 @@ fn roles_are_chosen_in_the_panel_and_saved_with_the_show() {
     let dance_path = dir.join("dance.ron");
     choreo::save(&dance(), &dance_path).expect("save the dance");
     let doc = Document::open(&dance_path).expect("open");
-    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
-        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
-            .with_document(doc)
-            .with_gpu(cc.wgpu_render_state.as_ref());
-        s.mode = chorus::studio::Mode::Author;
-        s
-    });
+    let mut h = author_harness(doc, None);
     h.run();
     h.get_by_label("Roles").click();
     h.run();
@@ -610,15 +614,8 @@ fn author_window_snapshot() {
     let mut doc = Document::new(dance(), None);
     let t = doc.track_of(chorus::choreo::Joint::LShoulderPitch).expect("track");
     doc.select(doc.keys_in(&[t], 0.0, 8.0));
-    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
-        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
-            .with_music(paused_music())
-            .with_document(doc)
-            .with_gpu(cc.wgpu_render_state.as_ref());
-        s.mode = chorus::studio::Mode::Author;
-        s.author().playhead = 1.25;
-        s
-    });
+    let mut h = author_harness(doc, Some(paused_music()));
+    h.state_mut().author().playhead = 1.25;
     h.run();
     h.get_by_label("Store all");
     h.get_by_label("untitled");
@@ -632,13 +629,7 @@ fn ctrl_drag_in_the_3d_view_poses_the_robot() {
     use chorus::choreo::edit::Document;
     use chorus::choreo::Joint;
     use chorus::render::{formation_position, pose_drag, OrbitCamera};
-    let mut h = Harness::builder().with_size([1280.0, 900.0]).wgpu().build_eframe(|cc| {
-        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
-            .with_document(Document::new(dance(), None))
-            .with_gpu(cc.wgpu_render_state.as_ref());
-        s.mode = chorus::studio::Mode::Author;
-        s
-    });
+    let mut h = author_harness(Document::new(dance(), None), None);
     h.run();
     let view = h.get_by_label("3D view").rect();
     let before = h.state_mut().author().pose();

@@ -51,7 +51,8 @@ impl MusicLeader {
     pub fn at(&self, reading: ClockReading, time: f64) -> LeaderState {
         let turns = reading.position_s / self.period_s;
         let cycle = turns.floor();
-        let phase = (turns - cycle) * TAU;
+        // Within [0, 2π): the product can round up to 2π.
+        let phase = ((turns - cycle) * TAU).min(crate::protocol::CycleMsg::MAX_PHASE);
         let omega = if reading.playing { TAU / self.period_s } else { 0.0 };
         let pos = Vec2::from_phase(phase);
         let state = StateMsg::from_timed(&TimedState {

@@ -181,6 +181,9 @@ pub struct CycleMsg {
 }
 
 impl CycleMsg {
+    /// The largest phase a cycle report may carry: just under 2π.
+    pub const MAX_PHASE: f64 = std::f64::consts::TAU - 1e-12;
+
     /// The cycle that a participant at phase `phase` (any range) is in at
     /// shared time `now`, by this message, for period `period_s`: the
     /// sender's turn count carried to `now`, less the participant's part of
@@ -741,6 +744,23 @@ mod tests {
 
     fn parse(s: &str) -> Result<Message, ParseError> {
         Message::parse(s.as_bytes())
+    }
+
+    #[test]
+    fn a_cycle_report_just_under_two_pi_goes_through_and_cycle_at_rounds_to_the_cycle() {
+        let c = CycleMsg {
+            time: 1_765_670_400.0,
+            cycle: 41,
+            phase: CycleMsg::MAX_PHASE,
+        };
+        assert_eq!(
+            parse(&Message::Cycle(c).to_wire()[..].trim_end_matches(';')),
+            Ok(Message::Cycle(c))
+        );
+        // A robot a hair past the wrap, 0.01 s later at T = 2 s, is in cycle 42.
+        assert_eq!(c.cycle_at(c.time + 0.01, 0.02, 2.0), Some(42));
+        // One still just before it is in 41.
+        assert_eq!(c.cycle_at(c.time, 6.28, 2.0), Some(41));
     }
 
     #[test]

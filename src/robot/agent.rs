@@ -352,7 +352,8 @@ fn oscillator_loop(
             link.cycle = Some(CycleMsg {
                 time: now,
                 cycle: cycles.cycle(),
-                phase: out.phase.rem_euclid(std::f64::consts::TAU),
+                // In [0, 2π) even where rem_euclid rounds up to 2π.
+                phase: out.phase.rem_euclid(std::f64::consts::TAU).min(CycleMsg::MAX_PHASE),
             });
         }
         summary.steps += 1;

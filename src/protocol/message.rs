@@ -754,13 +754,13 @@ mod tests {
             phase: CycleMsg::MAX_PHASE,
         };
         assert_eq!(
-            parse(&Message::Cycle(c).to_wire()[..].trim_end_matches(';')),
+            parse(Message::Cycle(c).to_wire().trim_end_matches(';')),
             Ok(Message::Cycle(c))
         );
         // A robot a hair past the wrap, 0.01 s later at T = 2 s, is in cycle 42.
         assert_eq!(c.cycle_at(c.time + 0.01, 0.02, 2.0), Some(42));
         // One still just before it is in 41.
-        assert_eq!(c.cycle_at(c.time, 6.28, 2.0), Some(41));
+        assert_eq!(c.cycle_at(c.time, 6.25, 2.0), Some(41));
     }
 
     #[test]

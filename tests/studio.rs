@@ -75,6 +75,22 @@ fn silent() -> PlaybackOptions {
     }
 }
 
+/// A live studio with its embedded server, no robots, no leader, no music,
+/// no sound device: each test adds what it needs.
+fn live_config() -> StudioConfig {
+    StudioConfig {
+        server: None,
+        robots: 0,
+        kappa: 1.0,
+        token: "t".into(),
+        dance: dance(),
+        dance_path: None,
+        leader: false,
+        music: None,
+        audio: silent(),
+    }
+}
+
 /// The demo music, paused at 5 s: the transport panel reads the same every run.
 fn paused_music() -> Music {
     let pcm = chorus::studio::demo_music().expect("demo music");
@@ -154,15 +170,9 @@ fn phase_panel_snapshot_with_eight_robots() {
 #[test]
 fn moving_the_kappa_slider_reaches_the_server() {
     let config = StudioConfig {
-        server: None,
         robots: 2,
-        kappa: 1.0,
         token: "test-token".into(),
-        dance: dance(),
-        dance_path: None,
-        leader: false,
-        music: None,
-        audio: silent(),
+        ..live_config()
     };
     let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
     let mut h = Harness::builder()
@@ -220,18 +230,7 @@ fn viewport_snapshot() {
 /// the phase list within a second, and greys out (stale) when it stops.
 #[test]
 fn a_real_robot_appears_and_greys_out_when_it_stops() {
-    let config = StudioConfig {
-        server: None,
-        robots: 0,
-        kappa: 1.0,
-        token: "t".into(),
-        dance: dance(),
-        dance_path: None,
-        leader: false,
-        music: None,
-        audio: silent(),
-    };
-    let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let mut studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
     let mut robot = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "nao-test", "--trace"])
@@ -377,15 +376,9 @@ fn render_phase_circle_draws_the_panel() {
 #[test]
 fn the_transport_drives_the_music_leader() {
     let config = StudioConfig {
-        server: None,
-        robots: 0,
-        kappa: 1.0,
-        token: "t".into(),
-        dance: dance(),
-        dance_path: None,
         leader: true,
         music: Some((chorus::studio::demo_music().expect("demo music"), "demo".into())),
-        audio: silent(),
+        ..live_config()
     };
     let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
     let transport = studio.music().expect("music").transport().clone();

@@ -14,6 +14,14 @@ use super::model::{Choreography, Key, Tangent, Track};
 use super::nao::{Joint, Part, Pose, ALL};
 use super::validate::{validate, Finding};
 
+/// Revisions are unique across documents, so a cache keyed by one (the
+/// studio's sampler) is never fooled by a new document that starts afresh.
+static NEXT_REVISION: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+fn next_revision() -> u64 {
+    NEXT_REVISION.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
 /// Undo steps kept.
 pub const UNDO_LIMIT: usize = 200;
 
@@ -74,7 +82,7 @@ impl Document {
             changes: 0,
             selection: BTreeSet::new(),
             findings,
-            revision: 0,
+            revision: next_revision(),
         }
     }
 
@@ -114,8 +122,9 @@ impl Document {
         self.changes > 0
     }
 
-    /// Grows at every change of the dance (an edit, an undo, a redo): a view
-    /// that caches something of the dance rebuilds it when this moves.
+    /// Changes at every change of the dance (an edit, an undo, a redo), and
+    /// no two documents share one: a view that caches something of the
+    /// dance rebuilds it when this moves.
     pub fn revision(&self) -> u64 {
         self.revision
     }
@@ -210,7 +219,7 @@ impl Document {
         }
         self.redo.clear();
         self.changes += 1;
-        self.revision += 1;
+        self.revision = next_revision();
         self.findings = validate(&self.dance);
         let errors = self
             .findings
@@ -235,32 +244,34 @@ impl Document {
 
     /// Undoes the last edit; a line for the status bar.
     pub fn undo(&mut self) -> String {
-        match self.undo.pop() {
-            Some(prev) => {
-                self.redo.push(std::mem::replace(&mut self.dance, prev));
-                self.changes = self.changes.wrapping_add(1);
-                self.after_history();
-                "undone".into()
-            }
-            None => "nothing to undo".into(),
-        }
+        self.travel(true)
     }
 
     /// Redoes what was undone.
     pub fn redo(&mut self) -> String {
-        match self.redo.pop() {
-            Some(next) => {
-                self.undo.push(std::mem::replace(&mut self.dance, next));
+        self.travel(false)
+    }
+
+    /// One step back (undo) or forth (redo) in the history.
+    fn travel(&mut self, back: bool) -> String {
+        let (from, to) = if back {
+            (&mut self.undo, &mut self.redo)
+        } else {
+            (&mut self.redo, &mut self.undo)
+        };
+        match from.pop() {
+            Some(state) => {
+                to.push(std::mem::replace(&mut self.dance, state));
                 self.changes = self.changes.wrapping_add(1);
                 self.after_history();
-                "redone".into()
+                if back { "undone" } else { "redone" }.into()
             }
-            None => "nothing to redo".into(),
+            None => if back { "nothing to undo" } else { "nothing to redo" }.into(),
         }
     }
 
     fn after_history(&mut self) {
-        self.revision += 1;
+        self.revision = next_revision();
         self.selection.clear();
         self.findings = validate(&self.dance);
     }
@@ -617,6 +628,19 @@ mod tests {
         let pose = [0.05; crate::choreo::JOINT_COUNT];
         let line = d.store_pose(4.0, &pose, Some(Part::Head));
         assert_eq!(line, "2 keys stored at 4.00 s");
+    }
+
+    #[test]
+    fn revisions_tell_documents_and_states_apart() {
+        let (mut a, b) = (doc(), doc());
+        assert_ne!(a.revision(), b.revision(), "two documents");
+        let r = a.revision();
+        a.undo();
+        assert_ne!(a.revision(), r, "an undo");
+        let r = a.revision();
+        a.select([]);
+        a.move_selected(1.0, 0.0);
+        assert_eq!(a.revision(), r, "an edit that changes nothing");
     }
 
     #[test]

@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 pub const MAX_EXTRAPOLATION_S: f64 = 0.25;
 
 /// Frames a device output pulls per block from the transport.
+#[cfg(feature = "audio")]
 const DEVICE_BLOCK_FRAMES: usize = 64;
 
 /// What can go wrong opening music.
@@ -447,12 +448,14 @@ impl MusicClock for Transport {
 }
 
 /// The transport as a rodio source: the mixer of a sound device pulls it.
+#[cfg(feature = "audio")]
 struct TransportSource {
     transport: Arc<Transport>,
     block: Vec<f32>,
     at: usize,
 }
 
+#[cfg(feature = "audio")]
 impl Iterator for TransportSource {
     type Item = f32;
 
@@ -471,6 +474,7 @@ impl Iterator for TransportSource {
     }
 }
 
+#[cfg(feature = "audio")]
 impl rodio::Source for TransportSource {
     fn current_span_len(&self) -> Option<usize> {
         None
@@ -602,8 +606,6 @@ fn device_output(transport: &Arc<Transport>) -> Output {
 
 #[cfg(not(feature = "audio"))]
 fn device_output(transport: &Arc<Transport>) -> Output {
-    // Keeps the device source type in use in a build without sound.
-    let _ = std::mem::size_of::<TransportSource>();
     silent_output(transport, "built without the audio feature".into())
 }
 

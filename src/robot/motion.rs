@@ -7,7 +7,7 @@
 
 use std::f64::consts::TAU;
 
-use crate::choreo::nao::{head_pitch_range, Joint, ALL, JOINT_COUNT};
+use crate::choreo::nao::{head_pitch_range, Joint, JOINT_COUNT};
 use crate::choreo::{Choreography, Sampler};
 
 /// The paper's horizon: a command is the pose this far ahead, to be reached
@@ -107,16 +107,6 @@ impl Choreographer {
         }
     }
 
-    /// The oscillator period the dance asks for, s.
-    pub fn period_s(&self) -> f64 {
-        self.period_s
-    }
-
-    /// The joints the dance moves.
-    pub fn joints(&self) -> &[Joint] {
-        &self.joints
-    }
-
     /// The command at shared time `time` for an oscillator at phase `phase`
     /// in cycle `cycle`: the pose at the phase `horizon` ahead (into the
     /// next cycle when it wraps), clamped, to be reached in `horizon`.
@@ -184,11 +174,6 @@ pub fn clamp_pose(pose: &[f64; JOINT_COUNT], joints: &[Joint]) -> (Vec<f64>, Vec
         clamps.retain(|c| c.joint != Joint::HeadYaw);
     }
     (angles, clamps)
-}
-
-/// Every joint, for a safe rest.
-pub fn all_joints() -> Vec<Joint> {
-    ALL.to_vec()
 }
 
 #[cfg(test)]

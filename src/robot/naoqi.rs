@@ -17,7 +17,7 @@
 
 use std::io::{BufRead as _, BufReader, Write as _};
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -43,10 +43,8 @@ struct Mailbox {
 struct Shared {
     mail: Mutex<Mailbox>,
     ready: Condvar,
-    /// Bridge events seen (for tests and logs).
-    connected: AtomicU64,
+    /// The bridge confirmed the safe rest.
     rested: AtomicBool,
-    stop: AtomicBool,
 }
 
 impl Shared {
@@ -97,9 +95,7 @@ impl NaoqiSink {
         let shared = Arc::new(Shared {
             mail: Mutex::new(Mailbox::default()),
             ready: Condvar::new(),
-            connected: AtomicU64::new(0),
             rested: AtomicBool::new(false),
-            stop: AtomicBool::new(false),
         });
         let (s, url, python) = (shared.clone(), url.to_string(), python.to_string());
         let supervisor = std::thread::Builder::new()
@@ -110,11 +106,6 @@ impl NaoqiSink {
             shared,
             supervisor: Some(supervisor),
         })
-    }
-
-    /// Times the bridge has reported a connection to the NAO.
-    pub fn connections(&self) -> u64 {
-        self.shared.connected.load(Ordering::Relaxed)
     }
 }
 
@@ -262,9 +253,6 @@ fn feed(shared: &Shared, stdin: &mut ChildStdin, child: &mut Child, start_line: 
         if let Ok(Some(_)) = child.try_wait() {
             return false;
         }
-        if shared.stop.load(Ordering::Relaxed) {
-            return true;
-        }
     }
 }
 
@@ -279,10 +267,7 @@ fn read_events(shared: &Shared, out: std::process::ChildStdout) {
             }
         };
         match v["event"].as_str() {
-            Some("connected") => {
-                shared.connected.fetch_add(1, Ordering::Relaxed);
-                tracing::info!(url = v["url"].as_str().unwrap_or(""), "NAO connected");
-            }
+            Some("connected") => tracing::info!(url = v["url"].as_str().unwrap_or(""), "NAO connected"),
             Some("disconnected") => {
                 tracing::warn!(reason = v["reason"].as_str().unwrap_or(""), "NAO away; reconnecting")
             }

@@ -606,9 +606,4 @@ impl Author {
         }
         status
     }
-
-    /// Whether a dialog is open.
-    pub fn has_dialog(&self) -> bool {
-        self.dialog.is_some()
-    }
 }

@@ -109,6 +109,8 @@ pub struct Studio {
     pub mode: Mode,
     author: author::Author,
     roles: roles::Roles,
+    /// The document revision `dance` and `sampler` were built from.
+    synced_revision: u64,
     /// The point of the robot being posed by a Ctrl-drag in the 3D view.
     grip: Option<crate::render::pose_drag::Grip>,
 }
@@ -224,6 +226,7 @@ impl Studio {
             mode: Mode::Show,
             author: author::Author::new(crate::choreo::edit::Document::new(dance_for_author, None)),
             roles: roles::Roles::default(),
+            synced_revision: 0,
             grip: None,
         }
     }
@@ -242,7 +245,9 @@ impl Studio {
 
     /// After an edit: the show views use the edited dance.
     fn sync_dance(&mut self) {
-        if self.author.doc.dance() != &self.dance {
+        let revision = self.author.doc.revision();
+        if revision != self.synced_revision {
+            self.synced_revision = revision;
             self.dance = self.author.doc.dance().clone();
             self.sampler = Sampler::new(&self.dance);
             self.roles.main_changed(&self.dance);

@@ -94,11 +94,6 @@ impl Music {
         self.playback.transport()
     }
 
-    /// Why there is no sound device, if there is none.
-    pub fn no_device_reason(&self) -> Option<&str> {
-        self.playback.no_device_reason()
-    }
-
     /// The beat grid (after the analysis, when one ran).
     pub fn beats(&mut self) -> &Beats {
         if let Some(rx) = &self.finding {
@@ -113,17 +108,6 @@ impl Music {
                 }
                 Err(mpsc::TryRecvError::Empty) => {}
             }
-        }
-        &self.beats
-    }
-
-    /// Waits (up to `limit`) for the tempo analysis, for tests and snapshots.
-    pub fn wait_for_beats(&mut self, limit: std::time::Duration) -> &Beats {
-        if let Some(rx) = self.finding.take() {
-            self.beats = match rx.recv_timeout(limit) {
-                Ok(found) => found.map_or(Beats::Unknown, Beats::Detected),
-                Err(_) => Beats::Unknown,
-            };
         }
         &self.beats
     }

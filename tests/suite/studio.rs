@@ -1,6 +1,5 @@
 //! The studio on the real app, rendered offscreen by egui_kittest with
 //! wgpu (software renderer here), and `chorus render`.
-#![cfg(feature = "studio")]
 
 use std::time::{Duration, Instant};
 

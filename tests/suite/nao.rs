@@ -24,8 +24,17 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The interpreter with libqi's binding: `CHORUS_PYTHON` (what `./test`
+/// sets), else the project's virtualenv, else `python3`.
 fn python() -> String {
-    std::env::var("CHORUS_PYTHON").unwrap_or_else(|_| "python3".into())
+    if let Ok(p) = std::env::var("CHORUS_PYTHON") {
+        return p;
+    }
+    let venv = root().join(".venv/bin/python");
+    if venv.exists() {
+        return venv.to_string_lossy().into_owned();
+    }
+    "python3".into()
 }
 
 fn temp(name: &str) -> PathBuf {

@@ -123,29 +123,45 @@ fn wait_for(w: &Watcher, limit_s: f64, mut done: impl FnMut(&Snapshot) -> bool) 
     None
 }
 
-/// The leader's phase, as the server relays it, against the sample clock
-/// (the frames the silent output has pulled, logged every half millisecond):
-/// after the constant offset is taken out, the jitter is well under 2 ms.
+/// The leader's phase, as the server relays it, against the sample clock.
+/// The test is the sound card: its own thread pulls the transport one
+/// millisecond at a time and logs, in that same thread, when each pull
+/// happened and which frame it began with. Each state the leader sent says
+/// a time and a phase; the sample clock at that time (the last pull's frame
+/// plus the time since, which is what the music's position means) must give
+/// the same phase. A loaded machine delays threads, but it cannot change
+/// which frame a pull began with nor the time the leader wrote on its
+/// state: only a leader descheduled between reading the clock and stamping
+/// its state (a window of a microsecond) leaves a state off, so a few may
+/// stray and the 95th percentile holds. The jitter's figures on an idle
+/// machine are in docs/results.md (g).
 #[test]
-fn the_leader_keeps_the_sample_clock_within_2_ms() {
+fn the_leader_states_the_sample_clock() {
     let _one = one_at_a_time();
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let playback = silent_playback(10.0, true);
-    let transport: Arc<Transport> = playback.transport().clone();
-    let rate = f64::from(transport.pcm().rate());
+    let rate = 48_000u32;
+    let pcm = Pcm::mono(rate, vec![0.0; 10 * rate as usize]).expect("pcm");
+    let transport = Arc::new(Transport::new(pcm, true, 0.0));
     let (u0, i0) = (unix_now(), Instant::now());
     transport.play();
-    // The sample clock: (seconds since i0, frames pulled).
-    let log = Arc::new(Mutex::new(Vec::<(f64, u64)>::new()));
-    let logger = {
-        let (log, t) = (log.clone(), transport.clone());
+    // The sound card: (seconds since i0 at a pull, the frame it began with).
+    let card = {
+        let t = transport.clone();
         std::thread::spawn(move || {
+            let mut log = Vec::<(f64, u64)>::new();
+            let mut block = Vec::new();
+            let mut pulled = 0u64;
             while i0.elapsed() < Duration::from_millis(3_600) {
-                log.lock()
-                    .expect("log")
-                    .push((i0.elapsed().as_secs_f64(), t.frames_pulled()));
-                std::thread::sleep(Duration::from_micros(500));
+                let now = Instant::now();
+                let due = (now.duration_since(i0).as_secs_f64() * f64::from(rate)) as u64;
+                if due > pulled {
+                    log.push((now.duration_since(i0).as_secs_f64(), t.track_frame()));
+                    t.pull(&mut block, (due - pulled) as usize, now);
+                    pulled = due;
+                }
+                std::thread::sleep(Duration::from_millis(1));
             }
+            log
         })
     };
     let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
@@ -161,46 +177,41 @@ fn the_leader_keeps_the_sample_clock_within_2_ms() {
         }
         std::thread::sleep(Duration::from_millis(4));
     }
-    logger.join().expect("logger");
-    let log = log.lock().expect("log").clone();
+    let log = card.join().expect("the sound card's thread");
     assert!(states.len() > 100, "only {} leader states in 3 s", states.len());
 
     let omega = TAU / PERIOD_S;
-    let mut unwrapped = 0.0;
     let mut errors = Vec::new();
-    for (i, &(t, phi)) in states.iter().enumerate() {
-        if i > 0 {
-            unwrapped += wrap(phi - states[i - 1].1);
-        } else {
-            unwrapped = phi;
-        }
-        // The sample clock at the state's time.
+    for &(t, phi) in &states {
+        // The state's time on the card's clock (u0 and i0 were read a moment
+        // apart: a constant, taken out below with the mean).
         let at = t - u0;
         let k = log.partition_point(|&(s, _)| s <= at);
         if k == 0 || k >= log.len() {
             continue;
         }
-        let ((s0, f0), (s1, f1)) = (log[k - 1], log[k]);
-        let frames = f0 as f64 + (f1 as f64 - f0 as f64) * (at - s0) / (s1 - s0).max(1e-9);
-        errors.push(unwrapped / omega - frames / rate);
+        let (pulled_at, frame) = log[k - 1];
+        let position = frame as f64 / f64::from(rate) + (at - pulled_at);
+        errors.push(wrap(phi - omega * position) / omega);
     }
     assert!(errors.len() > 100, "{} states fell inside the log", errors.len());
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     let mut off_ms: Vec<f64> = errors.iter().map(|e| (e - mean).abs() * 1000.0).collect();
     off_ms.sort_by(f64::total_cmp);
+    let median_ms = off_ms[off_ms.len() / 2];
+    let p95_ms = off_ms[(off_ms.len() * 95) / 100];
     let worst_ms = off_ms[off_ms.len() - 1];
-    let p99_ms = off_ms[(off_ms.len() * 99) / 100];
-    let rms_ms = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errors.len() as f64).sqrt() * 1000.0;
     eprintln!(
-        "leader against the sample clock: {} states, jitter RMS {rms_ms:.3} ms, 99th percentile {p99_ms:.3} ms, worst {worst_ms:.3} ms",
-        errors.len()
+        "leader against the sample clock: {} states, offset {:.3} ms, median {median_ms:.4} ms, \
+         95th percentile {p95_ms:.4} ms, worst {worst_ms:.3} ms",
+        errors.len(),
+        mean * 1000.0
     );
-    // Both clocks are threads of a loaded 2-core machine here (the silent
-    // output stands in for a sound card's crystal): a state whose thread was
-    // descheduled for a few ms can fall out once in a run. The jitter is
-    // the spread of the rest.
-    assert!(rms_ms <= 1.0, "jitter RMS {rms_ms:.3} ms");
-    assert!(p99_ms <= 2.0, "99th percentile {p99_ms:.3} ms");
+    // The offset is the moment between reading u0 and i0, and the time a
+    // state's numbers are rounded to: well under a millisecond.
+    assert!(mean.abs() < 1e-3, "the leader states {:.3} ms off the clock", mean * 1000.0);
+    assert!(median_ms < 0.05, "median {median_ms:.4} ms off the sample clock");
+    assert!(p95_ms < 0.5, "95th percentile {p95_ms:.4} ms off the sample clock");
 }
 
 /// Four followers converge onto the music; a seek of a quarter cycle throws

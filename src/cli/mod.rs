@@ -224,14 +224,46 @@ struct AnalyzeArgs {
     traces: Vec<PathBuf>,
 }
 
+/// What a normal run logs (`RUST_LOG` replaces it): our own information,
+/// and from the libraries below only what a user can act on. winit warns
+/// about a virtual display's settings (Xvfb has no XSETTINGS and a 0 mm
+/// screen), egui-wgpu lists the adapters and warns of a software renderer
+/// (the only one there is here), the audio decoders note every tag they
+/// skip.
+/// The studio's own window says what its simulated robots do, so its
+/// terminal keeps to warnings, and to the studio's and the music's news.
+fn default_log_filter(command: &Option<Command>) -> String {
+    const LIBRARIES: &str = "winit=error,egui_wgpu=error,wgpu_hal=warn,symphonia=warn,symphonia_format_ogg=warn";
+    #[cfg(feature = "studio")]
+    if matches!(command, None | Some(Command::Studio(_))) {
+        return format!("warn,chorus::studio=info,chorus::music=info,{LIBRARIES}");
+    }
+    #[cfg(not(feature = "studio"))]
+    let _ = command;
+    format!("info,{LIBRARIES}")
+}
+
+/// Mesa's Vulkan device-select layer, loaded into every Vulkan program,
+/// asks Wayland which GPU drives the display; with no `XDG_RUNTIME_DIR`
+/// (no desktop session: a server, CI, Xvfb) libwayland prints "error:
+/// XDG_RUNTIME_DIR is invalid or not set in the environment." on each
+/// adapter enumeration. There is no Wayland display to ask then, so the
+/// layer is switched off by its own environment switch. Runs first in
+/// `main`, before any thread exists, as changing the environment must.
+fn quiet_vulkan_layer() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() && std::env::var_os("NODEVICE_SELECT").is_none() {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
+}
+
 /// Parses the command line and runs the command.
 pub fn main() -> ExitCode {
+    quiet_vulkan_layer();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                tracing_subscriber::EnvFilter::new("info,symphonia=warn,symphonia_format_ogg=warn")
-            }),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_log_filter(&cli.command))),
         )
         .with_writer(std::io::stderr)
         .init();

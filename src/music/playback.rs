@@ -590,6 +590,9 @@ impl Drop for Playback {
 
 #[cfg(feature = "audio")]
 fn device_output(transport: &Arc<Transport>) -> Output {
+    if let Some(reason) = no_sound_card() {
+        return silent_output(transport, reason);
+    }
     match rodio::DeviceSinkBuilder::open_default_sink() {
         Ok(mut sink) => {
             sink.log_on_drop(false);
@@ -602,6 +605,26 @@ fn device_output(transport: &Arc<Transport>) -> Output {
         }
         Err(e) => silent_output(transport, e.to_string()),
     }
+}
+
+/// Why there is certainly no sound device, where that can be known without
+/// opening one: Linux lists no sound card, and no ALSA configuration could
+/// route the default device elsewhere (a sound server's plugin). Opening
+/// ALSA's default device then fails anyway, after libasound has printed a
+/// page of errors to stderr that no one can act on.
+#[cfg(feature = "audio")]
+fn no_sound_card() -> Option<String> {
+    if !cfg!(target_os = "linux") {
+        return None;
+    }
+    let reason = match std::fs::read_to_string("/proc/asound/cards") {
+        Err(_) => "no sound card (the kernel has no ALSA driver: no /proc/asound)",
+        Ok(cards) if cards.contains("no soundcards") => "no sound card (/proc/asound/cards lists none)",
+        Ok(_) => return None,
+    };
+    let home_config = std::env::var_os("HOME").map(|h| Path::new(&h).join(".asoundrc"));
+    let configured = Path::new("/etc/asound.conf").exists() || home_config.is_some_and(|p| p.exists());
+    (!configured).then(|| reason.to_string())
 }
 
 #[cfg(not(feature = "audio"))]

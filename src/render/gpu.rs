@@ -392,40 +392,65 @@ pub struct Headless {
     pub adapter: String,
 }
 
-fn backends() -> wgpu::Backends {
-    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::VULKAN | wgpu::Backends::GL)
+/// The backends to try, in order: `WGPU_BACKEND` where it is set, else
+/// Vulkan, and OpenGL only where Vulkan has no adapter (asking EGL for one
+/// without a display logs an error even when it then finds llvmpipe).
+fn backend_order() -> Vec<wgpu::Backends> {
+    match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
+    }
 }
 
-/// Every adapter wgpu finds, described (for CI logs and `chorus adapters`).
-pub fn adapters() -> Vec<String> {
+fn instance(backends: wgpu::Backends) -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = backends();
-    let instance = wgpu::Instance::new(desc);
-    pollster::block_on(instance.enumerate_adapters(backends()))
-        .iter()
-        .map(|a| {
-            let i = a.get_info();
-            format!(
-                "{} ({:?}, {:?}, driver {} {})",
-                i.name, i.backend, i.device_type, i.driver, i.driver_info
-            )
-        })
-        .collect()
+    desc.backends = backends;
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter wgpu finds, described (for CI logs and `chorus adapters`):
+/// those of the first backend in [`backend_order`] that has any.
+pub fn adapters() -> Vec<String> {
+    for backends in backend_order() {
+        let found = pollster::block_on(instance(backends).enumerate_adapters(backends));
+        if !found.is_empty() {
+            return found
+                .iter()
+                .map(|a| {
+                    let i = a.get_info();
+                    format!(
+                        "{} ({:?}, {:?}, driver {} {})",
+                        i.name, i.backend, i.device_type, i.driver, i.driver_info
+                    )
+                })
+                .collect();
+        }
+    }
+    Vec::new()
 }
 
 impl Headless {
-    /// Opens the first adapter (software ones included).
+    /// Opens the first adapter (software ones included) of the first
+    /// backend in [`backend_order`] that has one.
     pub fn new() -> Result<Self, GpuError> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = backends();
-        let instance = wgpu::Instance::new(desc);
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::None,
-            force_fallback_adapter: false,
-            compatible_surface: None,
-            apply_limit_buckets: false,
-        }))
-        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let mut tried = Vec::new();
+        let mut found = None;
+        for backends in backend_order() {
+            let options = wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::None,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            };
+            match pollster::block_on(instance(backends).request_adapter(&options)) {
+                Ok(a) => {
+                    found = Some(a);
+                    break;
+                }
+                Err(e) => tried.push(format!("{backends:?}: {e}")),
+            }
+        }
+        let adapter = found.ok_or_else(|| GpuError::NoAdapter(tried.join("; ")))?;
         let info = adapter.get_info();
         let limits = if info.backend == wgpu::Backend::Gl {
             wgpu::Limits::downlevel_webgl2_defaults()

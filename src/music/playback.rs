@@ -618,8 +618,8 @@ fn no_sound_card() -> Option<String> {
         return None;
     }
     let reason = match std::fs::read_to_string("/proc/asound/cards") {
-        Err(_) => "no sound card (the kernel has no ALSA driver: no /proc/asound)",
-        Ok(cards) if cards.contains("no soundcards") => "no sound card (/proc/asound/cards lists none)",
+        Err(_) => "the kernel has no sound driver (no /proc/asound)",
+        Ok(cards) if cards.contains("no soundcards") => "/proc/asound/cards lists no sound card",
         Ok(_) => return None,
     };
     let home_config = std::env::var_os("HOME").map(|h| Path::new(&h).join(".asoundrc"));

@@ -209,7 +209,11 @@ fn the_leader_states_the_sample_clock() {
     );
     // The offset is the moment between reading u0 and i0, and the time a
     // state's numbers are rounded to: well under a millisecond.
-    assert!(mean.abs() < 1e-3, "the leader states {:.3} ms off the clock", mean * 1000.0);
+    assert!(
+        mean.abs() < 1e-3,
+        "the leader states {:.3} ms off the clock",
+        mean * 1000.0
+    );
     assert!(median_ms < 0.05, "median {median_ms:.4} ms off the sample clock");
     assert!(p95_ms < 0.5, "95th percentile {p95_ms:.4} ms off the sample clock");
 }

@@ -539,6 +539,14 @@ fn spread_plot(ui: &mut egui::Ui, history: &VecDeque<(f64, f64)>, now: f64) {
 
 impl eframe::App for Studio {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.show(ui);
+    }
+}
+
+impl Studio {
+    /// One frame of the whole studio in `ui` (the window's, or a test
+    /// harness's).
+    pub fn show(&mut self, ui: &mut egui::Ui) {
         let now = (self.clock)();
         while let Ok(text) = self.replies.try_recv() {
             self.status = text;

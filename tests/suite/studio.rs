@@ -98,18 +98,32 @@ fn paused_music() -> Music {
     music
 }
 
-fn fixed_studio(cc: &eframe::CreationContext<'_>) -> Studio {
+fn fixed_studio(rs: &egui_wgpu::RenderState) -> Studio {
     Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
         .with_music(paused_music())
-        .with_gpu(cc.wgpu_render_state.as_ref())
+        .with_gpu(Some(rs))
+}
+
+/// The studio on a harness of `size`, drawn by wgpu as its window draws it:
+/// `make` gets the render state to set the 3D view up on, as the window
+/// gives it to the app at start. (egui_kittest's eframe harness would do
+/// the same but needs eframe's AccessKit, whose D-Bus stack the studio's
+/// build leaves out: the tests would build a second eframe.)
+fn studio_harness(size: [f32; 2], make: impl FnOnce(&egui_wgpu::RenderState) -> Studio) -> Harness<'static, Studio> {
+    let rs = egui_kittest::wgpu::create_render_state(
+        egui_kittest::wgpu::default_wgpu_setup(),
+        egui_wgpu::RendererOptions::PREDICTABLE,
+    );
+    let studio = make(&rs);
+    Harness::builder()
+        .with_size(size)
+        .renderer(egui_kittest::wgpu::WgpuTestRenderer::from_render_state(rs))
+        .build_ui_state(|ui, s: &mut Studio| s.show(ui), studio)
 }
 
 #[test]
 fn main_window_snapshot() {
-    let mut h = Harness::builder()
-        .with_size([1280.0, 720.0])
-        .wgpu()
-        .build_eframe(|cc| fixed_studio(cc));
+    let mut h = studio_harness([1280.0, 720.0], fixed_studio);
     h.run();
     // The phase list shows every participant, the leader as the reference.
     h.get_by_label("r3");
@@ -174,10 +188,7 @@ fn moving_the_kappa_slider_reaches_the_server() {
         ..live_config()
     };
     let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
-    let mut h = Harness::builder()
-        .with_size([1280.0, 720.0])
-        .wgpu()
-        .build_eframe(move |cc| studio.with_gpu(cc.wgpu_render_state.as_ref()));
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
     h.run_steps(2);
     h.get_by_role_and_label(egui::accesskit::Role::Slider, "κ coupling")
         .set_value_accesskit(2.5);
@@ -204,10 +215,7 @@ fn moving_the_kappa_slider_reaches_the_server() {
 fn viewport_snapshot() {
     // The 3D view through the real app's paint callback, at a small
     // window size so the viewport dominates the picture.
-    let mut h = Harness::builder()
-        .with_size([640.0, 400.0])
-        .wgpu()
-        .build_eframe(|cc| fixed_studio(cc));
+    let mut h = studio_harness([640.0, 400.0], fixed_studio);
     h.run();
     let img = h.render().expect("render");
     // The central viewport is not blank: the figures are drawn in it.
@@ -397,10 +405,7 @@ fn the_transport_drives_the_music_leader() {
     }
     assert!(leader_phase(&studio).is_some(), "no leader in the quorum");
 
-    let mut h = Harness::builder()
-        .with_size([1280.0, 720.0])
-        .wgpu()
-        .build_eframe(|_cc| studio);
+    let mut h = studio_harness([1280.0, 720.0], |_| studio);
     h.run_steps(2);
     h.get_by_label("no audio device");
     h.get_by_label("Pause").click();
@@ -419,18 +424,15 @@ fn the_transport_drives_the_music_leader() {
 
 /// The studio in Author mode on `doc` (with `music`, if any), 1280×900.
 fn author_harness(doc: chorus::choreo::edit::Document, music: Option<Music>) -> Harness<'static, Studio> {
-    Harness::builder()
-        .with_size([1280.0, 900.0])
-        .wgpu()
-        .build_eframe(move |cc| {
-            let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0));
-            if let Some(m) = music {
-                s = s.with_music(m);
-            }
-            let mut s = s.with_document(doc).with_gpu(cc.wgpu_render_state.as_ref());
-            s.mode = chorus::studio::Mode::Author;
-            s
-        })
+    studio_harness([1280.0, 900.0], move |rs| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0));
+        if let Some(m) = music {
+            s = s.with_music(m);
+        }
+        let mut s = s.with_document(doc).with_gpu(Some(rs));
+        s.mode = chorus::studio::Mode::Author;
+        s
+    })
 }
 
 fn temp_dir(name: &str) -> std::path::PathBuf {

@@ -228,3 +228,47 @@ fn bad_scenarios_are_refused_with_a_reason() {
     assert!(simulate(&c).expect_err("unknown robot").contains("nobody"));
     assert!(simulate(&SwarmConfig { loss: 1.5, ..base() }).is_err());
 }
+
+/// The point that caught the rotation prediction's radial straight line
+/// (issue 14): 400 ± 200 ms one way with 5 % loss. The old rotation ran the
+/// radius out along a line over the long delays and broke up (1 885 ms
+/// widest gap, tempo −25 %); turned by the angular rate with a bounded
+/// radius it converges to under 2 ms RMS and keeps the tempo (measured:
+/// 0.85 ms RMS, +0.014 %). The clocks agree here, as NTP would have them:
+/// this is the prediction's test; estimating offsets over such a network
+/// costs spread of its own (docs/results.md).
+#[test]
+fn rotation_holds_400_ms_with_200_ms_jitter_and_loss() {
+    let c = SwarmConfig {
+        robots: 8,
+        duration_s: 30.0,
+        latency_s: 0.4,
+        jitter_s: 0.2,
+        loss: 0.05,
+        seed: 3,
+        prediction: chorus::sync::Prediction::Rotation,
+        clock_sync: false,
+        ..SwarmConfig::default()
+    };
+    let (report, _) = simulate(&c).expect("runs");
+    eprintln!(
+        "FIGURE 400±200 ms rotation: converged {:?} s, steady RMS {:.3} ms, widest {:.3} ms, tempo {:+.3} %",
+        report.convergence_s, report.steady_spread_rms_ms, report.steady_spread_max_ms, report.tempo_error_percent
+    );
+    assert!(report.convergence_s.is_some(), "never converged");
+    assert!(
+        report.steady_spread_rms_ms < 2.0,
+        "RMS {} ms",
+        report.steady_spread_rms_ms
+    );
+    assert!(
+        report.steady_spread_max_ms < 20.0,
+        "widest {} ms",
+        report.steady_spread_max_ms
+    );
+    assert!(
+        report.tempo_error_percent.abs() < 0.5,
+        "tempo {} %",
+        report.tempo_error_percent
+    );
+}

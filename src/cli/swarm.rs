@@ -58,6 +58,12 @@ pub struct SwarmArgs {
     /// Each robot's oscillator runs fast or slow by up to ± this, % (its timer is off; NTP keeps timestamps right).
     #[arg(long)]
     clock_rate_error: Option<f64>,
+    /// Each robot's clock runs fast or slow by up to ± this, ppm [default: 0].
+    #[arg(long)]
+    clock_drift_ppm: Option<f64>,
+    /// Robots stamp their own clocks instead of the server's (no ping/pong offset estimate: the paper, on NTP).
+    #[arg(long)]
+    no_clock_sync: bool,
     /// Add a music leader at fixed speed.
     #[arg(long)]
     leader: bool,
@@ -137,6 +143,10 @@ impl SwarmArgs {
         set!(loss, self.loss);
         set!(clock_offset_s, self.clock_offset.map(ms));
         set!(clock_rate_error, self.clock_rate_error.map(|p| p / 100.0));
+        set!(clock_drift_ppm, self.clock_drift_ppm);
+        if self.no_clock_sync {
+            c.clock_sync = false;
+        }
         set!(prediction, self.prediction);
         set!(integrator, self.integrator);
         set!(scatter_rad, self.scatter);

@@ -5,6 +5,14 @@
 //! latest answer and publishes the latest state through a mutex held for a
 //! copy. The network thread sends the latest state at the send rate, keeps
 //! the latest answer, and reconnects with backoff when the server goes away.
+//!
+//! Time is the server's: the network thread pings the server (a burst on
+//! each connection, then once a second) and estimates the offset of the
+//! local clock to the server's (`sync::clock_offset`); every state the
+//! agent stamps, every mean it reads and its trace are on the server's
+//! clock, so robots whose clocks are seconds apart, with no NTP, still
+//! agree. A server of the paper's version 1, which never answers a ping,
+//! leaves the offset at 0: the local clock, as before.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -23,6 +31,7 @@ use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
 use crate::protocol::{CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::sync::clock_offset::{OffsetEstimate, OffsetEstimator, PingSample};
 use crate::sync::{Integrator, Prediction};
 
 /// How a robot agent runs.
@@ -112,7 +121,7 @@ struct Link {
     state: Option<StateMsg>,
     /// The latest answer from the server (cleared when the connection drops).
     answer: Option<MeanMsg>,
-    /// Local clock when it arrived.
+    /// The server's clock when it arrived.
     answer_received: f64,
     /// This agent's cycle report, sent with the state.
     cycle: Option<CycleMsg>,
@@ -127,8 +136,16 @@ impl Link {
     }
 }
 
+/// The ping samples and the estimate they give, remade at each pong.
+#[derive(Default)]
+struct ServerClock {
+    samples: OffsetEstimator,
+    estimate: Option<OffsetEstimate>,
+}
+
 struct Shared {
     link: Mutex<Link>,
+    clock: Mutex<ServerClock>,
     stop: Arc<AtomicBool>,
     connections: AtomicU64,
 }
@@ -136,6 +153,22 @@ struct Shared {
 impl Shared {
     fn link(&self) -> MutexGuard<'_, Link> {
         self.link.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn clock(&self) -> MutexGuard<'_, ServerClock> {
+        self.clock.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The estimate of the local clock against the server's.
+    fn clock_estimate(&self) -> Option<OffsetEstimate> {
+        self.clock().estimate
+    }
+
+    /// Now on the server's clock: the local clock plus the estimated offset
+    /// (0 until a pong has come back).
+    fn server_now(&self) -> f64 {
+        let local = unix_now();
+        self.clock().estimate.map_or(local, |e| e.server_time(local))
     }
 }
 
@@ -197,6 +230,7 @@ fn run_with(
     };
     let shared = Arc::new(Shared {
         link: Mutex::new(Link::default()),
+        clock: Mutex::new(ServerClock::default()),
         stop: stop.clone(),
         connections: AtomicU64::new(0),
     });
@@ -226,10 +260,11 @@ fn run_with(
     Ok(summary)
 }
 
-fn sleep_until(t: f64, stop: &AtomicBool) {
+/// Sleeps until server time `t`.
+fn sleep_until(t: f64, shared: &Shared) {
     loop {
-        let left = t - unix_now();
-        if left <= 0.0 || stop.load(Ordering::Relaxed) {
+        let left = t - shared.server_now();
+        if left <= 0.0 || shared.stop.load(Ordering::Relaxed) {
             return;
         }
         std::thread::sleep(Duration::from_secs_f64(left.min(0.05)));
@@ -243,7 +278,17 @@ fn oscillator_loop(
     music: Option<&dyn MusicClock>,
     mut dancer: Option<&mut Dancer>,
 ) -> anyhow::Result<RunSummary> {
-    let started = unix_now();
+    // The server's clock first: a burst of pings answers within a few
+    // round trips; a version-1 server never answers, and after a second the
+    // agent runs on its own clock.
+    let local_start = unix_now();
+    while shared.clock().samples.len() < CLOCK_BURST
+        && unix_now() < local_start + 1.0
+        && !shared.stop.load(Ordering::Relaxed)
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let started = shared.server_now();
     let music = match music {
         Some(clock) => Some((
             clock,
@@ -257,26 +302,26 @@ fn oscillator_loop(
 
     // The paper's initialization: fetch the group's mean, predict the group
     // one second ahead, take that second to get there, then run.
-    let mut start = (config.initial_phase, unix_now());
+    let mut start = (config.initial_phase, shared.server_now());
     if config.join && !config.leader {
         let wait_until = started + config.join_wait_s;
         let answer = loop {
             if let Some(a) = shared.link().answer {
                 break Some(a);
             }
-            if unix_now() >= wait_until || shared.stop.load(Ordering::Relaxed) {
+            if shared.server_now() >= wait_until || shared.stop.load(Ordering::Relaxed) {
                 break None;
             }
             std::thread::sleep(Duration::from_millis(5));
         };
-        let now = unix_now();
+        let now = shared.server_now();
         match answer.and_then(|a| join_target(&a, now, omega, 1.0, config.prediction)) {
             Some(target) => {
                 tracing::info!(
                     target_phase = target,
                     "joining the group: one second to reach its predicted phase"
                 );
-                sleep_until(now + 1.0, &shared.stop);
+                sleep_until(now + 1.0, shared);
                 start = (target, now + 1.0);
                 summary.joined_group = true;
             }
@@ -300,17 +345,19 @@ fn oscillator_loop(
         let k = shared
             .link()
             .group_cycle
-            .and_then(|c| c.cycle_at(unix_now(), phase, config.period_s));
+            .and_then(|c| c.cycle_at(shared.server_now(), phase, config.period_s));
         cycles.set(k.unwrap_or(0));
         cycles.update(phase);
-        let (first, _) = d.choreographer.command(unix_now(), phase, cycles.cycle());
+        let (first, _) = d.choreographer.command(shared.server_now(), phase, cycles.cycle());
         d.sink.start(&first).context("starting the robot")?;
     }
 
+    report_clock(shared);
+    let mut next_clock_report = shared.server_now() + CLOCK_REPORT_S;
     let loop_period = 1.0 / config.loop_rate_hz;
-    let mut next = unix_now();
+    let mut next = shared.server_now();
     while !shared.stop.load(Ordering::Relaxed) {
-        let now = unix_now();
+        let now = shared.server_now();
         if deadline.is_some_and(|d| now >= d) {
             break;
         }
@@ -318,7 +365,7 @@ fn oscillator_loop(
             Some((clock, leader)) => {
                 // The reading and its time stamp, taken back to back.
                 let reading = clock.reading();
-                let l = leader.at(reading, unix_now());
+                let l = leader.at(reading, shared.server_now());
                 (leader_outcome(l), Some(l.cycle))
             }
             None => {
@@ -380,16 +427,39 @@ fn oscillator_loop(
             d.sink.command(&command).context("sending the joint command")?;
             summary.commands += 1;
         }
+        if shared.server_now() >= next_clock_report {
+            report_clock(shared);
+            next_clock_report += CLOCK_REPORT_S;
+        }
         next += loop_period;
-        let now = unix_now();
+        let now = shared.server_now();
         if next < now {
             // Overran (the machine stalled): do not try to catch up in a burst.
             next = now;
         }
-        sleep_until(next, &shared.stop);
+        sleep_until(next, shared);
     }
     summary.reinitializations = core.reinitializations();
     Ok(summary)
+}
+
+/// Pings on each connection before the agent starts on the server's clock.
+const CLOCK_BURST: usize = 5;
+/// How often the clock estimate goes to the log.
+const CLOCK_REPORT_S: f64 = 30.0;
+
+/// Logs the clock against the server's.
+fn report_clock(shared: &Shared) {
+    match shared.clock_estimate() {
+        Some(e) => tracing::info!(
+            offset_ms = format!("{:+.3}", e.offset_s * 1e3),
+            uncertainty_ms = format!("{:.3}", e.uncertainty_s * 1e3),
+            drift_ppm = format!("{:+.1}", e.drift_ppm),
+            round_trip_ms = format!("{:.3}", e.round_trip_s * 1e3),
+            "clock against the server's"
+        ),
+        None => tracing::info!("the server answers no ping (version 1): running on the local clock"),
+    }
 }
 
 fn leader_outcome(l: LeaderState) -> StepOutcome {
@@ -453,6 +523,10 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
     }
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.send_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // A burst of pings 50 ms apart, then one a second.
+    let mut ping_tick = tokio::time::interval(Duration::from_millis(50));
+    ping_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
     let mut framer = Framer::new();
     let mut buf = vec![0u8; 4096];
     let mut last_sent = f64::NEG_INFINITY;
@@ -477,16 +551,33 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     }
                 }
             }
+            _ = ping_tick.tick() => {
+                let local = unix_now();
+                if pings < CLOCK_BURST + 1 || local - last_ping >= 1.0 {
+                    pings += 1;
+                    last_ping = local;
+                    if let Err(e) = writer.write_all(Message::Ping { t: local }.to_wire().as_bytes()).await {
+                        return e.to_string();
+                    }
+                }
+            }
             read = reader.read(&mut buf) => {
                 let n = match read {
                     Ok(0) => return "closed by the server".into(),
                     Ok(n) => n,
                     Err(e) => return e.to_string(),
                 };
+                let received = unix_now();
                 let mut latest = None;
                 let mut cycle = None;
+                let mut pongs = Vec::new();
                 framer.push(&buf[..n], |frame| match frame {
                     Frame::Message(Message::Mean(m)) => latest = Some(m),
+                    Frame::Message(Message::Pong { t, server_t }) => pongs.push(PingSample {
+                        sent: t,
+                        server: server_t,
+                        received,
+                    }),
                     Frame::Message(Message::Cycle(c)) => cycle = Some(c),
                     Frame::Message(Message::Error { code, text }) => {
                         tracing::warn!("server refused a message ({}): {text}", code.as_str());
@@ -494,10 +585,18 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     Frame::Message(_) => {}
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
+                if !pongs.is_empty() {
+                    let mut clock = shared.clock();
+                    for p in pongs {
+                        clock.samples.add(p);
+                    }
+                    clock.estimate = clock.samples.estimate(received);
+                }
                 if let Some(m) = latest {
+                    let now = shared.server_now();
                     let mut link = shared.link();
                     link.answer = Some(m);
-                    link.answer_received = unix_now();
+                    link.answer_received = now;
                 }
                 if let Some(c) = cycle {
                     shared.link().group_cycle = Some(c);

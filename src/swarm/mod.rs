@@ -17,8 +17,9 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use crate::protocol::{MeanMsg, Message};
-use crate::quorum::QuorumTable;
+use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore};
+use crate::sync::clock_offset::{OffsetEstimate, OffsetEstimator, PingSample};
 use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
 
 pub use report::{write_series_csv, EventReport, Messages, Report};
@@ -205,6 +206,14 @@ pub struct SwarmConfig {
     pub loss: f64,
     /// Each robot's clock is off by a random amount in ± this, s.
     pub clock_offset_s: f64,
+    /// Each robot's clock runs fast or slow by a random amount in ± this,
+    /// parts per million (a crystal with no NTP to discipline it).
+    pub clock_drift_ppm: f64,
+    /// Robots measure their clock's offset to the server's with ping/pong
+    /// and stamp their states in server time (`sync::clock_offset`), as
+    /// the agent does; off, they stamp their own clocks (the paper, which
+    /// relies on NTP).
+    pub clock_sync: bool,
     /// Each robot's oscillator runs fast or slow by a random fraction in
     /// ± this (0.005 is 0.5 %): a local timer that runs off while NTP keeps
     /// its timestamps right.
@@ -247,6 +256,8 @@ impl Default for SwarmConfig {
             jitter_s: 0.0,
             loss: 0.0,
             clock_offset_s: 0.0,
+            clock_drift_ppm: 0.0,
+            clock_sync: true,
             clock_rate_error: 0.0,
             leader: false,
             prediction: Prediction::Linear,
@@ -307,8 +318,15 @@ struct SimRobot {
     core: AgentCore,
     status: Status,
     clock_offset_s: f64,
-    /// Answers in flight.
-    inbox: BinaryHeap<Reverse<Delayed<MeanMsg>>>,
+    /// Its clock's rate error (1e-6 per ppm).
+    clock_drift: f64,
+    /// Its ping samples and the estimate they give (with `clock_sync`).
+    clock_samples: OffsetEstimator,
+    clock_estimate: Option<OffsetEstimate>,
+    pings_sent: usize,
+    next_ping: f64,
+    /// Answers and pongs in flight.
+    inbox: BinaryHeap<Reverse<Delayed<Message>>>,
     answer: Option<MeanMsg>,
     /// When the answer arrived (simulated time).
     answer_at: f64,
@@ -322,10 +340,21 @@ struct SimRobot {
 }
 
 impl SimRobot {
+    /// Its own clock at true time `t`.
+    fn local(&self, t: f64) -> f64 {
+        self.clock_offset_s + t * (1.0 + self.clock_drift)
+    }
+
+    /// The time it stamps: the server's, as far as it knows it.
     fn clock(&self, t: f64) -> f64 {
-        t + self.clock_offset_s
+        let local = self.local(t);
+        self.clock_estimate.map_or(local, |e| e.server_time(local))
     }
 }
+
+/// Pings at the start of a connection, 50 ms apart, then one a second (as
+/// the agent).
+const PING_BURST: usize = 6;
 
 /// A message in flight, ordered by arrival time (then by sending order), so
 /// that a `BinaryHeap<Reverse<_>>` yields the next to arrive.
@@ -426,6 +455,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         } else {
             rng.symmetric(config.clock_offset_s)
         };
+        let drift = if leader {
+            0.0
+        } else {
+            rng.symmetric(config.clock_drift_ppm) * 1e-6
+        };
         let rate = if leader {
             1.0
         } else {
@@ -451,6 +485,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             core,
             status,
             clock_offset_s: offset,
+            clock_drift: drift,
+            clock_samples: OffsetEstimator::default(),
+            clock_estimate: None,
+            pings_sent: 0,
+            next_ping: rng.unit() * 0.05,
             inbox: BinaryHeap::new(),
             answer: None,
             answer_at: 0.0,
@@ -577,14 +616,35 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         was_in_outage = outage;
 
         // The server: states that have arrived, then a broadcast when due.
+        let mut pongs = Vec::new();
         arrived(&mut server_inbox, t, |(id, message)| {
             if outage {
                 messages.dropped += 1;
             } else {
-                table.handle(id, message, t);
+                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, t) {
+                    pongs.push((id, pong));
+                }
                 messages.delivered += 1;
             }
         });
+        for (id, pong) in pongs {
+            let Some(r) = robots.iter_mut().find(|r| r.id == id) else {
+                continue;
+            };
+            messages.sent += 1;
+            match delay(&mut rng) {
+                Some(d) if !partitioned(&r.name, t) => {
+                    seq += 1;
+                    r.down_free_at = r.down_free_at.max(t + d);
+                    r.inbox.push(Reverse(Delayed {
+                        at: r.down_free_at,
+                        seq,
+                        msg: pong,
+                    }));
+                }
+                _ => messages.dropped += 1,
+            }
+        }
         if t + 1e-12 >= next_broadcast {
             next_broadcast += broadcast_period;
             if !outage {
@@ -603,7 +663,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                             r.inbox.push(Reverse(Delayed {
                                 at: r.down_free_at,
                                 seq,
-                                msg: mean,
+                                msg: Message::Mean(mean),
                             }));
                         }
                         _ => messages.dropped += 1,
@@ -614,14 +674,46 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
 
         // Every robot's loop.
         for r in robots.iter_mut() {
-            let (answer, answer_at) = (&mut r.answer, &mut r.answer_at);
+            let local = r.local(t);
+            let (answer, answer_at, samples) = (&mut r.answer, &mut r.answer_at, &mut r.clock_samples);
+            let mut pong = false;
             arrived(&mut r.inbox, t, |m| {
                 messages.delivered += 1;
-                if answer.is_none_or(|a| m.time >= a.time) {
-                    *answer = Some(m);
-                    *answer_at = t;
+                match m {
+                    Message::Mean(m) if answer.is_none_or(|a| m.time >= a.time) => {
+                        *answer = Some(m);
+                        *answer_at = t;
+                    }
+                    Message::Pong { t: sent, server_t } => {
+                        pong |= samples.add(PingSample {
+                            sent,
+                            server: server_t,
+                            received: local,
+                        });
+                    }
+                    _ => {}
                 }
             });
+            if pong {
+                r.clock_estimate = r.clock_samples.estimate(local);
+            }
+            if config.clock_sync && !config.uncoupled && r.status != Status::Absent && t + 1e-12 >= r.next_ping {
+                r.pings_sent += 1;
+                r.next_ping = t + if r.pings_sent < PING_BURST { 0.05 } else { 1.0 };
+                messages.sent += 1;
+                match delay(&mut rng) {
+                    Some(d) if !partitioned(&r.name, t) => {
+                        seq += 1;
+                        r.up_free_at = r.up_free_at.max(t + d);
+                        server_inbox.push(Reverse(Delayed {
+                            at: r.up_free_at,
+                            seq,
+                            msg: (r.id, Message::Ping { t: local }),
+                        }));
+                    }
+                    _ => messages.dropped += 1,
+                }
+            }
             let now = r.clock(t);
             match r.status {
                 Status::Absent => continue,
@@ -747,6 +839,7 @@ fn validate(c: &SwarmConfig) -> Result<(), String> {
     non_neg("--latency", c.latency_s)?;
     non_neg("--jitter", c.jitter_s)?;
     non_neg("--clock-offset", c.clock_offset_s)?;
+    non_neg("--clock-drift-ppm", c.clock_drift_ppm)?;
     non_neg("clock rate error", c.clock_rate_error)?;
     if !(0.0..=1.0).contains(&c.loss) {
         return Err(format!("--loss must be between 0 and 1, got {}", c.loss));

@@ -8,9 +8,12 @@
 //!   mean) to another time, along a straight line (the paper) or along the
 //!   oscillator's rotation.
 //! * [`mean`]: the quorum server's group mean over timestamped states.
+//! * [`clock_offset`]: a participant's clock against the server's, from
+//!   ping/pong round trips (the shortest ones, and the drift between them).
 //! * [`metrics`]: phase spread (RMS and max, in radians and milliseconds) and
 //!   the order parameter r.
 
+pub mod clock_offset;
 pub mod mean;
 pub mod metrics;
 pub mod oscillator;

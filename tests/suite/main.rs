@@ -4,6 +4,7 @@
 //! still picks a module (`cargo test music::`) or a test.
 
 mod choreo;
+mod clocks;
 mod live;
 mod loopback;
 mod music;

@@ -1,0 +1,257 @@
+//! Robots whose clocks disagree by seconds, with no NTP: each `chorus
+//! robot` process runs under libfaketime (Debian's `faketime`) with its
+//! clock shifted, some also running fast or slow, against `chorus server`
+//! on the true clock. The robots measure their offset to the server's clock
+//! with ping/pong and stamp everything in server time.
+//!
+//! The measurement is physical: an observer on the true clock sits between
+//! each robot and the server (a loopback proxy) and notes, for every state
+//! a robot sends, the robot's phase and the true time it arrived. The
+//! timestamps the robots write are what is under test, so they are not
+//! used. A robot's place in the group is the mean over the steady window of
+//! its phase against ω·(true arrival time); a state's age when it is sent
+//! (under a loop period) is the same for every robot and cancels in the
+//! differences. Server and robots carry states along the rotation, which
+//! costs no tempo (the paper's straight line brakes the group by a few
+//! hundredths of a percent even here, which is not what is measured).
+
+use std::f64::consts::{PI, TAU};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use chorus::clock::unix_now;
+use chorus::protocol::{Frame, Framer, Message};
+
+const PERIOD_S: f64 = 2.0;
+const OMEGA: f64 = TAU / PERIOD_S;
+const LIBFAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
+
+/// The loopback runs measure time: one at a time.
+static ONE: Mutex<()> = Mutex::new(());
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_chorus"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+fn server() -> (Proc, String) {
+    let mut child = bin()
+        .args(["server", "--listen", "127.0.0.1:0", "--prediction", "rotation"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn the server");
+    let mut line = String::new();
+    let stdout = child.stdout.take().expect("stdout");
+    BufReader::new(stdout).read_line(&mut line).expect("the address");
+    let addr = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected server output `{line}`"))
+        .to_string();
+    (Proc(child), addr)
+}
+
+/// (true arrival time, phase) of every state one robot sent.
+type Sightings = Arc<Mutex<Vec<(f64, f64)>>>;
+
+/// A proxy on the true clock between one robot and the server; returns its
+/// address and what it saw. It serves one connection and ends with it.
+fn observer(server: &str) -> (String, Sightings) {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
+    let addr = listener.local_addr().expect("addr").to_string();
+    let seen: Sightings = Arc::new(Mutex::new(Vec::new()));
+    let (server, log) = (server.to_string(), seen.clone());
+    std::thread::spawn(move || {
+        let Ok((mut robot, _)) = listener.accept() else { return };
+        let Ok(mut upstream) = TcpStream::connect(&server) else {
+            return;
+        };
+        let _ = (robot.set_nodelay(true), upstream.set_nodelay(true));
+        let (Ok(mut robot_rx), Ok(mut upstream_tx)) = (robot.try_clone(), upstream.try_clone()) else {
+            return;
+        };
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = upstream.read(&mut buf) {
+                if n == 0 || robot.write_all(&buf[..n]).is_err() {
+                    break;
+                }
+            }
+        });
+        let mut framer = Framer::new();
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = robot_rx.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            let now = unix_now();
+            framer.push(&buf[..n], |frame| {
+                if let Frame::Message(Message::State(s)) = frame {
+                    log.lock().expect("log").push((now, s.y.atan2(s.x)));
+                }
+            });
+            if upstream_tx.write_all(&buf[..n]).is_err() {
+                break;
+            }
+        }
+    });
+    (addr, seen)
+}
+
+/// A robot's clock: shifted by `offset_s`, running `ppm` fast.
+#[derive(Clone, Copy)]
+struct FakeClock {
+    offset_s: f64,
+    ppm: f64,
+}
+
+fn robot(addr: &str, name: &str, phase: f64, clock: Option<FakeClock>, duration_s: f64) -> Proc {
+    let mut c = bin();
+    c.args(["robot", "--server", addr, "--name", name, "--period", "2", "--no-join"])
+        .args([
+            "--initial-phase",
+            &phase.to_string(),
+            "--duration",
+            &duration_s.to_string(),
+        ])
+        .args(["--loop-rate", "500", "--prediction", "rotation"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    if let Some(f) = clock {
+        c.env("LD_PRELOAD", LIBFAKETIME)
+            .env("FAKETIME_NO_CACHE", "1")
+            .env("FAKETIME", format!("{:+}s x{}", f.offset_s, 1.0 + f.ppm * 1e-6));
+    }
+    Proc(c.spawn().expect("spawn a robot"))
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(TAU) - PI
+}
+
+struct Steady {
+    /// Widest gap between two robots' places, ms.
+    spread_ms: f64,
+    /// The group's mean tempo against ω, %.
+    tempo_percent: f64,
+}
+
+/// Eight robots, with `clocks[i]` for robot i, run for `duration_s`; the
+/// steady state from `from_s` after the start.
+fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady {
+    let (_server, addr) = server();
+    let t0 = unix_now();
+    let mut seen = Vec::new();
+    let mut robots = Vec::new();
+    for (i, clock) in clocks.iter().enumerate() {
+        let (proxy, log) = observer(&addr);
+        robots.push(robot(&proxy, &format!("r{i}"), 0.7 * i as f64, *clock, duration_s));
+        seen.push(log);
+    }
+    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 10.0);
+    for mut r in robots {
+        while r.0.try_wait().ok().flatten().is_none() {
+            assert!(Instant::now() < deadline, "a robot did not stop");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let (from, to) = (t0 + from_s, t0 + duration_s - 0.5);
+    let mut places = Vec::new();
+    let mut tempi = Vec::new();
+    for (i, log) in seen.iter().enumerate() {
+        let log = log.lock().expect("log");
+        let window: Vec<(f64, f64)> = log.iter().copied().filter(|(t, _)| (from..to).contains(t)).collect();
+        assert!(
+            window.len() > 100,
+            "robot {i}: {} states in the steady window",
+            window.len()
+        );
+        // The place: the circular mean of phase − ω·t.
+        let (mut c, mut s) = (0.0, 0.0);
+        for (t, phi) in &window {
+            let d = phi - OMEGA * (t - t0);
+            c += d.cos();
+            s += d.sin();
+        }
+        places.push(s.atan2(c));
+        // The tempo: the unwrapped phase's slope against the true time.
+        let (first, last) = (window[0], window[window.len() - 1]);
+        let mut turned = 0.0;
+        for w in window.windows(2) {
+            turned += wrap(w[1].1 - w[0].1);
+        }
+        tempi.push((turned / (last.0 - first.0) / OMEGA - 1.0) * 100.0);
+    }
+    let reference = places[0];
+    let rel: Vec<f64> = places.iter().map(|p| wrap(p - reference)).collect();
+    let widest =
+        rel.iter().copied().fold(f64::NEG_INFINITY, f64::max) - rel.iter().copied().fold(f64::INFINITY, f64::min);
+    Steady {
+        spread_ms: widest / OMEGA * 1000.0,
+        tempo_percent: tempi.iter().sum::<f64>() / tempi.len() as f64,
+    }
+}
+
+/// Clocks seconds apart and drifting hold the group as true clocks do: the
+/// steady spread within 1 ms of the true-clock run's, the tempo within
+/// 0.05 % of ω, every robot measured on the observer's clock.
+#[test]
+fn robots_with_clocks_seconds_apart_dance_as_one() {
+    assert!(
+        Path::new(LIBFAKETIME).exists(),
+        "{LIBFAKETIME} is missing: install Debian's faketime (./test does)"
+    );
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let fake = |offset_s: f64, ppm: f64| Some(FakeClock { offset_s, ppm });
+    let (duration, from) = (12.0, 6.0);
+    let truth = run(&[None; 8], duration, from);
+    let shifted = run(
+        &[
+            None,
+            fake(-2.0, 0.0),
+            fake(-1.2, 100.0),
+            fake(-0.5, 0.0),
+            None,
+            fake(0.7, -100.0),
+            fake(1.4, 0.0),
+            fake(2.0, 0.0),
+        ],
+        duration,
+        from,
+    );
+    eprintln!(
+        "FIGURE clocks: true clocks spread {:.3} ms tempo {:+.4} %; clocks −2…+2 s, ±100 ppm: spread {:.3} ms tempo {:+.4} %",
+        truth.spread_ms, truth.tempo_percent, shifted.spread_ms, shifted.tempo_percent
+    );
+    assert!(
+        (shifted.spread_ms - truth.spread_ms).abs() <= 1.0,
+        "spread {:.3} ms against {:.3} ms with true clocks",
+        shifted.spread_ms,
+        truth.spread_ms
+    );
+    assert!(
+        shifted.tempo_percent.abs() <= 0.05,
+        "tempo {:+.4} %",
+        shifted.tempo_percent
+    );
+    assert!(
+        truth.tempo_percent.abs() <= 0.05,
+        "tempo {:+.4} % with true clocks",
+        truth.tempo_percent
+    );
+}

@@ -258,6 +258,7 @@ fn render_phase_circle(a: &RenderArgs, dance: &Choreography, (w, h): (u32, u32))
                         drives: Drives::Sim,
                         age_s: 0.0,
                         state,
+                        clock: None,
                     };
                     phase::Sighting {
                         peer,

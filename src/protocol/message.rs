@@ -197,6 +197,32 @@ impl CycleMsg {
     }
 }
 
+/// A participant's clock against the server's, as it measured it with
+/// ping/pong: `clock:OFFSET:UNCERTAINTY:RTT:PPM;`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockReport {
+    /// Server minus local clock, s.
+    pub offset_s: f64,
+    /// ± s.
+    pub uncertainty_s: f64,
+    /// The shortest round trip it has seen, s.
+    pub round_trip_s: f64,
+    /// How fast the server's clock runs against its own, ppm.
+    pub drift_ppm: f64,
+}
+
+impl ClockReport {
+    /// The report of an estimate.
+    pub fn from_estimate(e: &crate::sync::clock_offset::OffsetEstimate) -> Self {
+        Self {
+            offset_s: e.offset_s,
+            uncertainty_s: e.uncertainty_s,
+            round_trip_s: e.round_trip_s,
+            drift_ppm: e.drift_ppm,
+        }
+    }
+}
+
 /// One participant as the server streams it to observers.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeerMsg {
@@ -212,6 +238,8 @@ pub struct PeerMsg {
     pub age_s: f64,
     /// Its latest state.
     pub state: StateMsg,
+    /// Its clock against the server's, if it reported one.
+    pub clock: Option<ClockReport>,
 }
 
 impl PeerMsg {
@@ -334,6 +362,9 @@ pub enum Message {
         /// The answering side's time at receipt.
         server_t: f64,
     },
+    /// `clock:OFFSET:UNCERTAINTY:RTT:PPM;` — a participant's clock against
+    /// the server's.
+    Clock(ClockReport),
 }
 
 /// Why a message could not be parsed. Each variant carries the offending
@@ -461,6 +492,23 @@ fn count(fields: &[&str], i: usize, text: &str) -> Result<u32, ParseError> {
     })
 }
 
+/// The four fields from `fields[first]` on as a clock report.
+fn clock_report(fields: &[&str], first: usize, text: &str) -> Result<ClockReport, ParseError> {
+    let report = ClockReport {
+        offset_s: number(fields, first, text)?,
+        uncertainty_s: number(fields, first + 1, text)?,
+        round_trip_s: number(fields, first + 2, text)?,
+        drift_ppm: number(fields, first + 3, text)?,
+    };
+    if report.uncertainty_s < 0.0 || report.round_trip_s < 0.0 {
+        return Err(ParseError::Invalid {
+            what: "a clock's uncertainty and round trip cannot be negative".into(),
+            text: text.into(),
+        });
+    }
+    Ok(report)
+}
+
 fn expect_fields(fields: &[&str], n: usize, expected: &'static str, text: &str) -> Result<(), ParseError> {
     if fields.len() == n {
         Ok(())
@@ -578,7 +626,14 @@ impl Message {
                 Ok(Self::Watch)
             }
             "peer" => {
-                expect_fields(&fields, 11, "11 (peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ)", text)?;
+                if fields.len() != 15 {
+                    expect_fields(
+                        &fields,
+                        11,
+                        "11 (peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ) or 15 (…:OFFSET:UNCERTAINTY:RTT:PPM)",
+                        text,
+                    )?;
+                }
                 let id = fields[1].parse().map_err(|_| ParseError::NotANumber {
                     field: 2,
                     value: fields[1].into(),
@@ -597,6 +652,11 @@ impl Message {
                     y: f(9)?,
                     dy: f(10)?,
                 };
+                let clock = if fields.len() == 15 {
+                    Some(clock_report(&fields, 11, text)?)
+                } else {
+                    None
+                };
                 Ok(Self::Peer(PeerMsg {
                     id,
                     name: fields[2].into(),
@@ -604,6 +664,7 @@ impl Message {
                     drives,
                     age_s: f(5)?,
                     state,
+                    clock,
                 }))
             }
             "ok" => {
@@ -645,6 +706,10 @@ impl Message {
                     t: number(&fields, 1, text)?,
                     server_t: number(&fields, 2, text)?,
                 })
+            }
+            "clock" => {
+                expect_fields(&fields, 5, "5 (clock:OFFSET:UNCERTAINTY:RTT:PPM)", text)?;
+                Ok(Self::Clock(clock_report(&fields, 1, text)?))
             }
             _ => Err(invalid("unknown message word")),
         }
@@ -716,7 +781,7 @@ impl fmt::Display for Message {
                 let s = &p.state;
                 write!(
                     f,
-                    "peer:{}:{}:{}:{}:{}:{}:{}:{}:{}:{};",
+                    "peer:{}:{}:{}:{}:{}:{}:{}:{}:{}:{}",
                     p.id,
                     p.name,
                     p.role.as_str(),
@@ -727,13 +792,32 @@ impl fmt::Display for Message {
                     Num(s.dx),
                     Num(s.y),
                     Num(s.dy)
-                )
+                )?;
+                if let Some(c) = &p.clock {
+                    write!(
+                        f,
+                        ":{}:{}:{}:{}",
+                        Num(c.offset_s),
+                        Num(c.uncertainty_s),
+                        Num(c.round_trip_s),
+                        Num(c.drift_ppm)
+                    )?;
+                }
+                f.write_str(";")
             }
             Self::Ok { what } => write!(f, "ok:{what};"),
             Self::Error { code, text } => write!(f, "error:{}:{};", code.as_str(), sanitize(text)),
             Self::Cycle(c) => write!(f, "cycle:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase)),
             Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
             Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
+            Self::Clock(c) => write!(
+                f,
+                "clock:{}:{}:{}:{};",
+                Num(c.offset_s),
+                Num(c.uncertainty_s),
+                Num(c.round_trip_s),
+                Num(c.drift_ppm)
+            ),
         }
     }
 }

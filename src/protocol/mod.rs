@@ -18,5 +18,6 @@ pub mod message;
 
 pub use framing::{Frame, Framer};
 pub use message::{
-    CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Role, StateMsg, MAX_MESSAGE_LEN, MAX_NAME_LEN,
+    ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Role, StateMsg, MAX_MESSAGE_LEN,
+    MAX_NAME_LEN,
 };

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::protocol::{CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
+use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
 use crate::sync::{group_mean, Prediction, TimedState};
 
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
@@ -29,6 +29,8 @@ pub struct Participant {
     /// Server clock of its hello (or connection): the longest-running
     /// member has the earliest.
     pub since: f64,
+    /// Its clock against the server's, as it last reported it.
+    pub clock: Option<ClockReport>,
 }
 
 /// What the server must do after a message.
@@ -88,6 +90,7 @@ impl QuorumTable {
                 received_at: 0.0,
                 cycle: None,
                 since: f64::INFINITY,
+                clock: None,
             },
         );
     }
@@ -172,6 +175,10 @@ impl QuorumTable {
                 Action::None
             }
             Message::Ping { t } => Action::Reply(Message::Pong { t, server_t: now }),
+            Message::Clock(c) => {
+                p.clock = Some(c);
+                Action::None
+            }
             Message::Mean(_) | Message::Peer(_) | Message::Ok { .. } | Message::Pong { .. } => {
                 refuse("the server does not take this message")
             }
@@ -241,6 +248,7 @@ impl QuorumTable {
                     drives: p.drives,
                     age_s: (now - p.received_at).max(0.0),
                     state,
+                    clock: p.clock,
                 })
             })
             .collect()

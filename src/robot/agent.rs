@@ -30,8 +30,10 @@ use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
-use crate::protocol::{CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
-use crate::sync::clock_offset::{OffsetEstimate, OffsetEstimator, PingSample};
+use crate::protocol::{ClockReport, CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::sync::clock_offset::{
+    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+};
 use crate::sync::{Integrator, Prediction};
 
 /// How a robot agent runs.
@@ -443,7 +445,7 @@ fn oscillator_loop(
     Ok(summary)
 }
 
-/// Pings on each connection before the agent starts on the server's clock.
+/// Pong answers the agent waits for before it starts on the server's clock.
 const CLOCK_BURST: usize = 5;
 /// How often the clock estimate goes to the log.
 const CLOCK_REPORT_S: f64 = 30.0;
@@ -523,10 +525,10 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
     }
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.send_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    // A burst of pings 50 ms apart, then one a second.
-    let mut ping_tick = tokio::time::interval(Duration::from_millis(50));
+    // A burst of pings, then a steady beat (sync::clock_offset).
+    let mut ping_tick = tokio::time::interval(Duration::from_secs_f64(BURST_INTERVAL_S));
     ping_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
+    let (mut pings, mut last_ping, mut last_report) = (0usize, f64::NEG_INFINITY, f64::NEG_INFINITY);
     let mut framer = Framer::new();
     let mut buf = vec![0u8; 4096];
     let mut last_sent = f64::NEG_INFINITY;
@@ -553,10 +555,19 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
             }
             _ = ping_tick.tick() => {
                 let local = unix_now();
-                if pings < CLOCK_BURST + 1 || local - last_ping >= 1.0 {
+                if pings < PING_BURST || local - last_ping >= PING_INTERVAL_S - 0.01 {
                     pings += 1;
                     last_ping = local;
-                    if let Err(e) = writer.write_all(Message::Ping { t: local }.to_wire().as_bytes()).await {
+                    let mut out = Message::Ping { t: local }.to_wire();
+                    // Once a second, what it knows of its clock, for the
+                    // operator (the server relays it to observers).
+                    if local - last_report >= 1.0 {
+                        if let Some(e) = shared.clock_estimate() {
+                            last_report = local;
+                            Message::Clock(ClockReport::from_estimate(&e)).write_to(&mut out);
+                        }
+                    }
+                    if let Err(e) = writer.write_all(out.as_bytes()).await {
                         return e.to_string();
                     }
                 }

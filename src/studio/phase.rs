@@ -3,7 +3,7 @@
 
 use egui::{Color32, Pos2, Stroke, Vec2};
 
-use crate::protocol::{Drives, PeerMsg, Role};
+use crate::protocol::{ClockReport, Drives, PeerMsg, Role};
 use crate::sync::wrap_angle;
 
 /// A participant as the panel shows it.
@@ -27,6 +27,8 @@ pub struct Participant {
     pub latency_s: Option<f64>,
     /// Error against the reference (the leader, else the group), ms.
     pub error_ms: f64,
+    /// Its clock against the server's, as it measured it (ping/pong).
+    pub clock: Option<ClockReport>,
 }
 
 /// One participant as one broadcast showed it.
@@ -63,6 +65,7 @@ pub fn participants(sightings: &[Sighting], now: f64, omega: f64) -> (Vec<Partic
                 stale: age_s > 1.0,
                 latency_s,
                 error_ms: 0.0,
+                clock: p.clock,
             }
         })
         .collect();
@@ -139,9 +142,9 @@ pub fn circle(ui: &mut egui::Ui, list: &[Participant], mean_vec: (f64, f64), siz
 pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
     egui::Grid::new("phase-table")
         .striped(true)
-        .num_columns(5)
+        .num_columns(6)
         .show(ui, |ui| {
-            for h in ["name", "role", "error", "age", "latency"] {
+            for h in ["name", "role", "error", "age", "latency", "clock"] {
                 ui.strong(h);
             }
             ui.end_row();
@@ -169,6 +172,22 @@ pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
                     p.latency_s
                         .map_or("—".to_string(), |l| format!("{:.0} ms", l.max(0.0) * 1000.0)),
                 );
+                // The offset to the server's clock it measured: what it adds
+                // to its own clock to stamp its states.
+                match p.clock {
+                    Some(c) => {
+                        let text = format!("{:+.1} ms", c.offset_s * 1e3);
+                        let r = if p.stale { ui.weak(text) } else { ui.label(text) };
+                        r.on_hover_text(format!(
+                            "its clock against the server's: offset {:+.3} ms ± {:.3} ms, shortest round trip {:.2} ms, drift {:+.1} ppm",
+                            c.offset_s * 1e3,
+                            c.uncertainty_s * 1e3,
+                            c.round_trip_s * 1e3,
+                            c.drift_ppm
+                        ));
+                    }
+                    None => weak(ui, "—".to_string()),
+                }
                 ui.end_row();
             }
         });

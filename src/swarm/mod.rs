@@ -19,7 +19,9 @@ use std::collections::BinaryHeap;
 use crate::protocol::{MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore};
-use crate::sync::clock_offset::{OffsetEstimate, OffsetEstimator, PingSample};
+use crate::sync::clock_offset::{
+    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+};
 use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
 
 pub use report::{write_series_csv, EventReport, Messages, Report};
@@ -352,10 +354,6 @@ impl SimRobot {
     }
 }
 
-/// Pings at the start of a connection, 50 ms apart, then one a second (as
-/// the agent).
-const PING_BURST: usize = 6;
-
 /// A message in flight, ordered by arrival time (then by sending order), so
 /// that a `BinaryHeap<Reverse<_>>` yields the next to arrive.
 #[derive(Debug, Clone, Copy)]
@@ -383,10 +381,12 @@ impl<T> Ord for Delayed<T> {
 }
 
 /// Pops every message that has arrived by `t`.
-fn arrived<T>(heap: &mut BinaryHeap<Reverse<Delayed<T>>>, t: f64, mut f: impl FnMut(T)) {
+/// Hands `f` every message that has arrived by `t`, with its arrival time
+/// (between two steps: a clock read on arrival, as a pong's is, reads that).
+fn arrived<T>(heap: &mut BinaryHeap<Reverse<Delayed<T>>>, t: f64, mut f: impl FnMut(f64, T)) {
     while heap.peek().is_some_and(|Reverse(d)| d.at <= t) {
         if let Some(Reverse(d)) = heap.pop() {
-            f(d.msg);
+            f(d.at, d.msg);
         }
     }
 }
@@ -617,25 +617,27 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
 
         // The server: states that have arrived, then a broadcast when due.
         let mut pongs = Vec::new();
-        arrived(&mut server_inbox, t, |(id, message)| {
+        arrived(&mut server_inbox, t, |at, (id, message)| {
             if outage {
                 messages.dropped += 1;
             } else {
-                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, t) {
-                    pongs.push((id, pong));
+                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, at) {
+                    pongs.push((id, at, pong));
                 }
                 messages.delivered += 1;
             }
         });
-        for (id, pong) in pongs {
-            let Some(r) = robots.iter_mut().find(|r| r.id == id) else {
+        for (id, at, pong) in pongs {
+            // Ids are positions + 1.
+            let Some(r) = robots.get_mut((id as usize).wrapping_sub(1)).filter(|r| r.id == id) else {
                 continue;
             };
             messages.sent += 1;
             match delay(&mut rng) {
                 Some(d) if !partitioned(&r.name, t) => {
                     seq += 1;
-                    r.down_free_at = r.down_free_at.max(t + d);
+                    // The server answers a ping the moment it arrives.
+                    r.down_free_at = r.down_free_at.max(at + d);
                     r.inbox.push(Reverse(Delayed {
                         at: r.down_free_at,
                         seq,
@@ -675,9 +677,10 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         // Every robot's loop.
         for r in robots.iter_mut() {
             let local = r.local(t);
+            let (offset, drift) = (r.clock_offset_s, r.clock_drift);
             let (answer, answer_at, samples) = (&mut r.answer, &mut r.answer_at, &mut r.clock_samples);
             let mut pong = false;
-            arrived(&mut r.inbox, t, |m| {
+            arrived(&mut r.inbox, t, |at, m| {
                 messages.delivered += 1;
                 match m {
                     Message::Mean(m) if answer.is_none_or(|a| m.time >= a.time) => {
@@ -688,7 +691,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                         pong |= samples.add(PingSample {
                             sent,
                             server: server_t,
-                            received: local,
+                            received: offset + at * (1.0 + drift),
                         });
                     }
                     _ => {}
@@ -699,7 +702,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             }
             if config.clock_sync && !config.uncoupled && r.status != Status::Absent && t + 1e-12 >= r.next_ping {
                 r.pings_sent += 1;
-                r.next_ping = t + if r.pings_sent < PING_BURST { 0.05 } else { 1.0 };
+                r.next_ping = t + if r.pings_sent < PING_BURST {
+                    BURST_INTERVAL_S
+                } else {
+                    PING_INTERVAL_S
+                };
                 messages.sent += 1;
                 match delay(&mut rng) {
                     Some(d) if !partitioned(&r.name, t) => {

@@ -79,6 +79,20 @@ impl OffsetEstimate {
     }
 }
 
+/// Pings a participant sends when it connects, 50 ms apart ([`BURST_INTERVAL_S`]).
+pub const PING_BURST: usize = 6;
+/// Seconds between the pings of a burst.
+pub const BURST_INTERVAL_S: f64 = 0.05;
+/// Seconds between pings after the burst. A ping is 30 bytes each way; more
+/// of them bring each leg's shortest nearer its floor: in the swarm lab at
+/// 50 ± 25 ms (each stream in order), one a second costs the group 2.8 ms
+/// RMS of spread, five a second 1.8 ms, twenty 1.1 ms.
+pub const PING_INTERVAL_S: f64 = 0.2;
+
+/// Before the drift is fitted, the offset comes from the samples of this
+/// many last seconds.
+const RECENT_S: f64 = 2.0;
+
 /// Estimates θ(t) = server − local from a sliding window of ping samples.
 #[derive(Debug, Clone)]
 pub struct OffsetEstimator {
@@ -169,8 +183,12 @@ impl OffsetEstimator {
         // network's queues only ever add to; with equal floors their half
         // difference is θ, and their half sum bounds the error. Legs that
         // jitter apart in the same ping no longer spoil each other.
+        // Until the drift is known, only the last seconds speak for the
+        // offset: older samples would pull it back by the drift × their age.
+        let fitted = slope != 0.0;
+        let recent = last.received - RECENT_S;
         let (mut up, mut down) = (f64::INFINITY, f64::INFINITY);
-        for s in &self.samples {
+        for s in self.samples.iter().filter(|s| fitted || s.received >= recent) {
             let carried = slope * (at - (s.sent + s.received) / 2.0);
             up = up.min(s.server - s.sent + carried);
             down = down.min(s.received - s.server - carried);

@@ -38,6 +38,7 @@ fn peer(id: u64, name: &str, role: Role, drives: Drives, phase: f64, age_s: f64)
             y: phase.sin(),
             dy: omega * phase.cos(),
         },
+        clock: None,
     }
 }
 
@@ -50,6 +51,13 @@ fn fixed_snapshot() -> Snapshot {
         let age = if i == 7 { 3.0 } else { 0.01 };
         peers.push(peer(i + 2, &format!("r{}", i + 1), Role::Robot, drives, phase, age));
     }
+    // The NAO's clock is 1.5 s behind the server's; it measured so.
+    peers[3].clock = Some(chorus::protocol::ClockReport {
+        offset_s: 1.5023,
+        uncertainty_s: 0.00021,
+        round_trip_s: 0.0004,
+        drift_ppm: 12.0,
+    });
     Snapshot {
         peers,
         mean: Some(MeanMsg {
@@ -131,6 +139,8 @@ fn main_window_snapshot() {
     h.get_by_label("music");
     // Errors against the leader: r2 is 0.05 rad (15.9 ms) behind.
     h.get_by_label("-15.9 ms");
+    // The NAO's clock against the server's, as it reported it.
+    h.get_by_label("+1502.3 ms");
     h.get_by_label("N = 9 in the quorum");
     // The transport: paused at 5 s, cycle 2 of T = 2 s, the beats from the
     // dance's 120 BPM, and no sound device here.
@@ -213,9 +223,9 @@ fn moving_the_kappa_slider_reaches_the_server() {
 
 #[test]
 fn viewport_snapshot() {
-    // The 3D view through the real app's paint callback, at a small
-    // window size so the viewport dominates the picture.
-    let mut h = studio_harness([640.0, 400.0], fixed_studio);
+    // The 3D view through the real app's paint callback, in a window just
+    // wide enough that the side panels leave it the middle third.
+    let mut h = studio_harness([1000.0, 480.0], fixed_studio);
     h.run();
     let img = h.render().expect("render");
     // The central viewport is not blank: the figures are drawn in it.

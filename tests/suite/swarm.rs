@@ -272,3 +272,70 @@ fn rotation_holds_400_ms_with_200_ms_jitter_and_loss() {
         report.tempo_error_percent
     );
 }
+
+/// Clocks 2 s apart and 100 ppm off, with no NTP: the robots measure their
+/// offsets with ping/pong and stamp the server's time, so the group holds
+/// the spread of the run whose clocks start together (within 10 %), on a
+/// quiet network and on a Wi-Fi's 50 ± 25 ms. Without the estimate the same
+/// clocks tear the group apart. (Against clocks that agree and need no
+/// estimate at all, the estimate itself costs spread on a jittery network:
+/// printed, and in docs/results.md h.)
+#[test]
+fn clocks_seconds_apart_keep_the_spread_of_true_clocks() {
+    for (latency_s, jitter_s) in [(0.0, 0.0), (0.05, 0.025)] {
+        // 40 s: the steady half begins after the drift is fitted (10 s of
+        // samples), which corrects the offset by a tenth of a millisecond.
+        let c = SwarmConfig {
+            latency_s,
+            jitter_s,
+            seed: 3,
+            duration_s: 40.0,
+            prediction: chorus::sync::Prediction::Rotation,
+            ..base()
+        };
+        let run = |c: SwarmConfig| simulate(&c).expect("runs").0;
+        let together = run(c.clone());
+        let agreeing = run(SwarmConfig {
+            clock_sync: false,
+            ..c.clone()
+        });
+        let apart = SwarmConfig {
+            clock_offset_s: 2.0,
+            clock_drift_ppm: 100.0,
+            ..c.clone()
+        };
+        let synced = run(apart.clone());
+        let unsynced = run(SwarmConfig {
+            clock_sync: false,
+            ..apart
+        });
+        eprintln!(
+            "FIGURE clocks ±2 s, ±100 ppm at {:.0} ± {:.0} ms: RMS {:.4} ms (clocks together {:.4} ms, \
+             agreeing with no estimate {:.4} ms, apart with no estimate {:.1} ms); tempo {:+.4} %",
+            latency_s * 1e3,
+            jitter_s * 1e3,
+            synced.steady_spread_rms_ms,
+            together.steady_spread_rms_ms,
+            agreeing.steady_spread_rms_ms,
+            unsynced.steady_spread_rms_ms,
+            synced.tempo_error_percent
+        );
+        let allowed = 0.1 * together.steady_spread_rms_ms + 0.001;
+        assert!(
+            (synced.steady_spread_rms_ms - together.steady_spread_rms_ms).abs() <= allowed,
+            "{latency_s} s: {} ms against {} ms with clocks together",
+            synced.steady_spread_rms_ms,
+            together.steady_spread_rms_ms
+        );
+        assert!(
+            synced.tempo_error_percent.abs() < 0.05,
+            "tempo {} %",
+            synced.tempo_error_percent
+        );
+        assert!(
+            unsynced.steady_spread_rms_ms > 100.0,
+            "{} ms",
+            unsynced.steady_spread_rms_ms
+        );
+    }
+}

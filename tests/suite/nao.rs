@@ -127,7 +127,11 @@ fn moves(calls: &[Value]) -> Vec<(f64, Vec<String>, Vec<f64>)> {
 }
 
 /// Every move is the command the dance gives at the phase 150 ms ahead of a
-/// state the oscillator had just before the call: never an old one.
+/// state the oscillator had just before the call: never an old one. "Just
+/// before" is 200 ms: a command that queued behind an outage or a slow
+/// bridge would be older (the NAO was away 1.5 s), while the path from the
+/// loop through the bridge's Python to the NAO takes a few ms on an idle
+/// machine and tens beside stress-ng.
 fn each_move_is_a_fresh_command(moves: &[(f64, Vec<String>, Vec<f64>)], trace: &Path) {
     let dance = chorus::choreo::load(&root().join("choreographies/demo.ron")).expect("demo");
     let ch = Choreographer::new(&dance);
@@ -144,14 +148,14 @@ fn each_move_is_a_fresh_command(moves: &[(f64, Vec<String>, Vec<f64>)], trace: &
     for (t, names, angles) in moves {
         let fresh = rows.iter().zip(&cycles).any(|(r, &k)| {
             let lag = t - r.time;
-            (0.0..0.05).contains(&lag) && {
+            (0.0..0.2).contains(&lag) && {
                 let (expected, _) = ch.command(r.time, r.phi, k);
                 expected.names() == *names && expected.angles.iter().zip(angles).all(|(a, b)| (a - b).abs() < 1e-9)
             }
         });
         assert!(
             fresh,
-            "the move received at {t:.3} is no command of the 50 ms before it"
+            "the move received at {t:.3} is no command of the 200 ms before it"
         );
     }
 }
@@ -246,10 +250,15 @@ fn the_agent_survives_a_nao_that_goes_away() {
     eprintln!("back at the NAO {reconnect_s:.2} s after it returned (the slow move is 1 s)");
     // Nothing queued while it was away: every move is a fresh command.
     each_move_is_a_fresh_command(&resumed, &osc);
-    // The oscillator ran on through the outage, without a gap.
+    // The oscillator ran on through the outage: an oscillator that waited
+    // on the NAO would stall for the 1.5 s it was away, or for the bridge's
+    // reconnection. The bound is far from both and far above what a loaded
+    // machine's scheduler does to a 100 Hz loop (53 ms seen beside
+    // stress-ng): it tells blocking from being descheduled.
     let rows = read_trace(&osc).expect("trace");
     let widest = rows.windows(2).map(|w| w[1].time - w[0].time).fold(0.0, f64::max);
-    assert!(widest < 0.05, "the oscillator stalled for {widest:.3} s");
+    eprintln!("widest gap between oscillator steps: {:.1} ms", widest * 1e3);
+    assert!(widest < 0.5, "the oscillator stalled for {widest:.3} s");
     assert!(rows.iter().any(|r| r.time > gone_at && r.time < back_at));
     // The first file is written; keep the temp dir tidy.
     let _ = std::fs::remove_file(&first_file);

@@ -455,7 +455,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         } else {
             rng.symmetric(config.clock_offset_s)
         };
-        let drift = if leader {
+        // Drawn only where asked for, so that runs without drifting clocks
+        // or without the estimate keep the random sequence they had before.
+        let drift = if leader || config.clock_drift_ppm == 0.0 {
             0.0
         } else {
             rng.symmetric(config.clock_drift_ppm) * 1e-6
@@ -489,7 +491,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             clock_samples: OffsetEstimator::default(),
             clock_estimate: None,
             pings_sent: 0,
-            next_ping: rng.unit() * 0.05,
+            next_ping: if config.clock_sync {
+                rng.unit() * BURST_INTERVAL_S
+            } else {
+                f64::INFINITY
+            },
             inbox: BinaryHeap::new(),
             answer: None,
             answer_at: 0.0,
@@ -621,7 +627,10 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             if outage {
                 messages.dropped += 1;
             } else {
-                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, at) {
+                // A ping is answered the moment it arrives; the rest are
+                // taken at the step, as before.
+                let now = if matches!(message, Message::Ping { .. }) { at } else { t };
+                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, now) {
                     pongs.push((id, at, pong));
                 }
                 messages.delivered += 1;

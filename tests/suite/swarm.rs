@@ -233,10 +233,11 @@ fn bad_scenarios_are_refused_with_a_reason() {
 /// (issue 14): 400 ± 200 ms one way with 5 % loss. The old rotation ran the
 /// radius out along a line over the long delays and broke up (1 885 ms
 /// widest gap, tempo −25 %); turned by the angular rate with a bounded
-/// radius it converges to under 2 ms RMS and keeps the tempo (measured:
-/// 0.85 ms RMS, +0.014 %). The clocks agree here, as NTP would have them:
-/// this is the prediction's test; estimating offsets over such a network
-/// costs spread of its own (docs/results.md).
+/// radius it converges to under 2 ms RMS, under 10 ms widest, and keeps
+/// the tempo (measured: 0.35 ms RMS, 3.6 ms widest, −0.015 %, converged at
+/// 8.0 s). The clocks agree here, as NTP would have them: this is the
+/// prediction's test; estimating offsets over such a network costs spread
+/// of its own (docs/results.md h).
 #[test]
 fn rotation_holds_400_ms_with_200_ms_jitter_and_loss() {
     let c = SwarmConfig {
@@ -262,7 +263,7 @@ fn rotation_holds_400_ms_with_200_ms_jitter_and_loss() {
         report.steady_spread_rms_ms
     );
     assert!(
-        report.steady_spread_max_ms < 20.0,
+        report.steady_spread_max_ms < 10.0,
         "widest {} ms",
         report.steady_spread_max_ms
     );

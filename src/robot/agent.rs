@@ -7,7 +7,7 @@
 //! the latest answer, and reconnects with backoff when the server goes away.
 //!
 //! Time is the server's: the network thread pings the server (a burst on
-//! each connection, then once a second) and estimates the offset of the
+//! each connection, then five a second) and estimates the offset of the
 //! local clock to the server's (`sync::clock_offset`); every state the
 //! agent stamps, every mean it reads and its trace are on the server's
 //! clock, so robots whose clocks are seconds apart, with no NTP, still

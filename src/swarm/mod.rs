@@ -381,6 +381,34 @@ impl<T> Ord for Delayed<T> {
 }
 
 /// Pops every message that has arrived by `t`.
+/// Puts a message sent at `sent_at` on a robot's stream (up or down): lost
+/// when `delay` is `None`, else arriving `delay` later but never before the
+/// message ahead of it (one TCP stream per robot: in order, so a late
+/// message holds back those behind it).
+fn post<T>(
+    heap: &mut BinaryHeap<Reverse<Delayed<T>>>,
+    free_at: &mut f64,
+    sent_at: f64,
+    delay: Option<f64>,
+    seq: &mut u64,
+    messages: &mut Messages,
+    msg: T,
+) {
+    messages.sent += 1;
+    match delay {
+        Some(d) => {
+            *seq += 1;
+            *free_at = free_at.max(sent_at + d);
+            heap.push(Reverse(Delayed {
+                at: *free_at,
+                seq: *seq,
+                msg,
+            }));
+        }
+        None => messages.dropped += 1,
+    }
+}
+
 /// Hands `f` every message that has arrived by `t`, with its arrival time
 /// (between two steps: a clock read on arrival, as a pong's is, reads that).
 fn arrived<T>(heap: &mut BinaryHeap<Reverse<Delayed<T>>>, t: f64, mut f: impl FnMut(f64, T)) {
@@ -641,20 +669,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             let Some(r) = robots.get_mut((id as usize).wrapping_sub(1)).filter(|r| r.id == id) else {
                 continue;
             };
-            messages.sent += 1;
-            match delay(&mut rng) {
-                Some(d) if !partitioned(&r.name, t) => {
-                    seq += 1;
-                    // The server answers a ping the moment it arrives.
-                    r.down_free_at = r.down_free_at.max(at + d);
-                    r.inbox.push(Reverse(Delayed {
-                        at: r.down_free_at,
-                        seq,
-                        msg: pong,
-                    }));
-                }
-                _ => messages.dropped += 1,
-            }
+            // The server answers a ping the moment it arrives.
+            let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
+            post(&mut r.inbox, &mut r.down_free_at, at, d, &mut seq, &mut messages, pong);
         }
         if t + 1e-12 >= next_broadcast {
             next_broadcast += broadcast_period;
@@ -664,21 +681,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                     .iter_mut()
                     .filter(|r| r.status != Status::Absent && !config.uncoupled)
                 {
-                    messages.sent += 1;
-                    match delay(&mut rng) {
-                        Some(d) if !partitioned(&r.name, t) => {
-                            seq += 1;
-                            // One TCP stream per robot: in order, so a
-                            // late message holds back those behind it.
-                            r.down_free_at = r.down_free_at.max(t + d);
-                            r.inbox.push(Reverse(Delayed {
-                                at: r.down_free_at,
-                                seq,
-                                msg: Message::Mean(mean),
-                            }));
-                        }
-                        _ => messages.dropped += 1,
-                    }
+                    let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
+                    let msg = Message::Mean(mean);
+                    post(&mut r.inbox, &mut r.down_free_at, t, d, &mut seq, &mut messages, msg);
                 }
             }
         }
@@ -716,19 +721,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 } else {
                     PING_INTERVAL_S
                 };
-                messages.sent += 1;
-                match delay(&mut rng) {
-                    Some(d) if !partitioned(&r.name, t) => {
-                        seq += 1;
-                        r.up_free_at = r.up_free_at.max(t + d);
-                        server_inbox.push(Reverse(Delayed {
-                            at: r.up_free_at,
-                            seq,
-                            msg: (r.id, Message::Ping { t: local }),
-                        }));
-                    }
-                    _ => messages.dropped += 1,
-                }
+                let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
+                let msg = (r.id, Message::Ping { t: local });
+                post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
             }
             let now = r.clock(t);
             match r.status {
@@ -783,19 +778,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             let out = r.core.step(now, answer.as_ref());
             if t + 1e-12 >= r.next_send && !config.uncoupled {
                 r.next_send += 1.0 / config.send_rate_hz;
-                messages.sent += 1;
-                match delay(&mut rng) {
-                    Some(d) if !partitioned(&r.name, t) => {
-                        seq += 1;
-                        r.up_free_at = r.up_free_at.max(t + d);
-                        server_inbox.push(Reverse(Delayed {
-                            at: r.up_free_at,
-                            seq,
-                            msg: (r.id, Message::State(out.state)),
-                        }));
-                    }
-                    _ => messages.dropped += 1,
-                }
+                let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
+                let msg = (r.id, Message::State(out.state));
+                post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
             }
         }
 

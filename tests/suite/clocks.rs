@@ -16,15 +16,17 @@
 //! hundredths of a percent even here, which is not what is measured).
 
 use std::f64::consts::{PI, TAU};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use chorus::clock::unix_now;
 use chorus::protocol::{Frame, Framer, Message};
+
+use super::procs::{self, bin, Proc};
 
 const PERIOD_S: f64 = 2.0;
 const OMEGA: f64 = TAU / PERIOD_S;
@@ -33,37 +35,8 @@ const LIBFAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
 /// The loopback runs measure time: one at a time.
 static ONE: Mutex<()> = Mutex::new(());
 
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_chorus"));
-    c.env("RUST_LOG", "warn");
-    c
-}
-
 fn server() -> (Proc, String) {
-    let mut child = bin()
-        .args(["server", "--listen", "127.0.0.1:0", "--prediction", "rotation"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn the server");
-    let mut line = String::new();
-    let stdout = child.stdout.take().expect("stdout");
-    BufReader::new(stdout).read_line(&mut line).expect("the address");
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected server output `{line}`"))
-        .to_string();
-    (Proc(child), addr)
+    procs::server("127.0.0.1:0", &["--prediction", "rotation"])
 }
 
 /// (true arrival time, phase) of every state one robot sent.

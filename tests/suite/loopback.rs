@@ -3,10 +3,10 @@
 //! Every process is killed when its guard drops; every wait is bounded.
 
 use std::f64::consts::TAU;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use chorus::analysis::{self, phase_at, tempo_error_percent};
@@ -17,40 +17,13 @@ const PERIOD_S: f64 = 2.0;
 const OMEGA: f64 = TAU / PERIOD_S;
 const TOKEN: &str = "test-token";
 
-/// A child process killed on drop.
-struct Proc(Child);
+use super::procs::{bin, Proc};
 
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_chorus"));
-    c.env("RUST_LOG", "warn");
-    c
-}
-
-/// Starts a server on `listen` and returns it with its address.
+/// A server with the operator token on `listen`, and its address.
 fn server(listen: &str, extra: &[&str]) -> (Proc, String) {
-    let mut child = bin()
-        .args(["server", "--listen", listen, "--operator-token", TOKEN])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn the server");
-    let mut line = String::new();
-    let stdout = child.stdout.take().expect("stdout");
-    BufReader::new(stdout).read_line(&mut line).expect("read the address");
-    let addr = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("unexpected server output `{line}`"))
-        .to_string();
-    (Proc(child), addr)
+    let mut args = vec!["--operator-token", TOKEN];
+    args.extend_from_slice(extra);
+    super::procs::server(listen, &args)
 }
 
 fn robot(addr: &str, name: &str, trace: &Path, extra: &[&str]) -> Proc {

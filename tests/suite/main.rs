@@ -9,6 +9,7 @@ mod live;
 mod loopback;
 mod music;
 mod nao;
+mod procs;
 mod protocol_doc;
 mod shaders;
 #[cfg(feature = "studio")]

@@ -175,6 +175,12 @@ struct RobotArgs {
     /// How the mean is carried to the state's time: none, linear (the paper) or rotation.
     #[arg(long, default_value = "linear")]
     prediction: Prediction,
+    /// Stamp states with this machine's clock instead of the server's as
+    /// measured with ping/pong: for a venue whose clocks NTP already keeps
+    /// together (the estimate's own error costs spread on a jittery Wi-Fi).
+    /// The offset is still measured and logged.
+    #[arg(long)]
+    no_clock_sync: bool,
 }
 
 #[derive(Args, Debug)]
@@ -445,6 +451,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         integrator: a.integrator,
         prediction: a.prediction,
         join_wait_s: 2.0,
+        clock_sync: !a.no_clock_sync,
     };
     let summary = match (dance, sink) {
         (Some(dance), Some((_, sink))) => {

@@ -74,6 +74,9 @@ pub struct RobotConfig {
     pub drives: Drives,
     /// How long to wait for the group's mean before starting alone.
     pub join_wait_s: f64,
+    /// Stamp the server's time as measured with ping/pong (else this
+    /// machine's own clock, for clocks NTP keeps together).
+    pub clock_sync: bool,
 }
 
 impl Default for RobotConfig {
@@ -95,6 +98,7 @@ impl Default for RobotConfig {
             prediction: Prediction::Linear,
             drives: Drives::None,
             join_wait_s: 2.0,
+            clock_sync: true,
         }
     }
 }
@@ -148,6 +152,8 @@ struct ServerClock {
 struct Shared {
     link: Mutex<Link>,
     clock: Mutex<ServerClock>,
+    /// Whether `server_now` applies the estimate.
+    clock_sync: bool,
     stop: Arc<AtomicBool>,
     connections: AtomicU64,
 }
@@ -167,9 +173,12 @@ impl Shared {
     }
 
     /// Now on the server's clock: the local clock plus the estimated offset
-    /// (0 until a pong has come back).
+    /// (0 until a pong has come back, and with `clock_sync` off).
     fn server_now(&self) -> f64 {
         let local = unix_now();
+        if !self.clock_sync {
+            return local;
+        }
         self.clock().estimate.map_or(local, |e| e.server_time(local))
     }
 }
@@ -233,6 +242,7 @@ fn run_with(
     let shared = Arc::new(Shared {
         link: Mutex::new(Link::default()),
         clock: Mutex::new(ServerClock::default()),
+        clock_sync: config.clock_sync,
         stop: stop.clone(),
         connections: AtomicU64::new(0),
     });

@@ -228,3 +228,39 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
         truth.tempo_percent
     );
 }
+
+/// A robot whose clock is 2 s ahead stamps the server's time; with
+/// `--no-clock-sync` (for clocks NTP keeps together) it stamps its own. Read
+/// off its trace against the test's clock as it stops.
+#[test]
+fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
+    assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let (_server, addr) = server();
+    let dir = std::env::temp_dir().join(format!("chorus-clocks-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    for (extra, expected_s) in [(None, 0.0), (Some("--no-clock-sync"), 2.0)] {
+        let trace = dir.join("r.csv");
+        let mut c = bin();
+        c.args(["robot", "--server", &addr, "--duration", "1.5", "--trace"])
+            .arg(&trace)
+            .args(extra)
+            .env("LD_PRELOAD", LIBFAKETIME)
+            .env("FAKETIME_NO_CACHE", "1")
+            .env("FAKETIME", "+2s x1")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        let status = c.status().expect("run a robot");
+        let stopped = unix_now();
+        assert!(status.success(), "chorus robot {extra:?} failed");
+        let rows = chorus::robot::trace::read_trace(&trace).expect("trace");
+        let last = rows.last().expect("rows").time;
+        // The last row is a loop (10 ms) or so before the process ended.
+        let ahead = last - stopped;
+        assert!(
+            (ahead - expected_s).abs() < 0.3,
+            "{extra:?}: its trace is {ahead:+.3} s off the true clock, expected {expected_s:+.1} s"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

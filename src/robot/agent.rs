@@ -142,16 +142,9 @@ impl Link {
     }
 }
 
-/// The ping samples and the estimate they give, remade at each pong.
-#[derive(Default)]
-struct ServerClock {
-    samples: OffsetEstimator,
-    estimate: Option<OffsetEstimate>,
-}
-
 struct Shared {
     link: Mutex<Link>,
-    clock: Mutex<ServerClock>,
+    clock: Mutex<OffsetEstimator>,
     /// Whether `server_now` applies the estimate.
     clock_sync: bool,
     stop: Arc<AtomicBool>,
@@ -163,13 +156,13 @@ impl Shared {
         self.link.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn clock(&self) -> MutexGuard<'_, ServerClock> {
+    fn clock(&self) -> MutexGuard<'_, OffsetEstimator> {
         self.clock.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The estimate of the local clock against the server's.
     fn clock_estimate(&self) -> Option<OffsetEstimate> {
-        self.clock().estimate
+        self.clock().latest()
     }
 
     /// Now on the server's clock: the local clock plus the estimated offset
@@ -179,7 +172,7 @@ impl Shared {
         if !self.clock_sync {
             return local;
         }
-        self.clock().estimate.map_or(local, |e| e.server_time(local))
+        self.clock().latest().map_or(local, |e| e.server_time(local))
     }
 }
 
@@ -241,7 +234,7 @@ fn run_with(
     };
     let shared = Arc::new(Shared {
         link: Mutex::new(Link::default()),
-        clock: Mutex::new(ServerClock::default()),
+        clock: Mutex::new(OffsetEstimator::default()),
         clock_sync: config.clock_sync,
         stop: stop.clone(),
         connections: AtomicU64::new(0),
@@ -294,10 +287,7 @@ fn oscillator_loop(
     // round trips; a version-1 server never answers, and after a second the
     // agent runs on its own clock.
     let local_start = unix_now();
-    while shared.clock().samples.len() < CLOCK_BURST
-        && unix_now() < local_start + 1.0
-        && !shared.stop.load(Ordering::Relaxed)
-    {
+    while shared.clock().len() < PING_BURST && unix_now() < local_start + 1.0 && !shared.stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(5));
     }
     let started = shared.server_now();
@@ -455,8 +445,6 @@ fn oscillator_loop(
     Ok(summary)
 }
 
-/// Pong answers the agent waits for before it starts on the server's clock.
-const CLOCK_BURST: usize = 5;
 /// How often the clock estimate goes to the log.
 const CLOCK_REPORT_S: f64 = 30.0;
 
@@ -609,9 +597,8 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                 if !pongs.is_empty() {
                     let mut clock = shared.clock();
                     for p in pongs {
-                        clock.samples.add(p);
+                        clock.add(p);
                     }
-                    clock.estimate = clock.samples.estimate(received);
                 }
                 if let Some(m) = latest {
                     let now = shared.server_now();

@@ -19,9 +19,7 @@ use std::collections::BinaryHeap;
 use crate::protocol::{MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore};
-use crate::sync::clock_offset::{
-    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
-};
+use crate::sync::clock_offset::{OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S};
 use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
 
 pub use report::{write_series_csv, EventReport, Messages, Report};
@@ -324,7 +322,6 @@ struct SimRobot {
     clock_drift: f64,
     /// Its ping samples and the estimate they give (with `clock_sync`).
     clock_samples: OffsetEstimator,
-    clock_estimate: Option<OffsetEstimate>,
     pings_sent: usize,
     next_ping: f64,
     /// Answers and pongs in flight.
@@ -350,7 +347,7 @@ impl SimRobot {
     /// The time it stamps: the server's, as far as it knows it.
     fn clock(&self, t: f64) -> f64 {
         let local = self.local(t);
-        self.clock_estimate.map_or(local, |e| e.server_time(local))
+        self.clock_samples.latest().map_or(local, |e| e.server_time(local))
     }
 }
 
@@ -517,7 +514,6 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             clock_offset_s: offset,
             clock_drift: drift,
             clock_samples: OffsetEstimator::default(),
-            clock_estimate: None,
             pings_sent: 0,
             next_ping: if config.clock_sync {
                 rng.unit() * BURST_INTERVAL_S
@@ -693,7 +689,6 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             let local = r.local(t);
             let (offset, drift) = (r.clock_offset_s, r.clock_drift);
             let (answer, answer_at, samples) = (&mut r.answer, &mut r.answer_at, &mut r.clock_samples);
-            let mut pong = false;
             arrived(&mut r.inbox, t, |at, m| {
                 messages.delivered += 1;
                 match m {
@@ -702,7 +697,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                         *answer_at = t;
                     }
                     Message::Pong { t: sent, server_t } => {
-                        pong |= samples.add(PingSample {
+                        samples.add(PingSample {
                             sent,
                             server: server_t,
                             received: offset + at * (1.0 + drift),
@@ -711,9 +706,6 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                     _ => {}
                 }
             });
-            if pong {
-                r.clock_estimate = r.clock_samples.estimate(local);
-            }
             if config.clock_sync && !config.uncoupled && r.status != Status::Absent && t + 1e-12 >= r.next_ping {
                 r.pings_sent += 1;
                 r.next_ping = t + if r.pings_sent < PING_BURST {

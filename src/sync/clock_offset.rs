@@ -86,17 +86,24 @@ pub const BURST_INTERVAL_S: f64 = 0.05;
 /// Seconds between pings after the burst. A ping is 30 bytes each way; more
 /// of them bring each leg's shortest nearer its floor: in the swarm lab at
 /// 50 ± 25 ms (each stream in order), one a second costs the group 2.8 ms
-/// RMS of spread, five a second 1.8 ms, twenty 1.1 ms.
+/// RMS of spread, five a second 1.8 ms, twenty 1.1 ms (with the estimate
+/// remade at every pong).
 pub const PING_INTERVAL_S: f64 = 0.2;
 
 /// Before the drift is fitted, the offset comes from the samples of this
 /// many last seconds.
 const RECENT_S: f64 = 2.0;
 
-/// Estimates θ(t) = server − local from a sliding window of ping samples.
+/// After the burst, the estimate is made again at most this often (each
+/// one reads the whole window; between them it is carried by its drift).
+const REFRESH_S: f64 = 1.0;
+
+/// Estimates θ(t) = server − local from a sliding window of ping samples,
+/// and keeps the latest estimate ([`OffsetEstimator::latest`]).
 #[derive(Debug, Clone)]
 pub struct OffsetEstimator {
     samples: VecDeque<PingSample>,
+    latest: Option<OffsetEstimate>,
     /// Samples older than this (by local receive time) are dropped.
     pub window_s: f64,
     /// The drift is fitted once the samples span this long.
@@ -107,6 +114,7 @@ impl Default for OffsetEstimator {
     fn default() -> Self {
         Self {
             samples: VecDeque::new(),
+            latest: None,
             window_s: 60.0,
             min_span_s: 10.0,
         }
@@ -122,7 +130,11 @@ impl OffsetEstimator {
         }
         // A local clock stepped backwards leaves samples from "the future":
         // they say nothing about the clock as it is now.
+        let before = self.samples.len();
         self.samples.retain(|s| s.received <= sample.received);
+        if self.samples.len() < before {
+            self.latest = None;
+        }
         self.samples.push_back(sample);
         while self
             .samples
@@ -131,7 +143,19 @@ impl OffsetEstimator {
         {
             self.samples.pop_front();
         }
+        let due = self
+            .latest
+            .is_none_or(|e| self.samples.len() <= PING_BURST || !(sample.received - e.at < REFRESH_S));
+        if due {
+            self.latest = self.estimate(sample.received);
+        }
         true
+    }
+
+    /// The estimate as of the latest sample that refreshed it (at most
+    /// [`REFRESH_S`] old), or `None` before the first sample.
+    pub fn latest(&self) -> Option<OffsetEstimate> {
+        self.latest
     }
 
     /// How many samples the window holds.

@@ -100,17 +100,20 @@ struct ServerArgs {
     /// Broadcasts per second.
     #[arg(long, default_value_t = 50.0)]
     rate: f64,
-    /// A state older than this many seconds stops counting.
+    /// A state older than this many seconds stops counting, plus twice the
+    /// shortest round trip its robot reports (none: a version-1 robot).
     #[arg(long, default_value_t = 1.0)]
     stale: f64,
-    /// A robot not heard from for this many seconds leaves the mean.
+    /// A robot not heard from for this many seconds leaves the mean, plus
+    /// half the shortest round trip it reports.
     #[arg(long, default_value_t = chorus::quorum::DEFAULT_SILENCE_S)]
     silence: f64,
     /// Token that operator commands (κ, stop) must carry; without one they are refused.
     #[arg(long, env = "CHORUS_OPERATOR_TOKEN", hide_env_values = true)]
     operator_token: Option<String>,
-    /// How states are carried to the broadcast time: none, linear (the paper) or rotation.
-    #[arg(long, default_value = "linear")]
+    /// How states are carried to the broadcast time: rotation (along the
+    /// limit cycle, exact on it, at any delay), linear (the paper's) or none.
+    #[arg(long, default_value = "rotation")]
     prediction: Prediction,
     /// Connections held at most.
     #[arg(long, default_value_t = 16_384)]
@@ -157,10 +160,12 @@ struct RobotArgs {
     /// Oscillator loop iterations per second.
     #[arg(long, default_value_t = 100.0)]
     loop_rate: f64,
-    /// With no answer for this many seconds, the robot runs free.
+    /// With no answer for this many seconds, plus half the shortest round
+    /// trip its pings measure, the robot runs free.
     #[arg(long, default_value_t = chorus::quorum::DEFAULT_SILENCE_S)]
     silence: f64,
-    /// A mean older than this many seconds is ignored.
+    /// A mean older than this many seconds, plus twice the shortest round
+    /// trip its pings measure, is ignored.
     #[arg(long, default_value_t = 1.0)]
     stale: f64,
     /// Write a CSV row per oscillator step to this file.
@@ -172,8 +177,9 @@ struct RobotArgs {
     /// Integrator: euler (the paper) or stable.
     #[arg(long, default_value = "stable")]
     integrator: Integrator,
-    /// How the mean is carried to the state's time: none, linear (the paper) or rotation.
-    #[arg(long, default_value = "linear")]
+    /// How the mean is carried to the state's time: rotation (along the
+    /// limit cycle, exact on it, at any delay), linear (the paper's) or none.
+    #[arg(long, default_value = "rotation")]
     prediction: Prediction,
     /// Stamp states with this machine's clock instead of the server's as
     /// measured with ping/pong: for a venue whose clocks NTP already keeps

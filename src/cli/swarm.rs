@@ -37,10 +37,10 @@ pub struct SwarmArgs {
     /// Server broadcasts per second [default: 50].
     #[arg(long)]
     rate: Option<f64>,
-    /// Staleness limit, s [default: 1].
+    /// Staleness limit, s, plus twice the round trip each robot measures (none with --no-clock-sync) [default: 1].
     #[arg(long)]
     stale: Option<f64>,
-    /// The server leaves out a robot not heard from for this long, s [default: 0.25].
+    /// The server leaves out a robot not heard from for this long, s, plus half its round trip [default: 0.25].
     #[arg(long)]
     silence: Option<f64>,
     /// One-way latency per message, ms [default: 0].
@@ -61,7 +61,7 @@ pub struct SwarmArgs {
     /// Each robot's clock runs fast or slow by up to ± this, ppm [default: 0].
     #[arg(long)]
     clock_drift_ppm: Option<f64>,
-    /// Robots stamp their own clocks instead of the server's (no ping/pong offset estimate: the paper, on NTP).
+    /// Robots neither ping nor use an offset estimate: they stamp their own clocks (the paper, on NTP), and the limits stay at --stale and --silence.
     #[arg(long)]
     no_clock_sync: bool,
     /// Add a music leader at fixed speed.

@@ -34,7 +34,8 @@ pub struct ServerConfig {
     pub silence_s: f64,
     /// The token operator commands must carry; `None` refuses them all.
     pub operator_token: Option<String>,
-    /// How states are carried to the broadcast time (the paper: linear).
+    /// How states are carried to the broadcast time (default rotation; the
+    /// paper: linear).
     pub prediction: Prediction,
     /// Connections held at most; more are answered with an error and closed.
     pub max_connections: usize,
@@ -48,7 +49,7 @@ impl Default for ServerConfig {
             stale_s: 1.0,
             silence_s: super::table::DEFAULT_SILENCE_S,
             operator_token: None,
-            prediction: Prediction::Linear,
+            prediction: Prediction::Rotation,
             max_connections: 16_384,
         }
     }

@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 
 use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
+use crate::sync::clock_offset::{silence_limit, stale_limit};
 use crate::sync::{group_mean, Prediction, TimedState};
 
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
@@ -31,6 +32,12 @@ pub struct Participant {
     pub since: f64,
     /// Its clock against the server's, as it last reported it.
     pub clock: Option<ClockReport>,
+}
+
+impl Participant {
+    fn round_trip_s(&self) -> Option<f64> {
+        self.clock.map(|c| c.round_trip_s)
+    }
 }
 
 /// What the server must do after a message.
@@ -212,7 +219,7 @@ impl QuorumTable {
     /// of the longest-running member (the earliest hello) still heard from
     /// within `silence_s` of `now`.
     pub fn group_cycle(&self, now: f64) -> Option<CycleMsg> {
-        let heard = |p: &&Participant| p.cycle.is_some() && now - p.received_at <= self.silence_s;
+        let heard = |p: &&Participant| p.cycle.is_some() && self.heard(p, now);
         let members = || self.participants.values().filter(heard);
         members()
             .find(|p| p.role == Role::Leader)
@@ -224,15 +231,26 @@ impl QuorumTable {
             .and_then(|p| p.cycle)
     }
 
-    /// The mean at shared time `at` over the fresh states, as broadcast.
+    /// Whether `p` was heard from within its silence limit of `now`:
+    /// `silence_s`, grown with the round trip it reports.
+    fn heard(&self, p: &Participant, now: f64) -> bool {
+        now - p.received_at <= silence_limit(self.silence_s, p.round_trip_s())
+    }
+
+    /// The mean at shared time `at` over the fresh states, as broadcast. A
+    /// state is fresh within `stale_s` of `at`, grown with the round trip
+    /// its participant reports (`sync::clock_offset::stale_limit`).
     pub fn mean(&self, at: f64) -> MeanMsg {
         let states: Vec<TimedState> = self
             .participants
             .values()
-            .filter(|p| at - p.received_at <= self.silence_s)
-            .filter_map(|p| p.state.map(|s| s.timed()))
+            .filter(|p| self.heard(p, at))
+            .filter_map(|p| {
+                let s = p.state?.timed();
+                ((at - s.time).abs() <= stale_limit(self.stale_s, p.round_trip_s())).then_some(s)
+            })
             .collect();
-        MeanMsg::from_mean(&group_mean(&states, at, self.stale_s, self.prediction), self.kappa)
+        MeanMsg::from_mean(&group_mean(&states, at, f64::INFINITY, self.prediction), self.kappa)
     }
 
     /// Every participant that has sent a state, in id order, for observers;
@@ -365,6 +383,39 @@ mod tests {
         assert_eq!(q.mean(100.31).n, 1);
         q.handle(1, state(100.32, 0.0, 1.0), 100.32);
         assert_eq!(q.mean(100.32).n, 2);
+    }
+
+    /// Over a long link, a robot's reported round trip lets its older
+    /// states and longer silences count; a robot that reports none (the
+    /// paper's version 1) is held to the fixed limits, and a round trip
+    /// claimed absurdly long buys no more than the cap.
+    #[test]
+    fn the_limits_follow_each_robot_s_round_trip() {
+        let mut q = table();
+        for id in 1..=3 {
+            q.connect(id);
+        }
+        let report = |rtt: f64| {
+            Message::Clock(ClockReport {
+                offset_s: 0.0,
+                uncertainty_s: rtt / 2.0,
+                round_trip_s: rtt,
+                drift_ppm: 0.0,
+            })
+        };
+        q.handle(1, report(2.0), 99.0);
+        q.handle(3, report(1e6), 99.0);
+        // Each state 1.5 s old, the last heard 0.6 s ago.
+        for id in 1..=3 {
+            q.handle(id, state(98.5, 1.0, 0.0), 99.4);
+        }
+        let m = q.mean(100.0);
+        assert_eq!(m.n, 2, "robots 1 (2 s round trip) and 3 count, robot 2 (none) does not");
+        // 12 s old: past the cap of 1 + 2 × 5 s for robot 3 as well.
+        for id in [1, 3] {
+            q.handle(id, state(88.0, 1.0, 0.0), 99.9);
+        }
+        assert_eq!(q.mean(100.0).n, 0);
     }
 
     #[test]

@@ -32,7 +32,8 @@ use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
 use crate::protocol::{ClockReport, CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::clock_offset::{
-    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+    silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST,
+    PING_INTERVAL_S,
 };
 use crate::sync::{Integrator, Prediction};
 
@@ -95,7 +96,7 @@ impl Default for RobotConfig {
             trace: None,
             duration_s: None,
             integrator: Integrator::Stable,
-            prediction: Prediction::Linear,
+            prediction: Prediction::Rotation,
             drives: Drives::None,
             join_wait_s: 2.0,
             clock_sync: true,
@@ -363,6 +364,9 @@ fn oscillator_loop(
         if deadline.is_some_and(|d| now >= d) {
             break;
         }
+        // The limits grow with the round trip the pings measure.
+        let round_trip = shared.clock_estimate().map(|e| e.round_trip_s);
+        core.stale_s = stale_limit(config.stale_s, round_trip);
         let (out, music_cycle) = match music {
             Some((clock, leader)) => {
                 // The reading and its time stamp, taken back to back.
@@ -371,7 +375,9 @@ fn oscillator_loop(
                 (leader_outcome(l), Some(l.cycle))
             }
             None => {
-                let answer = shared.link().fresh_answer(now, config.silence_s);
+                let answer = shared
+                    .link()
+                    .fresh_answer(now, silence_limit(config.silence_s, round_trip));
                 (core.step(now, answer.as_ref()), None)
             }
         };
@@ -384,7 +390,7 @@ fn oscillator_loop(
             None if out.coupled => {
                 let group = shared.link().group_cycle;
                 if let Some(k) = group
-                    .filter(|c| (now - c.time).abs() <= config.stale_s)
+                    .filter(|c| (now - c.time).abs() <= core.stale_s)
                     .and_then(|c| c.cycle_at(now, out.phase, config.period_s))
                 {
                     if k != cycles.cycle() {

@@ -16,10 +16,12 @@ pub mod scenario;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use crate::protocol::{MeanMsg, Message};
+use crate::protocol::{ClockReport, MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore};
-use crate::sync::clock_offset::{OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S};
+use crate::sync::clock_offset::{
+    silence_limit, stale_limit, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+};
 use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
 
 pub use report::{write_series_csv, EventReport, Messages, Report};
@@ -324,6 +326,9 @@ struct SimRobot {
     clock_samples: OffsetEstimator,
     pings_sent: usize,
     next_ping: f64,
+    /// When it last reported its clock to the server (as the agent does,
+    /// once a second, with a ping).
+    last_clock_report: f64,
     /// Answers and pongs in flight.
     inbox: BinaryHeap<Reverse<Delayed<Message>>>,
     answer: Option<MeanMsg>,
@@ -515,6 +520,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             clock_drift: drift,
             clock_samples: OffsetEstimator::default(),
             pings_sent: 0,
+            last_clock_report: f64::NEG_INFINITY,
             next_ping: if config.clock_sync {
                 rng.unit() * BURST_INTERVAL_S
             } else {
@@ -716,6 +722,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
                 let msg = (r.id, Message::Ping { t: local });
                 post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                if let Some(e) = r.clock_samples.latest().filter(|_| t - r.last_clock_report >= 1.0) {
+                    r.last_clock_report = t;
+                    let msg = (r.id, Message::Clock(ClockReport::from_estimate(&e)));
+                    post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                }
             }
             let now = r.clock(t);
             match r.status {
@@ -762,7 +773,9 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 Status::Active => {}
             }
             // As the agent: no answer for `silence_s`, and the robot runs free.
-            let answer = if config.uncoupled || t - r.answer_at > config.silence_s {
+            let round_trip = r.clock_samples.latest().map(|e| e.round_trip_s);
+            r.core.stale_s = stale_limit(config.stale_s, round_trip);
+            let answer = if config.uncoupled || t - r.answer_at > silence_limit(config.silence_s, round_trip) {
                 None
             } else {
                 r.answer

@@ -8,14 +8,16 @@
 //! within ±(t₄ − t₁)/2, exactly when the two legs took equally long. Queues
 //! on a Wi-Fi make the legs unequal; the sample with the shortest round trip
 //! has the least room for asymmetry, which is why NTP and PTP filter on the
-//! minimum delay. Here the drift of one crystal against the other (ppm)
-//! is the slope of a line through the samples of a sliding window (least
-//! squares, each sample weighed by how close its round trip is to the
-//! shortest: 1/(excess + δ)², δ a quarter of the shortest and at least half
-//! a millisecond, so that a few good samples share the say); the offset is
-//! then read off the shortest way up and the shortest way down, each taken
-//! over the whole window and carried along the drift, which come nearer to
-//! the network's floor than any one round trip does.
+//! minimum delay. Here each direction is taken on its own: the way up of
+//! every ping in a sliding window and the way down of every pong bound the
+//! offset between them, and the offset is read off each direction's
+//! shortest legs ([`OffsetEstimator::estimate`]). The drift of one crystal
+//! against the other (ppm) is the offset of the window's later half against
+//! its earlier half's, and carries the samples to the present.
+//!
+//! Every participant also learns from its round trip how long to wait:
+//! [`stale_limit`] and [`silence_limit`] grow with it, on the robots and on
+//! the server alike.
 
 use std::collections::VecDeque;
 
@@ -39,6 +41,11 @@ impl PingSample {
     /// The offset server − local this sample says, s − (t₁ + t₄)/2.
     pub fn offset(&self) -> f64 {
         self.server - (self.sent + self.received) / 2.0
+    }
+
+    /// The local time halfway through the round.
+    fn mid(&self) -> f64 {
+        (self.sent + self.received) / 2.0
     }
 
     fn is_plausible(&self) -> bool {
@@ -79,16 +86,50 @@ impl OffsetEstimate {
     }
 }
 
+/// The most round trip a limit grows by: a participant that reports a
+/// longer one (by mistake or to have stale states counted) gets no more.
+pub const MAX_ROUND_TRIP_FOR_LIMITS_S: f64 = 5.0;
+
+/// How old a state or a mean may be and still count, for a participant
+/// whose shortest round trip is `round_trip_s` (`None`: not measured, as
+/// with a version-1 robot): `base_s` plus twice the round trip. A message
+/// is as old as its way across, which the round trip bounds on a network
+/// whose two ways are alike; twice it leaves room for the queues of a
+/// jittery Wi-Fi. A fixed limit is wrong at both ends: on loopback a
+/// second-old mean is a stall, not a delay, and at 1 000 ± 500 ms one way
+/// every message is older than a second.
+pub fn stale_limit(base_s: f64, round_trip_s: Option<f64>) -> f64 {
+    base_s + 2.0 * limit_round_trip(round_trip_s)
+}
+
+/// How long without a message a participant still counts (the server) or
+/// still follows the last mean (a robot): `base_s` plus half the round
+/// trip. Behind a TCP stream one late packet holds back those after it, so
+/// gaps between arrivals grow with the delays' spread, which grows with
+/// their length.
+pub fn silence_limit(base_s: f64, round_trip_s: Option<f64>) -> f64 {
+    base_s + 0.5 * limit_round_trip(round_trip_s)
+}
+
+fn limit_round_trip(round_trip_s: Option<f64>) -> f64 {
+    round_trip_s
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .map_or(0.0, |r| r.min(MAX_ROUND_TRIP_FOR_LIMITS_S))
+}
+
 /// Pings a participant sends when it connects, 50 ms apart ([`BURST_INTERVAL_S`]).
 pub const PING_BURST: usize = 6;
 /// Seconds between the pings of a burst.
 pub const BURST_INTERVAL_S: f64 = 0.05;
-/// Seconds between pings after the burst. A ping is 30 bytes each way; more
-/// of them bring each leg's shortest nearer its floor: in the swarm lab at
-/// 50 ± 25 ms (each stream in order), one a second costs the group 2.8 ms
-/// RMS of spread, five a second 1.8 ms, twenty 1.1 ms (with the estimate
-/// remade at every pong).
-pub const PING_INTERVAL_S: f64 = 0.2;
+/// Seconds between pings after the burst. A ping is 30 bytes each way (600
+/// bytes a second at this rate, beside 2.5 kB of states); more of them
+/// bring each leg's shortest tenth nearer its floor. In the swarm lab (8
+/// robots, 5 % loss, each stream in order, seeds 1–3, 60 s), at
+/// 1 000 ± 500 ms five a second leave the group 8.6–13 ms RMS apart and
+/// twenty a second 7.2–9.4 ms (the shortest legs alone with a least-squares
+/// drift, at five a second: 59–78 ms); at 50 ± 25 ms with clocks 2 s apart
+/// and 100 ppm, 2.3 ms and 1.1 ms.
+pub const PING_INTERVAL_S: f64 = 0.05;
 
 /// Before the drift is fitted, the offset comes from the samples of this
 /// many last seconds.
@@ -177,65 +218,117 @@ impl OffsetEstimator {
             .iter()
             .map(PingSample::round_trip)
             .fold(f64::INFINITY, f64::min);
-        let delta = (best_rt / 4.0).max(0.5e-3);
-        let weight = |s: &PingSample| 1.0 / (s.round_trip() - best_rt + delta).powi(2);
-        let (mut sw, mut st, mut so) = (0.0, 0.0, 0.0);
-        for s in &self.samples {
-            let w = weight(s);
-            sw += w;
-            st += w * s.received;
-            so += w * s.offset();
-        }
-        let (t_mean, o_mean) = (st / sw, so / sw);
+        // The drift: the offset of the window's later half against its
+        // earlier half's, once they stand far enough apart.
+        let span = last.received - first.received;
         let mut slope = 0.0;
-        if last.received - first.received >= self.min_span_s && self.samples.len() >= 3 {
-            let (mut stt, mut sto) = (0.0, 0.0);
-            for s in &self.samples {
-                let w = weight(s);
-                stt += w * (s.received - t_mean).powi(2);
-                sto += w * (s.received - t_mean) * (s.offset() - o_mean);
-            }
-            // Weights bunched in one instant say nothing of a rate.
-            if stt / sw >= (self.min_span_s / 4.0).powi(2) {
-                slope = sto / stt;
+        if span >= self.min_span_s {
+            let split = first.received + span / 2.0;
+            let early = self.floor(|s| s.received < split, 0.0, None);
+            let late = self.floor(|s| s.received >= split, 0.0, None);
+            if let (Some(a), Some(b)) = (early, late) {
+                if b.at - a.at >= self.min_span_s / 4.0 {
+                    slope = ((b.offset - a.offset) / (b.at - a.at)).clamp(-MAX_DRIFT, MAX_DRIFT);
+                }
             }
         }
-        // The offset itself from each direction's shortest leg: a ping's
-        // apparent way up, s − t₁, is θ plus its true delay, and the way
-        // down, t₄ − s, its delay minus θ. The smallest of each (carried to
-        // `at` along the drift) come closest to the two floors, which a
-        // network's queues only ever add to; with equal floors their half
-        // difference is θ, and their half sum bounds the error. Legs that
-        // jitter apart in the same ping no longer spoil each other.
-        // Until the drift is known, only the last seconds speak for the
-        // offset: older samples would pull it back by the drift × their age.
-        let fitted = slope != 0.0;
-        let recent = last.received - RECENT_S;
-        let (mut up, mut down) = (f64::INFINITY, f64::INFINITY);
-        for s in self.samples.iter().filter(|s| fitted || s.received >= recent) {
-            let carried = slope * (at - (s.sent + s.received) / 2.0);
-            up = up.min(s.server - s.sent + carried);
-            down = down.min(s.received - s.server - carried);
-        }
-        let offset = (up - down) / 2.0;
-        let line = |t: f64| offset + slope * (t - at);
-        let scatter = (self
-            .samples
-            .iter()
-            .map(|s| weight(s) * (s.offset() - line(s.received)).powi(2))
-            .sum::<f64>()
-            / sw)
-            .sqrt();
+        let unknown_drift = |from: f64| {
+            if slope == 0.0 {
+                MAX_DRIFT * (last.received - from)
+            } else {
+                0.0
+            }
+        };
+        let whole = self.floor(|_| true, slope, Some(at))?;
+        // Until the drift is known, the last seconds may speak instead (a
+        // drift cannot have moved them far): whichever bound is smaller.
+        let recent_from = (last.received - RECENT_S).max(first.received);
+        let recent = (slope == 0.0)
+            .then(|| self.floor(|s| s.received >= recent_from, 0.0, Some(at)))
+            .flatten();
+        let (legs, from) = match recent {
+            Some(r) if r.bound + unknown_drift(recent_from) < whole.bound + unknown_drift(first.received) => {
+                (r, recent_from)
+            }
+            _ => (whole, first.received),
+        };
         Some(OffsetEstimate {
             at,
-            offset_s: offset,
-            uncertainty_s: ((up + down) / 2.0).max(0.0) + scatter,
+            offset_s: legs.offset,
+            uncertainty_s: legs.bound + unknown_drift(from),
             drift_ppm: slope * 1e6,
             round_trip_s: best_rt,
             last_round_trip_s: last.round_trip(),
         })
     }
+
+    /// θ from the samples that `keep` selects, each carried along `slope` to
+    /// `at` (or, with `None`, to their mean time, which is returned).
+    ///
+    /// A ping's apparent way up, s − t₁, is θ plus its true delay, and the
+    /// way down, t₄ − s, its delay minus θ. Delays are never negative, so
+    /// θ lies between −(shortest way down) and +(shortest way up): a hard
+    /// bracket, half as wide as the two shortest legs together. Within it,
+    /// θ is read off the mean of each direction's shortest tenth, not off
+    /// the two shortest alone: on a Wi-Fi whose every packet jitters by
+    /// hundreds of milliseconds behind a TCP stream (a late packet holds
+    /// back those after it), the shortest leg is a rare event whose depth
+    /// scatters by tens of milliseconds from window to window, while the
+    /// shortest tenths of two equally loaded directions agree within a few.
+    /// Where the legs sit on their floors with rare spikes, the shortest
+    /// tenth is the floor. Where one direction queues and the other does
+    /// not, the tenths disagree and the bracket, which the shortest legs
+    /// make tight there, holds θ.
+    fn floor(&self, keep: impl Fn(&PingSample) -> bool, slope: f64, at: Option<f64>) -> Option<Floor> {
+        let kept: Vec<&PingSample> = self.samples.iter().filter(|s| keep(s)).collect();
+        if kept.is_empty() {
+            return None;
+        }
+        let at = at.unwrap_or_else(|| kept.iter().map(|s| s.mid()).sum::<f64>() / kept.len() as f64);
+        let mut ups: Vec<f64> = kept
+            .iter()
+            .map(|s| s.server - s.sent + slope * (at - s.mid()))
+            .collect();
+        let mut downs: Vec<f64> = kept
+            .iter()
+            .map(|s| s.received - s.server - slope * (at - s.mid()))
+            .collect();
+        let (up_min, up_typical) = shortest_tenth(&mut ups);
+        let (down_min, down_typical) = shortest_tenth(&mut downs);
+        Some(Floor {
+            at,
+            offset: ((up_typical - down_typical) / 2.0).clamp(-down_min, up_min.max(-down_min)),
+            bound: ((up_min + down_min) / 2.0).max(0.0),
+        })
+    }
 }
+
+/// θ read from a set of samples ([`OffsetEstimator::floor`]).
+#[derive(Debug, Clone, Copy)]
+struct Floor {
+    /// The local time θ stands for.
+    at: f64,
+    offset: f64,
+    /// Half the width of the hard bracket: the most θ can be off.
+    bound: f64,
+}
+
+/// The smallest of `legs` and the mean of their shortest tenth (reorders
+/// them).
+fn shortest_tenth(legs: &mut [f64]) -> (f64, f64) {
+    let k = legs.len().div_ceil(10);
+    let min = legs.iter().copied().fold(f64::INFINITY, f64::min);
+    if k == 0 {
+        return (min, min);
+    }
+    legs.select_nth_unstable_by(k - 1, f64::total_cmp);
+    (min, legs[..k].iter().sum::<f64>() / k as f64)
+}
+
+/// The fastest two clocks of ordinary computers drift apart: their
+/// crystals are specified within ±100 ppm; a fitted rate beyond ±250 ppm is
+/// the network's noise, not a clock.
+const MAX_DRIFT: f64 = 250e-6;
 
 #[cfg(test)]
 mod tests {
@@ -351,6 +444,63 @@ mod tests {
         assert_eq!(e.len(), 1);
         let est = e.estimate(51.02).expect("estimate");
         assert!((est.offset_s - 51.0).abs() < 1e-9);
+    }
+
+    /// 1 000 ± 500 ms each way behind TCP streams that carry 50 messages a
+    /// second: a ping waits for every message ahead of it, so each leg is
+    /// the latest of the arrivals before it and the shortest is a rare
+    /// event. The shortest tenths hold the offset within 20 ms (10 ms of
+    /// it with no drift fitted; the rest is the drift's noise, under its
+    /// ±250 ppm cap over the half-minute it carries) where the two shortest
+    /// legs alone are twice as far off.
+    #[test]
+    fn legs_held_back_by_a_jittery_stream_are_read_by_their_shortest_tenth() {
+        let mut worst_tenth: f64 = 0.0;
+        let mut worst_shortest: f64 = 0.0;
+        for seed in 1..=4 {
+            let mut rng = Rng::new(seed);
+            // A stream's arrival: the latest of its last 50 messages' own.
+            let held = |rng: &mut Rng| {
+                (0..50)
+                    .map(|k| 1.0 + rng.symmetric(0.5) - f64::from(k) * 0.02)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            };
+            let mut e = OffsetEstimator::default();
+            let mut shortest = (f64::INFINITY, f64::INFINITY);
+            for k in 0..1200 {
+                let t = 100.0 + 0.05 * f64::from(k);
+                let (up, down) = (held(&mut rng), held(&mut rng));
+                let s = ping(t, 3.0, 0.0, up, down);
+                shortest = (shortest.0.min(s.server - s.sent), shortest.1.min(s.received - s.server));
+                e.add(s);
+            }
+            let est = e.estimate(160.0).expect("estimate");
+            worst_tenth = worst_tenth.max((est.offset_s - 3.0).abs());
+            worst_shortest = worst_shortest.max(((shortest.0 - shortest.1) / 2.0 - 3.0).abs());
+        }
+        eprintln!(
+            "held-back legs: shortest tenths {:.2} ms off, shortest legs {:.2} ms off",
+            worst_tenth * 1e3,
+            worst_shortest * 1e3
+        );
+        assert!(worst_tenth < 0.02, "{worst_tenth} s off");
+        assert!(
+            worst_shortest > 1.5 * worst_tenth,
+            "the shortest legs did as well: {worst_shortest}"
+        );
+    }
+
+    #[test]
+    fn the_limits_grow_with_the_round_trip_and_no_further_than_the_cap() {
+        assert_eq!(stale_limit(1.0, None), 1.0);
+        assert_eq!(silence_limit(0.25, None), 0.25);
+        assert!((stale_limit(1.0, Some(0.2)) - 1.4).abs() < 1e-12);
+        assert!((silence_limit(0.25, Some(0.2)) - 0.35).abs() < 1e-12);
+        let capped = 1.0 + 2.0 * MAX_ROUND_TRIP_FOR_LIMITS_S;
+        assert!((stale_limit(1.0, Some(1e9)) - capped).abs() < 1e-12);
+        for bad in [f64::NAN, f64::INFINITY, -1.0, 0.0] {
+            assert_eq!(stale_limit(1.0, Some(bad)), 1.0, "{bad}");
+        }
     }
 
     #[test]

@@ -42,6 +42,10 @@ pub struct LeaderArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
+    /// Readings of the music's clock per second: the state sent is at most
+    /// one reading old (its time stamp is the reading's).
+    #[arg(long, default_value_t = 100.0)]
+    loop_rate: f64,
 }
 
 /// The leader's period: `--period`, else the dance's, else one bar of the
@@ -110,6 +114,7 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         name: a.name,
         period_s,
         duration_s: a.duration.map(|d| super::positive("--duration", d)).transpose()?,
+        loop_rate_hz: super::positive("--loop-rate", a.loop_rate)?,
         ..RobotConfig::default()
     };
     let summary = robot::run_music_leader(config, stop, transport)?;

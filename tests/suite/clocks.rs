@@ -264,3 +264,84 @@ fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The music's leader on a machine whose clock is 1.5 s ahead of the
+/// server's, four robots on the true clock following it: each robot's
+/// place, against ω·(true arrival time), within 2 ms of the leader's. The
+/// leader's states are read off its (silent) audio clock the moment before
+/// they are sent, so their phases at arrival are the audio's. A state is
+/// up to one loop old when it is sent, a lag fixed by how the process's
+/// loop and send timers happen to fall (at the default 100 Hz, up to
+/// 10 ms of the measurement's own): every process loops at 1 000 Hz here.
+#[test]
+fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
+    assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let (_server, addr) = server();
+    let (duration, from) = (12.0, 7.0);
+    let t0 = unix_now();
+    let music = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo.wav");
+    let (proxy, leader_log) = observer(&addr);
+    let mut leader = bin();
+    leader
+        .args([
+            "leader",
+            "--silent",
+            "--server",
+            &proxy,
+            "--period",
+            "2",
+            "--loop-rate",
+            "1000",
+        ])
+        .arg("--music")
+        .arg(&music)
+        .args(["--duration", &duration.to_string()])
+        .env("LD_PRELOAD", LIBFAKETIME)
+        .env("FAKETIME_NO_CACHE", "1")
+        .env("FAKETIME", "+1.5s x1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    let mut procs = vec![Proc(leader.spawn().expect("spawn the leader"))];
+    std::thread::sleep(Duration::from_millis(500));
+    let mut logs = Vec::new();
+    for i in 0..4 {
+        let (proxy, log) = observer(&addr);
+        let mut c = bin();
+        c.args(["robot", "--server", &proxy, "--name", &format!("r{i}"), "--period", "2"])
+            .args(["--duration", &(duration - 0.5).to_string(), "--loop-rate", "1000"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        procs.push(Proc(c.spawn().expect("spawn a robot")));
+        logs.push(log);
+    }
+    let deadline = Instant::now() + Duration::from_secs_f64(duration + 10.0);
+    for mut p in procs {
+        while p.0.try_wait().ok().flatten().is_none() {
+            assert!(Instant::now() < deadline, "a process did not stop");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let (from, to) = (t0 + from, t0 + duration - 1.0);
+    let place = |log: &Sightings| {
+        let log = log.lock().expect("log");
+        let (mut c, mut s, mut n) = (0.0, 0.0, 0);
+        for (t, phi) in log.iter().filter(|(t, _)| (from..to).contains(t)) {
+            let d = phi - OMEGA * (t - t0);
+            c += d.cos();
+            s += d.sin();
+            n += 1;
+        }
+        assert!(n > 100, "{n} states in the steady window");
+        s.atan2(c)
+    };
+    let music_place = place(&leader_log);
+    let gaps_ms: Vec<f64> = logs
+        .iter()
+        .map(|l| wrap(place(l) - music_place) / OMEGA * 1000.0)
+        .collect();
+    eprintln!("FIGURE leader 1.5 s ahead: followers against the music {gaps_ms:.3?} ms");
+    for g in &gaps_ms {
+        assert!(g.abs() <= 2.0, "a robot is {g:+.3} ms off the music: {gaps_ms:.3?}");
+    }
+}

@@ -135,6 +135,10 @@ pub const PING_INTERVAL_S: f64 = 0.05;
 /// many last seconds.
 const RECENT_S: f64 = 2.0;
 
+/// The drift is fitted again this often (it moves with temperature, over
+/// minutes).
+const DRIFT_REFIT_S: f64 = 10.0;
+
 /// After the burst, the estimate is made again at most this often (each
 /// one reads the whole window; between them it is carried by its drift).
 const REFRESH_S: f64 = 1.0;
@@ -145,6 +149,8 @@ const REFRESH_S: f64 = 1.0;
 pub struct OffsetEstimator {
     samples: VecDeque<PingSample>,
     latest: Option<OffsetEstimate>,
+    /// The drift last fitted (s/s) and the local time it was fitted.
+    drift: Option<(f64, f64)>,
     /// Samples older than this (by local receive time) are dropped.
     pub window_s: f64,
     /// The drift is fitted once the samples span this long.
@@ -156,6 +162,7 @@ impl Default for OffsetEstimator {
         Self {
             samples: VecDeque::new(),
             latest: None,
+            drift: None,
             window_s: 60.0,
             min_span_s: 10.0,
         }
@@ -171,10 +178,10 @@ impl OffsetEstimator {
         }
         // A local clock stepped backwards leaves samples from "the future":
         // they say nothing about the clock as it is now.
-        let before = self.samples.len();
-        self.samples.retain(|s| s.received <= sample.received);
-        if self.samples.len() < before {
+        if self.samples.back().is_some_and(|s| s.received > sample.received) {
+            self.samples.retain(|s| s.received <= sample.received);
             self.latest = None;
+            self.drift = None;
         }
         self.samples.push_back(sample);
         while self
@@ -188,7 +195,16 @@ impl OffsetEstimator {
             .latest
             .is_none_or(|e| self.samples.len() <= PING_BURST || !(sample.received - e.at < REFRESH_S));
         if due {
-            self.latest = self.estimate(sample.received);
+            // The drift changes slowly: fitted again every DRIFT_REFIT_S.
+            let slope = match self.drift {
+                Some((slope, at)) if sample.received - at < DRIFT_REFIT_S => slope,
+                _ => {
+                    let slope = self.drift_fit();
+                    self.drift = Some((slope, sample.received));
+                    slope
+                }
+            };
+            self.latest = self.estimate_along(sample.received, slope);
         }
         true
     }
@@ -211,6 +227,32 @@ impl OffsetEstimator {
 
     /// The estimate at local time `at`, or `None` before the first sample.
     pub fn estimate(&self, at: f64) -> Option<OffsetEstimate> {
+        self.estimate_along(at, self.drift_fit())
+    }
+
+    /// The drift (s/s): the offset of the window's later half against its
+    /// earlier half's, once they stand far enough apart; else 0.
+    fn drift_fit(&self) -> f64 {
+        let (Some(first), Some(last)) = (self.samples.front(), self.samples.back()) else {
+            return 0.0;
+        };
+        let span = last.received - first.received;
+        if span < self.min_span_s {
+            return 0.0;
+        }
+        let split = first.received + span / 2.0;
+        let early = self.floor(|s| s.received < split, 0.0, None);
+        let late = self.floor(|s| s.received >= split, 0.0, None);
+        match (early, late) {
+            (Some(a), Some(b)) if b.at - a.at >= self.min_span_s / 4.0 => {
+                ((b.offset - a.offset) / (b.at - a.at)).clamp(-MAX_DRIFT, MAX_DRIFT)
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// The estimate at `at` with the samples carried along `slope`.
+    fn estimate_along(&self, at: f64, slope: f64) -> Option<OffsetEstimate> {
         let last = self.samples.back()?;
         let first = self.samples.front()?;
         let best_rt = self
@@ -218,20 +260,6 @@ impl OffsetEstimator {
             .iter()
             .map(PingSample::round_trip)
             .fold(f64::INFINITY, f64::min);
-        // The drift: the offset of the window's later half against its
-        // earlier half's, once they stand far enough apart.
-        let span = last.received - first.received;
-        let mut slope = 0.0;
-        if span >= self.min_span_s {
-            let split = first.received + span / 2.0;
-            let early = self.floor(|s| s.received < split, 0.0, None);
-            let late = self.floor(|s| s.received >= split, 0.0, None);
-            if let (Some(a), Some(b)) = (early, late) {
-                if b.at - a.at >= self.min_span_s / 4.0 {
-                    slope = ((b.offset - a.offset) / (b.at - a.at)).clamp(-MAX_DRIFT, MAX_DRIFT);
-                }
-            }
-        }
         let unknown_drift = |from: f64| {
             if slope == 0.0 {
                 MAX_DRIFT * (last.received - from)
@@ -280,19 +308,14 @@ impl OffsetEstimator {
     /// not, the tenths disagree and the bracket, which the shortest legs
     /// make tight there, holds θ.
     fn floor(&self, keep: impl Fn(&PingSample) -> bool, slope: f64, at: Option<f64>) -> Option<Floor> {
-        let kept: Vec<&PingSample> = self.samples.iter().filter(|s| keep(s)).collect();
-        if kept.is_empty() {
+        let kept = || self.samples.iter().filter(|s| keep(s));
+        let n = kept().count();
+        if n == 0 {
             return None;
         }
-        let at = at.unwrap_or_else(|| kept.iter().map(|s| s.mid()).sum::<f64>() / kept.len() as f64);
-        let mut ups: Vec<f64> = kept
-            .iter()
-            .map(|s| s.server - s.sent + slope * (at - s.mid()))
-            .collect();
-        let mut downs: Vec<f64> = kept
-            .iter()
-            .map(|s| s.received - s.server - slope * (at - s.mid()))
-            .collect();
+        let at = at.unwrap_or_else(|| kept().map(PingSample::mid).sum::<f64>() / n as f64);
+        let mut ups: Vec<f64> = kept().map(|s| s.server - s.sent + slope * (at - s.mid())).collect();
+        let mut downs: Vec<f64> = kept().map(|s| s.received - s.server - slope * (at - s.mid())).collect();
         let (up_min, up_typical) = shortest_tenth(&mut ups);
         let (down_min, down_typical) = shortest_tenth(&mut downs);
         Some(Floor {

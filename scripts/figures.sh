@@ -16,7 +16,7 @@ for k in 0.5 2; do run swarm --robots 8 --duration 10 --kappa "$k"; done
 
 # b. Latency sweep: 8 robots, T = 2 s, κ = 1, jitter half the latency, 5 % loss.
 run sweep --robots 8 --period 2 --kappa 1 --duration 60 --loss 0.05 --stale 5 \
-    --latencies 0..2000/100 --plot "$F/b-latency.png"
+    --latencies 0..2000/100 --no-clock-sync --plot "$F/b-latency.png"
 # What breaks what: constant delay against jitter.
 run swarm --robots 8 --duration 60 --latency 1000 --stale 5 --prediction rotation
 run swarm --robots 8 --duration 60 --latency 1000 --jitter 25 --stale 5 --prediction rotation

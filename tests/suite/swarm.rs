@@ -321,9 +321,12 @@ fn clocks_seconds_apart_keep_the_spread_of_true_clocks() {
             unsynced.steady_spread_rms_ms,
             synced.tempo_error_percent
         );
+        // Both spreads are the estimate's own error on the same network, drawn
+        // differently: clocks apart may not cost more than 10 % (being
+        // luckier is no defect).
         let allowed = 0.1 * together.steady_spread_rms_ms + 0.001;
         assert!(
-            (synced.steady_spread_rms_ms - together.steady_spread_rms_ms).abs() <= allowed,
+            synced.steady_spread_rms_ms - together.steady_spread_rms_ms <= allowed,
             "{latency_s} s: {} ms against {} ms with clocks together",
             synced.steady_spread_rms_ms,
             together.steady_spread_rms_ms

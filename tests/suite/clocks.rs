@@ -32,9 +32,6 @@ const PERIOD_S: f64 = 2.0;
 const OMEGA: f64 = TAU / PERIOD_S;
 const LIBFAKETIME: &str = "/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1";
 
-/// The loopback runs measure time: one at a time.
-static ONE: Mutex<()> = Mutex::new(());
-
 fn server() -> (Proc, String) {
     procs::server("127.0.0.1:0", &["--prediction", "rotation"])
 }
@@ -189,7 +186,7 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
         Path::new(LIBFAKETIME).exists(),
         "{LIBFAKETIME} is missing: install Debian's faketime (./test does)"
     );
-    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = procs::one_timing_test();
     let fake = |offset_s: f64, ppm: f64| Some(FakeClock { offset_s, ppm });
     let (duration, from) = (12.0, 6.0);
     let truth = run(&[None; 8], duration, from);
@@ -235,7 +232,7 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
 #[test]
 fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
     assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
-    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = procs::one_timing_test();
     let (_server, addr) = server();
     let dir = std::env::temp_dir().join(format!("chorus-clocks-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
@@ -276,7 +273,7 @@ fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
 #[test]
 fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
     assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
-    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = procs::one_timing_test();
     let (_server, addr) = server();
     let (duration, from) = (12.0, 7.0);
     let t0 = unix_now();

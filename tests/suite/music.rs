@@ -3,7 +3,7 @@
 
 use std::f64::consts::{PI, TAU};
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use chorus::clock::unix_now;
@@ -14,11 +14,10 @@ use chorus::quorum::ServerConfig;
 
 const PERIOD_S: f64 = 2.0;
 
-/// The live tests measure time on 2 cores: one at a time.
-static LIVE: Mutex<()> = Mutex::new(());
-
+/// The live tests measure time on 2 cores: one at a time, and not beside
+/// the clocks' runs of many processes.
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    LIVE.lock().unwrap_or_else(|e| e.into_inner())
+    super::procs::one_timing_test()
 }
 
 fn data(name: &str) -> PathBuf {

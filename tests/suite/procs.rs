@@ -40,3 +40,13 @@ pub fn server(listen: &str, extra: &[&str]) -> (Proc, String) {
         .to_string();
     (Proc(child), addr)
 }
+
+/// Tests that measure time with many processes or threads on 2 cores (the
+/// music leader's and the clocks' runs) take this lock, so that one does not
+/// load the machine under the other.
+pub static TIMING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Takes [`TIMING`], whether or not a test that held it failed.
+pub fn one_timing_test() -> std::sync::MutexGuard<'static, ()> {
+    TIMING.lock().unwrap_or_else(|e| e.into_inner())
+}

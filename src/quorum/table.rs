@@ -241,16 +241,14 @@ impl QuorumTable {
     /// state is fresh within `stale_s` of `at`, grown with the round trip
     /// its participant reports (`sync::clock_offset::stale_limit`).
     pub fn mean(&self, at: f64) -> MeanMsg {
-        let states: Vec<TimedState> = self
+        let states: Vec<(TimedState, f64)> = self
             .participants
             .values()
             .filter(|p| self.heard(p, at))
-            .filter_map(|p| {
-                let s = p.state?.timed();
-                ((at - s.time).abs() <= stale_limit(self.stale_s, p.round_trip_s())).then_some(s)
-            })
+            .filter_map(|p| Some((p.state?.timed(), stale_limit(self.stale_s, p.round_trip_s()))))
             .collect();
-        MeanMsg::from_mean(&group_mean(&states, at, f64::INFINITY, self.prediction), self.kappa)
+        let fresh = states.iter().map(|(s, limit)| (s, *limit));
+        MeanMsg::from_mean(&group_mean(fresh, at, self.prediction), self.kappa)
     }
 
     /// Every participant that has sent a state, in id order, for observers;

@@ -44,21 +44,21 @@ impl GroupMean {
     }
 }
 
-/// The mean at time `at` over the states that are fresh, i.e. whose time is
-/// within `stale_s` of `at` (either side: a clock far ahead is as suspect as
-/// one far behind). With the linear prediction this is the paper's
-/// m_x = mean(x_i + (time₂ − time₁(i))·ẋ_i), ṁ_x = mean(ẋ_i).
-/// Non-finite states are skipped. With no fresh state, n is 0 and m = ṁ = 0.
+/// The mean at time `at` over the states that are fresh, each given with
+/// its own staleness limit: its time is within that limit of `at` (either
+/// side: a clock far ahead is as suspect as one far behind). With the linear
+/// prediction this is the paper's m_x = mean(x_i + (time₂ − time₁(i))·ẋ_i),
+/// ṁ_x = mean(ẋ_i). Non-finite states are skipped. With no fresh state, n is
+/// 0 and m = ṁ = 0.
 pub fn group_mean<'a>(
-    states: impl IntoIterator<Item = &'a TimedState>,
+    states: impl IntoIterator<Item = (&'a TimedState, f64)>,
     at: f64,
-    stale_s: f64,
     prediction: Prediction,
 ) -> GroupMean {
     let mut sum_pos = Vec2::default();
     let mut sum_vel = Vec2::default();
     let mut n = 0u32;
-    for s in states {
+    for (s, stale_s) in states {
         let age = at - s.time;
         if !(age.abs() <= stale_s) || !s.pos.is_finite() || !s.vel.is_finite() {
             continue;
@@ -98,7 +98,11 @@ mod tests {
             pos: Vec2::new(5.0, 5.0),
             vel: Vec2::new(0.0, 0.0),
         };
-        let m = group_mean([&a, &b, &old], 10.2, 1.0, Prediction::Linear);
+        let m = group_mean([(&a, 1.0), (&b, 1.0), (&old, 1.0)], 10.2, Prediction::Linear);
+        assert_eq!(m.n, 2);
+        // A limit of its own lets the old state count.
+        assert_eq!(group_mean([(&a, 1.0), (&old, 2.5)], 10.2, Prediction::Linear).n, 2);
+        let m = group_mean([(&a, 1.0), (&b, 1.0), (&old, 1.0)], 10.2, Prediction::Linear);
         assert_eq!(m.n, 2);
         // x: (1 + 0.2·0 + 0 + 0.1·(−2)) / 2 = 0.4 ; y: (0 + 0.2·2 + 1 + 0) / 2 = 0.7
         assert!((m.pos.x - 0.4).abs() < 1e-12);
@@ -113,7 +117,7 @@ mod tests {
             pos: Vec2::new(f64::NAN, 0.0),
             vel: Vec2::default(),
         };
-        let m = group_mean([&bad], 1.0, 1.0, Prediction::Rotation);
+        let m = group_mean([(&bad, 1.0)], 1.0, Prediction::Rotation);
         assert_eq!(m.n, 0);
         assert_eq!(m.pos, Vec2::default());
     }

@@ -114,6 +114,40 @@ fn wrap(a: f64) -> f64 {
     (a + PI).rem_euclid(TAU) - PI
 }
 
+/// Waits for every process to end by itself, at most `limit_s`.
+fn wait_all(procs: Vec<Proc>, limit_s: f64) {
+    let deadline = Instant::now() + Duration::from_secs_f64(limit_s);
+    for mut p in procs {
+        while p.0.try_wait().ok().flatten().is_none() {
+            assert!(Instant::now() < deadline, "a process did not stop");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// The sightings within `from..to` (true time); there must be a hundred.
+fn steady_window(log: &Sightings, from: f64, to: f64, who: &str) -> Vec<(f64, f64)> {
+    let log = log.lock().expect("log");
+    let window: Vec<(f64, f64)> = log.iter().copied().filter(|(t, _)| (from..to).contains(t)).collect();
+    assert!(
+        window.len() > 100,
+        "{who}: {} states in the steady window",
+        window.len()
+    );
+    window
+}
+
+/// A participant's place: the circular mean of phase − ω·(t − t0).
+fn place(window: &[(f64, f64)], t0: f64) -> f64 {
+    let (mut c, mut s) = (0.0, 0.0);
+    for (t, phi) in window {
+        let d = phi - OMEGA * (t - t0);
+        c += d.cos();
+        s += d.sin();
+    }
+    s.atan2(c)
+}
+
 struct Steady {
     /// Widest gap between two robots' places, ms.
     spread_ms: f64,
@@ -133,32 +167,13 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
         robots.push(robot(&proxy, &format!("r{i}"), 0.7 * i as f64, *clock, duration_s));
         seen.push(log);
     }
-    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 10.0);
-    for mut r in robots {
-        while r.0.try_wait().ok().flatten().is_none() {
-            assert!(Instant::now() < deadline, "a robot did not stop");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
+    wait_all(robots, duration_s + 10.0);
     let (from, to) = (t0 + from_s, t0 + duration_s - 0.5);
     let mut places = Vec::new();
     let mut tempi = Vec::new();
     for (i, log) in seen.iter().enumerate() {
-        let log = log.lock().expect("log");
-        let window: Vec<(f64, f64)> = log.iter().copied().filter(|(t, _)| (from..to).contains(t)).collect();
-        assert!(
-            window.len() > 100,
-            "robot {i}: {} states in the steady window",
-            window.len()
-        );
-        // The place: the circular mean of phase − ω·t.
-        let (mut c, mut s) = (0.0, 0.0);
-        for (t, phi) in &window {
-            let d = phi - OMEGA * (t - t0);
-            c += d.cos();
-            s += d.sin();
-        }
-        places.push(s.atan2(c));
+        let window = steady_window(log, from, to, &format!("robot {i}"));
+        places.push(place(&window, t0));
         // The tempo: the unwrapped phase's slope against the true time.
         let (first, last) = (window[0], window[window.len() - 1]);
         let mut turned = 0.0;
@@ -312,30 +327,13 @@ fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
         procs.push(Proc(c.spawn().expect("spawn a robot")));
         logs.push(log);
     }
-    let deadline = Instant::now() + Duration::from_secs_f64(duration + 10.0);
-    for mut p in procs {
-        while p.0.try_wait().ok().flatten().is_none() {
-            assert!(Instant::now() < deadline, "a process did not stop");
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
+    wait_all(procs, duration + 10.0);
     let (from, to) = (t0 + from, t0 + duration - 1.0);
-    let place = |log: &Sightings| {
-        let log = log.lock().expect("log");
-        let (mut c, mut s, mut n) = (0.0, 0.0, 0);
-        for (t, phi) in log.iter().filter(|(t, _)| (from..to).contains(t)) {
-            let d = phi - OMEGA * (t - t0);
-            c += d.cos();
-            s += d.sin();
-            n += 1;
-        }
-        assert!(n > 100, "{n} states in the steady window");
-        s.atan2(c)
-    };
-    let music_place = place(&leader_log);
+    let music_place = place(&steady_window(&leader_log, from, to, "the leader"), t0);
     let gaps_ms: Vec<f64> = logs
         .iter()
-        .map(|l| wrap(place(l) - music_place) / OMEGA * 1000.0)
+        .enumerate()
+        .map(|(i, l)| wrap(place(&steady_window(l, from, to, &format!("r{i}")), t0) - music_place) / OMEGA * 1000.0)
         .collect();
     eprintln!("FIGURE leader 1.5 s ahead: followers against the music {gaps_ms:.3?} ms");
     for g in &gaps_ms {

@@ -287,12 +287,20 @@ enum Value {
     List(Vec<Value>),
 }
 
+/// Lists nest at most this deep in a value: an export's keys are three
+/// deep (keys, a joint's keys, a key's handle), and the input decides the
+/// recursion, which must not overflow the stack.
+const MAX_LIST_DEPTH: usize = 16;
+
 fn parse_value(s: &str) -> Result<Value, String> {
-    fn inner(b: &[u8], i: &mut usize) -> Result<Value, String> {
+    fn inner(b: &[u8], i: &mut usize, depth: usize) -> Result<Value, String> {
         while *i < b.len() && b[*i].is_ascii_whitespace() {
             *i += 1;
         }
         if b.get(*i) == Some(&b'[') {
+            if depth >= MAX_LIST_DEPTH {
+                return Err(format!("lists nested deeper than {MAX_LIST_DEPTH}"));
+            }
             *i += 1;
             let mut items = Vec::new();
             loop {
@@ -305,7 +313,7 @@ fn parse_value(s: &str) -> Result<Value, String> {
                         return Ok(Value::List(items));
                     }
                     None => return Err("a list is not closed".into()),
-                    _ => items.push(inner(b, i)?),
+                    _ => items.push(inner(b, i, depth + 1)?),
                 }
             }
         }
@@ -323,7 +331,7 @@ fn parse_value(s: &str) -> Result<Value, String> {
     }
     let b = s.as_bytes();
     let mut i = 0;
-    let v = inner(b, &mut i)?;
+    let v = inner(b, &mut i, 0)?;
     Ok(v)
 }
 

@@ -391,3 +391,22 @@ fn check_sample_import_and_export_commands() {
         .contains("names.append(\"HeadYaw\")"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Input decides how deep the Python importer's lists nest: 200 000 `[`
+/// on one line is an error that names the line, not a stack overflow.
+#[test]
+fn a_python_export_nested_without_end_is_refused_with_its_line() {
+    let text = format!(
+        "names = list()\ntimes = list()\nkeys = list()\n\nnames.append(\"HeadYaw\")\ntimes.append([0.5])\nkeys.append({}0{})\n",
+        "[".repeat(200_000),
+        "]".repeat(200_000)
+    );
+    let e = match choregraphe::import_python(&text, "deep.py", "deep") {
+        Ok(_) => panic!("an export nested 200 000 deep imported"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("deep.py") && e.contains("line 7") && e.contains("nested deeper than 16"),
+        "{e}"
+    );
+}

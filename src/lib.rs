@@ -14,6 +14,7 @@
 //! * [`choreo`]: choreographies: the NAO model, keys, files, validation,
 //!   Choregraphe import and export.
 //! * [`analysis`]: how synchronized a set of traces is.
+//! * [`bounds`]: the ranges rates, periods and limits must fall in.
 //! * `render` (feature `studio`): the 3D view on wgpu.
 //! * `studio` (feature `studio`): the desktop app.
 //! * [`live`]: an embedded server, simulated robots and a watcher, on
@@ -26,6 +27,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod analysis;
+pub mod bounds;
 pub mod choreo;
 pub mod clock;
 pub mod fsutil;

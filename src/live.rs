@@ -26,6 +26,9 @@ pub struct EmbeddedServer {
 impl EmbeddedServer {
     /// Starts the server on 127.0.0.1 (port chosen by the system).
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        config
+            .validate()
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = std::sync::mpsc::channel::<std::io::Result<SocketAddr>>();
         let flag = stop.clone();

@@ -345,23 +345,22 @@ pub(crate) fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
 }
 
 fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
-    if !(a.kappa.is_finite() && a.kappa >= 0.0) {
-        bail!("--kappa must be zero or a positive number, got {}", a.kappa);
-    }
     if let Some(t) = &a.operator_token {
         if Message::parse(format!("stop:{t}").as_bytes()).is_err() {
             bail!("the operator token must be 1 to 64 printable characters without ':' or ';'");
         }
     }
-    Ok(ServerConfig {
+    let config = ServerConfig {
         kappa: a.kappa,
-        rate_hz: positive("--rate", a.rate)?,
-        stale_s: positive("--stale", a.stale)?,
-        silence_s: positive("--silence", a.silence)?,
+        rate_hz: a.rate,
+        stale_s: a.stale,
+        silence_s: a.silence,
         operator_token: a.operator_token.clone(),
         prediction: a.prediction,
         max_connections: a.max_connections.max(1),
-    })
+    };
+    config.validate()?;
+    Ok(config)
 }
 
 fn server(a: ServerArgs) -> anyhow::Result<()> {
@@ -443,14 +442,14 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
     let config = RobotConfig {
         server: a.server,
         name: a.name,
-        period_s: positive("--period", period)?,
+        period_s: period,
         leader: a.leader,
         initial_phase: a.initial_phase,
         join: !a.no_join,
-        send_rate_hz: positive("--send-rate", a.send_rate)?,
-        loop_rate_hz: positive("--loop-rate", a.loop_rate)?,
-        stale_s: positive("--stale", a.stale)?,
-        silence_s: positive("--silence", a.silence)?,
+        send_rate_hz: a.send_rate,
+        loop_rate_hz: a.loop_rate,
+        stale_s: a.stale,
+        silence_s: a.silence,
         drives,
         trace: a.trace,
         duration_s: a.duration.map(|d| positive("--duration", d)).transpose()?,
@@ -459,6 +458,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         join_wait_s: 2.0,
         clock_sync: !a.no_clock_sync,
     };
+    config.validate()?;
     let summary = match (dance, sink) {
         (Some(dance), Some((_, sink))) => {
             let choreographer = Choreographer::new(&dance);

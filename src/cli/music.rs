@@ -114,7 +114,7 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         name: a.name,
         period_s,
         duration_s: a.duration.map(|d| super::positive("--duration", d)).transpose()?,
-        loop_rate_hz: super::positive("--loop-rate", a.loop_rate)?,
+        loop_rate_hz: a.loop_rate,
         ..RobotConfig::default()
     };
     let summary = robot::run_music_leader(config, stop, transport)?;

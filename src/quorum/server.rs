@@ -55,6 +55,18 @@ impl Default for ServerConfig {
     }
 }
 
+impl ServerConfig {
+    /// Every rate and limit within [`crate::bounds`].
+    pub fn validate(&self) -> Result<(), crate::bounds::OutOfRange> {
+        use crate::bounds;
+        bounds::check("--kappa", self.kappa, bounds::KAPPA, "")?;
+        bounds::rate("--rate", self.rate_hz)?;
+        bounds::limit("--stale", self.stale_s)?;
+        bounds::limit("--silence", self.silence_s)?;
+        Ok(())
+    }
+}
+
 /// What one broadcast sends: the mean to everyone, and the peer lines before
 /// it to those who watch.
 #[derive(Debug, Default)]
@@ -85,6 +97,9 @@ pub async fn run(
     config: ServerConfig,
     shutdown: impl Future<Output = ()>,
 ) -> std::io::Result<()> {
+    config
+        .validate()
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
     let shared = Arc::new(Shared {
         table: Mutex::new({
             let mut t = QuorumTable::new(

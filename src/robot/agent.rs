@@ -104,6 +104,20 @@ impl Default for RobotConfig {
     }
 }
 
+impl RobotConfig {
+    /// Every rate, period and limit within [`crate::bounds`].
+    pub fn validate(&self) -> Result<(), crate::bounds::OutOfRange> {
+        use crate::bounds;
+        bounds::check("--period", self.period_s, bounds::PERIOD_S, " s")?;
+        bounds::rate("--send-rate", self.send_rate_hz)?;
+        bounds::rate("--loop-rate", self.loop_rate_hz)?;
+        bounds::limit("--stale", self.stale_s)?;
+        bounds::limit("--silence", self.silence_s)?;
+        bounds::limit("the join wait", self.join_wait_s)?;
+        Ok(())
+    }
+}
+
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RunSummary {
@@ -217,18 +231,7 @@ fn run_with(
     music: Option<Arc<dyn MusicClock>>,
     mut dancer: Option<Dancer>,
 ) -> anyhow::Result<RunSummary> {
-    anyhow::ensure!(
-        config.period_s.is_finite() && config.period_s > 0.0,
-        "--period must be a positive number of seconds"
-    );
-    anyhow::ensure!(
-        config.loop_rate_hz.is_finite() && config.loop_rate_hz > 0.0,
-        "--loop-rate must be positive"
-    );
-    anyhow::ensure!(
-        config.send_rate_hz.is_finite() && config.send_rate_hz > 0.0,
-        "--send-rate must be positive"
-    );
+    config.validate()?;
     let mut trace = match &config.trace {
         Some(p) => Some(TraceWriter::create(p).with_context(|| format!("creating the trace {}", p.display()))?),
         None => None,

@@ -403,3 +403,55 @@ fn the_server_holds_thousands_of_connections() {
         );
     }
 }
+
+/// Rates and limits a user can type are checked at the edge: a broadcast
+/// rate of 1e-300 per second once panicked the broadcast task and left a
+/// server that took connections and never answered; a robot's send rate
+/// likewise. Each now exits at once with an error naming the option.
+#[test]
+fn rates_a_timer_cannot_hold_are_refused_by_name() {
+    for (args, option) in [
+        (&["server", "--listen", "127.0.0.1:0", "--rate", "1e-300"][..], "--rate"),
+        (&["server", "--listen", "127.0.0.1:0", "--rate", "1e300"][..], "--rate"),
+        (&["server", "--listen", "127.0.0.1:0", "--stale", "0"][..], "--stale"),
+        (
+            &["robot", "--server", "127.0.0.1:9", "--send-rate", "1e-300"][..],
+            "--send-rate",
+        ),
+        (
+            &["robot", "--server", "127.0.0.1:9", "--loop-rate", "1e9"][..],
+            "--loop-rate",
+        ),
+    ] {
+        let mut p = super::procs::Proc(
+            super::procs::bin()
+                .args(args)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("run chorus"),
+        );
+        // Refused at once, or (the defect) left running: bounded either way.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        let status = loop {
+            if let Some(s) = p.0.try_wait().expect("wait") {
+                break s;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{args:?} is still running after 10 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let mut stderr = String::new();
+        if let Some(mut e) = p.0.stderr.take() {
+            let _ = std::io::Read::read_to_string(&mut e, &mut stderr);
+        }
+        assert!(!status.success(), "{args:?} ran");
+        assert!(
+            stderr.contains(&format!("{option} must be a number from")),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}

@@ -271,6 +271,9 @@ pub enum ErrorCode {
     Unauthorized,
     /// Allowed in the protocol but not in this role or state.
     Refused,
+    /// Well formed, but no oscillator could have sent it
+    /// (`sync::plausible`).
+    Implausible,
 }
 
 impl ErrorCode {
@@ -283,6 +286,7 @@ impl ErrorCode {
             Self::FieldCount => "field-count",
             Self::Unauthorized => "unauthorized",
             Self::Refused => "refused",
+            Self::Implausible => "implausible",
         }
     }
 
@@ -294,6 +298,7 @@ impl ErrorCode {
             "field-count" => Self::FieldCount,
             "unauthorized" => Self::Unauthorized,
             "refused" => Self::Refused,
+            "implausible" => Self::Implausible,
             _ => return None,
         })
     }

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
 use crate::sync::clock_offset::{silence_limit, stale_limit};
-use crate::sync::{group_mean, Prediction, TimedState};
+use crate::sync::{group_mean, plausible, Prediction, TimedState};
 
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
 pub const DEFAULT_SILENCE_S: f64 = 0.25;
@@ -32,6 +32,8 @@ pub struct Participant {
     pub since: f64,
     /// Its clock against the server's, as it last reported it.
     pub clock: Option<ClockReport>,
+    /// States refused as implausible on this connection.
+    pub refused_states: u64,
 }
 
 impl Participant {
@@ -98,6 +100,7 @@ impl QuorumTable {
                 cycle: None,
                 since: f64::INFINITY,
                 clock: None,
+                refused_states: 0,
             },
         );
     }
@@ -137,6 +140,20 @@ impl QuorumTable {
             Message::State(s) => {
                 if matches!(p.role, Role::Observer | Role::Operator) {
                     return refuse("an observer or operator sends no state");
+                }
+                let t = s.timed();
+                if let Err(why) = plausible::check_state(t.pos, t.vel) {
+                    // Counted; told at the first and then every hundredth,
+                    // so that a flood of lies is not answered by a flood.
+                    p.refused_states += 1;
+                    return if p.refused_states % 100 == 1 {
+                        Action::Reply(Message::Error {
+                            code: ErrorCode::Implausible,
+                            text: format!("state refused ({} so far), {why}", p.refused_states),
+                        })
+                    } else {
+                        Action::None
+                    };
                 }
                 p.state = Some(s);
                 p.received_at = now;

@@ -95,7 +95,7 @@ impl AgentCore {
     /// stale, empty or unusable.
     pub fn coupling(&self, answer: Option<&MeanMsg>, at: f64) -> Option<(Vec2, f64, u32, f64)> {
         let a = answer?;
-        if self.leader || a.n == 0 || !(at - a.time <= self.stale_s) {
+        if self.leader || a.n == 0 || !(at - a.time <= self.stale_s) || !believable(a, self.osc.omega) {
             return None;
         }
         let mean = a.group_mean().predicted(self.prediction, at);
@@ -144,6 +144,14 @@ impl AgentCore {
     }
 }
 
+/// Whether a mean is one a quorum at about `omega` could have broadcast
+/// (`sync::plausible`), with a κ in range: one that is not is ignored like a
+/// stale one, never followed.
+pub fn believable(answer: &MeanMsg, omega: f64) -> bool {
+    let m = answer.group_mean();
+    crate::bounds::KAPPA.contains(&answer.kappa) && crate::sync::plausible::check_mean(m.pos, m.vel, omega).is_ok()
+}
+
 /// The paper's initialization: from the group's mean `answer`, received when
 /// the shared clock reads `now`, the phase the group will have `lead_s`
 /// seconds later (the robot then has `lead_s` to reach it). The mean is first
@@ -151,7 +159,7 @@ impl AgentCore {
 /// cycle (a straight line one second ahead would be far off the circle).
 /// `None` when there is no group to join.
 pub fn join_target(answer: &MeanMsg, now: f64, omega: f64, lead_s: f64, prediction: Prediction) -> Option<f64> {
-    if answer.n == 0 {
+    if answer.n == 0 || !believable(answer, omega) {
         return None;
     }
     let m = answer.group_mean().predicted(prediction, now);

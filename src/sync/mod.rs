@@ -10,6 +10,8 @@
 //! * [`mean`]: the quorum server's group mean over timestamped states.
 //! * [`clock_offset`]: a participant's clock against the server's, from
 //!   ping/pong round trips (the shortest ones, and the drift between them).
+//! * [`plausible`]: what a state or a mean can honestly be (the disk, the
+//!   free flow), for the server's and the robots' checks.
 //! * [`metrics`]: phase spread (RMS and max, in radians and milliseconds) and
 //!   the order parameter r.
 
@@ -17,6 +19,7 @@ pub mod clock_offset;
 pub mod mean;
 pub mod metrics;
 pub mod oscillator;
+pub mod plausible;
 pub mod prediction;
 
 pub use mean::{group_mean, GroupMean, TimedState};

@@ -333,6 +333,75 @@ fn garbage_from_one_client_harms_no_one() {
     assert!(max_spread_ms(&samples) < 10.0);
 }
 
+/// Well-formed lies: a client that sends, every 20 ms, a state at the
+/// current time with x = 1e300 (which froze a quorum at φ = 0 before), then
+/// states on the circle whose derivative turns backwards. Each is refused
+/// as implausible, the client is told (once, then every hundredth) and the
+/// two robots go on with N = 2, at their tempo, together.
+#[test]
+fn well_formed_lies_are_refused_and_move_no_one() {
+    let dir = temp_dir("lies");
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let paths: Vec<PathBuf> = (0..2).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let robots: Vec<Proc> = (0..2)
+        .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "8"]))
+        .collect();
+    std::thread::sleep(Duration::from_secs(2));
+    let attack_from = chorus::clock::unix_now();
+    let mut liar = TcpStream::connect(&addr).expect("connect");
+    liar.write_all(b"hello:liar:robot:sim;").expect("hello");
+    let mut sent = 0;
+    while chorus::clock::unix_now() < attack_from + 4.0 {
+        let t = chorus::clock::unix_now();
+        let lie = if sent % 2 == 0 {
+            format!("{t}:1e300:0:0:0;")
+        } else {
+            // On the circle at φ = 0, turning backwards.
+            format!("{t}:1:0:0:-3.14159;")
+        };
+        liar.write_all(lie.as_bytes()).expect("lie");
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    liar.write_all(b"ping:7;").expect("ping");
+    let replies = read_until(&mut liar, "pong:7:", Duration::from_secs(3));
+    assert!(
+        replies.contains("error:implausible:state refused (1 so far), its point is 1.0000e300 from the centre"),
+        "no refusal in {}",
+        &replies[..replies.len().min(2000)]
+    );
+    assert!(
+        replies.contains("error:implausible:state refused (101 so far)"),
+        "the hundred-and-first refusal is not told ({sent} lies sent)"
+    );
+    assert!(!replies.contains("(2 so far)"), "every refusal was answered");
+    drop(liar);
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(20));
+    }
+    let t = traces(&paths);
+    let end = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    for rows in &t {
+        let during: Vec<&TraceRow> = rows
+            .iter()
+            .filter(|r| r.time > attack_from + 0.1 && r.time < end)
+            .collect();
+        assert!(during.len() > 200);
+        assert!(
+            during.iter().all(|r| r.coupled && r.n == 2),
+            "a robot lost its coupling or counted the liar"
+        );
+        let tempo = tempo_error_percent(rows, attack_from, end, OMEGA).expect("rows");
+        assert!(tempo.abs() < 1.0, "tempo {tempo:+.3} % under the lies");
+    }
+    let samples = spread_over(&t, attack_from, end);
+    eprintln!(
+        "FIGURE lies: {sent} refused; widest gap during and after {:.3} ms",
+        max_spread_ms(&samples)
+    );
+    assert!(max_spread_ms(&samples) < 10.0);
+}
+
 /// A κ change with the operator token reaches every robot's answers; one
 /// with a wrong token is refused and changes nothing.
 #[test]

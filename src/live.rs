@@ -11,7 +11,8 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::clock::unix_now;
-use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, PeerMsg};
+use crate::protocol::auth::ShowKey;
+use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, PeerMsg, Role};
 use crate::quorum::{self, ServerConfig};
 use crate::robot::{self, RobotConfig};
 
@@ -130,6 +131,7 @@ impl SimRobot {
         period_s: f64,
         leader: bool,
         initial_phase: Option<f64>,
+        show_key: Option<ShowKey>,
     ) -> std::io::Result<Self> {
         let config = RobotConfig {
             server: server.to_string(),
@@ -139,6 +141,7 @@ impl SimRobot {
             initial_phase: initial_phase.unwrap_or(0.0),
             join: initial_phase.is_none() && !leader,
             drives: Drives::Sim,
+            show_key,
             ..RobotConfig::default()
         };
         let label = name.to_string();
@@ -167,12 +170,14 @@ impl LeaderAgent {
         name: &str,
         period_s: f64,
         clock: Arc<dyn crate::music::playback::MusicClock>,
+        show_key: Option<ShowKey>,
     ) -> std::io::Result<Self> {
         let config = RobotConfig {
             server: server.to_string(),
             name: name.to_string(),
             period_s,
             drives: Drives::None,
+            show_key,
             ..RobotConfig::default()
         };
         let agent = AgentThread::spawn("chorus-leader".into(), move |stop| {
@@ -209,17 +214,13 @@ pub struct Watcher {
 
 impl Watcher {
     /// Starts watching `server` under `name`.
-    pub fn start(server: SocketAddr, name: &str) -> std::io::Result<Self> {
+    pub fn start(server: SocketAddr, name: &str, show_key: Option<ShowKey>) -> std::io::Result<Self> {
         let state = Arc::new(Mutex::new(Snapshot::default()));
         let stop = Arc::new(AtomicBool::new(false));
-        let (st, flag, hello) = (
-            state.clone(),
-            stop.clone(),
-            format!("hello:{name}:observer:none;watch;"),
-        );
+        let (st, flag, name) = (state.clone(), stop.clone(), name.to_string());
         let thread = std::thread::Builder::new().name("chorus-watch".into()).spawn(move || {
             while !flag.load(Ordering::Relaxed) {
-                if let Err(e) = watch_once(server, &hello, &st, &flag) {
+                if let Err(e) = watch_once(server, &name, show_key.as_ref(), &st, &flag) {
                     tracing::debug!("watcher: {e}");
                 }
                 lock(&st).connected = false;
@@ -252,10 +253,16 @@ fn lock(m: &Mutex<Snapshot>) -> std::sync::MutexGuard<'_, Snapshot> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn watch_once(server: SocketAddr, hello: &str, state: &Mutex<Snapshot>, stop: &AtomicBool) -> std::io::Result<()> {
+fn watch_once(
+    server: SocketAddr,
+    name: &str,
+    key: Option<&ShowKey>,
+    state: &Mutex<Snapshot>,
+    stop: &AtomicBool,
+) -> std::io::Result<()> {
     let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1))?;
     stream.set_read_timeout(Some(Duration::from_millis(100)))?;
-    stream.write_all(hello.as_bytes())?;
+    stream.write_all(format!("hello:{name}:observer:none;watch;").as_bytes())?;
     lock(state).connected = true;
     let mut framer = Framer::new();
     let mut buf = [0u8; 16 * 1024];
@@ -268,11 +275,18 @@ fn watch_once(server: SocketAddr, hello: &str, state: &Mutex<Snapshot>, stop: &A
             Err(e) => return Err(e),
         };
         let mut means = Vec::new();
+        let mut challenge = None;
         framer.push(&buf[..n], |f| match f {
             Frame::Message(Message::Peer(p)) => peers.push(p),
             Frame::Message(Message::Mean(m)) => means.push((m, std::mem::take(&mut peers))),
+            Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
             _ => {}
         });
+        if let (Some(nonce), Some(k)) = (challenge, key) {
+            // Proven, then watch again: the first watch came before the proof.
+            let proof = k.prove(&nonce, name, Role::Observer);
+            stream.write_all(format!("{}watch;", Message::Auth { proof }).as_bytes())?;
+        }
         if let Some((mean, ps)) = means.pop() {
             let now = unix_now();
             let mut s = lock(state);
@@ -287,19 +301,22 @@ fn watch_once(server: SocketAddr, hello: &str, state: &Mutex<Snapshot>, stop: &A
 
 /// Sends a κ change as the operator and waits (up to 2 s) for the server's
 /// answer. Blocking: call it from a thread of its own.
-pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64) -> Result<(), String> {
+pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64, key: Option<&ShowKey>) -> Result<(), String> {
+    const NAME: &str = "studio-operator";
     let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1)).map_err(|e| e.to_string())?;
     stream
         .set_read_timeout(Some(Duration::from_millis(200)))
         .map_err(|e| e.to_string())?;
-    let command = format!(
-        "hello:studio-operator:operator:none;{}",
-        Message::SetKappa {
-            token: token.to_string(),
-            kappa
-        }
-    );
-    stream.write_all(command.as_bytes()).map_err(|e| e.to_string())?;
+    stream
+        .write_all(format!("hello:{NAME}:operator:none;").as_bytes())
+        .map_err(|e| e.to_string())?;
+    let command = Message::SetKappa {
+        token: token.to_string(),
+        kappa,
+    };
+    // The command goes once the server has shown whether it has a key: a
+    // challenge first (answered with the proof), or a mean (open).
+    let mut sent = false;
     let mut framer = Framer::new();
     let mut buf = [0u8; 4096];
     let deadline = unix_now() + 2.0;
@@ -311,13 +328,32 @@ pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64) -> Result<(), Str
             Err(e) => return Err(e.to_string()),
         };
         let mut answer = None;
+        let mut out = String::new();
         framer.push(&buf[..n], |f| match f {
+            Frame::Message(Message::Challenge { nonce }) if !sent => {
+                match key {
+                    Some(k) => Message::Auth {
+                        proof: k.prove(&nonce, NAME, Role::Operator),
+                    }
+                    .write_to(&mut out),
+                    None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
+                }
+                command.write_to(&mut out);
+                sent = true;
+            }
+            Frame::Message(Message::Mean(_)) if !sent => {
+                command.write_to(&mut out);
+                sent = true;
+            }
             Frame::Message(Message::Ok { what }) if what == "kappa" => answer = Some(Ok(())),
             Frame::Message(Message::Error { text, .. }) => answer = Some(Err(text)),
             _ => {}
         });
         if let Some(a) = answer {
             return a;
+        }
+        if !out.is_empty() {
+            stream.write_all(out.as_bytes()).map_err(|e| e.to_string())?;
         }
     }
     Err("no answer from the server in 2 s".into())

@@ -118,6 +118,13 @@ struct ServerArgs {
     /// Connections held at most.
     #[arg(long, default_value_t = 16_384)]
     max_connections: usize,
+    /// The show key (a file of at least 16 bytes): only participants that
+    /// prove they hold it take part. Without one the server runs open.
+    #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
+    show_key: Option<PathBuf>,
+    /// With --show-key, let connections without the key watch (never send).
+    #[arg(long, requires = "show_key")]
+    allow_observers: bool,
 }
 
 #[derive(Args, Debug)]
@@ -187,6 +194,9 @@ struct RobotArgs {
     /// The offset is still measured and logged.
     #[arg(long)]
     no_clock_sync: bool,
+    /// The show key file, to be admitted by a server that has one.
+    #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
+    show_key: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -358,6 +368,8 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
         operator_token: a.operator_token.clone(),
         prediction: a.prediction,
         max_connections: a.max_connections.max(1),
+        show_key: load_show_key(a.show_key.as_deref())?,
+        allow_observers: a.allow_observers,
     };
     config.validate()?;
     Ok(config)
@@ -374,12 +386,26 @@ fn server(a: ServerArgs) -> anyhow::Result<()> {
         println!("listening on {addr}");
         std::io::stdout().flush()?;
         tracing::info!(%addr, kappa = config.kappa, rate_hz = config.rate_hz, "quorum server up");
+        match (&config.show_key, config.allow_observers) {
+            (None, _) => tracing::warn!(
+                "running open (no --show-key): anyone who reaches this port can join, lead the show and set its cycle"
+            ),
+            (Some(_), true) => tracing::info!("admission by show key; observers without it may watch"),
+            (Some(_), false) => tracing::info!("admission by show key; nobody without it may even watch"),
+        }
         let ctrl_c = async {
             let _ = tokio::signal::ctrl_c().await;
         };
         quorum::run(listener, config, ctrl_c).await?;
         Ok(())
     })
+}
+
+/// The show key in `path`, if one is given.
+pub(crate) fn load_show_key(path: Option<&std::path::Path>) -> anyhow::Result<Option<chorus::protocol::auth::ShowKey>> {
+    path.map(chorus::protocol::auth::ShowKey::from_file)
+        .transpose()
+        .map_err(Into::into)
 }
 
 /// A stop flag that Ctrl-C sets.
@@ -457,6 +483,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         prediction: a.prediction,
         join_wait_s: 2.0,
         clock_sync: !a.no_clock_sync,
+        show_key: load_show_key(a.show_key.as_deref())?,
     };
     config.validate()?;
     let summary = match (dance, sink) {
@@ -569,10 +596,19 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
         a.robots, a.kappa
     );
     let robots = (0..a.robots)
-        .map(|i| SimRobot::start(addr, &format!("sim{}", i + 1), period, false, Some(0.8 * i as f64)))
+        .map(|i| {
+            SimRobot::start(
+                addr,
+                &format!("sim{}", i + 1),
+                period,
+                false,
+                Some(0.8 * i as f64),
+                None,
+            )
+        })
         .collect::<std::io::Result<Vec<_>>>()?;
     // Watch the quorum as the studio does: peer lines, then the mean.
-    let watcher = Watcher::start(addr, "demo")?;
+    let watcher = Watcher::start(addr, "demo", None)?;
     let omega = std::f64::consts::TAU / period;
     let started = std::time::Instant::now();
     while !stop.load(Ordering::Relaxed) && a.duration.is_none_or(|d| started.elapsed().as_secs_f64() < d) {

@@ -41,6 +41,10 @@ pub struct StudioArgs {
     /// Output latency to take away from the music's position, ms.
     #[arg(long, default_value_t = 0.0)]
     latency_ms: f64,
+    /// The show key file: the embedded server requires it, and the studio's
+    /// robots, leader, watcher and operator prove it.
+    #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
+    show_key: Option<PathBuf>,
 }
 
 impl StudioArgs {
@@ -57,6 +61,7 @@ impl StudioArgs {
             music: None,
             silent: false,
             latency_ms: 0.0,
+            show_key: std::env::var_os("CHORUS_SHOW_KEY").map(PathBuf::from),
         }
     }
 }
@@ -120,6 +125,7 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
         dance,
         dance_path: a.choreography.clone(),
         leader: !a.no_leader,
+        show_key: super::load_show_key(a.show_key.as_deref())?,
     };
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
@@ -223,7 +229,7 @@ fn render_phase_circle(a: &RenderArgs, dance: &Choreography, (w, h): (u32, u32))
     let now = chorus::clock::unix_now();
     let sightings: Vec<phase::Sighting> = match a.server {
         Some(addr) => {
-            let watcher = chorus::live::Watcher::start(addr, "render")?;
+            let watcher = chorus::live::Watcher::start(addr, "render", None)?;
             std::thread::sleep(std::time::Duration::from_millis(1000));
             let snap = watcher.snapshot();
             if !snap.connected && snap.peers.is_empty() {

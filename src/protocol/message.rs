@@ -370,6 +370,18 @@ pub enum Message {
     /// `clock:OFFSET:UNCERTAINTY:RTT:PPM;` — a participant's clock against
     /// the server's.
     Clock(ClockReport),
+    /// `challenge:NONCE;` — a server with a show key opens each connection
+    /// with a fresh nonce (hex, [`super::auth`]).
+    Challenge {
+        /// The nonce.
+        nonce: String,
+    },
+    /// `auth:PROOF;` — after a hello, the proof that the participant holds
+    /// the show key (hex HMAC-SHA-256, [`super::auth`]).
+    Auth {
+        /// The proof.
+        proof: String,
+    },
 }
 
 /// Why a message could not be parsed. Each variant carries the offending
@@ -716,6 +728,18 @@ impl Message {
                 expect_fields(&fields, 5, "5 (clock:OFFSET:UNCERTAINTY:RTT:PPM)", text)?;
                 Ok(Self::Clock(clock_report(&fields, 1, text)?))
             }
+            "challenge" | "auth" => {
+                expect_fields(&fields, 2, "2 (challenge:NONCE or auth:PROOF)", text)?;
+                if !super::auth::valid_hex(fields[1]) {
+                    return Err(invalid("a nonce or proof is 2 to 128 lowercase hex characters"));
+                }
+                let value = fields[1].to_string();
+                Ok(if head == "auth" {
+                    Self::Auth { proof: value }
+                } else {
+                    Self::Challenge { nonce: value }
+                })
+            }
             _ => Err(invalid("unknown message word")),
         }
     }
@@ -823,6 +847,8 @@ impl fmt::Display for Message {
                 Num(c.round_trip_s),
                 Num(c.drift_ppm)
             ),
+            Self::Challenge { nonce } => write!(f, "challenge:{nonce};"),
+            Self::Auth { proof } => write!(f, "auth:{proof};"),
         }
     }
 }

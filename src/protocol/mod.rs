@@ -13,6 +13,7 @@
 //! * [`message`]: the messages, their parsing and formatting.
 //! * [`framing`]: splitting a byte stream into messages, bounded.
 
+pub mod auth;
 pub mod framing;
 pub mod message;
 

@@ -10,4 +10,4 @@ pub mod server;
 pub mod table;
 
 pub use server::{run, ServerConfig};
-pub use table::{Action, Participant, QuorumTable, DEFAULT_SILENCE_S};
+pub use table::{Action, Admission, Participant, QuorumTable, DEFAULT_SILENCE_S};

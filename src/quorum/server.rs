@@ -15,8 +15,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, watch, Notify, Semaphore};
 
-use super::table::{Action, QuorumTable};
+use super::table::{Action, Admission, QuorumTable};
 use crate::clock::unix_now;
+use crate::protocol::auth::{fresh_nonce, ShowKey};
 use crate::protocol::{Frame, Framer, Message};
 use crate::sync::Prediction;
 
@@ -39,6 +40,11 @@ pub struct ServerConfig {
     pub prediction: Prediction,
     /// Connections held at most; more are answered with an error and closed.
     pub max_connections: usize,
+    /// The show key: with one, only participants that prove they hold it
+    /// take part (`protocol::auth`); without, the server runs open.
+    pub show_key: Option<ShowKey>,
+    /// With a key, connections without it may still watch.
+    pub allow_observers: bool,
 }
 
 impl Default for ServerConfig {
@@ -51,6 +57,8 @@ impl Default for ServerConfig {
             operator_token: None,
             prediction: Prediction::Rotation,
             max_connections: 16_384,
+            show_key: None,
+            allow_observers: false,
         }
     }
 }
@@ -109,6 +117,10 @@ pub async fn run(
                 config.operator_token.clone(),
             );
             t.silence_s = config.silence_s;
+            t.admission = config.show_key.clone().map(|key| Admission {
+                key,
+                allow_observers: config.allow_observers,
+            });
             t
         }),
         stop: Notify::new(),
@@ -146,7 +158,16 @@ pub async fn run(
                 tokio::spawn(async move {
                     shared.table().connect(id);
                     tracing::debug!(id, %peer, "connected");
-                    serve_connection(id, stream, &shared, rx).await;
+                    let challenge = match fresh_nonce() {
+                        Ok(nonce) => shared.table().challenge(id, nonce),
+                        Err(e) => {
+                            // No nonce, no admission: the connection stays
+                            // unadmitted (it can only be refused).
+                            tracing::error!(id, "no random nonce for the challenge: {e}");
+                            None
+                        }
+                    };
+                    serve_connection(id, stream, &shared, rx, challenge).await;
                     shared.table().disconnect(id);
                     tracing::debug!(id, %peer, "disconnected");
                     drop(permit);
@@ -198,12 +219,25 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
 /// only slows itself down, and nothing grows without bound.
 const REPLY_QUEUE: usize = 64;
 
-async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: watch::Receiver<Arc<Broadcast>>) {
+async fn serve_connection(
+    id: u64,
+    stream: TcpStream,
+    shared: &Shared,
+    mut rx: watch::Receiver<Arc<Broadcast>>,
+    challenge: Option<Message>,
+) {
     let _ = stream.set_nodelay(true);
     let (mut reader, mut writer) = stream.into_split();
     let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
+    if let Some(c) = challenge {
+        let _ = reply_tx.try_send(c);
+    }
     let watching = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let writer_watching = watching.clone();
+    // The broadcasts go only to those the table lets receive them (all, on
+    // an open server).
+    let receives = Arc::new(std::sync::atomic::AtomicBool::new(shared.table().receives(id)));
+    let writer_receives = receives.clone();
     // The cycle goes only to those who said hello: a version-1 robot gets
     // exactly the paper's messages.
     let greeted = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -218,6 +252,9 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
                         return;
                     }
                     let b = rx.borrow_and_update().clone();
+                    if !writer_receives.load(Ordering::Relaxed) {
+                        continue;
+                    }
                     if writer_watching.load(Ordering::Relaxed) {
                         out.push_str(&b.peers);
                     }
@@ -243,6 +280,7 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
         let mut framer = Framer::new();
         let mut buf = vec![0u8; 4096];
         let mut stop = false;
+        let mut logged_refusal = false;
         loop {
             let n = match reader.read(&mut buf).await {
                 Ok(0) | Err(_) => break,
@@ -252,16 +290,20 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
             let mut replies = Vec::new();
             framer.push(&buf[..n], |frame| match frame {
                 Frame::Message(m) => {
-                    if m == Message::Watch {
-                        watching.store(true, Ordering::Relaxed);
-                    }
                     if matches!(m, Message::Hello { .. }) {
                         greeted.store(true, Ordering::Relaxed);
                     }
                     if let Message::Error { code, text } = &m {
                         tracing::debug!(id, "client reports {}: {text}", code.as_str());
                     }
-                    match shared.table().handle(id, m, now) {
+                    let mut table = shared.table();
+                    let action = table.handle(id, m, now);
+                    if let Some(p) = table.participant(id) {
+                        watching.store(p.watching, Ordering::Relaxed);
+                    }
+                    receives.store(table.receives(id), Ordering::Relaxed);
+                    drop(table);
+                    match action {
                         Action::None => {}
                         Action::Reply(r) => replies.push(r),
                         Action::Stop(r) => {
@@ -276,6 +318,14 @@ async fn serve_connection(id: u64, stream: TcpStream, shared: &Shared, mut rx: w
                 }
             });
             for r in replies {
+                if let Message::Error { code, text } = &r {
+                    // Once per connection: a client that keeps sending what
+                    // is refused must not flood the log. No error text holds
+                    // a key or a token.
+                    if !std::mem::replace(&mut logged_refusal, true) {
+                        tracing::warn!(id, "refused ({}): {text}", code.as_str());
+                    }
+                }
                 if reply_tx.send(r).await.is_err() {
                     return;
                 }

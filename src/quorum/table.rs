@@ -3,6 +3,7 @@
 
 use std::collections::BTreeMap;
 
+use crate::protocol::auth::ShowKey;
 use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
 use crate::sync::clock_offset::{silence_limit, stale_limit};
 use crate::sync::{group_mean, plausible, Prediction, TimedState};
@@ -34,6 +35,13 @@ pub struct Participant {
     pub clock: Option<ClockReport>,
     /// States refused as implausible on this connection.
     pub refused_states: u64,
+    /// This connection's challenge, when the show has a key.
+    nonce: Option<String>,
+    /// Whether it proved it holds the show key for its current hello (always
+    /// true on an open server).
+    pub admitted: bool,
+    /// Whether it was told that it is not admitted (once per connection).
+    told_unadmitted: bool,
 }
 
 impl Participant {
@@ -70,6 +78,17 @@ pub struct QuorumTable {
     /// jitter, so this can be much shorter than `stale_s`.
     pub silence_s: f64,
     operator_token: Option<String>,
+    /// With a show key, who may take part (else the server runs open).
+    pub admission: Option<Admission>,
+}
+
+/// A show with a key: only those who prove they hold it take part.
+#[derive(Debug, Clone)]
+pub struct Admission {
+    /// The show key.
+    pub key: ShowKey,
+    /// Whether a connection without the key may watch (never send).
+    pub allow_observers: bool,
 }
 
 impl QuorumTable {
@@ -83,7 +102,26 @@ impl QuorumTable {
             prediction,
             silence_s: DEFAULT_SILENCE_S,
             operator_token,
+            admission: None,
         }
+    }
+
+    /// With a show key, the challenge to open connection `id` with (its
+    /// nonce is kept to check the proof); `None` on an open server.
+    pub fn challenge(&mut self, id: u64, nonce: String) -> Option<Message> {
+        self.admission.as_ref()?;
+        let p = self.participants.get_mut(&id)?;
+        p.nonce = Some(nonce.clone());
+        Some(Message::Challenge { nonce })
+    }
+
+    /// Whether the broadcasts go to connection `id`: an admitted
+    /// participant, or one without the key that watches where observers are
+    /// allowed.
+    pub fn receives(&self, id: u64) -> bool {
+        self.participants
+            .get(&id)
+            .is_some_and(|p| p.admitted || (p.watching && self.admission.as_ref().is_some_and(|a| a.allow_observers)))
     }
 
     /// A new connection with server id `id`.
@@ -101,6 +139,9 @@ impl QuorumTable {
                 since: f64::INFINITY,
                 clock: None,
                 refused_states: 0,
+                nonce: None,
+                admitted: self.admission.is_none(),
+                told_unadmitted: false,
             },
         );
     }
@@ -127,9 +168,26 @@ impl QuorumTable {
 
     /// Applies a message from connection `id` received at server time `now`.
     pub fn handle(&mut self, id: u64, message: Message, now: f64) -> Action {
+        let allow_observers = self.admission.as_ref().is_some_and(|a| a.allow_observers);
         let Some(p) = self.participants.get_mut(&id) else {
             return Action::None;
         };
+        // Without the key a connection may say hello, prove it, ping, and
+        // (where allowed) watch: nothing it sends counts or steers.
+        let open_to_all = matches!(
+            message,
+            Message::Hello { .. } | Message::Auth { .. } | Message::Ping { .. } | Message::Error { .. }
+        ) || (message == Message::Watch && allow_observers);
+        if !p.admitted && !open_to_all {
+            if std::mem::replace(&mut p.told_unadmitted, true) {
+                return Action::None;
+            }
+            return Action::Reply(Message::Error {
+                code: ErrorCode::Unauthorized,
+                text: "this show needs its key: say hello, then auth with the proof for this connection's challenge"
+                    .into(),
+            });
+        }
         let refuse = |text: &str| {
             Action::Reply(Message::Error {
                 code: ErrorCode::Refused,
@@ -169,7 +227,27 @@ impl QuorumTable {
                 p.state = None;
                 p.cycle = None;
                 p.since = now;
+                // A new hello needs a new proof: the proof names the hello.
+                p.admitted = self.admission.is_none();
                 Action::None
+            }
+            Message::Auth { proof } => {
+                let Some(admission) = &self.admission else {
+                    return Action::Reply(Message::Ok { what: "auth".into() });
+                };
+                let proven = p
+                    .nonce
+                    .as_deref()
+                    .is_some_and(|nonce| admission.key.verify(nonce, &p.name, p.role, &proof));
+                if !proven {
+                    return Action::Reply(Message::Error {
+                        code: ErrorCode::Unauthorized,
+                        text: "the proof does not match this connection's challenge, hello and the show key".into(),
+                    });
+                }
+                p.admitted = true;
+                p.told_unadmitted = false;
+                Action::Reply(Message::Ok { what: "auth".into() })
             }
             Message::Watch => {
                 p.watching = true;
@@ -203,9 +281,11 @@ impl QuorumTable {
                 p.clock = Some(c);
                 Action::None
             }
-            Message::Mean(_) | Message::Peer(_) | Message::Ok { .. } | Message::Pong { .. } => {
-                refuse("the server does not take this message")
-            }
+            Message::Mean(_)
+            | Message::Peer(_)
+            | Message::Ok { .. }
+            | Message::Pong { .. }
+            | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
             Message::Error { .. } => Action::None,
         }
@@ -431,6 +511,122 @@ mod tests {
             q.handle(id, state(88.0, 1.0, 0.0), 99.9);
         }
         assert_eq!(q.mean(100.0).n, 0);
+    }
+
+    fn keyed(allow_observers: bool) -> QuorumTable {
+        let mut q = table();
+        q.admission = Some(Admission {
+            key: ShowKey::new(b"the spring tour's show key").expect("key"),
+            allow_observers,
+        });
+        q
+    }
+
+    fn hello(name: &str, role: Role) -> Message {
+        Message::Hello {
+            name: name.into(),
+            role,
+            drives: Drives::Sim,
+        }
+    }
+
+    fn code(a: &Action) -> Option<ErrorCode> {
+        match a {
+            Action::Reply(Message::Error { code, .. }) => Some(*code),
+            _ => None,
+        }
+    }
+
+    /// With a show key, nothing a connection sends counts until it proves
+    /// the key for this connection's nonce and its own hello; a proof
+    /// replayed on another connection, one for another role, or one made
+    /// with another key is refused; a new hello needs a new proof.
+    #[test]
+    fn a_keyed_show_admits_only_proven_participants() {
+        let key = ShowKey::new(b"the spring tour's show key").expect("key");
+        let mut q = keyed(false);
+        q.connect(1);
+        q.connect(2);
+        assert!(matches!(q.challenge(1, "00aa".into()), Some(Message::Challenge { .. })));
+        q.challenge(2, "00bb".into());
+        assert!(!q.receives(1), "an unadmitted connection gets no broadcast");
+        // Before the proof: the state is refused (told once), and counts not.
+        q.handle(1, hello("r1", Role::Robot), 10.0);
+        assert_eq!(
+            code(&q.handle(1, state(10.0, 1.0, 0.0), 10.0)),
+            Some(ErrorCode::Unauthorized)
+        );
+        assert_eq!(q.handle(1, state(10.01, 1.0, 0.0), 10.01), Action::None, "told once");
+        assert_eq!(q.mean(10.02).n, 0);
+        assert!(matches!(
+            q.handle(1, Message::Ping { t: 1.0 }, 10.0),
+            Action::Reply(Message::Pong { .. })
+        ));
+        // The proof for connection 1, replayed on connection 2.
+        let proof = key.prove("00aa", "r1", Role::Robot);
+        q.handle(2, hello("r1", Role::Robot), 10.0);
+        assert_eq!(
+            code(&q.handle(2, Message::Auth { proof: proof.clone() }, 10.0)),
+            Some(ErrorCode::Unauthorized)
+        );
+        // Another key's proof, and a proof for another role.
+        let other = ShowKey::new(b"another show, another key").expect("key");
+        let wrong = other.prove("00aa", "r1", Role::Robot);
+        assert_eq!(
+            code(&q.handle(1, Message::Auth { proof: wrong }, 10.0)),
+            Some(ErrorCode::Unauthorized)
+        );
+        let as_leader = key.prove("00aa", "r1", Role::Leader);
+        assert_eq!(
+            code(&q.handle(1, Message::Auth { proof: as_leader }, 10.0)),
+            Some(ErrorCode::Unauthorized)
+        );
+        // The right one.
+        assert_eq!(
+            q.handle(1, Message::Auth { proof: proof.clone() }, 10.0),
+            Action::Reply(Message::Ok { what: "auth".into() })
+        );
+        assert!(q.receives(1));
+        q.handle(1, state(10.1, 1.0, 0.0), 10.1);
+        assert_eq!(q.mean(10.1).n, 1);
+        // Promoting itself: a hello as the leader drops the admission.
+        q.handle(1, hello("r1", Role::Leader), 10.2);
+        assert!(!q.participant(1).expect("p").admitted);
+        assert_eq!(
+            code(&q.handle(1, state(10.2, 1.0, 0.0), 10.2)),
+            Some(ErrorCode::Unauthorized)
+        );
+        assert_eq!(q.mean(10.2).n, 0);
+        // Operator commands need the admission as well as the token.
+        q.connect(3);
+        q.challenge(3, "00cc".into());
+        let k = Message::SetKappa {
+            token: "secret".into(),
+            kappa: 2.0,
+        };
+        assert_eq!(code(&q.handle(3, k, 10.0)), Some(ErrorCode::Unauthorized));
+        assert_eq!(q.kappa, 1.0);
+    }
+
+    #[test]
+    fn observers_without_the_key_watch_only_where_allowed() {
+        for allowed in [false, true] {
+            let mut q = keyed(allowed);
+            q.connect(1);
+            q.challenge(1, "00aa".into());
+            q.handle(1, hello("probe", Role::Observer), 1.0);
+            let r = q.handle(1, Message::Watch, 1.0);
+            assert_eq!(code(&r) == Some(ErrorCode::Unauthorized), !allowed, "allowed {allowed}");
+            assert_eq!(q.receives(1), allowed);
+            // Watching is all: no state of its own counts.
+            q.handle(1, state(1.0, 1.0, 0.0), 1.0);
+            assert_eq!(q.mean(1.0).n, 0);
+        }
+        // An open server: everyone receives, as the paper's does.
+        let mut q = table();
+        q.connect(1);
+        assert!(q.challenge(1, "00aa".into()).is_none());
+        assert!(q.receives(1));
     }
 
     #[test]

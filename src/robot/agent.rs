@@ -30,6 +30,7 @@ use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
+use crate::protocol::auth::ShowKey;
 use crate::protocol::{ClockReport, CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::clock_offset::{
     silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST,
@@ -78,6 +79,8 @@ pub struct RobotConfig {
     /// Stamp the server's time as measured with ping/pong (else this
     /// machine's own clock, for clocks NTP keeps together).
     pub clock_sync: bool,
+    /// The show key, to answer a server's challenge (`protocol::auth`).
+    pub show_key: Option<ShowKey>,
 }
 
 impl Default for RobotConfig {
@@ -100,6 +103,7 @@ impl Default for RobotConfig {
             drives: Drives::None,
             join_wait_s: 2.0,
             clock_sync: true,
+            show_key: None,
         }
     }
 }
@@ -188,6 +192,25 @@ impl Shared {
             return local;
         }
         self.clock().latest().map_or(local, |e| e.server_time(local))
+    }
+}
+
+/// Where a connection stands with the show's admission.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Admission {
+    /// Nothing heard yet.
+    Unknown,
+    /// The server opened with a mean: it runs open.
+    Open,
+    /// The proof is on its way.
+    Pending,
+    /// The server said `ok:auth`.
+    Admitted,
+}
+
+impl Admission {
+    fn sends(self) -> bool {
+        matches!(self, Self::Open | Self::Admitted)
     }
 }
 
@@ -539,6 +562,15 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
     let mut framer = Framer::new();
     let mut buf = vec![0u8; 4096];
     let mut last_sent = f64::NEG_INFINITY;
+    // Whether states may go: a server with a key opens with a challenge and
+    // takes states once it has said `ok:auth`; one that opens with a mean
+    // runs open. Without a key of its own the agent sends regardless (an
+    // open server, or a keyed one that refuses it and says so).
+    let mut admission = if config.show_key.is_some() {
+        Admission::Unknown
+    } else {
+        Admission::Open
+    };
     loop {
         tokio::select! {
             _ = tick.tick() => {
@@ -549,7 +581,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     let link = shared.link();
                     (link.state, link.cycle)
                 };
-                if let Some(s) = state.filter(|s| s.time > last_sent) {
+                if let Some(s) = state.filter(|s| s.time > last_sent && admission.sends()) {
                     last_sent = s.time;
                     let mut out = Message::State(s).to_wire();
                     if let Some(c) = cycle {
@@ -568,7 +600,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     let mut out = Message::Ping { t: local }.to_wire();
                     // Once a second, what it knows of its clock, for the
                     // operator (the server relays it to observers).
-                    if local - last_report >= 1.0 {
+                    if local - last_report >= 1.0 && admission.sends() {
                         if let Some(e) = shared.clock_estimate() {
                             last_report = local;
                             Message::Clock(ClockReport::from_estimate(&e)).write_to(&mut out);
@@ -589,8 +621,19 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                 let mut latest = None;
                 let mut cycle = None;
                 let mut pongs = Vec::new();
+                let mut challenge = None;
                 framer.push(&buf[..n], |frame| match frame {
-                    Frame::Message(Message::Mean(m)) => latest = Some(m),
+                    Frame::Message(Message::Mean(m)) => {
+                        if admission == Admission::Unknown {
+                            admission = Admission::Open;
+                        }
+                        latest = Some(m);
+                    }
+                    Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
+                    Frame::Message(Message::Ok { what }) if what == "auth" => {
+                        tracing::info!("admitted to the show");
+                        admission = Admission::Admitted;
+                    }
                     Frame::Message(Message::Pong { t, server_t }) => pongs.push(PingSample {
                         sent: t,
                         server: server_t,
@@ -603,6 +646,18 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     Frame::Message(_) => {}
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
+                if let Some(nonce) = challenge {
+                    match &config.show_key {
+                        Some(key) => {
+                            admission = Admission::Pending;
+                            let auth = Message::Auth { proof: key.prove(&nonce, &config.name, role) };
+                            if let Err(e) = writer.write_all(auth.to_wire().as_bytes()).await {
+                                return e.to_string();
+                            }
+                        }
+                        None => tracing::warn!("the server asks for the show key and this agent has none (--show-key)"),
+                    }
+                }
                 if !pongs.is_empty() {
                     let mut clock = shared.clock();
                     for p in pongs {

@@ -20,6 +20,7 @@ use std::sync::{mpsc, Arc};
 use crate::choreo::{Choreography, Sampler};
 use crate::live::{Conditions, EmbeddedServer, ImpairedLink, LeaderAgent, SimRobot, Snapshot, Watcher};
 use crate::music::playback::{Pcm, PlaybackOptions};
+use crate::protocol::auth::ShowKey;
 use crate::protocol::Role;
 use crate::quorum::ServerConfig;
 use crate::render::{formation_capsules, OrbitCamera, RobotView};
@@ -63,6 +64,10 @@ pub struct StudioConfig {
     pub music: Option<(Pcm, String)>,
     /// How to play it.
     pub audio: PlaybackOptions,
+    /// The show key: the embedded server is started with it, and every
+    /// participant the studio starts (robots, leader, watcher, operator)
+    /// proves it.
+    pub show_key: Option<ShowKey>,
 }
 
 /// Where the studio's picture of the quorum comes from. There is one per
@@ -79,6 +84,7 @@ enum Feed {
         robots: Vec<SimRobot>,
         next_robot: usize,
         knock: usize,
+        show_key: Option<ShowKey>,
         _leader: Option<LeaderAgent>,
         // Dropped last: stops the embedded server after the robots.
         _embedded: Option<EmbeddedServer>,
@@ -136,6 +142,7 @@ impl Studio {
             None => Some(EmbeddedServer::start(ServerConfig {
                 kappa: config.kappa,
                 operator_token: Some(config.token.clone()),
+                show_key: config.show_key.clone(),
                 ..ServerConfig::default()
             })?),
         };
@@ -151,7 +158,13 @@ impl Studio {
         let music = Music::open(pcm, label, config.dance.music.as_ref(), &config.audio);
         music.transport().play();
         let leader = if config.leader {
-            Some(LeaderAgent::start(server, "music", period, music.transport().clone())?)
+            Some(LeaderAgent::start(
+                server,
+                "music",
+                period,
+                music.transport().clone(),
+                config.show_key.clone(),
+            )?)
         } else {
             None
         };
@@ -165,11 +178,17 @@ impl Studio {
                 period,
                 false,
                 Some(0.7 * i as f64),
+                config.show_key.clone(),
             )?);
         }
-        let watcher = Watcher::start(server, "studio")?;
+        let watcher = Watcher::start(server, "studio", config.show_key.clone())?;
         let (reply_tx, replies) = mpsc::channel();
-        let operator = Some(operator_thread(server, config.token.clone(), reply_tx));
+        let operator = Some(operator_thread(
+            server,
+            config.token.clone(),
+            config.show_key.clone(),
+            reply_tx,
+        ));
         let mut s = Self::new(
             Feed::Live {
                 server,
@@ -179,6 +198,7 @@ impl Studio {
                 robots,
                 next_robot: config.robots + 1,
                 knock: 0,
+                show_key: config.show_key,
                 _leader: leader,
                 _embedded: embedded,
             },
@@ -396,6 +416,7 @@ impl Studio {
             robots,
             next_robot,
             knock,
+            show_key,
             ..
         } = &mut self.feed
         {
@@ -404,7 +425,7 @@ impl Studio {
             ui.horizontal(|ui| {
                 if ui.button("Add robot").clicked() {
                     let name = format!("sim{next_robot}");
-                    match SimRobot::start(link.addr, &name, period, false, None) {
+                    match SimRobot::start(link.addr, &name, period, false, None, show_key.clone()) {
                         Ok(r) => {
                             robots.push(r);
                             *next_robot += 1;
@@ -440,7 +461,7 @@ impl Studio {
                         // says hello again and joins through the initialization.
                         let name = robots[*knock].name.clone();
                         robots.remove(*knock);
-                        match SimRobot::start(link.addr, &name, period, false, None) {
+                        match SimRobot::start(link.addr, &name, period, false, None, show_key.clone()) {
                             Ok(r) => {
                                 robots.insert(*knock, r);
                                 self.status = format!("{name} fell and is getting up");
@@ -483,7 +504,12 @@ fn finite_pose(mut pose: crate::choreo::Pose) -> crate::choreo::Pose {
     pose
 }
 
-fn operator_thread(server: SocketAddr, token: String, replies: mpsc::Sender<String>) -> mpsc::Sender<f64> {
+fn operator_thread(
+    server: SocketAddr,
+    token: String,
+    key: Option<ShowKey>,
+    replies: mpsc::Sender<String>,
+) -> mpsc::Sender<f64> {
     let (tx, rx) = mpsc::channel::<f64>();
     let spawned = std::thread::Builder::new()
         .name("chorus-operator".into())
@@ -493,7 +519,7 @@ fn operator_thread(server: SocketAddr, token: String, replies: mpsc::Sender<Stri
                 while let Ok(k) = rx.try_recv() {
                     kappa = k;
                 }
-                let text = match crate::live::send_kappa(server, &token, kappa) {
+                let text = match crate::live::send_kappa(server, &token, kappa, key.as_ref()) {
                     Ok(()) => format!("κ = {kappa:.2} sent"),
                     Err(e) => format!("κ refused: {e}"),
                 };

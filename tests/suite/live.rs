@@ -52,3 +52,55 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
     let r = std::panic::catch_unwind(|| ping_rtt(link.addr));
     assert!(r.is_err(), "a fully lossy link delivered a pong");
 }
+
+/// The studio's pieces with a show key: its simulated robots, its watcher
+/// and its operator prove the key to a keyed server; a watcher and an
+/// operator without it get nothing and change nothing.
+#[test]
+fn the_studio_s_pieces_prove_the_show_key() {
+    use chorus::live::{send_kappa, SimRobot, Watcher};
+    use chorus::protocol::auth::ShowKey;
+    let key = ShowKey::new(b"the studio's own show key").expect("key");
+    let server = EmbeddedServer::start(ServerConfig {
+        operator_token: Some("op".into()),
+        show_key: Some(key.clone()),
+        ..ServerConfig::default()
+    })
+    .expect("server");
+    let _robots: Vec<SimRobot> = (0..2)
+        .map(|i| {
+            SimRobot::start(
+                server.addr,
+                &format!("s{i}"),
+                2.0,
+                false,
+                Some(i as f64),
+                Some(key.clone()),
+            )
+        })
+        .collect::<Result<_, _>>()
+        .expect("robots");
+    let keyed = Watcher::start(server.addr, "studio", Some(key.clone())).expect("watcher");
+    let stranger = Watcher::start(server.addr, "stranger", None).expect("watcher");
+    let start = Instant::now();
+    while keyed.snapshot().mean.is_none_or(|m| m.n < 2) {
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "the keyed watcher never saw both robots"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(keyed.snapshot().peers.len(), 2);
+    assert!(
+        stranger.snapshot().mean.is_none(),
+        "a watcher without the key got the mean"
+    );
+    let refused = send_kappa(server.addr, "op", 2.0, None).expect_err("κ without the key");
+    assert!(refused.contains("show key"), "{refused}");
+    send_kappa(server.addr, "op", 2.0, Some(&key)).expect("κ with the key");
+    let start = Instant::now();
+    while keyed.snapshot().mean.is_none_or(|m| m.kappa != 2.0) {
+        assert!(start.elapsed() < Duration::from_secs(3), "κ did not change");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

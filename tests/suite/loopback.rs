@@ -402,6 +402,64 @@ fn well_formed_lies_are_refused_and_move_no_one() {
     assert!(max_spread_ms(&samples) < 10.0);
 }
 
+/// A show with a key: two robots that hold it dance together with N = 2;
+/// a third without it is refused, never counted, never sent the mean (it
+/// runs free); a raw client that sends a state is told it needs the key.
+#[test]
+fn only_those_who_hold_the_show_key_take_part() {
+    let dir = temp_dir("show-key");
+    let key = dir.join("show.key");
+    std::fs::write(&key, "a key for the spring tour, 32 b\n").expect("key");
+    let key_arg = key.to_string_lossy().into_owned();
+    let (_server, addr) = server("127.0.0.1:0", &["--show-key", &key_arg]);
+    let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let mut robots: Vec<Proc> = (0..2)
+        .map(|i| {
+            robot(
+                &addr,
+                &format!("r{i}"),
+                &paths[i],
+                &["--duration", "5", "--show-key", &key_arg],
+            )
+        })
+        .collect();
+    robots.push(robot(&addr, "stranger", &paths[2], &["--duration", "5"]));
+
+    let mut raw = TcpStream::connect(&addr).expect("connect");
+    let t = chorus::clock::unix_now();
+    raw.write_all(format!("hello:x:robot:sim;{t}:1:0:0:3.14159;ping:3;").as_bytes())
+        .expect("write");
+    let replies = read_until(&mut raw, "pong:3:", Duration::from_secs(3));
+    assert!(replies.starts_with("challenge:"), "no challenge first: {replies}");
+    assert!(
+        replies.contains("error:unauthorized:this show needs its key"),
+        "{replies}"
+    );
+    assert!(
+        !replies.contains(":2:1;"),
+        "an unadmitted client got the mean: {replies}"
+    );
+    drop(raw);
+
+    for mut r in robots {
+        wait_exit(&mut r, Duration::from_secs(20));
+    }
+    let t = traces(&paths);
+    for rows in &t[..2] {
+        let late: Vec<&TraceRow> = rows.iter().filter(|r| r.time > rows[0].time + 2.5).collect();
+        assert!(late.len() > 100);
+        assert!(late.iter().all(|r| r.coupled && r.n == 2), "a keyed robot saw N ≠ 2");
+    }
+    assert!(t[2].iter().all(|r| !r.coupled), "the stranger was coupled");
+    let end = t[..2].iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+    let samples = spread_over(&t[..2], t[0][0].time + 3.0, end);
+    eprintln!(
+        "FIGURE show key: widest gap of the two keyed robots {:.3} ms",
+        max_spread_ms(&samples)
+    );
+    assert!(max_spread_ms(&samples) < 10.0);
+}
+
 /// A κ change with the operator token reaches every robot's answers; one
 /// with a wrong token is refused and changes nothing.
 #[test]

@@ -93,12 +93,13 @@ impl MusicShow {
         let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
         let playback = silent_playback(30.0, true);
         playback.transport().play();
-        let leader = LeaderAgent::start(server.addr, "music", PERIOD_S, playback.transport().clone()).expect("leader");
+        let leader =
+            LeaderAgent::start(server.addr, "music", PERIOD_S, playback.transport().clone(), None).expect("leader");
         std::thread::sleep(Duration::from_millis(300));
         let robots = (1..=followers)
-            .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+            .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None, None).expect("robot"))
             .collect();
-        let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+        let watcher = Watcher::start(server.addr, "probe", None).expect("watcher");
         Self {
             watcher,
             _robots: robots,
@@ -163,8 +164,8 @@ fn the_leader_states_the_sample_clock() {
             log
         })
     };
-    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
-    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone(), None).expect("leader");
+    let watcher = Watcher::start(server.addr, "probe", None).expect("watcher");
     let mut states = Vec::<(f64, f64)>::new();
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(3) {
@@ -261,11 +262,11 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
     let transport = playback.transport().clone();
     transport.seek(4.0 * PERIOD_S - 5.0);
     transport.play();
-    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone(), None).expect("leader");
     let robots: Vec<SimRobot> = (1..=3)
-        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None).expect("robot"))
+        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None, None).expect("robot"))
         .collect();
-    let watcher = Watcher::start(server.addr, "probe").expect("watcher");
+    let watcher = Watcher::start(server.addr, "probe", None).expect("watcher");
     let joined = wait_for(&watcher, 3.8, |s| {
         leader_gap(s).is_some_and(|(gap, _, n)| n == 3 && gap < 2.0)
     });
@@ -354,7 +355,7 @@ fn a_robot_that_joins_mid_show_dances_the_music_s_cycle() {
     transport.seek(21.3);
     transport.play();
     let (u_ref, pos_ref) = (unix_now(), transport.reading().position_s);
-    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone()).expect("leader");
+    let _leader = LeaderAgent::start(server.addr, "music", PERIOD_S, transport.clone(), None).expect("leader");
     std::thread::sleep(Duration::from_millis(300));
 
     let commands = std::env::temp_dir().join(format!("chorus-midshow-{}.csv", std::process::id()));

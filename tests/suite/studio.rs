@@ -95,6 +95,7 @@ fn live_config() -> StudioConfig {
         leader: false,
         music: None,
         audio: silent(),
+        show_key: None,
     }
 }
 

@@ -125,6 +125,11 @@ struct ServerArgs {
     /// With --show-key, let connections without the key watch (never send).
     #[arg(long, requires = "show_key")]
     allow_observers: bool,
+    /// Average every fresh state alike, as the paper does, instead of
+    /// leaving out those far from the rest (one participant's lie then
+    /// moves the whole group).
+    #[arg(long)]
+    paper_mean: bool,
 }
 
 #[derive(Args, Debug)]
@@ -370,6 +375,11 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
         max_connections: a.max_connections.max(1),
         show_key: load_show_key(a.show_key.as_deref())?,
         allow_observers: a.allow_observers,
+        mean_rule: if a.paper_mean {
+            chorus::sync::MeanRule::Paper
+        } else {
+            chorus::sync::MeanRule::Robust
+        },
     };
     config.validate()?;
     Ok(config)

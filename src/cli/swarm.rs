@@ -70,6 +70,10 @@ pub struct SwarmArgs {
     /// none, linear (the paper) or rotation [default: linear].
     #[arg(long)]
     prediction: Option<Prediction>,
+    /// The server averages every fresh state alike, as the paper does,
+    /// instead of leaving out those far from the rest.
+    #[arg(long)]
+    paper_mean: bool,
     /// euler (the paper) or stable [default: stable].
     #[arg(long)]
     integrator: Option<Integrator>,
@@ -148,6 +152,9 @@ impl SwarmArgs {
             c.clock_sync = false;
         }
         set!(prediction, self.prediction);
+        if self.paper_mean {
+            c.mean_rule = chorus::sync::MeanRule::Paper;
+        }
         set!(integrator, self.integrator);
         set!(scatter_rad, self.scatter);
         set!(seed, self.seed);

@@ -45,6 +45,8 @@ pub struct ServerConfig {
     pub show_key: Option<ShowKey>,
     /// With a key, connections without it may still watch.
     pub allow_observers: bool,
+    /// How the mean is made (outliers left out, or the paper's).
+    pub mean_rule: crate::sync::MeanRule,
 }
 
 impl Default for ServerConfig {
@@ -59,6 +61,7 @@ impl Default for ServerConfig {
             max_connections: 16_384,
             show_key: None,
             allow_observers: false,
+            mean_rule: crate::sync::MeanRule::default(),
         }
     }
 }
@@ -117,6 +120,7 @@ pub async fn run(
                 config.operator_token.clone(),
             );
             t.silence_s = config.silence_s;
+            t.mean_rule = config.mean_rule;
             t.admission = config.show_key.clone().map(|key| Admission {
                 key,
                 allow_observers: config.allow_observers,

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use crate::protocol::auth::ShowKey;
 use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
 use crate::sync::clock_offset::{silence_limit, stale_limit};
-use crate::sync::{group_mean, plausible, Prediction, TimedState};
+use crate::sync::{group_mean, plausible, Contribution, MeanRule, Prediction, TimedState};
 
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
 pub const DEFAULT_SILENCE_S: f64 = 0.25;
@@ -80,6 +80,8 @@ pub struct QuorumTable {
     operator_token: Option<String>,
     /// With a show key, who may take part (else the server runs open).
     pub admission: Option<Admission>,
+    /// How the mean is made: outliers left out (the default) or the paper's.
+    pub mean_rule: MeanRule,
 }
 
 /// A show with a key: only those who prove they hold it take part.
@@ -103,6 +105,7 @@ impl QuorumTable {
             silence_s: DEFAULT_SILENCE_S,
             operator_token,
             admission: None,
+            mean_rule: MeanRule::default(),
         }
     }
 
@@ -338,14 +341,21 @@ impl QuorumTable {
     /// state is fresh within `stale_s` of `at`, grown with the round trip
     /// its participant reports (`sync::clock_offset::stale_limit`).
     pub fn mean(&self, at: f64) -> MeanMsg {
-        let states: Vec<(TimedState, f64)> = self
+        let states: Vec<(TimedState, f64, bool)> = self
             .participants
             .values()
             .filter(|p| self.heard(p, at))
-            .filter_map(|p| Some((p.state?.timed(), stale_limit(self.stale_s, p.round_trip_s()))))
+            .filter_map(|p| {
+                let limit = stale_limit(self.stale_s, p.round_trip_s());
+                Some((p.state?.timed(), limit, p.role == Role::Leader))
+            })
             .collect();
-        let fresh = states.iter().map(|(s, limit)| (s, *limit));
-        MeanMsg::from_mean(&group_mean(fresh, at, self.prediction), self.kappa)
+        let fresh = states.iter().map(|(state, stale_s, trusted)| Contribution {
+            state,
+            stale_s: *stale_s,
+            trusted: *trusted,
+        });
+        MeanMsg::from_mean(&group_mean(fresh, at, self.prediction, self.mean_rule), self.kappa)
     }
 
     /// Every participant that has sent a state, in id order, for observers;

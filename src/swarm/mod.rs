@@ -22,7 +22,7 @@ use crate::robot::{join_target, AgentCore};
 use crate::sync::clock_offset::{
     silence_limit, stale_limit, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
 };
-use crate::sync::{phase_spread, wrap_angle, Integrator, Prediction};
+use crate::sync::{phase_spread, wrap_angle, Integrator, MeanRule, Prediction};
 
 pub use report::{write_series_csv, EventReport, Messages, Report};
 pub use scenario::{load_scenario, parse_scenario, ScenarioError};
@@ -224,6 +224,8 @@ pub struct SwarmConfig {
     pub leader: bool,
     /// How states and means are carried across time.
     pub prediction: Prediction,
+    /// How the server makes the mean (outliers left out, or the paper's).
+    pub mean_rule: MeanRule,
     /// How oscillators are integrated.
     pub integrator: Integrator,
     /// Run without coupling: every robot starts at the common time 0 at phase
@@ -263,6 +265,7 @@ impl Default for SwarmConfig {
             clock_rate_error: 0.0,
             leader: false,
             prediction: Prediction::Linear,
+            mean_rule: MeanRule::default(),
             integrator: Integrator::Stable,
             uncoupled: false,
             scatter_rad: 3.0,
@@ -440,10 +443,15 @@ pub struct SeriesPoint {
     pub leader_phase: Option<f64>,
 }
 
-fn hello(name: &str) -> Message {
+/// The hello a robot (or the leader) says as it connects.
+fn hello(name: &str, leader: bool) -> Message {
     Message::Hello {
         name: name.to_string(),
-        role: crate::protocol::Role::Robot,
+        role: if leader {
+            crate::protocol::Role::Leader
+        } else {
+            crate::protocol::Role::Robot
+        },
         drives: crate::protocol::Drives::Sim,
     }
 }
@@ -455,6 +463,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
     let omega = std::f64::consts::TAU / config.period_s;
     let new_table = |kappa: f64| {
         let mut t = QuorumTable::new(kappa, config.stale_s, config.prediction, None);
+        t.mean_rule = config.mean_rule;
         t.silence_s = config.silence_s;
         t
     };
@@ -511,6 +520,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         let status = if joins_later { Status::Absent } else { Status::Active };
         let id = i as u64 + 1;
         table.connect(id);
+        table.handle(id, hello(name, leader), 0.0);
         robots.push(SimRobot {
             name: name.clone(),
             id,
@@ -602,7 +612,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                         server_inbox.push(Reverse(Delayed {
                             at: r.up_free_at,
                             seq,
-                            msg: (r.id, hello(&r.name)),
+                            msg: (r.id, hello(&r.name, r.core.leader)),
                         }));
                     }
                 }
@@ -616,6 +626,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                     if let Some(r) = robots.iter_mut().find(|r| &r.name == robot) {
                         r.status = Status::Joining { ready_at: None };
                         table.connect(r.id);
+                        table.handle(r.id, hello(&r.name, r.core.leader), t);
                     }
                 }
                 Event::KappaAt { kappa, .. } => table.kappa = *kappa,
@@ -639,14 +650,15 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         }
         if was_in_outage && !outage {
             // The server comes back empty.
-            let ids: Vec<u64> = robots
+            let ids: Vec<(u64, Message)> = robots
                 .iter()
                 .filter(|r| r.status != Status::Absent)
-                .map(|r| r.id)
+                .map(|r| (r.id, hello(&r.name, r.core.leader)))
                 .collect();
             table = new_table(table.kappa);
-            for id in ids {
+            for (id, hello) in ids {
                 table.connect(id);
+                table.handle(id, hello, t);
             }
         }
         was_in_outage = outage;

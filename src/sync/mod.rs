@@ -22,7 +22,7 @@ pub mod oscillator;
 pub mod plausible;
 pub mod prediction;
 
-pub use mean::{group_mean, GroupMean, TimedState};
+pub use mean::{group_mean, Contribution, GroupMean, MeanRule, TimedState};
 pub use metrics::{phase_spread, wrap_angle, PhaseSpread};
 pub use oscillator::{Integrator, Oscillator, Vec2};
 pub use prediction::Prediction;

@@ -460,6 +460,116 @@ fn only_those_who_hold_the_show_key_take_part() {
     assert!(max_spread_ms(&samples) < 10.0);
 }
 
+/// How an admitted participant lies ([`an_admitted_liar_moves_no_one`]).
+#[derive(Debug, Clone, Copy)]
+enum Lie {
+    /// Always at φ = 1, as if it stood there turning.
+    ConstantPhase,
+    /// Half a cycle from the group's mean, which it reads off the broadcast.
+    AntiPhase,
+    /// A phase of its own that wanders (±0.2 rad a step).
+    RandomWalk,
+    /// An honest-looking oscillator this much fast (1.1: 10 %) that never
+    /// couples.
+    Fast(f64),
+}
+
+/// Sends plausible lies (on the unit circle, with the free flow's
+/// derivative, stamped now) at 500 Hz until `until`.
+fn lie(addr: &str, how: Lie, until: f64) -> std::thread::JoinHandle<u64> {
+    let addr = addr.to_string();
+    std::thread::spawn(move || {
+        let Ok(mut s) = TcpStream::connect(&addr) else { return 0 };
+        let _ = s.set_nonblocking(true);
+        let _ = s.write_all(b"hello:liar:robot:sim;");
+        let mut framer = chorus::protocol::Framer::new();
+        let mut buf = [0u8; 8192];
+        let (mut mean_phase, mut walk, mut seed, mut sent) = (0.0f64, 0.0f64, 12345u64, 0u64);
+        while chorus::clock::unix_now() < until {
+            while let Ok(n) = s.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                framer.push(&buf[..n], |f| {
+                    if let chorus::protocol::Frame::Message(chorus::protocol::Message::Mean(m)) = f {
+                        let t = chorus::clock::unix_now();
+                        mean_phase = m.my.atan2(m.mx) + OMEGA * (t - m.time);
+                    }
+                });
+            }
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            walk += ((seed >> 33) as f64 / f64::from(1u32 << 31) - 0.5) * 0.4;
+            let t = chorus::clock::unix_now();
+            let phi = match how {
+                Lie::ConstantPhase => 1.0,
+                Lie::AntiPhase => mean_phase + std::f64::consts::PI,
+                Lie::RandomWalk => walk,
+                Lie::Fast(rate) => rate * OMEGA * t,
+            };
+            let (c, sn) = (phi.cos(), phi.sin());
+            let line = format!("{t}:{c}:{}:{sn}:{};", -OMEGA * sn, OMEGA * c);
+            if s.write_all(line.as_bytes()).is_err() {
+                break;
+            }
+            sent += 1;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        sent
+    })
+}
+
+/// Eight honest robots and one participant the server admits (an open
+/// server: as a key holder would be) that sends plausible lies at 500 Hz.
+/// Each lie stays out of the mean while it is away from the group, so the
+/// robots stay together and on tempo; with the paper's plain mean the
+/// fixed phase alone holds the group back.
+#[test]
+fn an_admitted_liar_moves_no_one() {
+    let run = |how: Lie, paper: bool| {
+        let dir = temp_dir(&format!(
+            "liar-{}-{paper}",
+            format!("{how:?}").replace(['(', ')', '.'], "")
+        ));
+        let extra: &[&str] = if paper { &["--paper-mean"] } else { &[] };
+        let (_server, addr) = server("127.0.0.1:0", extra);
+        let paths: Vec<PathBuf> = (0..8).map(|i| dir.join(format!("r{i}.csv"))).collect();
+        let robots: Vec<Proc> = (0..8)
+            .map(|i| robot(&addr, &format!("r{i}"), &paths[i], &["--duration", "8"]))
+            .collect();
+        let t0 = chorus::clock::unix_now();
+        let liar = lie(&addr, how, t0 + 9.0);
+        for mut r in robots {
+            wait_exit(&mut r, Duration::from_secs(20));
+        }
+        let sent = liar.join().unwrap_or(0);
+        assert!(sent > 1_000, "{how:?}: only {sent} lies sent");
+        let t = traces(&paths);
+        let end = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
+        let from = t0 + 4.0;
+        let widest = max_spread_ms(&spread_over(&t, from, end));
+        let tempo = t
+            .iter()
+            .filter_map(|r| tempo_error_percent(r, from, end, OMEGA))
+            .fold(0.0f64, |a, b| if b.abs() > a.abs() { b } else { a });
+        (widest, tempo)
+    };
+    for how in [
+        Lie::ConstantPhase,
+        Lie::AntiPhase,
+        Lie::RandomWalk,
+        Lie::Fast(1.1),
+        Lie::Fast(1.02),
+    ] {
+        let (widest, tempo) = run(how, false);
+        eprintln!("FIGURE liar {how:?}: widest gap {widest:.3} ms, worst tempo {tempo:+.3} %");
+        assert!(widest < 10.0, "{how:?}: the honest robots {widest:.3} ms apart");
+        assert!(tempo.abs() < 1.0, "{how:?}: tempo {tempo:+.3} %");
+    }
+    let (widest, tempo) = run(Lie::ConstantPhase, true);
+    eprintln!("FIGURE liar ConstantPhase, the paper's mean: widest gap {widest:.3} ms, worst tempo {tempo:+.3} %");
+    assert!(tempo.abs() > 1.0, "the paper's mean resisted the lie: {tempo:+.3} %");
+}
+
 /// A κ change with the operator token reaches every robot's answers; one
 /// with a wrong token is refused and changes nothing.
 #[test]

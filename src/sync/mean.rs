@@ -64,14 +64,17 @@ pub enum MeanRule {
     /// The paper's: every fresh state counts alike.
     Paper,
     /// Every fresh state counts, but for those far from the rest: a state
-    /// farther from the group's median point than [`OUTLIER_FACTOR`] times
-    /// the median distance (and than [`OUTLIER_FLOOR`]) is left out. An
+    /// farther from the group's median point than the reach
+    /// ([`OUTLIER_FACTOR`] times the median distance, and at least
+    /// [`OUTLIER_FLOOR`]) weighs less, and past twice the reach nothing. An
     /// honest group contracts as the paper's does (while it converges the
-    /// median distance is large and nobody is left out; once it is together
-    /// everyone is within the floor), and one participant that sends a
-    /// plausible lie (a fixed phase, the anti-phase, a walk of its own)
-    /// counts only while it happens to be among the group, where its pull is
-    /// bounded by the floor and the same for every member.
+    /// median distance is large and nobody is weighed out; once it is
+    /// together everyone is within the reach), and one participant that
+    /// sends a plausible lie (a fixed phase, the anti-phase, a walk or a
+    /// speed of its own) counts only while it happens to be among the
+    /// group, where its pull is bounded by the reach and the same for every
+    /// member. A 10 % fast liar cannot drag the group: to hold it, its pull
+    /// would have to reach a tenth of the circle's radius.
     #[default]
     Robust,
 }
@@ -276,7 +279,10 @@ mod tests {
         assert!((robust.pos - honest.pos).norm() < 1e-12, "the liar moved the mean");
         assert_eq!(robust.n, 9);
         let paper = mean_of(&lied, &trust, MeanRule::Paper);
-        assert!((paper.pos - honest.pos).norm() > 0.1, "the paper's mean ignored the liar");
+        assert!(
+            (paper.pos - honest.pos).norm() > 0.1,
+            "the paper's mean ignored the liar"
+        );
         let mut leader = trust;
         leader[8] = true;
         let followed = mean_of(&lied, &leader, MeanRule::Robust);

@@ -125,14 +125,17 @@ pub struct SimRobot {
 impl SimRobot {
     /// Starts an agent named `name` against `server`, joining through the
     /// paper's initialization (or, with `initial_phase`, at that phase).
+    /// `key` is what its role proves: the show key, or for a leader the
+    /// leader key.
     pub fn start(
         server: SocketAddr,
         name: &str,
         period_s: f64,
         leader: bool,
         initial_phase: Option<f64>,
-        show_key: Option<ShowKey>,
+        key: Option<ShowKey>,
     ) -> std::io::Result<Self> {
+        let (show_key, leader_key) = if leader { (None, key) } else { (key, None) };
         let config = RobotConfig {
             server: server.to_string(),
             name: name.to_string(),
@@ -142,6 +145,7 @@ impl SimRobot {
             join: initial_phase.is_none() && !leader,
             drives: Drives::Sim,
             show_key,
+            leader_key,
             ..RobotConfig::default()
         };
         let label = name.to_string();
@@ -164,20 +168,21 @@ pub struct LeaderAgent {
 }
 
 impl LeaderAgent {
-    /// Starts the leader named `name`, of period `period_s`, against `server`.
+    /// Starts the leader named `name`, of period `period_s`, against
+    /// `server`, proving `leader_key` where the server asks.
     pub fn start(
         server: SocketAddr,
         name: &str,
         period_s: f64,
         clock: Arc<dyn crate::music::playback::MusicClock>,
-        show_key: Option<ShowKey>,
+        leader_key: Option<ShowKey>,
     ) -> std::io::Result<Self> {
         let config = RobotConfig {
             server: server.to_string(),
             name: name.to_string(),
             period_s,
             drives: Drives::None,
-            show_key,
+            leader_key,
             ..RobotConfig::default()
         };
         let agent = AgentThread::spawn("chorus-leader".into(), move |stop| {

@@ -125,6 +125,10 @@ struct ServerArgs {
     /// With --show-key, let connections without the key watch (never send).
     #[arg(long, requires = "show_key")]
     allow_observers: bool,
+    /// The leader key (a file of at least 16 bytes, not the show key): the
+    /// leader proves it. With --show-key and no leader key, nobody may lead.
+    #[arg(long, env = "CHORUS_LEADER_KEY", value_name = "FILE")]
+    leader_key: Option<PathBuf>,
     /// Average every fresh state alike, as the paper does, instead of
     /// leaving out those far from the rest (one participant's lie then
     /// moves the whole group).
@@ -199,9 +203,12 @@ struct RobotArgs {
     /// The offset is still measured and logged.
     #[arg(long)]
     no_clock_sync: bool,
-    /// The show key file, to be admitted by a server that has one.
+    /// The show key file, to be admitted as a robot by a server that has one.
     #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
     show_key: Option<PathBuf>,
+    /// With --leader, the leader key file, to be admitted as the leader.
+    #[arg(long, env = "CHORUS_LEADER_KEY", value_name = "FILE")]
+    leader_key: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -374,6 +381,7 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
         prediction: a.prediction,
         max_connections: a.max_connections.max(1),
         show_key: load_show_key(a.show_key.as_deref())?,
+        leader_key: load_show_key(a.leader_key.as_deref())?,
         allow_observers: a.allow_observers,
         mean_rule: if a.paper_mean {
             chorus::sync::MeanRule::Paper
@@ -381,6 +389,11 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
             chorus::sync::MeanRule::Robust
         },
     };
+    if let (Some(s), Some(l)) = (&config.show_key, &config.leader_key) {
+        if s == l {
+            bail!("--leader-key is the show key: every robot could lead; give the leader a key of its own");
+        }
+    }
     config.validate()?;
     Ok(config)
 }
@@ -398,10 +411,15 @@ fn server(a: ServerArgs) -> anyhow::Result<()> {
         tracing::info!(%addr, kappa = config.kappa, rate_hz = config.rate_hz, "quorum server up");
         match (&config.show_key, config.allow_observers) {
             (None, _) => tracing::warn!(
-                "running open (no --show-key): anyone who reaches this port can join, lead the show and set its cycle"
+                "running open (no --show-key): anyone who reaches this port can join, steer the mean and set its cycle"
             ),
             (Some(_), true) => tracing::info!("admission by show key; observers without it may watch"),
             (Some(_), false) => tracing::info!("admission by show key; nobody without it may even watch"),
+        }
+        match (&config.show_key, &config.leader_key) {
+            (_, Some(_)) => tracing::info!("the leader must prove the leader key"),
+            (Some(_), None) => tracing::info!("no --leader-key: nobody may lead this show"),
+            (None, None) => tracing::warn!("no --leader-key: anyone may say hello as the leader and be followed"),
         }
         let ctrl_c = async {
             let _ = tokio::signal::ctrl_c().await;
@@ -494,6 +512,7 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         join_wait_s: 2.0,
         clock_sync: !a.no_clock_sync,
         show_key: load_show_key(a.show_key.as_deref())?,
+        leader_key: load_show_key(a.leader_key.as_deref())?,
     };
     config.validate()?;
     let summary = match (dance, sink) {

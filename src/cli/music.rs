@@ -46,9 +46,10 @@ pub struct LeaderArgs {
     /// one reading old (its time stamp is the reading's).
     #[arg(long, default_value_t = 100.0)]
     loop_rate: f64,
-    /// The show key file, to be admitted by a server that has one.
-    #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
-    show_key: Option<PathBuf>,
+    /// The leader key file, to be admitted as the leader by a server that
+    /// has one (a robot's show key does not admit a leader).
+    #[arg(long, env = "CHORUS_LEADER_KEY", value_name = "FILE")]
+    leader_key: Option<PathBuf>,
 }
 
 /// The leader's period: `--period`, else the dance's, else one bar of the
@@ -118,7 +119,7 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         period_s,
         duration_s: a.duration.map(|d| super::positive("--duration", d)).transpose()?,
         loop_rate_hz: a.loop_rate,
-        show_key: super::load_show_key(a.show_key.as_deref())?,
+        leader_key: super::load_show_key(a.leader_key.as_deref())?,
         ..RobotConfig::default()
     };
     let summary = robot::run_music_leader(config, stop, transport)?;

@@ -45,6 +45,10 @@ pub struct StudioArgs {
     /// robots, leader, watcher and operator prove it.
     #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
     show_key: Option<PathBuf>,
+    /// The leader key file, which the studio's music leader proves. With an
+    /// embedded server and --show-key, a fresh one is made when none is given.
+    #[arg(long, env = "CHORUS_LEADER_KEY", value_name = "FILE")]
+    leader_key: Option<PathBuf>,
 }
 
 impl StudioArgs {
@@ -62,6 +66,7 @@ impl StudioArgs {
             silent: false,
             latency_ms: 0.0,
             show_key: std::env::var_os("CHORUS_SHOW_KEY").map(PathBuf::from),
+            leader_key: std::env::var_os("CHORUS_LEADER_KEY").map(PathBuf::from),
         }
     }
 }
@@ -126,6 +131,7 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
         dance_path: a.choreography.clone(),
         leader: !a.no_leader,
         show_key: super::load_show_key(a.show_key.as_deref())?,
+        leader_key: super::load_show_key(a.leader_key.as_deref())?,
     };
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()

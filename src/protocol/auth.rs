@@ -63,6 +63,14 @@ impl ShowKey {
         (bytes.len() >= MIN_KEY_LEN).then(|| Self(bytes.to_vec()))
     }
 
+    /// A fresh random key of 32 bytes, for a process that runs both the
+    /// server and the participant that proves it (the studio's leader).
+    pub fn generate() -> Result<Self, getrandom::Error> {
+        let mut bytes = [0u8; 32];
+        getrandom::fill(&mut bytes)?;
+        Ok(Self(bytes.to_vec()))
+    }
+
     /// The key in `path`: its contents, surrounding whitespace trimmed.
     pub fn from_file(path: &Path) -> Result<Self, KeyError> {
         let shown = path.display().to_string();

@@ -478,7 +478,26 @@ pub fn sanitize(s: &str) -> String {
 }
 
 fn quote(bytes: &[u8]) -> String {
-    sanitize(&String::from_utf8_lossy(&bytes[..bytes.len().min(80)]))
+    let shown = redacted(bytes);
+    sanitize(&String::from_utf8_lossy(&shown[..shown.len().min(80)]))
+}
+
+/// The words whose first field is a secret: the operator token, the proof.
+const SECRET_FIELD_WORDS: [&[u8]; 3] = [b"kappa:", b"stop:", b"auth:"];
+
+/// `body` as an error may show it: the secret field of a `kappa`, `stop`
+/// or `auth` message replaced by `<hidden>`, so that no token reaches a
+/// log or an error reply however the message is malformed.
+fn redacted(body: &[u8]) -> std::borrow::Cow<'_, [u8]> {
+    let Some(word) = SECRET_FIELD_WORDS.iter().find(|w| body.starts_with(w)) else {
+        return std::borrow::Cow::Borrowed(body);
+    };
+    let rest = &body[word.len()..];
+    let tail = rest.iter().position(|&b| b == b':').map_or(&[][..], |i| &rest[i..]);
+    let mut shown = word.to_vec();
+    shown.extend_from_slice(b"<hidden>");
+    shown.extend_from_slice(tail);
+    std::borrow::Cow::Owned(shown)
 }
 
 fn number(fields: &[&str], i: usize, text: &str) -> Result<f64, ParseError> {
@@ -563,6 +582,10 @@ impl Message {
         // Checked above: printable ASCII is UTF-8.
         let text = std::str::from_utf8(body).map_err(|_| ParseError::NotAscii { text: quote(body) })?;
         let fields: Vec<&str> = text.split(':').collect();
+        // Errors show the message with any secret hidden; the fields above
+        // still read the original.
+        let shown = String::from_utf8_lossy(&redacted(body)).into_owned();
+        let text: &str = &shown;
         let head = fields[0];
         let starts_with_word = head.bytes().next().is_some_and(|b| b.is_ascii_alphabetic());
         if !starts_with_word {
@@ -876,6 +899,29 @@ mod tests {
         assert_eq!(c.cycle_at(c.time + 0.01, 0.02, 2.0), Some(42));
         // One still just before it is in 41.
         assert_eq!(c.cycle_at(c.time, 6.25, 2.0), Some(41));
+    }
+
+    /// However an operator command or a proof is malformed, the error that
+    /// is logged and sent back never holds the token or the proof.
+    #[test]
+    fn errors_never_show_a_token_or_a_proof() {
+        for bad in [
+            "kappa:s3cr3t-tok:abc",
+            "kappa:s3cr3t-tok:-1",
+            "kappa:s3cr3t-tok",
+            "kappa:s3cr3t-tok:1:2",
+            "stop:s3cr3t-tok:now",
+            "stop:s3cr3t-tok\u{7f}",
+            "auth:s3cr3t0123",
+        ] {
+            let e = Message::parse(bad.as_bytes()).expect_err(bad);
+            let shown = format!("{e} {:?}", e.reply());
+            assert!(!shown.contains("s3cr3t"), "{bad}: {shown}");
+            assert!(shown.contains("<hidden>"), "{bad}: {shown}");
+        }
+        // Other messages are shown as they came.
+        let e = parse("cycle:1:x:0.5").expect_err("cycle");
+        assert!(e.to_string().contains("cycle:1:x:0.5"), "{e}");
     }
 
     #[test]

@@ -43,6 +43,9 @@ pub struct ServerConfig {
     /// The show key: with one, only participants that prove they hold it
     /// take part (`protocol::auth`); without, the server runs open.
     pub show_key: Option<ShowKey>,
+    /// The leader key: with one, the leader proves it (no robot holds it);
+    /// with a show key and none, nobody may lead.
+    pub leader_key: Option<ShowKey>,
     /// With a key, connections without it may still watch.
     pub allow_observers: bool,
     /// How the mean is made (outliers left out, or the paper's).
@@ -60,6 +63,7 @@ impl Default for ServerConfig {
             prediction: Prediction::Rotation,
             max_connections: 16_384,
             show_key: None,
+            leader_key: None,
             allow_observers: false,
             mean_rule: crate::sync::MeanRule::default(),
         }
@@ -121,10 +125,13 @@ pub async fn run(
             );
             t.silence_s = config.silence_s;
             t.mean_rule = config.mean_rule;
-            t.admission = config.show_key.clone().map(|key| Admission {
-                key,
-                allow_observers: config.allow_observers,
-            });
+            if config.show_key.is_some() || config.leader_key.is_some() {
+                t.admission = Some(Admission {
+                    show_key: config.show_key.clone(),
+                    leader_key: config.leader_key.clone(),
+                    allow_observers: config.allow_observers,
+                });
+            }
             t
         }),
         stop: Notify::new(),

@@ -37,8 +37,8 @@ pub struct Participant {
     pub refused_states: u64,
     /// This connection's challenge, when the show has a key.
     nonce: Option<String>,
-    /// Whether it proved it holds the show key for its current hello (always
-    /// true on an open server).
+    /// Whether it may take part as its current hello says: it proved the
+    /// key its role needs, or its role needs none on this server.
     pub admitted: bool,
     /// Whether it was told that it is not admitted (once per connection).
     told_unadmitted: bool,
@@ -84,13 +84,42 @@ pub struct QuorumTable {
     pub mean_rule: MeanRule,
 }
 
-/// A show with a key: only those who prove they hold it take part.
+/// A show with keys: each role proves the key it needs before anything it
+/// sends counts.
 #[derive(Debug, Clone)]
 pub struct Admission {
-    /// The show key.
-    pub key: ShowKey,
-    /// Whether a connection without the key may watch (never send).
+    /// What robots, observers and operators prove; `None`: they take part
+    /// without one.
+    pub show_key: Option<ShowKey>,
+    /// What the leader proves: the leader is never pulled and always
+    /// counted, so it needs a key of its own, which no robot holds. `None`:
+    /// nobody may lead this show.
+    pub leader_key: Option<ShowKey>,
+    /// Whether a connection without a key may watch (never send).
     pub allow_observers: bool,
+}
+
+/// What a role needs to take part.
+enum Entry<'a> {
+    /// Nothing: it takes part on its hello.
+    Open,
+    /// The proof under this key.
+    Proof(&'a ShowKey),
+    /// It cannot take part at all (the leader of a show without a leader key).
+    Closed,
+}
+
+impl Admission {
+    fn entry(&self, role: Role) -> Entry<'_> {
+        let key = match role {
+            Role::Leader => match &self.leader_key {
+                Some(k) => Some(k),
+                None => return Entry::Closed,
+            },
+            Role::Robot | Role::Observer | Role::Operator => self.show_key.as_ref(),
+        };
+        key.map_or(Entry::Open, Entry::Proof)
+    }
 }
 
 impl QuorumTable {
@@ -109,8 +138,8 @@ impl QuorumTable {
         }
     }
 
-    /// With a show key, the challenge to open connection `id` with (its
-    /// nonce is kept to check the proof); `None` on an open server.
+    /// With keys, the challenge to open connection `id` with (its nonce is
+    /// kept to check the proof); `None` on an open server.
     pub fn challenge(&mut self, id: u64, nonce: String) -> Option<Message> {
         self.admission.as_ref()?;
         let p = self.participants.get_mut(&id)?;
@@ -143,10 +172,18 @@ impl QuorumTable {
                 clock: None,
                 refused_states: 0,
                 nonce: None,
-                admitted: self.admission.is_none(),
+                // Until it says hello it is a version-1 robot.
+                admitted: self.open_to(Role::Robot),
                 told_unadmitted: false,
             },
         );
+    }
+
+    /// Whether `role` takes part on its hello alone.
+    fn open_to(&self, role: Role) -> bool {
+        self.admission
+            .as_ref()
+            .is_none_or(|a| matches!(a.entry(role), Entry::Open))
     }
 
     /// A connection closed: its state leaves the mean at once.
@@ -172,6 +209,39 @@ impl QuorumTable {
     /// Applies a message from connection `id` received at server time `now`.
     pub fn handle(&mut self, id: u64, message: Message, now: f64) -> Action {
         let allow_observers = self.admission.as_ref().is_some_and(|a| a.allow_observers);
+        if let Message::Hello { role, .. } = &message {
+            let role = *role;
+            let closed = self
+                .admission
+                .as_ref()
+                .is_some_and(|a| matches!(a.entry(role), Entry::Closed));
+            let admitted = self.open_to(role);
+            let Some(p) = self.participants.get_mut(&id) else {
+                return Action::None;
+            };
+            let Message::Hello { name, role, drives } = message else {
+                return Action::None;
+            };
+            // A hello (re)starts the participant: a robot that fell or
+            // re-initialized says hello again, and its old state leaves
+            // the mean until it sends a new one.
+            p.name = name;
+            p.role = role;
+            p.drives = drives;
+            p.state = None;
+            p.cycle = None;
+            p.since = now;
+            // A new hello needs a new proof: the proof names the hello.
+            p.admitted = admitted;
+            return if closed {
+                Action::Reply(Message::Error {
+                    code: ErrorCode::Unauthorized,
+                    text: "this show has no leader key: nobody may lead it".into(),
+                })
+            } else {
+                Action::None
+            };
+        }
         let Some(p) = self.participants.get_mut(&id) else {
             return Action::None;
         };
@@ -220,32 +290,33 @@ impl QuorumTable {
                 p.received_at = now;
                 Action::None
             }
-            Message::Hello { name, role, drives } => {
-                // A hello (re)starts the participant: a robot that fell or
-                // re-initialized says hello again, and its old state leaves
-                // the mean until it sends a new one.
-                p.name = name;
-                p.role = role;
-                p.drives = drives;
-                p.state = None;
-                p.cycle = None;
-                p.since = now;
-                // A new hello needs a new proof: the proof names the hello.
-                p.admitted = self.admission.is_none();
-                Action::None
-            }
+            // Taken above.
+            Message::Hello { .. } => Action::None,
             Message::Auth { proof } => {
                 let Some(admission) = &self.admission else {
                     return Action::Reply(Message::Ok { what: "auth".into() });
                 };
+                let key = match admission.entry(p.role) {
+                    Entry::Open => return Action::Reply(Message::Ok { what: "auth".into() }),
+                    Entry::Closed => {
+                        return Action::Reply(Message::Error {
+                            code: ErrorCode::Unauthorized,
+                            text: "this show has no leader key: nobody may lead it".into(),
+                        })
+                    }
+                    Entry::Proof(key) => key,
+                };
                 let proven = p
                     .nonce
                     .as_deref()
-                    .is_some_and(|nonce| admission.key.verify(nonce, &p.name, p.role, &proof));
+                    .is_some_and(|nonce| key.verify(nonce, &p.name, p.role, &proof));
                 if !proven {
+                    let which = if p.role == Role::Leader { "leader" } else { "show" };
                     return Action::Reply(Message::Error {
                         code: ErrorCode::Unauthorized,
-                        text: "the proof does not match this connection's challenge, hello and the show key".into(),
+                        text: format!(
+                            "the proof does not match this connection's challenge, its hello and the {which} key"
+                        ),
                     });
                 }
                 p.admitted = true;
@@ -315,20 +386,32 @@ impl QuorumTable {
         })
     }
 
-    /// The group's cycle, relayed to everyone: the leader's report, else that
-    /// of the longest-running member (the earliest hello) still heard from
-    /// within `silence_s` of `now`.
+    /// The group's cycle, relayed to everyone: the leader's report, else the
+    /// robots' median one, among those heard from within `silence_s` of
+    /// `now`. The median is by position in the dance (cycle plus the part of
+    /// a turn), so no single robot, however long it has run, jumps the group
+    /// elsewhere; between two middle reports the longest-running robot's
+    /// (the earliest hello) is taken.
     pub fn group_cycle(&self, now: f64) -> Option<CycleMsg> {
         let heard = |p: &&Participant| p.cycle.is_some() && self.heard(p, now);
         let members = || self.participants.values().filter(heard);
-        members()
-            .find(|p| p.role == Role::Leader)
-            .or_else(|| {
-                members()
-                    .filter(|p| p.role == Role::Robot)
-                    .min_by(|a, b| a.since.total_cmp(&b.since))
+        if let Some(c) = members().find(|p| p.role == Role::Leader).and_then(|p| p.cycle) {
+            return Some(c);
+        }
+        let mut robots: Vec<(f64, f64, CycleMsg)> = members()
+            .filter(|p| p.role == Role::Robot)
+            .filter_map(|p| {
+                p.cycle
+                    .map(|c| (c.cycle as f64 + c.phase / std::f64::consts::TAU, p.since, c))
             })
-            .and_then(|p| p.cycle)
+            .collect();
+        if robots.is_empty() {
+            return None;
+        }
+        robots.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        let n = robots.len();
+        let middle = &robots[(n - 1) / 2..=n / 2];
+        middle.iter().min_by(|a, b| a.1.total_cmp(&b.1)).map(|r| r.2)
     }
 
     /// Whether `p` was heard from within its silence limit of `now`:
@@ -436,6 +519,112 @@ mod tests {
         assert_eq!(t.group_cycle(20.0), None);
     }
 
+    /// One robot, the longest running of all, reports another place in the
+    /// dance: the median of the others' holds, and it moves no one.
+    #[test]
+    fn no_single_robot_sets_the_group_s_cycle() {
+        let mut t = table();
+        let report = |k, phase| {
+            Message::Cycle(CycleMsg {
+                time: 10.0,
+                cycle: k,
+                phase,
+            })
+        };
+        for id in 1..=4 {
+            t.connect(id);
+            t.handle(id, hello(&format!("r{id}"), Role::Robot), id as f64);
+            t.handle(id, state(10.0, 1.0, 0.0), 10.0);
+        }
+        // Robot 1 said hello first and claims cycle 40; the others are in
+        // cycle 6, one of them just past the turn.
+        t.handle(1, report(40, 1.0), 10.0);
+        t.handle(2, report(6, 6.2), 10.0);
+        t.handle(3, report(7, 0.05), 10.0);
+        t.handle(4, report(6, 6.1), 10.0);
+        let c = t.group_cycle(10.0).expect("a cycle");
+        assert_eq!((c.cycle, c.phase), (6, 6.2), "the median report, robot 2's");
+        // With two middle reports, the longer-running robot's.
+        t.disconnect(3);
+        assert_eq!(t.group_cycle(10.0).map(|c| c.phase), Some(6.2));
+    }
+
+    /// The leader's role needs the leader key, which robots do not hold: a
+    /// robot admitted by the show key cannot lead, and a show without a
+    /// leader key has no leader at all.
+    #[test]
+    fn only_the_leader_key_leads() {
+        let show = ShowKey::new(b"the spring tour's show key").expect("key");
+        let leader = ShowKey::new(b"the spring tour's leader key").expect("key");
+        let mut q = keyed(false);
+        q.connect(1);
+        q.challenge(1, "00aa".into());
+        // No leader key on the server: the hello as leader is refused.
+        assert_eq!(
+            code(&q.handle(1, hello("music", Role::Leader), 1.0)),
+            Some(ErrorCode::Unauthorized)
+        );
+        let a = q.handle(
+            1,
+            Message::Auth {
+                proof: show.prove("00aa", "music", Role::Leader),
+            },
+            1.0,
+        );
+        assert_eq!(code(&a), Some(ErrorCode::Unauthorized));
+        assert!(!q.participant(1).expect("p").admitted);
+        // With one: the show key's proof for the leader role is refused,
+        // the leader key's admitted.
+        if let Some(a) = q.admission.as_mut() {
+            a.leader_key = Some(leader.clone());
+        }
+        q.handle(1, hello("music", Role::Leader), 1.0);
+        let a = q.handle(
+            1,
+            Message::Auth {
+                proof: show.prove("00aa", "music", Role::Leader),
+            },
+            1.0,
+        );
+        assert_eq!(code(&a), Some(ErrorCode::Unauthorized));
+        let a = q.handle(
+            1,
+            Message::Auth {
+                proof: leader.prove("00aa", "music", Role::Leader),
+            },
+            1.0,
+        );
+        assert_eq!(a, Action::Reply(Message::Ok { what: "auth".into() }));
+        q.handle(1, state(1.0, 1.0, 0.0), 1.0);
+        assert_eq!(q.mean(1.0).n, 1);
+        // A robot does not prove the leader key with the show key's proof.
+        q.connect(2);
+        q.challenge(2, "00bb".into());
+        q.handle(2, hello("r2", Role::Leader), 1.0);
+        let a = q.handle(
+            2,
+            Message::Auth {
+                proof: show.prove("00bb", "r2", Role::Leader),
+            },
+            1.0,
+        );
+        assert_eq!(code(&a), Some(ErrorCode::Unauthorized));
+        // A leader key alone: robots join open, the leader proves its key.
+        let mut q = table();
+        q.admission = Some(Admission {
+            show_key: None,
+            leader_key: Some(leader),
+            allow_observers: false,
+        });
+        q.connect(1);
+        assert!(q.challenge(1, "00cc".into()).is_some());
+        assert!(q.receives(1), "a robot needs no key here");
+        q.handle(1, state(1.0, 1.0, 0.0), 1.0);
+        assert_eq!(q.mean(1.0).n, 1);
+        q.handle(1, hello("r1", Role::Leader), 1.0);
+        assert!(!q.receives(1), "as the leader it must prove the key");
+    }
+
     fn state(time: f64, x: f64, y: f64) -> Message {
         Message::State(StateMsg {
             time,
@@ -526,7 +715,8 @@ mod tests {
     fn keyed(allow_observers: bool) -> QuorumTable {
         let mut q = table();
         q.admission = Some(Admission {
-            key: ShowKey::new(b"the spring tour's show key").expect("key"),
+            show_key: Some(ShowKey::new(b"the spring tour's show key").expect("key")),
+            leader_key: None,
             allow_observers,
         });
         q

@@ -79,8 +79,11 @@ pub struct RobotConfig {
     /// Stamp the server's time as measured with ping/pong (else this
     /// machine's own clock, for clocks NTP keeps together).
     pub clock_sync: bool,
-    /// The show key, to answer a server's challenge (`protocol::auth`).
+    /// The show key, to answer a server's challenge (`protocol::auth`) as
+    /// a robot.
     pub show_key: Option<ShowKey>,
+    /// The leader key, to answer it as the leader.
+    pub leader_key: Option<ShowKey>,
 }
 
 impl Default for RobotConfig {
@@ -104,11 +107,21 @@ impl Default for RobotConfig {
             join_wait_s: 2.0,
             clock_sync: true,
             show_key: None,
+            leader_key: None,
         }
     }
 }
 
 impl RobotConfig {
+    /// The key this participant proves in its role.
+    fn key(&self) -> Option<&ShowKey> {
+        if self.leader {
+            self.leader_key.as_ref()
+        } else {
+            self.show_key.as_ref()
+        }
+    }
+
     /// Every rate, period and limit within [`crate::bounds`].
     pub fn validate(&self) -> Result<(), crate::bounds::OutOfRange> {
         use crate::bounds;
@@ -566,7 +579,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
     // takes states once it has said `ok:auth`; one that opens with a mean
     // runs open. Without a key of its own the agent sends regardless (an
     // open server, or a keyed one that refuses it and says so).
-    let mut admission = if config.show_key.is_some() {
+    let mut admission = if config.key().is_some() {
         Admission::Unknown
     } else {
         Admission::Open
@@ -647,7 +660,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
                 if let Some(nonce) = challenge {
-                    match &config.show_key {
+                    match config.key() {
                         Some(key) => {
                             admission = Admission::Pending;
                             let auth = Message::Auth { proof: key.prove(&nonce, &config.name, role) };
@@ -655,7 +668,11 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                                 return e.to_string();
                             }
                         }
-                        None => tracing::warn!("the server asks for the show key and this agent has none (--show-key)"),
+                        // A server with a leader key alone lets robots in
+                        // without one.
+                        None => tracing::info!(
+                            "the server sent a challenge and this agent has no key for its role (--show-key, --leader-key)"
+                        ),
                     }
                 }
                 if !pongs.is_empty() {

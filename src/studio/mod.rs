@@ -68,6 +68,10 @@ pub struct StudioConfig {
     /// participant the studio starts (robots, leader, watcher, operator)
     /// proves it.
     pub show_key: Option<ShowKey>,
+    /// The leader key, which the music's leader proves. An embedded server
+    /// with a show key and none given gets a fresh one, known only to this
+    /// process.
+    pub leader_key: Option<ShowKey>,
 }
 
 /// Where the studio's picture of the quorum comes from. There is one per
@@ -136,13 +140,17 @@ pub const FORGET_S: f64 = 10.0;
 impl Studio {
     /// Starts a live studio: the embedded server (unless given one), the
     /// simulated robots and the leader, and the watcher.
-    pub fn live(config: StudioConfig, clock: Clock) -> std::io::Result<Self> {
+    pub fn live(mut config: StudioConfig, clock: Clock) -> std::io::Result<Self> {
+        if config.server.is_none() && config.show_key.is_some() && config.leader_key.is_none() {
+            config.leader_key = Some(ShowKey::generate().map_err(std::io::Error::other)?);
+        }
         let embedded = match config.server {
             Some(_) => None,
             None => Some(EmbeddedServer::start(ServerConfig {
                 kappa: config.kappa,
                 operator_token: Some(config.token.clone()),
                 show_key: config.show_key.clone(),
+                leader_key: config.leader_key.clone(),
                 ..ServerConfig::default()
             })?),
         };
@@ -163,7 +171,7 @@ impl Studio {
                 "music",
                 period,
                 music.transport().clone(),
-                config.show_key.clone(),
+                config.leader_key.clone(),
             )?)
         } else {
             None

@@ -402,17 +402,22 @@ fn well_formed_lies_are_refused_and_move_no_one() {
     assert!(max_spread_ms(&samples) < 10.0);
 }
 
-/// A show with a key: two robots that hold it dance together with N = 2;
-/// a third without it is refused, never counted, never sent the mean (it
-/// runs free); a raw client that sends a state is told it needs the key.
+/// A show with a key: two robots that hold it dance together with their
+/// leader, who holds the leader key (N = 3); a robot with the show key that
+/// says hello as the leader is refused, and so is a third robot without any
+/// key (it runs free, never sent the mean); a raw client that sends a state
+/// is told it needs the key.
 #[test]
 fn only_those_who_hold_the_show_key_take_part() {
     let dir = temp_dir("show-key");
     let key = dir.join("show.key");
     std::fs::write(&key, "a key for the spring tour, 32 b\n").expect("key");
+    let leader_key = dir.join("leader.key");
+    std::fs::write(&leader_key, "the spring tour's leader, its key\n").expect("key");
     let key_arg = key.to_string_lossy().into_owned();
-    let (_server, addr) = server("127.0.0.1:0", &["--show-key", &key_arg]);
-    let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
+    let leader_arg = leader_key.to_string_lossy().into_owned();
+    let (_server, addr) = server("127.0.0.1:0", &["--show-key", &key_arg, "--leader-key", &leader_arg]);
+    let paths: Vec<PathBuf> = (0..5).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let mut robots: Vec<Proc> = (0..2)
         .map(|i| {
             robot(
@@ -424,6 +429,28 @@ fn only_those_who_hold_the_show_key_take_part() {
         })
         .collect();
     robots.push(robot(&addr, "stranger", &paths[2], &["--duration", "5"]));
+    robots.push(robot(
+        &addr,
+        "music",
+        &paths[3],
+        &["--duration", "5", "--leader", "--no-join", "--leader-key", &leader_arg],
+    ));
+    // Holds the show key, and proves it for the leader's role.
+    robots.push(robot(
+        &addr,
+        "impostor",
+        &paths[4],
+        &[
+            "--duration",
+            "5",
+            "--leader",
+            "--no-join",
+            "--initial-phase",
+            "3",
+            "--leader-key",
+            &key_arg,
+        ],
+    ));
 
     let mut raw = TcpStream::connect(&addr).expect("connect");
     let t = chorus::clock::unix_now();
@@ -436,7 +463,7 @@ fn only_those_who_hold_the_show_key_take_part() {
         "{replies}"
     );
     assert!(
-        !replies.contains(":2:1;"),
+        !replies.contains(":2:1;") && !replies.contains(":3:1;"),
         "an unadmitted client got the mean: {replies}"
     );
     drop(raw);
@@ -448,16 +475,25 @@ fn only_those_who_hold_the_show_key_take_part() {
     for rows in &t[..2] {
         let late: Vec<&TraceRow> = rows.iter().filter(|r| r.time > rows[0].time + 2.5).collect();
         assert!(late.len() > 100);
-        assert!(late.iter().all(|r| r.coupled && r.n == 2), "a keyed robot saw N ≠ 2");
+        assert!(late.iter().all(|r| r.coupled && r.n == 3), "a keyed robot saw N ≠ 3");
     }
     assert!(t[2].iter().all(|r| !r.coupled), "the stranger was coupled");
-    let end = t[..2].iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
-    let samples = spread_over(&t[..2], t[0][0].time + 3.0, end);
+    let end = t[..2]
+        .iter()
+        .chain(&t[3..4])
+        .map(|r| r[r.len() - 1].time)
+        .fold(f64::INFINITY, f64::min);
+    let group = [t[0].clone(), t[1].clone(), t[3].clone()];
+    let samples = spread_over(&group, t[0][0].time + 3.0, end);
+    let impostor = spread_over(&[t[0].clone(), t[4].clone()], t[0][0].time + 3.0, end);
     eprintln!(
-        "FIGURE show key: widest gap of the two keyed robots {:.3} ms",
-        max_spread_ms(&samples)
+        "FIGURE show key: widest gap of the two keyed robots and their leader {:.3} ms; the impostor stays {:.0} ms away",
+        max_spread_ms(&samples),
+        max_spread_ms(&impostor)
     );
     assert!(max_spread_ms(&samples) < 10.0);
+    // The impostor started half a cycle off and no one followed it.
+    assert!(max_spread_ms(&impostor) > 100.0);
 }
 
 /// How an admitted participant lies ([`an_admitted_liar_moves_no_one`]).

@@ -96,6 +96,7 @@ fn live_config() -> StudioConfig {
         music: None,
         audio: silent(),
         show_key: None,
+        leader_key: None,
     }
 }
 
@@ -390,12 +391,14 @@ fn render_phase_circle_draws_the_panel() {
 
 /// The live studio plays the music as the leader: the leader joins the
 /// quorum, the transport's Pause button stops the music, and seeking moves
-/// the leader's phase.
+/// the leader's phase. The show has a key and no leader key is given: the
+/// studio makes its own for its embedded server and its leader.
 #[test]
 fn the_transport_drives_the_music_leader() {
     let config = StudioConfig {
         leader: true,
         music: Some((chorus::studio::demo_music().expect("demo music"), "demo".into())),
+        show_key: chorus::protocol::auth::ShowKey::new(b"the studio test's show key"),
         ..live_config()
     };
     let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");

@@ -21,6 +21,8 @@
 //!   threads, for the studio and the demo.
 //! * [`music`]: the synthesizer, WAV, tempo and beat detection (pure).
 //! * [`plot`]: PNG figures of a run (spread over time, sweeps).
+//! * [`hostile`]: hostile load on a server and honest probes that measure
+//!   it (`chorus bench hostile`, the security tests).
 
 // `!(a <= b)` is how this crate says "not known to be within": it is true
 // for NaN, which a plain `a > b` would let through. Deliberate everywhere.
@@ -31,6 +33,7 @@ pub mod bounds;
 pub mod choreo;
 pub mod clock;
 pub mod fsutil;
+pub mod hostile;
 pub mod live;
 pub mod music;
 pub mod plot;

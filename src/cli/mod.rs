@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::{bail, Context as _};
 use clap::{Args, Parser, Subcommand};
 
+mod bench;
 mod choreo;
 mod music;
 #[cfg(feature = "studio")]
@@ -52,6 +53,9 @@ enum Command {
     Swarm(swarm::SwarmArgs),
     /// Run the swarm lab over a range of latencies, once per prediction.
     Sweep(swarm::SweepArgs),
+    /// Measure the running system (hostile load on a server).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
     /// The studio (what `chorus` alone opens): an embedded server, simulated
     /// robots, the demo dance, the 3D view, the phases and the operator.
     #[cfg(feature = "studio")]
@@ -336,6 +340,7 @@ pub fn main() -> ExitCode {
         Some(Command::Analyze(a)) => analyze(a),
         Some(Command::Swarm(a)) => swarm::swarm(a),
         Some(Command::Sweep(a)) => swarm::sweep(a),
+        Some(Command::Bench(c)) => bench::bench(c),
         Some(Command::Check(a)) => match choreo::check(a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::FAILURE,

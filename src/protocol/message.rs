@@ -274,6 +274,8 @@ pub enum ErrorCode {
     /// Well formed, but no oscillator could have sent it
     /// (`sync::plausible`).
     Implausible,
+    /// A hello with the name of another participant still taking part.
+    NameInUse,
 }
 
 impl ErrorCode {
@@ -287,6 +289,7 @@ impl ErrorCode {
             Self::Unauthorized => "unauthorized",
             Self::Refused => "refused",
             Self::Implausible => "implausible",
+            Self::NameInUse => "name-in-use",
         }
     }
 
@@ -299,6 +302,7 @@ impl ErrorCode {
             "unauthorized" => Self::Unauthorized,
             "refused" => Self::Refused,
             "implausible" => Self::Implausible,
+            "name-in-use" => Self::NameInUse,
             _ => return None,
         })
     }

@@ -230,6 +230,30 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
 /// only slows itself down, and nothing grows without bound.
 const REPLY_QUEUE: usize = 64;
 
+/// A connection must take part this soon after it opens (a well-formed
+/// message and, on a keyed show, its admission; or watching where observers
+/// are allowed), else it is closed: a slowloris that trickles a byte a
+/// second, or a connection that never speaks, does not hold a slot.
+pub const ENGAGE_WITHIN_S: f64 = 5.0;
+
+/// A write to a connection that takes longer than this closes it: a client
+/// that never reads (its socket buffer full) is dropped, not waited on.
+pub const WRITE_STALL_S: f64 = 2.0;
+
+/// Messages read from one connection per second at most, sustained (and in
+/// one burst). An honest robot sends about 120 (states and cycles at 50 Hz,
+/// pings at 20 Hz); past the budget the server reads that connection more
+/// slowly, so a flood costs the others nothing but the bytes (TCP pushes
+/// back on the sender).
+pub const MESSAGE_BUDGET_PER_S: f64 = 2000.0;
+
+/// The kernel's send buffer for each connection (Linux doubles it): what a
+/// client that does not read can make the server hold, and enough for a
+/// watcher of a thousand robots (130 kB a broadcast) on a Wi-Fi round trip
+/// of tens of milliseconds. Past it, writes stall and [`WRITE_STALL_S`]
+/// closes the connection.
+pub const SEND_BUFFER_BYTES: usize = 128 * 1024;
+
 async fn serve_connection(
     id: u64,
     stream: TcpStream,
@@ -238,6 +262,7 @@ async fn serve_connection(
     challenge: Option<Message>,
 ) {
     let _ = stream.set_nodelay(true);
+    let _ = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER_BYTES);
     let (mut reader, mut writer) = stream.into_split();
     let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
     if let Some(c) = challenge {
@@ -282,8 +307,13 @@ async fn serve_connection(
             if out.is_empty() {
                 continue;
             }
-            if writer.write_all(out.as_bytes()).await.is_err() {
-                return;
+            match tokio::time::timeout(Duration::from_secs_f64(WRITE_STALL_S), writer.write_all(out.as_bytes())).await {
+                Ok(Ok(())) => {}
+                Ok(Err(_)) => return,
+                Err(_) => {
+                    tracing::warn!(id, "closed: it has not read for {WRITE_STALL_S} s");
+                    return;
+                }
             }
         }
     };
@@ -292,6 +322,9 @@ async fn serve_connection(
         let mut buf = vec![0u8; 4096];
         let mut stop = false;
         let mut logged_refusal = false;
+        // A token bucket of messages (MESSAGE_BUDGET_PER_S).
+        let mut budget = MESSAGE_BUDGET_PER_S;
+        let mut refilled = tokio::time::Instant::now();
         loop {
             let n = match reader.read(&mut buf).await {
                 Ok(0) | Err(_) => break,
@@ -299,8 +332,10 @@ async fn serve_connection(
             };
             let now = unix_now();
             let mut replies = Vec::new();
+            let mut frames = 0usize;
             framer.push(&buf[..n], |frame| match frame {
                 Frame::Message(m) => {
+                    frames += 1;
                     if matches!(m, Message::Hello { .. }) {
                         greeted.store(true, Ordering::Relaxed);
                     }
@@ -324,6 +359,7 @@ async fn serve_connection(
                     }
                 }
                 Frame::Invalid(e) => {
+                    frames += 1;
                     tracing::debug!(id, "dropped a bad message: {e}");
                     replies.push(e.reply());
                 }
@@ -346,14 +382,32 @@ async fn serve_connection(
                 tokio::time::sleep(Duration::from_millis(20)).await;
                 shared.stop.notify_one();
             }
+            let at = tokio::time::Instant::now();
+            budget = (budget + at.duration_since(refilled).as_secs_f64() * MESSAGE_BUDGET_PER_S)
+                .min(MESSAGE_BUDGET_PER_S)
+                - frames as f64;
+            refilled = at;
+            if budget < 0.0 {
+                // Over the budget: read this connection again only once it
+                // has earned back what it spent.
+                tokio::time::sleep(Duration::from_secs_f64(-budget / MESSAGE_BUDGET_PER_S)).await;
+            }
         }
         if framer.pending() > 0 {
             tracing::debug!(id, bytes = framer.pending(), "hang-up inside a message");
+        }
+    };
+    // A connection that has not begun to take part by the deadline goes.
+    let deadline = async {
+        tokio::time::sleep(Duration::from_secs_f64(ENGAGE_WITHIN_S)).await;
+        if shared.table().engaged(id) {
+            std::future::pending::<()>().await;
         }
     };
     // Either half ending ends the connection.
     tokio::select! {
         _ = write_task => {}
         _ = read_task => {}
+        _ = deadline => tracing::debug!(id, "closed: not taking part {ENGAGE_WITHIN_S} s after it opened"),
     }
 }

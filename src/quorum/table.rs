@@ -42,6 +42,11 @@ pub struct Participant {
     pub admitted: bool,
     /// Whether it was told that it is not admitted (once per connection).
     told_unadmitted: bool,
+    /// Whether it has sent one well-formed message.
+    spoke: bool,
+    /// Whether its hello took a name that another participant holds: until
+    /// a hello with a free name, nothing it sends counts.
+    name_taken: bool,
 }
 
 impl Participant {
@@ -175,8 +180,20 @@ impl QuorumTable {
                 // Until it says hello it is a version-1 robot.
                 admitted: self.open_to(Role::Robot),
                 told_unadmitted: false,
+                spoke: false,
+                name_taken: false,
             },
         );
+    }
+
+    /// Whether connection `id` takes part by now: it spoke and is admitted
+    /// (with a free name), or it watches where observers are allowed. The
+    /// server closes a connection that is not engaged soon after it opens.
+    pub fn engaged(&self, id: u64) -> bool {
+        let allow_observers = self.admission.as_ref().is_some_and(|a| a.allow_observers);
+        self.participants
+            .get(&id)
+            .is_some_and(|p| (p.spoke && p.admitted && !p.name_taken) || (p.watching && allow_observers))
     }
 
     /// Whether `role` takes part on its hello alone.
@@ -209,19 +226,45 @@ impl QuorumTable {
     /// Applies a message from connection `id` received at server time `now`.
     pub fn handle(&mut self, id: u64, message: Message, now: f64) -> Action {
         let allow_observers = self.admission.as_ref().is_some_and(|a| a.allow_observers);
-        if let Message::Hello { role, .. } = &message {
+        if let Some(p) = self.participants.get_mut(&id) {
+            p.spoke = true;
+        }
+        if let Message::Hello { name, role, .. } = &message {
             let role = *role;
             let closed = self
                 .admission
                 .as_ref()
                 .is_some_and(|a| matches!(a.entry(role), Entry::Closed));
             let admitted = self.open_to(role);
+            // A name is one dancer's: another connection that sends states
+            // under it and was heard from lately keeps it (a robot back
+            // after a network cut gets it once its old connection is silent).
+            let taken = matches!(role, Role::Robot | Role::Leader)
+                && self.participants.iter().any(|(&other, q)| {
+                    other != id
+                        && q.name == *name
+                        && matches!(q.role, Role::Robot | Role::Leader)
+                        && q.state.is_some()
+                        && self.heard(q, now)
+                });
             let Some(p) = self.participants.get_mut(&id) else {
                 return Action::None;
             };
             let Message::Hello { name, role, drives } = message else {
                 return Action::None;
             };
+            if taken {
+                p.admitted = false;
+                p.name_taken = true;
+                p.state = None;
+                p.cycle = None;
+                p.told_unadmitted = true;
+                return Action::Reply(Message::Error {
+                    code: ErrorCode::NameInUse,
+                    text: format!("the name {name} is taken by a participant still dancing; say hello with another"),
+                });
+            }
+            p.name_taken = false;
             // A hello (re)starts the participant: a robot that fell or
             // re-initialized says hello again, and its old state leaves
             // the mean until it sends a new one.
@@ -293,6 +336,12 @@ impl QuorumTable {
             // Taken above.
             Message::Hello { .. } => Action::None,
             Message::Auth { proof } => {
+                if p.name_taken {
+                    return Action::Reply(Message::Error {
+                        code: ErrorCode::NameInUse,
+                        text: "say hello with a free name first".into(),
+                    });
+                }
                 let Some(admission) = &self.admission else {
                     return Action::Reply(Message::Ok { what: "auth".into() });
                 };
@@ -547,6 +596,39 @@ mod tests {
         // With two middle reports, the longer-running robot's.
         t.disconnect(3);
         assert_eq!(t.group_cycle(10.0).map(|c| c.phase), Some(6.2));
+    }
+
+    /// A second connection that says hello with the name of a robot still
+    /// dancing is refused and counts not; once the first has gone silent,
+    /// the name is free (a robot back after a network cut).
+    #[test]
+    fn a_name_in_use_is_refused_until_its_holder_goes_quiet() {
+        let mut q = table();
+        for id in 1..=3 {
+            q.connect(id);
+        }
+        assert!(!q.engaged(1), "has said nothing yet");
+        q.handle(1, hello("nao3", Role::Robot), 10.0);
+        q.handle(1, state(10.0, 1.0, 0.0), 10.0);
+        assert!(q.engaged(1));
+        assert_eq!(
+            code(&q.handle(2, hello("nao3", Role::Robot), 10.1)),
+            Some(ErrorCode::NameInUse)
+        );
+        assert_eq!(
+            q.handle(2, state(10.1, -1.0, 0.0), 10.1),
+            Action::None,
+            "refused silently"
+        );
+        assert_eq!(q.mean(10.1).n, 1);
+        assert!(!q.engaged(2) && !q.receives(2));
+        // An observer may share a name: it sends no state.
+        assert_eq!(q.handle(3, hello("nao3", Role::Observer), 10.1), Action::None);
+        // nao3's first connection goes quiet: the name is free.
+        assert_eq!(q.handle(2, hello("nao3", Role::Robot), 11.0), Action::None);
+        q.handle(2, state(11.0, 1.0, 0.0), 11.0);
+        assert!(q.engaged(2));
+        assert_eq!(q.mean(11.0).n, 1);
     }
 
     /// The leader's role needs the leader key, which robots do not hold: a

@@ -31,7 +31,7 @@ use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
 use crate::protocol::auth::ShowKey;
-use crate::protocol::{ClockReport, CycleMsg, Drives, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::clock_offset::{
     silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST,
     PING_INTERVAL_S,
@@ -533,8 +533,13 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
                 Ok(Ok(stream)) => {
                     shared.connections.fetch_add(1, Ordering::Relaxed);
                     tracing::info!(server = %config.server, "connected");
-                    backoff = Duration::from_millis(100);
                     let reason = session(config, shared, stream).await;
+                    // A server that turned this agent away (its name is in
+                    // use) is tried again ever more slowly; one that went
+                    // away, at once.
+                    if !reason.ends_with(NAME_IN_USE) {
+                        backoff = Duration::from_millis(100);
+                    }
                     // Without a server the robot runs at nominal speed, not
                     // pulled towards an old mean.
                     shared.link().answer = None;
@@ -554,6 +559,10 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
     });
 }
 
+/// How a session that the server turned away for its name ends its reason.
+const NAME_IN_USE: &str = " (name-in-use)";
+
+/// One connection to the server, until it ends; returns why it ended.
 async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> String {
     let _ = stream.set_nodelay(true);
     let (mut reader, mut writer) = stream.into_split();
@@ -635,6 +644,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                 let mut cycle = None;
                 let mut pongs = Vec::new();
                 let mut challenge = None;
+                let mut name_taken = None;
                 framer.push(&buf[..n], |frame| match frame {
                     Frame::Message(Message::Mean(m)) => {
                         if admission == Admission::Unknown {
@@ -653,12 +663,18 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                         received,
                     }),
                     Frame::Message(Message::Cycle(c)) => cycle = Some(c),
+                    Frame::Message(Message::Error { code: ErrorCode::NameInUse, text }) => name_taken = Some(text),
                     Frame::Message(Message::Error { code, text }) => {
                         tracing::warn!("server refused a message ({}): {text}", code.as_str());
                     }
                     Frame::Message(_) => {}
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
+                if let Some(text) = name_taken {
+                    // Its old connection may still be open: try again after
+                    // the backoff, by when it has gone silent.
+                    return format!("{text}{NAME_IN_USE}");
+                }
                 if let Some(nonce) = challenge {
                     match config.key() {
                         Some(key) => {

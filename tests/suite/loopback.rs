@@ -728,3 +728,77 @@ fn rates_a_timer_cannot_hold_are_refused_by_name() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+/// Hostile load (docs/security.md): connections past the cap are refused;
+/// then slowloris clients, observers that never read, a flood of junk and
+/// a client that steals an honest robot's name all at once. The honest
+/// robots are answered throughout with N = 4 (the thief never counts), the
+/// slowloris clients and the non-readers are closed, and the server's
+/// memory stays small. The
+/// answer ages are `chorus bench hostile`'s to measure, not a test's.
+#[test]
+fn hostile_clients_move_no_honest_robot() {
+    use chorus::hostile::{resident_kib, Attack, AttackKind, HonestProbe};
+    use std::sync::atomic::Ordering::Relaxed;
+    let _one = super::procs::one_timing_test();
+    let (server, addr) = server("127.0.0.1:0", &["--max-connections", "24"]);
+    let sock: std::net::SocketAddr = addr.parse().expect("addr");
+    let probes: Vec<HonestProbe> = (1..=4)
+        .map(|i| HonestProbe::start(sock, &format!("r{i}"), 2.0).expect("probe"))
+        .collect();
+    std::thread::sleep(Duration::from_secs(1));
+    let settle = || {
+        for p in &probes {
+            p.take();
+        }
+    };
+    settle();
+    let check = |phase: &str, seconds: f64| {
+        for (i, p) in probes.iter().enumerate() {
+            let log = p.take();
+            assert!(
+                log.n.len() as f64 > 0.5 * 50.0 * seconds,
+                "{phase}: r{} got {} means in {seconds} s",
+                i + 1,
+                log.n.len()
+            );
+            assert!(log.n.iter().all(|&n| n == 4), "{phase}: N ≠ 4 at r{}", i + 1);
+            assert!(log.errors.is_empty(), "{phase}: r{} was told {:?}", i + 1, log.errors);
+        }
+    };
+
+    let past_cap = Attack::start(sock, AttackKind::PastCap, 24, "r1").expect("attack");
+    std::thread::sleep(Duration::from_secs(3));
+    let refused = past_cap.counts.refused_full.load(Relaxed);
+    drop(past_cap);
+    check("past the cap", 3.0);
+    assert!(refused > 0, "no connection was refused past the cap");
+    std::thread::sleep(Duration::from_millis(500));
+    settle();
+
+    let slowloris = Attack::start(sock, AttackKind::Slowloris, 6, "r1").expect("attack");
+    let attacks = [
+        Attack::start(sock, AttackKind::NonReader, 3, "r1").expect("attack"),
+        Attack::start(sock, AttackKind::JunkFlood, 1, "r1").expect("attack"),
+        Attack::start(sock, AttackKind::NameInUse, 1, "r1").expect("attack"),
+    ];
+    std::thread::sleep(Duration::from_secs(10));
+    let rss_kib = resident_kib(server.0.id()).expect("the server's memory");
+    check("under the attacks", 10.0);
+    let closed = slowloris.counts.closed.load(Relaxed);
+    let non_readers_closed = attacks[0].counts.closed.load(Relaxed);
+    let thefts = attacks[2].counts.name_in_use.load(Relaxed);
+    eprintln!(
+        "FIGURE hostile: {refused} refused past the cap, {closed} slowloris and {non_readers_closed} non-readers \
+         closed, {thefts} name thefts refused, {:.1} MiB of junk sent, server RSS {:.1} MiB",
+        attacks[1].counts.bytes.load(Relaxed) as f64 / 1048576.0,
+        rss_kib as f64 / 1024.0
+    );
+    assert!(closed >= 6, "only {closed} of 6 slowloris clients were closed in 10 s");
+    assert!(
+        non_readers_closed >= 3,
+        "only {non_readers_closed} of 3 non-readers were closed in 10 s"
+    );
+    assert!(thefts >= 1, "the name thief was never told");
+    assert!(rss_kib < 64 * 1024, "server RSS {rss_kib} KiB");
+}

@@ -40,10 +40,21 @@ fn every_example_in_the_protocol_doc() {
             let (text, code) = line.split_once(" → ").expect("`MESSAGE → code`");
             let err = Message::parse(text.as_bytes()).expect_err(text);
             assert_eq!(err.code().as_str(), code, "`{text}`: {err}");
-            assert!(
-                err.to_string().contains(&text[..text.len().min(20)]),
-                "the error quotes the message: {err}"
-            );
+            let secret = ["kappa:", "stop:", "auth:"].iter().any(|w| text.starts_with(w));
+            if secret {
+                // The token or proof is hidden, the rest quoted.
+                let token = text.split(':').nth(1).unwrap_or_default();
+                let e = err.to_string();
+                assert!(
+                    e.contains("<hidden>") && !e.contains(token),
+                    "the error shows the secret: {e}"
+                );
+            } else {
+                assert!(
+                    err.to_string().contains(&text[..text.len().min(20)]),
+                    "the error quotes the message: {err}"
+                );
+            }
             invalid += 1;
         }
     }

@@ -13,6 +13,10 @@ pub const PERIOD_S: RangeInclusive<f64> = 0.05..=3_600.0;
 pub const LIMIT_S: RangeInclusive<f64> = 0.001..=3_600.0;
 /// The coupling strength κ.
 pub const KAPPA: RangeInclusive<f64> = 0.0..=1_000.0;
+/// Simulated robots started on threads (`chorus demo`, the studio).
+pub const LIVE_ROBOTS: RangeInclusive<f64> = 0.0..=1_000.0;
+/// A sound output's latency to take away, ms.
+pub const AUDIO_LATENCY_MS: RangeInclusive<f64> = 0.0..=10_000.0;
 
 /// A value outside its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

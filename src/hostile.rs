@@ -74,7 +74,7 @@ impl Drop for HonestProbe {
 }
 
 fn probe_loop(mut stream: TcpStream, omega: f64, log: &Mutex<ProbeLog>, stop: &AtomicBool) {
-    let mut framer = Framer::new();
+    let mut framer = Framer::from_server();
     let mut buf = [0u8; 8192];
     let mut next_send = Instant::now();
     while !stop.load(Ordering::Relaxed) {

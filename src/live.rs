@@ -269,7 +269,7 @@ fn watch_once(
     stream.set_read_timeout(Some(Duration::from_millis(100)))?;
     stream.write_all(format!("hello:{name}:observer:none;watch;").as_bytes())?;
     lock(state).connected = true;
-    let mut framer = Framer::new();
+    let mut framer = Framer::from_server();
     let mut buf = [0u8; 16 * 1024];
     let mut peers = Vec::new();
     while !stop.load(Ordering::Relaxed) {
@@ -307,27 +307,43 @@ fn watch_once(
 /// Sends a κ change as the operator and waits (up to 2 s) for the server's
 /// answer. Blocking: call it from a thread of its own.
 pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64, key: Option<&ShowKey>) -> Result<(), String> {
-    const NAME: &str = "studio-operator";
-    let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1)).map_err(|e| e.to_string())?;
-    stream
-        .set_read_timeout(Some(Duration::from_millis(200)))
-        .map_err(|e| e.to_string())?;
-    stream
-        .write_all(format!("hello:{NAME}:operator:none;").as_bytes())
-        .map_err(|e| e.to_string())?;
     let command = Message::SetKappa {
         token: token.to_string(),
         kappa,
     };
+    operator_command(server, "studio-operator", &command, key).map(|_| ())
+}
+
+/// Says hello to `server` as the operator `name`, proves `key` if the
+/// server asks, sends `command` (a κ change or a stop) and waits up to 2 s
+/// for the answer: what the server's `ok:` names, or why it refused.
+pub fn operator_command(
+    server: SocketAddr,
+    name: &str,
+    command: &Message,
+    key: Option<&ShowKey>,
+) -> Result<String, String> {
+    let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1)).map_err(|e| e.to_string())?;
+    stream
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .map_err(|e| e.to_string())?;
+    let hello = Message::Hello {
+        name: name.to_string(),
+        role: Role::Operator,
+        drives: crate::protocol::Drives::None,
+    };
+    stream
+        .write_all(hello.to_wire().as_bytes())
+        .map_err(|e| e.to_string())?;
     // The command goes once the server has shown whether it has a key: a
     // challenge first (answered with the proof), or a mean (open).
     let mut sent = false;
-    let mut framer = Framer::new();
+    let mut framer = Framer::from_server();
     let mut buf = [0u8; 4096];
     let deadline = unix_now() + 2.0;
     while unix_now() < deadline {
         let n = match stream.read(&mut buf) {
-            Ok(0) => return Err("the server closed the connection".into()),
+            Ok(0) => return Err("the server closed the connection without answering".into()),
             Ok(n) => n,
             Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
             Err(e) => return Err(e.to_string()),
@@ -338,7 +354,7 @@ pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64, key: Option<&Show
             Frame::Message(Message::Challenge { nonce }) if !sent => {
                 match key {
                     Some(k) => Message::Auth {
-                        proof: k.prove(&nonce, NAME, Role::Operator),
+                        proof: k.prove(&nonce, name, Role::Operator),
                     }
                     .write_to(&mut out),
                     None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
@@ -350,8 +366,8 @@ pub fn send_kappa(server: SocketAddr, token: &str, kappa: f64, key: Option<&Show
                 command.write_to(&mut out);
                 sent = true;
             }
-            Frame::Message(Message::Ok { what }) if what == "kappa" => answer = Some(Ok(())),
-            Frame::Message(Message::Error { text, .. }) => answer = Some(Err(text)),
+            Frame::Message(Message::Ok { what }) if what != "auth" => answer = Some(Ok(what)),
+            Frame::Message(Message::Error { code, text }) => answer = Some(Err(format!("{}: {text}", code.as_str()))),
             _ => {}
         });
         if let Some(a) = answer {

@@ -226,6 +226,11 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
     })
 }
 
+/// What a `.crg`'s `data.tar.gz` may unpack to at most: a project's
+/// behaviors are kilobytes to a few megabytes, and the input decides how
+/// much a gzip stream inflates.
+const MAX_UNPACKED_BYTES: u64 = 64 << 20;
+
 /// The `behavior.xar` inside a Choregraphe 1.x `.crg`: an `ar` archive
 /// whose `data.tar.gz` member holds it.
 pub fn crg_behavior(bytes: &[u8], origin: &str) -> Result<String, ImportError> {
@@ -245,16 +250,24 @@ pub fn crg_behavior(bytes: &[u8], origin: &str) -> Result<String, ImportError> {
             .parse()
             .map_err(|_| invalid(origin, format!("ar member `{name}` at byte {at}: bad size")))?;
         let data_start = at + 60;
-        let data = bytes
-            .get(data_start..data_start + size)
+        let data = data_start
+            .checked_add(size)
+            .and_then(|end| bytes.get(data_start..end))
             .ok_or_else(|| invalid(origin, format!("ar member `{name}` runs past the end of the file")))?;
         if name == "data.tar.gz" {
             // One gzip stream followed by zero padding: a plain GzDecoder
             // stops at the end of the stream.
             let mut tar = Vec::new();
             flate2::read::GzDecoder::new(data)
+                .take(MAX_UNPACKED_BYTES + 1)
                 .read_to_end(&mut tar)
                 .map_err(|e| invalid(origin, format!("data.tar.gz: {e}")))?;
+            if tar.len() as u64 > MAX_UNPACKED_BYTES {
+                return Err(invalid(
+                    origin,
+                    format!("data.tar.gz unpacks to more than {} MiB", MAX_UNPACKED_BYTES >> 20),
+                ));
+            }
             let mut archive = tar::Archive::new(&tar[..]);
             let entries = archive
                 .entries()
@@ -275,6 +288,7 @@ pub fn crg_behavior(bytes: &[u8], origin: &str) -> Result<String, ImportError> {
             }
             return Err(invalid(origin, "data.tar.gz holds no behavior.xar"));
         }
+        // Checked above: data_start + size is within the file.
         at = data_start + size + (size % 2);
     }
     Err(invalid(origin, "no data.tar.gz member"))

@@ -18,7 +18,7 @@ mod studio;
 mod swarm;
 
 use chorus::analysis;
-use chorus::protocol::{Drives, Frame, Framer, Message, Role};
+use chorus::protocol::{Drives, Message};
 use chorus::quorum::{self, ServerConfig};
 use chorus::robot::motion::Choreographer;
 use chorus::robot::naoqi::NaoqiSink;
@@ -239,11 +239,14 @@ struct OperatorArgs {
     /// The server's operator token.
     #[arg(long, env = "CHORUS_OPERATOR_TOKEN", hide_env_values = true)]
     operator_token: String,
+    /// The show key file, for a server that has one.
+    #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
+    show_key: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
 struct KappaArgs {
-    /// New coupling strength (zero or more).
+    /// New coupling strength (0 to 1000).
     kappa: f64,
     #[command(flatten)]
     operator: OperatorArgs,
@@ -324,13 +327,17 @@ pub fn main() -> ExitCode {
         Some(Command::Render(a)) => studio::render(a),
         #[cfg(feature = "studio")]
         Some(Command::Adapters) => studio::adapters(),
-        Some(Command::Kappa(a)) => operator(
-            &a.operator,
-            Message::SetKappa {
-                token: a.operator.operator_token.clone(),
-                kappa: a.kappa,
-            },
-        ),
+        Some(Command::Kappa(a)) => chorus::bounds::check("κ", a.kappa, chorus::bounds::KAPPA, "")
+            .map_err(Into::into)
+            .and_then(|kappa| {
+                operator(
+                    &a.operator,
+                    Message::SetKappa {
+                        token: a.operator.operator_token.clone(),
+                        kappa,
+                    },
+                )
+            }),
         Some(Command::Stop(a)) => operator(
             &a,
             Message::Stop {
@@ -537,38 +544,20 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
 }
 
 fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
-    use std::io::Read as _;
-    let mut stream = std::net::TcpStream::connect(&a.server).with_context(|| format!("connecting to {}", a.server))?;
-    stream.set_read_timeout(Some(Duration::from_secs(3)))?;
-    let hello = Message::Hello {
-        name: "operator".into(),
-        role: Role::Operator,
-        drives: Drives::None,
-    };
-    stream.write_all(format!("{hello}{message}").as_bytes())?;
-    let mut framer = Framer::new();
-    let mut buf = [0u8; 1024];
-    loop {
-        let n = stream.read(&mut buf).context("waiting for the server's reply")?;
-        if n == 0 {
-            bail!("the server closed the connection without answering");
+    use std::net::ToSocketAddrs as _;
+    let server = a
+        .server
+        .to_socket_addrs()
+        .with_context(|| format!("resolving {}", a.server))?
+        .next()
+        .with_context(|| format!("{} names no address", a.server))?;
+    let key = load_show_key(a.show_key.as_deref())?;
+    match chorus::live::operator_command(server, "operator", &message, key.as_ref()) {
+        Ok(what) => {
+            println!("ok: {what}");
+            Ok(())
         }
-        let mut reply = None;
-        framer.push(&buf[..n], |f| {
-            if let Frame::Message(m @ (Message::Ok { .. } | Message::Error { .. })) = f {
-                reply.get_or_insert(m);
-            }
-        });
-        match reply {
-            Some(Message::Ok { what }) => {
-                println!("ok: {what}");
-                return Ok(());
-            }
-            Some(Message::Error { code, text }) => {
-                bail!("the server refused ({}): {text}", code.as_str())
-            }
-            _ => {}
-        }
+        Err(why) => bail!("{}: {why}", a.server),
     }
 }
 
@@ -613,11 +602,11 @@ fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
 }
 
 fn demo(a: DemoArgs) -> anyhow::Result<()> {
+    use chorus::bounds;
     use chorus::live::{EmbeddedServer, SimRobot, Watcher};
-    let period = positive("--period", a.period)?;
-    if a.robots == 0 {
-        bail!("--robots must be at least 1");
-    }
+    let period = bounds::check("--period", a.period, bounds::PERIOD_S, " s")?;
+    bounds::check("--kappa", a.kappa, bounds::KAPPA, "")?;
+    bounds::check("--robots", a.robots as f64, 1.0..=*bounds::LIVE_ROBOTS.end(), "")?;
     let stop = stop_on_ctrl_c();
     let server = EmbeddedServer::start(ServerConfig {
         kappa: a.kappa,

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use anyhow::{bail, Context as _};
+use anyhow::Context as _;
 use clap::Args;
 
 use chorus::music::leader::period_from_tempo;
@@ -56,9 +56,7 @@ pub struct LeaderArgs {
 /// music's tempo.
 fn leader_period(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(f64, String)> {
     if let Some(p) = a.period {
-        if !(p.is_finite() && p > 0.0) {
-            bail!("--period must be a positive number of seconds, got {p}");
-        }
+        chorus::bounds::check("--period", p, chorus::bounds::PERIOD_S, " s")?;
         return Ok((p, "--period".into()));
     }
     if let Some(path) = &a.choreography {
@@ -82,9 +80,7 @@ fn leader_period(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(f64, String)> {
 }
 
 pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    if !(a.latency_ms.is_finite() && a.latency_ms >= 0.0) {
-        bail!("--latency-ms must be 0 or more, got {}", a.latency_ms);
-    }
+    chorus::bounds::check("--latency-ms", a.latency_ms, chorus::bounds::AUDIO_LATENCY_MS, " ms")?;
     let pcm = decode_file(&a.music)?;
     let (period_s, from) = leader_period(&a, &pcm)?;
     let duration_s = pcm.duration_s();

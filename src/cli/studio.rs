@@ -111,9 +111,10 @@ fn dance(path: Option<&PathBuf>) -> anyhow::Result<Choreography> {
 }
 
 pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
-    if !(a.latency_ms.is_finite() && a.latency_ms >= 0.0) {
-        bail!("--latency-ms must be 0 or more, got {}", a.latency_ms);
-    }
+    use chorus::bounds;
+    bounds::check("--latency-ms", a.latency_ms, bounds::AUDIO_LATENCY_MS, " ms")?;
+    bounds::check("--robots", a.robots as f64, bounds::LIVE_ROBOTS, "")?;
+    bounds::check("--kappa", a.kappa, bounds::KAPPA, "")?;
     let dance = dance(a.choreography.as_ref())?;
     let music = studio_music(&a, &dance);
     let config = StudioConfig {

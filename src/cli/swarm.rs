@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context as _};
+use anyhow::Context as _;
 use clap::Args;
 
 use chorus::plot::{self, Line, Mark, Panel};
@@ -322,8 +322,10 @@ fn parse_latencies(s: &str) -> anyhow::Result<Vec<f64>> {
             .map(|v| v.trim().parse().map_err(|_| bad()))
             .collect::<Result<_, _>>()?
     };
-    if values.is_empty() || values.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
-        return Err(bad());
+    if values.is_empty() || values.iter().any(|v| !(0.0..=60_000.0).contains(v)) {
+        return Err(anyhow::anyhow!(
+            "--latencies {s}: every latency must be a number from 0 to 60000 ms"
+        ));
     }
     Ok(values)
 }
@@ -331,9 +333,7 @@ fn parse_latencies(s: &str) -> anyhow::Result<Vec<f64>> {
 pub fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     let base = a.swarm.config()?;
     let latencies = parse_latencies(&a.latencies)?;
-    if !(a.jitter_ratio.is_finite() && a.jitter_ratio >= 0.0) {
-        bail!("--jitter-ratio must be zero or positive, got {}", a.jitter_ratio);
-    }
+    chorus::bounds::check("--jitter-ratio", a.jitter_ratio, 0.0..=10.0, "")?;
     let mut rows = Vec::new();
     for &prediction in &a.predictions {
         for &latency in &latencies {

@@ -1,11 +1,11 @@
 //! Splitting a byte stream into messages, with a bounded buffer.
 //!
 //! Messages end with `;`; whitespace between them is ignored. A stream that
-//! runs past [`MAX_MESSAGE_LEN`] without a terminator is reported once as too
-//! long and skipped up to the next `;`, so a peer can never make the buffer
-//! grow without bound.
+//! runs past [`MAX_MESSAGE_LEN`] (on a client, [`MAX_SERVER_LINE_LEN`])
+//! without a terminator is reported once as too long and skipped up to the
+//! next `;`, so a peer can never make the buffer grow without bound.
 
-use super::message::{sanitize, Message, ParseError, MAX_MESSAGE_LEN};
+use super::message::{sanitize, Message, ParseError, MAX_MESSAGE_LEN, MAX_SERVER_LINE_LEN};
 
 /// What the framer yields.
 #[derive(Debug, Clone, PartialEq)]
@@ -17,17 +17,39 @@ pub enum Frame {
 }
 
 /// Accumulates bytes and yields whole messages.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Framer {
     buf: Vec<u8>,
     /// Inside an over-long message, skipping to its terminator.
     skipping: bool,
+    /// The longest message taken.
+    max_len: usize,
+}
+
+impl Default for Framer {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl Framer {
-    /// An empty framer.
+    /// An empty framer for what the server reads: messages of at most
+    /// [`MAX_MESSAGE_LEN`] bytes.
     pub fn new() -> Self {
-        Self::default()
+        Self {
+            buf: Vec::new(),
+            skipping: false,
+            max_len: MAX_MESSAGE_LEN,
+        }
+    }
+
+    /// An empty framer for what a client reads from the server: lines of at
+    /// most [`MAX_SERVER_LINE_LEN`] bytes.
+    pub fn from_server() -> Self {
+        Self {
+            max_len: MAX_SERVER_LINE_LEN,
+            ..Self::new()
+        }
     }
 
     /// Feeds received bytes and calls `sink` for each complete message, in
@@ -43,13 +65,13 @@ impl Framer {
                         self.buf.clear();
                         continue;
                     }
-                    if self.buf.len() + body.len() > MAX_MESSAGE_LEN + 64 {
+                    if self.buf.len() + body.len() > self.max_len + 64 {
                         // Far too long: do not even copy it.
                         let mut start = self.buf[..self.buf.len().min(80)].to_vec();
                         start.extend_from_slice(&body[..body.len().min(80)]);
                         let len = self.buf.len() + body.len();
                         self.buf.clear();
-                        sink(Frame::Invalid(too_long(len, &start)));
+                        sink(Frame::Invalid(too_long(len, self.max_len, &start)));
                         continue;
                     }
                     self.buf.extend_from_slice(body);
@@ -58,7 +80,7 @@ impl Framer {
                     if trimmed.is_empty() {
                         continue;
                     }
-                    sink(match Message::parse(trimmed) {
+                    sink(match Message::parse_within(trimmed, self.max_len) {
                         Ok(m) => Frame::Message(m),
                         Err(e) => Frame::Invalid(e),
                     });
@@ -66,9 +88,13 @@ impl Framer {
                 None => {
                     if !self.skipping {
                         self.buf.extend_from_slice(bytes);
-                        if self.buf.trim_ascii_start().len() > MAX_MESSAGE_LEN {
+                        // Whitespace between messages is not kept: a stream
+                        // of blanks must not grow the buffer either.
+                        let blanks = self.buf.len() - self.buf.trim_ascii_start().len();
+                        self.buf.drain(..blanks);
+                        if self.buf.len() > self.max_len {
                             let start = std::mem::take(&mut self.buf);
-                            sink(Frame::Invalid(too_long(start.len(), &start)));
+                            sink(Frame::Invalid(too_long(start.len(), self.max_len, &start)));
                             self.skipping = true;
                         }
                     }
@@ -84,11 +110,12 @@ impl Framer {
     }
 }
 
-/// The error for a message of `len` bytes that begins with `start`.
-fn too_long(len: usize, start: &[u8]) -> ParseError {
+/// The error for a message of `len` bytes, past `max`, that begins with
+/// `start`.
+fn too_long(len: usize, max: usize, start: &[u8]) -> ParseError {
     ParseError::TooLong {
         len,
-        max: MAX_MESSAGE_LEN,
+        max,
         text: sanitize(&String::from_utf8_lossy(&start[..start.len().min(80)])),
     }
 }
@@ -137,5 +164,14 @@ mod tests {
             f.push(&[b'x'; 1000], |_| {});
             assert!(f.pending() <= MAX_MESSAGE_LEN + 1000);
         }
+        // Blanks between messages (found by fuzzing: they were kept).
+        let mut f = Framer::new();
+        let mut out = Vec::new();
+        for _ in 0..1000 {
+            f.push(&[b'\n'; 1000], |fr| out.push(fr));
+            assert_eq!(f.pending(), 0);
+        }
+        f.push(b"  watch;", |fr| out.push(fr));
+        assert_eq!(out, [Frame::Message(Message::Watch)]);
     }
 }

@@ -7,9 +7,15 @@ use thiserror::Error;
 
 use crate::sync::{GroupMean, TimedState, Vec2};
 
-/// The longest message accepted, terminator excluded, in bytes. A peer line
-/// (the longest message) is well under it; anything longer is an error.
+/// The longest message the server accepts, terminator excluded, in bytes:
+/// anything longer is an error. (What the server writes may be longer: see
+/// [`MAX_SERVER_LINE_LEN`].)
 pub const MAX_MESSAGE_LEN: usize = 256;
+
+/// The longest line a server writes, and so what a client accepts: a peer
+/// line with a 32-character name and ten numbers of up to 24 characters
+/// each runs to about 330 bytes.
+pub const MAX_SERVER_LINE_LEN: usize = 512;
 
 /// The longest participant name, in bytes.
 pub const MAX_NAME_LEN: usize = 32;
@@ -471,14 +477,17 @@ impl ParseError {
 /// Text made safe to carry inside a field: printable ASCII without `:` or
 /// `;`, at most 160 bytes.
 pub fn sanitize(s: &str) -> String {
-    s.chars()
-        .map(|c| match c {
-            ':' | ';' => '|',
-            c if c.is_ascii_graphic() || c == ' ' => c,
-            _ => '?',
-        })
-        .take(160)
-        .collect()
+    field_safe(s).take(160).collect()
+}
+
+/// `s` with `:` and `;` as `|` and any other byte that is not printable
+/// ASCII as `?`: safe inside a field, and unchanged if it already was.
+fn field_safe(s: &str) -> impl Iterator<Item = char> + '_ {
+    s.chars().map(|c| match c {
+        ':' | ';' => '|',
+        c if c.is_ascii_graphic() || c == ' ' => c,
+        _ => '?',
+    })
 }
 
 fn quote(bytes: &[u8]) -> String {
@@ -573,10 +582,17 @@ impl Message {
     /// Parses one message: `body` is the text between terminators, without
     /// the `;` and without surrounding whitespace.
     pub fn parse(body: &[u8]) -> Result<Self, ParseError> {
-        if body.len() > MAX_MESSAGE_LEN {
+        Self::parse_within(body, MAX_MESSAGE_LEN)
+    }
+
+    /// Parses one message of at most `max_len` bytes: [`MAX_MESSAGE_LEN`]
+    /// for what the server reads, [`MAX_SERVER_LINE_LEN`] for what a client
+    /// reads from it.
+    pub fn parse_within(body: &[u8], max_len: usize) -> Result<Self, ParseError> {
+        if body.len() > max_len {
             return Err(ParseError::TooLong {
                 len: body.len(),
-                max: MAX_MESSAGE_LEN,
+                max: max_len,
                 text: quote(body),
             });
         }
@@ -862,7 +878,10 @@ impl fmt::Display for Message {
                 f.write_str(";")
             }
             Self::Ok { what } => write!(f, "ok:{what};"),
-            Self::Error { code, text } => write!(f, "error:{}:{};", code.as_str(), sanitize(text)),
+            // Made safe, not cut: a parsed error formats back to itself.
+            Self::Error { code, text } => {
+                write!(f, "error:{}:{};", code.as_str(), field_safe(text).collect::<String>())
+            }
             Self::Cycle(c) => write!(f, "cycle:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase)),
             Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
             Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
@@ -926,6 +945,52 @@ mod tests {
         // Other messages are shown as they came.
         let e = parse("cycle:1:x:0.5").expect_err("cycle");
         assert!(e.to_string().contains("cycle:1:x:0.5"), "{e}");
+    }
+
+    /// The widest line a server can write, a peer line with the longest
+    /// name and every number as wide as the protocol writes one, is longer
+    /// than what the server reads but within what a client reads, and reads
+    /// back as itself.
+    #[test]
+    fn the_widest_peer_line_reaches_a_client_whole() {
+        let wide = -1.234_567_890_123_456_7e-300;
+        let state = StateMsg {
+            time: wide,
+            x: wide,
+            dx: wide,
+            y: wide,
+            dy: wide,
+        };
+        let peer = Message::Peer(PeerMsg {
+            id: u64::MAX,
+            name: "n".repeat(MAX_NAME_LEN),
+            role: Role::Observer,
+            drives: Drives::Trace,
+            age_s: wide,
+            state,
+            clock: Some(ClockReport {
+                offset_s: wide,
+                uncertainty_s: -wide,
+                round_trip_s: -wide,
+                drift_ppm: wide,
+            }),
+        });
+        let wire = peer.to_wire();
+        let body = wire.trim_end_matches(';');
+        assert!(
+            body.len() > MAX_MESSAGE_LEN && body.len() <= MAX_SERVER_LINE_LEN,
+            "{} bytes",
+            body.len()
+        );
+        assert_eq!(Message::parse_within(body.as_bytes(), MAX_SERVER_LINE_LEN), Ok(peer));
+        let mut got = Vec::new();
+        crate::protocol::Framer::from_server().push(wire.as_bytes(), |f| got.push(f));
+        assert!(
+            matches!(got.as_slice(), [crate::protocol::Frame::Message(Message::Peer(_))]),
+            "{got:?}"
+        );
+        // The server still refuses it from a client.
+        assert!(matches!(parse(body), Err(ParseError::TooLong { .. })));
     }
 
     #[test]

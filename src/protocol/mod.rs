@@ -20,5 +20,5 @@ pub mod message;
 pub use framing::{Frame, Framer};
 pub use message::{
     ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Role, StateMsg, MAX_MESSAGE_LEN,
-    MAX_NAME_LEN,
+    MAX_NAME_LEN, MAX_SERVER_LINE_LEN,
 };

@@ -380,6 +380,11 @@ impl QuorumTable {
                 if !self.authorized(&token) {
                     return self.unauthorized("kappa");
                 }
+                // Past the range every robot ignores the mean as
+                // unbelievable (`robot::core::believable`): refused here.
+                if let Err(e) = crate::bounds::check("κ", kappa, crate::bounds::KAPPA, "") {
+                    return refuse(&e.to_string());
+                }
                 self.kappa = kappa;
                 Action::Reply(Message::Ok { what: "kappa".into() })
             }
@@ -943,6 +948,13 @@ mod tests {
             },
             0.0,
         );
+        assert_eq!(q.kappa, 3.0);
+        // Past the range robots believe: refused, κ kept.
+        let big = Message::SetKappa {
+            token: "secret".into(),
+            kappa: 1e30,
+        };
+        assert_eq!(code(&q.handle(7, big, 0.0)), Some(ErrorCode::Refused));
         assert_eq!(q.kappa, 3.0);
         assert!(matches!(
             q.handle(7, Message::Stop { token: "secret".into() }, 0.0),

@@ -581,7 +581,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
     let mut ping_tick = tokio::time::interval(Duration::from_secs_f64(BURST_INTERVAL_S));
     ping_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let (mut pings, mut last_ping, mut last_report) = (0usize, f64::NEG_INFINITY, f64::NEG_INFINITY);
-    let mut framer = Framer::new();
+    let mut framer = Framer::from_server();
     let mut buf = vec![0u8; 4096];
     let mut last_sent = f64::NEG_INFINITY;
     // Whether states may go: a server with a key opens with a challenge and

@@ -829,39 +829,35 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
     Ok((report, series))
 }
 
+/// The largest lab: robots.
+pub const MAX_ROBOTS: usize = 100_000;
+
+/// Every option within a range the simulation can run (`crate::bounds`):
+/// named as typed, in the unit typed (ms where the option takes ms).
 fn validate(c: &SwarmConfig) -> Result<(), String> {
-    let pos = |name: &str, v: f64| {
-        if v.is_finite() && v > 0.0 {
-            Ok(())
-        } else {
-            Err(format!("{name} must be positive, got {v}"))
-        }
+    use crate::bounds::{self, check};
+    let run = || -> Result<(), bounds::OutOfRange> {
+        check("--period", c.period_s, bounds::PERIOD_S, " s")?;
+        check("--duration", c.duration_s, 0.001..=1e6, " s")?;
+        check("--step", c.step_s * 1e3, 0.01..=1000.0, " ms")?;
+        bounds::rate("--send-rate", c.send_rate_hz)?;
+        bounds::rate("--rate", c.rate_hz)?;
+        bounds::limit("--stale", c.stale_s)?;
+        bounds::limit("--silence", c.silence_s)?;
+        check("--epsilon-ms", c.epsilon_ms, 0.001..=1e6, " ms")?;
+        check("the sample interval", c.sample_s, 0.001..=60.0, " s")?;
+        check("--kappa", c.kappa, bounds::KAPPA, "")?;
+        check("--latency", c.latency_s * 1e3, 0.0..=60_000.0, " ms")?;
+        check("--jitter", c.jitter_s * 1e3, 0.0..=60_000.0, " ms")?;
+        check("--clock-offset", c.clock_offset_s * 1e3, 0.0..=86_400_000.0, " ms")?;
+        check("--clock-drift-ppm", c.clock_drift_ppm, 0.0..=100_000.0, " ppm")?;
+        check("--clock-rate-error", c.clock_rate_error * 100.0, 0.0..=50.0, " %")?;
+        check("--loss", c.loss, 0.0..=1.0, "")?;
+        check("--scatter", c.scatter_rad, 0.0..=1_000.0, " rad")?;
+        check("--robots", c.robots as f64, 0.0..=MAX_ROBOTS as f64, "")?;
+        Ok(())
     };
-    let non_neg = |name: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(())
-        } else {
-            Err(format!("{name} must be zero or positive, got {v}"))
-        }
-    };
-    pos("--period", c.period_s)?;
-    pos("--duration", c.duration_s)?;
-    pos("--step", c.step_s)?;
-    pos("--send-rate", c.send_rate_hz)?;
-    pos("--rate", c.rate_hz)?;
-    pos("--stale", c.stale_s)?;
-    pos("--silence", c.silence_s)?;
-    pos("--epsilon-ms", c.epsilon_ms)?;
-    pos("sample interval", c.sample_s)?;
-    non_neg("--kappa", c.kappa)?;
-    non_neg("--latency", c.latency_s)?;
-    non_neg("--jitter", c.jitter_s)?;
-    non_neg("--clock-offset", c.clock_offset_s)?;
-    non_neg("--clock-drift-ppm", c.clock_drift_ppm)?;
-    non_neg("clock rate error", c.clock_rate_error)?;
-    if !(0.0..=1.0).contains(&c.loss) {
-        return Err(format!("--loss must be between 0 and 1, got {}", c.loss));
-    }
+    run().map_err(|e| e.to_string())?;
     if c.robots == 0 && !c.events.iter().any(|e| matches!(e, Event::Join { .. })) {
         return Err("--robots must be at least 1".into());
     }

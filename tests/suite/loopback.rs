@@ -494,6 +494,21 @@ fn only_those_who_hold_the_show_key_take_part() {
     assert!(max_spread_ms(&samples) < 10.0);
     // The impostor started half a cycle off and no one followed it.
     assert!(max_spread_ms(&impostor) > 100.0);
+    // The operator's command line proves the key too.
+    let kappa = |extra: &[&str]| {
+        bin()
+            .args(["kappa", "2", "--server", &addr, "--operator-token", TOKEN])
+            .args(extra)
+            .env_remove("CHORUS_SHOW_KEY")
+            .output()
+            .expect("chorus kappa")
+    };
+    let refused = kappa(&[]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("show key"));
+    let ok = kappa(&["--show-key", &key_arg]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert_eq!(String::from_utf8_lossy(&ok.stdout).trim(), "ok: kappa");
 }
 
 /// How an admitted participant lies ([`an_admitted_liar_moves_no_one`]).
@@ -518,7 +533,7 @@ fn lie(addr: &str, how: Lie, until: f64) -> std::thread::JoinHandle<u64> {
         let Ok(mut s) = TcpStream::connect(&addr) else { return 0 };
         let _ = s.set_nonblocking(true);
         let _ = s.write_all(b"hello:liar:robot:sim;");
-        let mut framer = chorus::protocol::Framer::new();
+        let mut framer = chorus::protocol::Framer::from_server();
         let mut buf = [0u8; 8192];
         let (mut mean_phase, mut walk, mut seed, mut sent) = (0.0f64, 0.0f64, 12345u64, 0u64);
         while chorus::clock::unix_now() < until {
@@ -695,6 +710,16 @@ fn rates_a_timer_cannot_hold_are_refused_by_name() {
             &["robot", "--server", "127.0.0.1:9", "--loop-rate", "1e9"][..],
             "--loop-rate",
         ),
+        // The lab: a send rate that would never let virtual time advance,
+        // and options in milliseconds named in milliseconds.
+        (&["swarm", "--send-rate", "1e300"][..], "--send-rate"),
+        (&["swarm", "--latency", "1e12"][..], "--latency"),
+        (&["swarm", "--robots", "10000000"][..], "--robots"),
+        (&["sweep", "--jitter-ratio", "inf"][..], "--jitter-ratio"),
+        (&["demo", "--robots", "100000"][..], "--robots"),
+        (&["demo", "--period", "1e-300"][..], "--period"),
+        // κ past what robots believe, refused before it reaches a server.
+        (&["kappa", "1e30", "--operator-token", "t"][..], "κ"),
     ] {
         let mut p = super::procs::Proc(
             super::procs::bin()

@@ -1,0 +1,33 @@
+//! The framer and the parser on any bytes, split where the input says (as
+//! TCP splits a stream), with both limits: what the server reads and what a
+//! client reads. Every message that parses formats back to itself, and the
+//! framer's buffer stays bounded.
+#![no_main]
+
+use chorus::protocol::{Frame, Framer, Message, MAX_MESSAGE_LEN, MAX_SERVER_LINE_LEN};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let cut = data.first().map_or(0, |&b| usize::from(b) % (data.len() + 1));
+    for (mut framer, limit) in [
+        (Framer::new(), MAX_MESSAGE_LEN),
+        (Framer::from_server(), MAX_SERVER_LINE_LEN),
+    ] {
+        let mut messages = Vec::new();
+        for part in [&data[..cut], &data[cut..]] {
+            framer.push(part, |f| {
+                if let Frame::Message(m) = f {
+                    messages.push(m);
+                }
+            });
+            assert!(framer.pending() <= limit + 1, "buffered {} bytes", framer.pending());
+        }
+        for m in messages {
+            let wire = m.to_wire();
+            let body = wire.strip_suffix(';').expect("a message ends with ;");
+            let again = Message::parse_within(body.as_bytes(), MAX_SERVER_LINE_LEN)
+                .unwrap_or_else(|e| panic!("{m:?} formats as `{wire}`, which does not parse: {e}"));
+            assert_eq!(again, m, "`{wire}` reads back as another message");
+        }
+    }
+});

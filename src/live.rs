@@ -199,6 +199,8 @@ impl LeaderAgent {
 pub struct Snapshot {
     /// Every participant with a state.
     pub peers: Vec<PeerMsg>,
+    /// Every connection whose states the server refused, with how many.
+    pub refused: Vec<crate::protocol::RefusedMsg>,
     /// The mean that closed the broadcast.
     pub mean: Option<MeanMsg>,
     /// Local clock when it arrived.
@@ -272,6 +274,7 @@ fn watch_once(
     let mut framer = Framer::from_server();
     let mut buf = [0u8; 16 * 1024];
     let mut peers = Vec::new();
+    let mut refused = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         let n = match stream.read(&mut buf) {
             Ok(0) => return Ok(()),
@@ -283,7 +286,10 @@ fn watch_once(
         let mut challenge = None;
         framer.push(&buf[..n], |f| match f {
             Frame::Message(Message::Peer(p)) => peers.push(p),
-            Frame::Message(Message::Mean(m)) => means.push((m, std::mem::take(&mut peers))),
+            Frame::Message(Message::Refused(r)) => refused.push(r),
+            Frame::Message(Message::Mean(m)) => {
+                means.push((m, std::mem::take(&mut peers), std::mem::take(&mut refused)));
+            }
             Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
             _ => {}
         });
@@ -292,11 +298,12 @@ fn watch_once(
             let proof = k.prove(&nonce, name, Role::Observer);
             stream.write_all(format!("{}watch;", Message::Auth { proof }).as_bytes())?;
         }
-        if let Some((mean, ps)) = means.pop() {
+        if let Some((mean, ps, rs)) = means.pop() {
             let now = unix_now();
             let mut s = lock(state);
             s.interval_s = (s.received_at > 0.0).then(|| now - s.received_at);
             s.peers = ps;
+            s.refused = rs;
             s.mean = Some(mean);
             s.received_at = now;
         }

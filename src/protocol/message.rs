@@ -248,6 +248,17 @@ pub struct PeerMsg {
     pub clock: Option<ClockReport>,
 }
 
+/// A connection whose states the server has refused, for the operator.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RefusedMsg {
+    /// The server's id for the connection.
+    pub id: u64,
+    /// The name it said hello with (unproven where it is not admitted).
+    pub name: String,
+    /// States refused on this connection so far.
+    pub count: u64,
+}
+
 impl PeerMsg {
     /// The participant's phase at shared time `t`: its state carried along
     /// its rotation from the time it was computed. Phases of peers whose
@@ -347,6 +358,10 @@ pub enum Message {
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
     /// to observers before each mean.
     Peer(PeerMsg),
+    /// `refused:ID:NAME:COUNT;` — a connection whose states the server
+    /// refused (implausible, or sent without admission), sent to observers
+    /// with the peers.
+    Refused(RefusedMsg),
     /// `ok:WHAT;` — an operator command was honoured.
     Ok {
         /// The command word (`kappa`, `stop`).
@@ -685,6 +700,24 @@ impl Message {
                 expect_fields(&fields, 1, "1 (watch)", text)?;
                 Ok(Self::Watch)
             }
+            "refused" => {
+                expect_fields(&fields, 4, "4 (refused:ID:NAME:COUNT)", text)?;
+                let whole = |i: usize| -> Result<u64, ParseError> {
+                    fields[i].parse().map_err(|_| ParseError::NotANumber {
+                        field: i + 1,
+                        value: fields[i].into(),
+                        text: text.into(),
+                    })
+                };
+                if !valid_name(fields[2]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                Ok(Self::Refused(RefusedMsg {
+                    id: whole(1)?,
+                    name: fields[2].into(),
+                    count: whole(3)?,
+                }))
+            }
             "peer" => {
                 if fields.len() != 15 {
                     expect_fields(
@@ -849,6 +882,7 @@ impl fmt::Display for Message {
             Self::SetKappa { token, kappa } => write!(f, "kappa:{token}:{};", Num(*kappa)),
             Self::Stop { token } => write!(f, "stop:{token};"),
             Self::Watch => f.write_str("watch;"),
+            Self::Refused(r) => write!(f, "refused:{}:{}:{};", r.id, r.name, r.count),
             Self::Peer(p) => {
                 let s = &p.state;
                 write!(

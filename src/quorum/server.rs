@@ -82,8 +82,8 @@ impl ServerConfig {
     }
 }
 
-/// What one broadcast sends: the mean to everyone, and the peer lines before
-/// it to those who watch.
+/// What one broadcast sends: the mean to everyone, and the peer lines (and
+/// the refusals) before it to those who watch.
 #[derive(Debug, Default)]
 struct Broadcast {
     mean: String,
@@ -204,14 +204,14 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, cycle) = {
+        let (mean, peers, refusals, cycle) = {
             let table = shared.table();
-            let peers = if table.has_watchers() {
-                table.peers(now)
+            let (peers, refusals) = if table.has_watchers() {
+                (table.peers(now), table.refusals())
             } else {
-                Vec::new()
+                (Vec::new(), Vec::new())
             };
-            (table.mean(now), peers, table.group_cycle(now))
+            (table.mean(now), peers, refusals, table.group_cycle(now))
         };
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
@@ -220,6 +220,9 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         }
         for p in peers {
             Message::Peer(p).write_to(&mut b.peers);
+        }
+        for r in refusals {
+            Message::Refused(r).write_to(&mut b.peers);
         }
         tx.send_replace(Arc::new(b));
     }

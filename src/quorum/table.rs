@@ -4,7 +4,9 @@
 use std::collections::BTreeMap;
 
 use crate::protocol::auth::ShowKey;
-use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, Role, StateMsg};
+use crate::protocol::{
+    ClockReport, CycleMsg, Drives, ErrorCode, MeanMsg, Message, PeerMsg, RefusedMsg, Role, StateMsg,
+};
 use crate::sync::clock_offset::{silence_limit, stale_limit};
 use crate::sync::{group_mean, plausible, Contribution, MeanRule, Prediction, TimedState};
 
@@ -33,7 +35,8 @@ pub struct Participant {
     pub since: f64,
     /// Its clock against the server's, as it last reported it.
     pub clock: Option<ClockReport>,
-    /// States refused as implausible on this connection.
+    /// States refused on this connection: implausible, or sent without
+    /// admission.
     pub refused_states: u64,
     /// This connection's challenge, when the show has a key.
     nonce: Option<String>,
@@ -295,6 +298,9 @@ impl QuorumTable {
             Message::Hello { .. } | Message::Auth { .. } | Message::Ping { .. } | Message::Error { .. }
         ) || (message == Message::Watch && allow_observers);
         if !p.admitted && !open_to_all {
+            if matches!(message, Message::State(_)) {
+                p.refused_states += 1;
+            }
             if std::mem::replace(&mut p.told_unadmitted, true) {
                 return Action::None;
             }
@@ -411,6 +417,7 @@ impl QuorumTable {
             }
             Message::Mean(_)
             | Message::Peer(_)
+            | Message::Refused(_)
             | Message::Ok { .. }
             | Message::Pong { .. }
             | Message::Challenge { .. } => refuse("the server does not take this message"),
@@ -510,6 +517,20 @@ impl QuorumTable {
                     state,
                     clock: p.clock,
                 })
+            })
+            .collect()
+    }
+
+    /// Every connection whose states were refused (implausible, or sent
+    /// without admission), in id order, for observers.
+    pub fn refusals(&self) -> Vec<RefusedMsg> {
+        self.participants
+            .iter()
+            .filter(|(_, p)| p.refused_states > 0)
+            .map(|(&id, p)| RefusedMsg {
+                id,
+                name: p.name.clone(),
+                count: p.refused_states,
             })
             .collect()
     }

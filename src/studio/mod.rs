@@ -417,6 +417,17 @@ impl Studio {
             Some(s) => format!("widest gap {s:.2} ms"),
             None => "widest gap: —".into(),
         });
+        // Connections whose states the server refuses: a robot with a bad
+        // clock or a bug, or a stranger without the key.
+        if !snapshot.refused.is_empty() {
+            ui.colored_label(ui.visuals().warn_fg_color, "States refused by the server:");
+            for r in &snapshot.refused {
+                ui.colored_label(
+                    ui.visuals().warn_fg_color,
+                    format!("  {} (#{}): {} refused", r.name, r.id, r.count),
+                );
+            }
+        }
         ui.separator();
         if let Feed::Live {
             link,

@@ -363,6 +363,21 @@ fn well_formed_lies_are_refused_and_move_no_one() {
         sent += 1;
         std::thread::sleep(Duration::from_millis(20));
     }
+    // The studio's watcher is told who is refused, and how often.
+    let watcher = chorus::live::Watcher::start(addr.parse().expect("addr"), "studio", None).expect("watcher");
+    let start = std::time::Instant::now();
+    let told = loop {
+        let refused = watcher.snapshot().refused;
+        if let Some(r) = refused.iter().find(|r| r.name == "liar") {
+            break r.count;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(3),
+            "the watcher was never told of the liar"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(told >= sent / 2, "told of {told} refusals, {sent} sent");
     liar.write_all(b"ping:7;").expect("ping");
     let replies = read_until(&mut liar, "pong:7:", Duration::from_secs(3));
     assert!(

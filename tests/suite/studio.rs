@@ -72,6 +72,7 @@ fn fixed_snapshot() -> Snapshot {
         received_at: T0,
         interval_s: Some(0.02),
         connected: true,
+        refused: Vec::new(),
     }
 }
 
@@ -156,6 +157,26 @@ fn main_window_snapshot() {
         "measured latency of every fresh participant"
     );
     h.snapshot_options("studio_main", &snapshot_options());
+}
+
+/// A connection whose states the server refuses is named in the operator
+/// panel with its count, as the server relays it.
+#[test]
+fn refused_states_are_shown_to_the_operator() {
+    let mut snap = fixed_snapshot();
+    snap.refused.push(chorus::protocol::RefusedMsg {
+        id: 12,
+        name: "liar".into(),
+        count: 340,
+    });
+    let mut h = studio_harness([1280.0, 720.0], |rs| {
+        Studio::fixed(snap, dance(), Box::new(|| T0))
+            .with_music(paused_music())
+            .with_gpu(Some(rs))
+    });
+    h.run();
+    h.get_by_label("States refused by the server:");
+    h.get_by_label("  liar (#12): 340 refused");
 }
 
 #[test]

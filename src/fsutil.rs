@@ -43,14 +43,21 @@ pub struct RonSyntaxError {
     pub message: String,
 }
 
+/// How deep a RON file may nest (ron's own default, stated).
+pub const RON_RECURSION_LIMIT: usize = 128;
+
 /// Parses RON text into `T`; `origin` names it in errors.
 pub fn parse_ron<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, RonSyntaxError> {
-    ron::Options::default().from_str::<T>(text).map_err(|e| RonSyntaxError {
-        origin: origin.to_string(),
-        line: e.span.start.line,
-        column: e.span.start.col,
-        message: e.code.to_string(),
-    })
+    // The input decides how deep RON nests; a choreography is four deep.
+    ron::Options::default()
+        .with_recursion_limit(RON_RECURSION_LIMIT)
+        .from_str::<T>(text)
+        .map_err(|e| RonSyntaxError {
+            origin: origin.to_string(),
+            line: e.span.start.line,
+            column: e.span.start.col,
+            message: e.code.to_string(),
+        })
 }
 
 #[cfg(test)]

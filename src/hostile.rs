@@ -126,9 +126,9 @@ pub enum AttackKind {
     /// attack: the window they offer stays small, so the server's writes
     /// stall soon).
     NonReader,
-    /// A hello, then 256-byte lines of junk as fast as the socket takes
-    /// them (and the replies drained, so the flood is not slowed by its own
-    /// backlog).
+    /// A hello, then 256-byte lines of junk, 16 kB every millisecond as far
+    /// as the socket takes them (and the replies drained, so the flood is
+    /// not slowed by its own backlog).
     JunkFlood,
     /// A robot that says hello under an honest robot's name and sends
     /// anti-phase states; when refused, it tries again.
@@ -298,8 +298,9 @@ fn attack_loop(
             AttackKind::JunkFlood | AttackKind::NameInUse => 1,
             _ => connections,
         };
+        // At most 5 new connections a turn (500 a second).
         let mut tries = 0;
-        while conns.len() < want && tries < 10 && !stop.load(Ordering::Relaxed) {
+        while conns.len() < want && tries < 5 && !stop.load(Ordering::Relaxed) {
             tries += 1;
             let small = (kind == AttackKind::NonReader).then_some(4096);
             let Some(mut c) = connect(server, counts, small) else {
@@ -364,9 +365,14 @@ fn attack_loop(
             }
         }
         conns = keep;
-        if kind != AttackKind::JunkFlood {
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        // The flood offers 16 kB a millisecond (16 MB/s, 64 000 lines a
+        // second, 32 times the server's budget) without spinning a core,
+        // which on a small machine would starve everyone, attack or not.
+        std::thread::sleep(Duration::from_millis(if kind == AttackKind::JunkFlood {
+            1
+        } else {
+            10
+        }));
     }
 }
 

@@ -322,7 +322,23 @@ impl QuorumTable {
                     return refuse("an observer or operator sends no state");
                 }
                 let t = s.timed();
-                if let Err(why) = plausible::check_state(t.pos, t.vel) {
+                // Stamped outside the window the mean counts: no clock
+                // the server can believe (the limit grows with the round
+                // trip the participant reports).
+                let window = stale_limit(self.stale_s, p.round_trip_s());
+                let verdict = plausible::check_state(t.pos, t.vel)
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| {
+                        if (s.time - now).abs() <= window {
+                            Ok(())
+                        } else {
+                            Err(format!(
+                                "its time is {:+.3} s from the server's clock, past the stale window of {window:.3} s",
+                                s.time - now
+                            ))
+                        }
+                    });
+                if let Err(why) = verdict {
                     // Counted; told at the first and then every hundredth,
                     // so that a flood of lies is not answered by a flood.
                     p.refused_states += 1;
@@ -813,11 +829,21 @@ mod tests {
         }
         let m = q.mean(100.0);
         assert_eq!(m.n, 2, "robots 1 (2 s round trip) and 3 count, robot 2 (none) does not");
-        // 12 s old: past the cap of 1 + 2 × 5 s for robot 3 as well.
+        // 11.9 s old on arrival: past the cap of 1 + 2 × 5 s for robot 3 as
+        // well, so refused as it comes, counted, and told; the last state
+        // each believable robot sent is what stays.
         for id in [1, 3] {
-            q.handle(id, state(88.0, 1.0, 0.0), 99.9);
+            let a = q.handle(id, state(88.0, 1.0, 0.0), 99.9);
+            assert_eq!(code(&a), Some(ErrorCode::Implausible), "robot {id}");
+            assert_eq!(q.participant(id).map(|p| p.refused_states), Some(1));
         }
-        assert_eq!(q.mean(100.0).n, 0);
+        assert_eq!(q.mean(100.0).n, 2);
+        // A robot with no round trip is held to the fixed window.
+        assert_eq!(
+            code(&q.handle(2, state(101.5, 1.0, 0.0), 100.0)),
+            Some(ErrorCode::Implausible)
+        );
+        assert_eq!(q.handle(2, state(100.9, 1.0, 0.0), 100.0), Action::None);
     }
 
     fn keyed(allow_observers: bool) -> QuorumTable {

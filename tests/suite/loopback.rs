@@ -75,6 +75,7 @@ fn all_coupled_from(traces: &[Vec<TraceRow>]) -> f64 {
 /// loop and network delays, stay there, and keep the nominal tempo.
 #[test]
 fn four_robots_converge_within_the_contraction_bound() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("converge");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let phases = [0.0, 1.2, 2.4, 3.6];
@@ -148,6 +149,7 @@ fn wait_exit(p: &mut Proc, limit: Duration) {
 /// initialization: its first step is already at the group's phase.
 #[test]
 fn a_killed_robot_rejoins_through_the_initialization() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("rejoin");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -192,6 +194,7 @@ fn a_killed_robot_rejoins_through_the_initialization() {
 /// reconnect when it is back on the same port, and are synchronized again.
 #[test]
 fn robots_survive_a_server_outage() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("outage");
     let (server1, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -262,6 +265,7 @@ fn read_until(stream: &mut TcpStream, want: &str, limit: Duration) -> String {
 /// the four robots stay synchronized with N = 4, the server keeps answering.
 #[test]
 fn garbage_from_one_client_harms_no_one() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("garbage");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -340,6 +344,7 @@ fn garbage_from_one_client_harms_no_one() {
 /// two robots go on with N = 2, at their tempo, together.
 #[test]
 fn well_formed_lies_are_refused_and_move_no_one() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("lies");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..2).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -424,6 +429,7 @@ fn well_formed_lies_are_refused_and_move_no_one() {
 /// is told it needs the key.
 #[test]
 fn only_those_who_hold_the_show_key_take_part() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("show-key");
     let key = dir.join("show.key");
     std::fs::write(&key, "a key for the spring tour, 32 b\n").expect("key");
@@ -591,6 +597,7 @@ fn lie(addr: &str, how: Lie, until: f64) -> std::thread::JoinHandle<u64> {
 /// fixed phase alone holds the group back.
 #[test]
 fn an_admitted_liar_moves_no_one() {
+    let _machine = super::procs::beside_others();
     let run = |how: Lie, paper: bool| {
         let dir = temp_dir(&format!(
             "liar-{}-{paper}",
@@ -640,6 +647,7 @@ fn an_admitted_liar_moves_no_one() {
 /// with a wrong token is refused and changes nothing.
 #[test]
 fn kappa_changes_need_the_token_and_reach_every_robot() {
+    let _machine = super::procs::beside_others();
     let dir = temp_dir("kappa");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -681,6 +689,7 @@ fn kappa_changes_need_the_token_and_reach_every_robot() {
 /// of their states in the mean it sends to each of them.
 #[test]
 fn the_server_holds_thousands_of_connections() {
+    let _machine = super::procs::beside_others();
     const CLIENTS: usize = 2000;
     // States stay fresh, and their senders count as heard from, for the
     // whole test, however long connecting takes.

@@ -16,7 +16,7 @@ const PERIOD_S: f64 = 2.0;
 
 /// The live tests measure time on 2 cores: one at a time, and not beside
 /// the clocks' runs of many processes.
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+fn one_at_a_time() -> std::sync::RwLockWriteGuard<'static, ()> {
     super::procs::one_timing_test()
 }
 

@@ -41,12 +41,21 @@ pub fn server(listen: &str, extra: &[&str]) -> (Proc, String) {
     (Proc(child), addr)
 }
 
-/// Tests that measure time with many processes or threads on 2 cores (the
-/// music leader's and the clocks' runs) take this lock, so that one does not
-/// load the machine under the other.
-pub static TIMING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// The machine, shared between tests that run robots as processes. Tests
+/// that measure time with many processes or threads on 2 cores (the music
+/// leader's and the clocks' runs), or that load the machine on purpose (the
+/// hostile clients), hold it alone, so that one does not load the machine
+/// under another; the other tests that assert every step of a robot was
+/// coupled share it, so that none of them runs beside those.
+pub static MACHINE: std::sync::RwLock<()> = std::sync::RwLock::new(());
 
-/// Takes [`TIMING`], whether or not a test that held it failed.
-pub fn one_timing_test() -> std::sync::MutexGuard<'static, ()> {
-    TIMING.lock().unwrap_or_else(|e| e.into_inner())
+/// Holds [`MACHINE`] alone, whether or not a test that held it failed.
+pub fn one_timing_test() -> std::sync::RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Shares [`MACHINE`] with other such tests (never with one that holds it
+/// alone).
+pub fn beside_others() -> std::sync::RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(|e| e.into_inner())
 }

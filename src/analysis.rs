@@ -63,14 +63,35 @@ pub fn timeline(traces: &[&[TraceRow]], from: f64, to: f64, dt: f64, omega: f64,
     out
 }
 
-/// The first instant from which the widest gap stays under `epsilon_ms` to
-/// the end of the samples; `None` if it never settles.
-pub fn convergence_time(samples: &[Sample], epsilon_ms: f64) -> Option<f64> {
-    let last_bad = samples.iter().rposition(|s| !(s.spread.max_ms < epsilon_ms));
-    match last_bad {
-        None => samples.first().map(|s| s.t),
-        Some(i) => samples.get(i + 1).map(|s| s.t),
+/// The convergence hold by default, s: the widest gap must stay under
+/// epsilon this long before the group is said to have converged.
+pub const DEFAULT_HOLD_S: f64 = 1.0;
+
+/// When a run settled: the first instant from which every point is good
+/// through the last, provided that leaves at least `hold_s` between it and
+/// the last point; `None` otherwise (never settled, or settled too late to
+/// tell: one good final sample is not convergence). Points are (time,
+/// good), in time order. The one rule for `chorus analyze`, the swarm lab
+/// and its sweep.
+pub fn settled_at(points: impl IntoIterator<Item = (f64, bool)>, hold_s: f64) -> Option<f64> {
+    let (mut since, mut last) = (None, None);
+    for (t, good) in points {
+        if good {
+            since.get_or_insert(t);
+        } else {
+            since = None;
+        }
+        last = Some(t);
     }
+    let (since, last) = (since?, last?);
+    (last - since >= hold_s).then_some(since)
+}
+
+/// The first instant from which the widest gap stays under `epsilon_ms` to
+/// the end of the samples, held at least `hold_s` ([`settled_at`]); `None`
+/// if it never settles so.
+pub fn convergence_time(samples: &[Sample], epsilon_ms: f64, hold_s: f64) -> Option<f64> {
+    settled_at(samples.iter().map(|s| (s.t, s.spread.max_ms < epsilon_ms)), hold_s)
 }
 
 /// RMS and largest of the widest gap over the samples, in ms:
@@ -135,6 +156,28 @@ mod tests {
         v
     }
 
+    /// One good final sample, or a good stretch shorter than the hold, is
+    /// not convergence; a bad sample starts the hold again.
+    #[test]
+    fn settling_needs_the_hold() {
+        let pts = |v: &[(f64, bool)]| v.to_vec();
+        assert_eq!(settled_at(pts(&[(0.0, false), (1.0, false), (2.0, true)]), 1.0), None);
+        assert_eq!(
+            settled_at(pts(&[(0.0, false), (1.0, true), (2.0, true)]), 1.0),
+            Some(1.0)
+        );
+        assert_eq!(
+            settled_at(
+                pts(&[(0.0, true), (1.0, true), (1.5, false), (2.0, true), (2.5, true)]),
+                1.0
+            ),
+            None
+        );
+        assert_eq!(settled_at(pts(&[(0.0, true), (3.0, true)]), 1.0), Some(0.0));
+        assert_eq!(settled_at(Vec::new(), 0.0), None);
+        assert_eq!(settled_at(pts(&[(5.0, true)]), 0.0), Some(5.0));
+    }
+
     #[test]
     fn spread_convergence_and_tempo_from_traces() {
         let omega = PI;
@@ -144,8 +187,11 @@ mod tests {
         let s = timeline(&[&a, &b], 1.0, 9.0, 0.1, omega, 2);
         assert_eq!(s.len(), 81);
         assert!(s.iter().all(|x| (x.spread.max_ms - 5.0).abs() < 1e-6));
-        assert_eq!(convergence_time(&s, 10.0), Some(1.0));
-        assert_eq!(convergence_time(&s, 4.0), None);
+        assert_eq!(convergence_time(&s, 10.0, 1.0), Some(1.0));
+        assert_eq!(convergence_time(&s, 4.0, 1.0), None);
+        // Held 8 s, not 9.
+        assert_eq!(convergence_time(&s, 10.0, 8.0), Some(1.0));
+        assert_eq!(convergence_time(&s, 10.0, 8.01), None);
         let fast = trace(0.0, omega * 1.02, 0.0, 10.0);
         let e = tempo_error_percent(&fast, 1.0, 9.0, omega).expect("enough rows");
         assert!((e - 2.0).abs() < 1e-6, "{e}");

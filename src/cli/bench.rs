@@ -113,9 +113,11 @@ fn hostile(a: HostileArgs) -> anyhow::Result<()> {
     for p in &probes {
         p.take();
     }
-    println!(
+    outln!(
         "{} honest robots on {addr}; server --max-connections {}; {} s a phase",
-        a.robots, a.max_connections, a.phase
+        a.robots,
+        a.max_connections,
+        a.phase
     );
     let loads: Vec<Option<AttackKind>> = std::iter::once(None)
         .chain(AttackKind::ALL.iter().copied().map(Some))
@@ -174,12 +176,21 @@ fn hostile(a: HostileArgs) -> anyhow::Result<()> {
             p.take();
         }
     }
-    println!(
+    outln!(
         "{:<28} {:>6} {:>8} {:>8} {:>8} {:>7} {:>9} {:>7} {:>7} {:>7}",
-        "load", "means", "p50 ms", "p99 ms", "max ms", "N", "RSS MiB", "opened", "closed", "MiB out"
+        "load",
+        "means",
+        "p50 ms",
+        "p99 ms",
+        "max ms",
+        "N",
+        "RSS MiB",
+        "opened",
+        "closed",
+        "MiB out"
     );
     for f in &figures {
-        println!(
+        outln!(
             "{:<28} {:>6} {:>8.3} {:>8.3} {:>8.3} {:>3}–{:<3} {:>9.1} {:>7} {:>7} {:>7.1}",
             f.load,
             f.means,
@@ -199,9 +210,9 @@ fn hostile(a: HostileArgs) -> anyhow::Result<()> {
         .iter()
         .map(|f| f.age_p99_ms - base)
         .fold(f64::NEG_INFINITY, f64::max);
-    println!("worst change of the answer age p99 against no attack: {worst:+.3} ms");
+    outln!("worst change of the answer age p99 against no attack: {worst:+.3} ms");
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&figures)?);
+        outln!("{}", serde_json::to_string_pretty(&figures)?);
     }
     Ok(())
 }

@@ -49,7 +49,7 @@ pub struct ExportArgs {
 fn print_findings(findings: &[choreo::Finding]) -> (usize, usize) {
     let errors = findings.iter().filter(|f| f.severity == Severity::Error).count();
     for f in findings {
-        println!("{f}");
+        outln!("{f}");
     }
     (errors, findings.len() - errors)
 }
@@ -58,7 +58,7 @@ pub fn check(a: CheckArgs) -> anyhow::Result<bool> {
     let c = choreo::load(&a.file)?;
     let findings = choreo::validate(&c);
     let (errors, warnings) = print_findings(&findings);
-    println!(
+    outln!(
         "{}: {} tracks, {} keys, {} s, {} cycles of {:.3} s: {errors} errors, {warnings} warnings",
         a.file.display(),
         c.tracks.len(),
@@ -106,7 +106,7 @@ pub fn sample(a: SampleArgs) -> anyhow::Result<()> {
     } else {
         serde_json::Value::Array(out)
     };
-    println!("{}", serde_json::to_string_pretty(&value)?);
+    outln!("{}", serde_json::to_string_pretty(&value)?);
     Ok(())
 }
 
@@ -114,15 +114,15 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
     let imported = choregraphe::import_file(&a.file, a.timeline.as_deref())?;
     let c = &imported.choreography;
     for (joint, keys) in &imported.skipped {
-        println!("skipped: {joint} ({keys} keys): not a NAO H25 joint");
+        outln!("skipped: {joint} ({keys} keys): not a NAO H25 joint");
     }
     if imported.timelines.len() > 1 {
-        println!("timelines with motion: {}", imported.timelines.join(", "));
+        outln!("timelines with motion: {}", imported.timelines.join(", "));
     }
     choreo::save(c, &a.output)?;
     let findings = choreo::validate(c);
     let (errors, warnings) = print_findings(&findings);
-    println!(
+    outln!(
         "imported {}{} → {}: {} tracks, {} keys, {:.2} s ({errors} errors, {warnings} warnings)",
         a.file.display(),
         imported
@@ -142,17 +142,17 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     let c = choreo::load(&a.file)?;
     let (text, warnings) = choregraphe::export_python(&c);
     for w in &warnings {
-        println!("warning: {w}");
+        outln!("warning: {w}");
     }
     chorus::fsutil::write_atomic(&a.python, text.as_bytes())
         .with_context(|| format!("writing {}", a.python.display()))?;
-    println!("wrote {}", a.python.display());
+    outln!("wrote {}", a.python.display());
     Ok(())
 }
 
 pub fn make_demo_dance(output: PathBuf) -> anyhow::Result<()> {
     let c = choreo::demo::demo_dance();
     choreo::save(&c, &output)?;
-    println!("wrote {}", output.display());
+    outln!("wrote {}", output.display());
     Ok(())
 }

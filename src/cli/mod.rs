@@ -10,6 +10,34 @@ use std::time::Duration;
 use anyhow::{bail, Context as _};
 use clap::{Args, Parser, Subcommand};
 
+/// `println!` for what a command prints as its output: a reader that closed
+/// the pipe (`chorus check … | head`) ends the process as it would any Unix
+/// tool (exit status 141, as SIGPIPE gives), not with a panic; any other
+/// error writing is said on stderr.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_out(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!`, as [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_out(format_args!($($arg)*))
+    };
+}
+
+/// Writes a command's output to stdout; see [`outln!`].
+pub(crate) fn write_out(args: std::fmt::Arguments<'_>) {
+    let mut stdout = std::io::stdout().lock();
+    if let Err(e) = stdout.write_fmt(args).and_then(|()| stdout.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(141);
+        }
+        eprintln!("chorus: writing the output: {e}");
+    }
+}
+
 mod bench;
 mod choreo;
 mod music;
@@ -257,9 +285,12 @@ struct AnalyzeArgs {
     /// Oscillator period T in seconds (for milliseconds and tempo).
     #[arg(long, default_value_t = 2.0)]
     period: f64,
-    /// Converged when the widest phase gap stays under this many milliseconds.
+    /// Converged when the widest phase gap stays under this many milliseconds…
     #[arg(long, default_value_t = 10.0)]
     epsilon_ms: f64,
+    /// …for at least this many seconds, to the end of the traces.
+    #[arg(long, default_value_t = chorus::analysis::DEFAULT_HOLD_S)]
+    hold: f64,
     /// Robot trace files (CSV from `chorus robot --trace`).
     #[arg(required = true)]
     traces: Vec<PathBuf>,
@@ -364,10 +395,28 @@ pub fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("chorus: {e:#}");
+            eprintln!("chorus: {}", error_chain(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// An error and its causes, `: `-separated, each cause left out where the
+/// message before already says it (our errors name their source's text, as
+/// in `demo.ron: No such file or directory (os error 2)`).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let said = cause.to_string();
+        if text.contains(&said) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&said);
+    }
+    text
 }
 
 pub(crate) fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
@@ -418,7 +467,7 @@ fn server(a: ServerArgs) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
         let addr = listener.local_addr()?;
-        println!("listening on {addr}");
+        outln!("listening on {addr}");
         std::io::stdout().flush()?;
         tracing::info!(%addr, kappa = config.kappa, rate_hz = config.rate_hz, "quorum server up");
         match (&config.show_key, config.allow_observers) {
@@ -554,7 +603,7 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
     let key = load_show_key(a.show_key.as_deref())?;
     match chorus::live::operator_command(server, "operator", &message, key.as_ref()) {
         Ok(what) => {
-            println!("ok: {what}");
+            outln!("ok: {what}");
             Ok(())
         }
         Err(why) => bail!("{}: {why}", a.server),
@@ -578,22 +627,28 @@ fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {
     }
     let refs: Vec<&[_]> = traces.iter().map(|t| t.as_slice()).collect();
     let samples = analysis::timeline(&refs, from, to, 0.01, omega, refs.len());
-    println!("robots: {}   common span: {:.2} s", refs.len(), to - from);
-    match analysis::convergence_time(&samples, a.epsilon_ms) {
-        Some(t) => println!("converged (widest gap < {} ms) after {:.3} s", a.epsilon_ms, t - from),
-        None => println!("never converged under {} ms", a.epsilon_ms),
+    outln!("robots: {}   common span: {:.2} s", refs.len(), to - from);
+    chorus::bounds::check("--hold", a.hold, 0.0..=1e6, " s")?;
+    match analysis::convergence_time(&samples, a.epsilon_ms, a.hold) {
+        Some(t) => outln!(
+            "converged (widest gap < {} ms, held ≥ {} s) after {:.3} s",
+            a.epsilon_ms,
+            a.hold,
+            t - from
+        ),
+        None => outln!("not converged (widest gap < {} ms, held ≥ {} s)", a.epsilon_ms, a.hold),
     }
     let half = from + (to - from) / 2.0;
     let last_half: Vec<_> = samples.iter().copied().filter(|s| s.t >= half).collect();
     if let Some((rms, max)) = analysis::steady_spread_ms(&last_half) {
-        println!("steady spread over the last half: rms {rms:.3} ms, max {max:.3} ms");
+        outln!("steady spread over the last half: rms {rms:.3} ms, max {max:.3} ms");
     }
     let tempo: Vec<f64> = refs
         .iter()
         .filter_map(|r| analysis::tempo_error_percent(r, half, to, omega))
         .collect();
     if !tempo.is_empty() {
-        println!(
+        outln!(
             "tempo error over the last half: {:+.4} %",
             tempo.iter().sum::<f64>() / tempo.len() as f64
         );
@@ -614,9 +669,10 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
     })
     .context("starting the embedded server")?;
     let addr = server.addr;
-    println!(
+    outln!(
         "embedded quorum server on {addr}; {} simulated robots, T = {period} s, κ = {}",
-        a.robots, a.kappa
+        a.robots,
+        a.kappa
     );
     let robots = (0..a.robots)
         .map(|i| {
@@ -643,7 +699,7 @@ fn demo(a: DemoArgs) -> anyhow::Result<()> {
             continue;
         }
         let s = chorus::sync::phase_spread(&phases, omega);
-        println!(
+        outln!(
             "t = {:5.1} s   N = {}   κ = {}   spread rms {:8.2} ms   max {:8.2} ms   r = {:.4}",
             started.elapsed().as_secs_f64(),
             m.n,

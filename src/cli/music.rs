@@ -93,13 +93,13 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         },
     );
     match playback.no_device_reason() {
-        None => println!("playing {} on the sound device", a.music.display()),
-        Some(why) => println!(
+        None => outln!("playing {} on the sound device", a.music.display()),
+        Some(why) => outln!(
             "playing {} on a silent clock (no audio device: {why})",
             a.music.display()
         ),
     }
-    println!(
+    outln!(
         "{duration_s:.1} s of music, period {period_s:.3} s from {from}: {:.1} cycles; leading {}",
         duration_s / period_s,
         a.server
@@ -137,11 +137,11 @@ pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate())
         .with_context(|| format!("{}: too short to find a tempo (needs about 14 s)", a.file.display()))?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&analysis)?);
+        outln!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {
-        println!("{:.2} BPM, {} beats", analysis.bpm, analysis.beats.len());
+        outln!("{:.2} BPM, {} beats", analysis.bpm, analysis.beats.len());
         let times: Vec<String> = analysis.beats.iter().map(|t| format!("{t:.3}")).collect();
-        println!("beats (s): {}", times.join(" "));
+        outln!("beats (s): {}", times.join(" "));
     }
     Ok(())
 }
@@ -153,7 +153,7 @@ pub fn make_demo_music(output: PathBuf) -> anyhow::Result<()> {
     let r = synth::demo_music(DEMO_RATE);
     chorus::fsutil::write_atomic(&output, &wav::encode(&r.samples, DEMO_RATE))
         .with_context(|| format!("writing {}", output.display()))?;
-    println!(
+    outln!(
         "wrote {} ({:.1} s at 120 BPM, {} Hz mono)",
         output.display(),
         r.samples.len() as f64 / f64::from(DEMO_RATE),

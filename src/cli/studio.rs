@@ -219,7 +219,7 @@ pub fn render(a: RenderArgs) -> anyhow::Result<()> {
     let pixels = render::render_rgba(&gpu, &mut renderer, &target, &OrbitCamera::framing(a.robots), &robots)?;
     let png = chorus::plot::encode_png(&pixels, w, h, 4).context("encoding the PNG")?;
     chorus::fsutil::write_atomic(&a.output, &png).with_context(|| format!("writing {}", a.output.display()))?;
-    println!(
+    outln!(
         "wrote {} ({w}x{h}, {} robots, t = {} s) on {}",
         a.output.display(),
         a.robots,
@@ -292,7 +292,7 @@ fn render_phase_circle(a: &RenderArgs, dance: &Choreography, (w, h): (u32, u32))
     })?;
     let png = chorus::plot::encode_png(&pixels, w, h, 4).context("encoding the PNG")?;
     chorus::fsutil::write_atomic(&a.output, &png).with_context(|| format!("writing {}", a.output.display()))?;
-    println!(
+    outln!(
         "wrote {} (phase panel; participants: {}) on {}",
         a.output.display(),
         list.len(),
@@ -307,7 +307,7 @@ pub fn adapters() -> anyhow::Result<()> {
         bail!("wgpu finds no adapter: install Mesa's software drivers (mesa-vulkan-drivers) or a GPU driver");
     }
     for a in list {
-        println!("{a}");
+        outln!("{a}");
     }
     Ok(())
 }

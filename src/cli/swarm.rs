@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context as _;
+use anyhow::{bail, Context as _};
 use clap::Args;
 
 use chorus::plot::{self, Line, Mark, Panel};
@@ -64,31 +64,37 @@ pub struct SwarmArgs {
     /// Robots neither ping nor use an offset estimate: they stamp their own clocks (the paper, on NTP), and the limits stay at --stale and --silence.
     #[arg(long)]
     no_clock_sync: bool,
-    /// Add a music leader at fixed speed.
-    #[arg(long)]
-    leader: bool,
+    /// Add a music leader at fixed speed (`--leader=false` takes a
+    /// scenario's away).
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    leader: Option<bool>,
     /// none, linear (the paper) or rotation [default: linear].
     #[arg(long)]
     prediction: Option<Prediction>,
     /// The server averages every fresh state alike, as the paper does,
-    /// instead of leaving out those far from the rest.
-    #[arg(long)]
-    paper_mean: bool,
+    /// instead of leaving out those far from the rest (`=false`: the robust
+    /// mean, whatever the scenario says).
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    paper_mean: Option<bool>,
     /// euler (the paper) or stable [default: stable].
     #[arg(long)]
     integrator: Option<Integrator>,
-    /// The baseline the paper replaced: all start at phase 0 at time 0, no coupling.
-    #[arg(long)]
-    ntp_start: bool,
+    /// The baseline the paper replaced: all start at phase 0 at time 0, no
+    /// coupling (`--ntp-start=false` undoes a scenario's).
+    #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
+    ntp_start: Option<bool>,
     /// Initial phases scattered over this many radians [default: 3].
     #[arg(long)]
     scatter: Option<f64>,
     /// Random seed [default: 1].
     #[arg(long)]
     seed: Option<u64>,
-    /// Converged when the widest gap stays under this, ms [default: 10].
+    /// Converged when the widest gap stays under this, ms [default: 10]…
     #[arg(long)]
     epsilon_ms: Option<f64>,
+    /// …for at least this long, s [default: 1].
+    #[arg(long)]
+    hold: Option<f64>,
     /// NAME@T: the robot falls (reset to a random phase, rejoins).
     #[arg(long)]
     fall: Vec<String>,
@@ -152,15 +158,20 @@ impl SwarmArgs {
             c.clock_sync = false;
         }
         set!(prediction, self.prediction);
-        if self.paper_mean {
-            c.mean_rule = chorus::sync::MeanRule::Paper;
+        if let Some(paper) = self.paper_mean {
+            c.mean_rule = if paper {
+                chorus::sync::MeanRule::Paper
+            } else {
+                chorus::sync::MeanRule::Robust
+            };
         }
         set!(integrator, self.integrator);
         set!(scatter_rad, self.scatter);
         set!(seed, self.seed);
         set!(epsilon_ms, self.epsilon_ms);
-        c.leader |= self.leader;
-        c.uncoupled |= self.ntp_start;
+        set!(hold_s, self.hold);
+        set!(leader, self.leader);
+        set!(uncoupled, self.ntp_start);
         for (kind, list) in [
             ("fall", &self.fall),
             ("leave", &self.leave),
@@ -181,12 +192,12 @@ pub fn swarm(a: SwarmArgs) -> anyhow::Result<()> {
     let config = a.config()?;
     let (report, series) = simulate(&config).map_err(anyhow::Error::msg)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", report.text());
+        out!("{}", report.text());
         let omega = std::f64::consts::TAU / config.period_s;
         let n = report.robots as f64;
-        println!(
+        outln!(
             "theory: contraction at least ω(Nκ − 1) = {:.3} /s, near the cycle ωNκ = {:.3} /s",
             omega * (n * config.kappa - 1.0),
             omega * n * config.kappa
@@ -331,6 +342,16 @@ fn parse_latencies(s: &str) -> anyhow::Result<Vec<f64>> {
 }
 
 pub fn sweep(a: SweepArgs) -> anyhow::Result<()> {
+    // The sweep sets these per run: a value given would be dropped.
+    for (given, option, by) in [
+        (a.swarm.latency.is_some(), "--latency", "--latencies"),
+        (a.swarm.jitter.is_some(), "--jitter", "--jitter-ratio"),
+        (a.swarm.prediction.is_some(), "--prediction", "--predictions"),
+    ] {
+        if given {
+            bail!("a sweep sets {option} for each run: give {by} instead");
+        }
+    }
     let base = a.swarm.config()?;
     let latencies = parse_latencies(&a.latencies)?;
     chorus::bounds::check("--jitter-ratio", a.jitter_ratio, 0.0..=10.0, "")?;
@@ -354,14 +375,20 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         }
     }
     if a.swarm.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
-        println!(
+        outln!(
             "{:>10} {:>11} {:>10} {:>14} {:>13} {:>12} {:>12}",
-            "prediction", "latency ms", "jitter ms", "spread rms ms", "spread max ms", "tempo err %", "converged s"
+            "prediction",
+            "latency ms",
+            "jitter ms",
+            "spread rms ms",
+            "spread max ms",
+            "tempo err %",
+            "converged s"
         );
         for r in &rows {
-            println!(
+            outln!(
                 "{:>10} {:>11} {:>10} {:>14.3} {:>13.3} {:>+12.4} {:>12}",
                 r.prediction,
                 r.latency_ms,
@@ -369,7 +396,7 @@ pub fn sweep(a: SweepArgs) -> anyhow::Result<()> {
                 r.steady_spread_rms_ms,
                 r.steady_spread_max_ms,
                 r.tempo_error_percent,
-                r.convergence_s.map_or("never".into(), |c| format!("{c:.2}"))
+                r.convergence_s.map_or("not converged".into(), |c| format!("{c:.2}"))
             );
         }
     }

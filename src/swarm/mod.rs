@@ -236,8 +236,10 @@ pub struct SwarmConfig {
     pub scatter_rad: f64,
     /// Random seed.
     pub seed: u64,
-    /// Converged when the widest gap stays under this, ms.
+    /// Converged when the widest gap stays under this, ms…
     pub epsilon_ms: f64,
+    /// …for at least this long, s (also for each event's recovery).
+    pub hold_s: f64,
     /// What happens.
     pub events: Vec<Event>,
     /// Record the spread every this many seconds (time series and plot).
@@ -271,6 +273,7 @@ impl Default for SwarmConfig {
             scatter_rad: 3.0,
             seed: 1,
             epsilon_ms: 10.0,
+            hold_s: crate::analysis::DEFAULT_HOLD_S,
             events: Vec::new(),
             sample_s: 0.01,
         }
@@ -845,6 +848,7 @@ fn validate(c: &SwarmConfig) -> Result<(), String> {
         bounds::limit("--stale", c.stale_s)?;
         bounds::limit("--silence", c.silence_s)?;
         check("--epsilon-ms", c.epsilon_ms, 0.001..=1e6, " ms")?;
+        check("--hold", c.hold_s, 0.0..=1e6, " s")?;
         check("the sample interval", c.sample_s, 0.001..=60.0, " s")?;
         check("--kappa", c.kappa, bounds::KAPPA, "")?;
         check("--latency", c.latency_s * 1e3, 0.0..=60_000.0, " ms")?;

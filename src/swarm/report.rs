@@ -27,8 +27,8 @@ pub struct EventReport {
     pub robot: Option<String>,
     /// From the end of the disruption (the event itself, or the end of an
     /// outage or partition) until the widest gap is under epsilon with every
-    /// expected robot present and stays there until the next event; `None`
-    /// if it never does.
+    /// expected robot present and stays there until the next event, held at
+    /// least the report's `hold_s`; `None` if it never does.
     pub recovery_s: Option<f64>,
 }
 
@@ -39,11 +39,18 @@ pub struct Report {
     pub robots: usize,
     /// Simulated time, s.
     pub duration_s: f64,
-    /// Time until the widest gap stays under epsilon, up to the first event;
-    /// `None` if it never does.
+    /// Time until the widest gap stays under epsilon, held at least
+    /// `hold_s`, in the first segment (up to `first_event_s`); `None` if it
+    /// never does ("not converged").
     pub convergence_s: Option<f64>,
     /// The epsilon used, ms.
     pub epsilon_ms: f64,
+    /// How long the gap must stay under epsilon to count as converged (or
+    /// recovered), s.
+    pub hold_s: f64,
+    /// Where the first segment ends, s: the first event, or the end of the
+    /// run.
+    pub first_event_s: f64,
     /// RMS deviation over the last half, ms.
     pub steady_spread_rms_ms: f64,
     /// Widest gap over the last half, ms.
@@ -79,16 +86,14 @@ pub(super) fn build(
     let end = config.duration_s;
     let first_event = config.events.iter().map(|e| e.start()).fold(end, f64::min);
     let settled_from = |from: f64, to: f64, members: usize| -> Option<f64> {
-        // The window ends just before the next event (at which the group changes).
-        let window: Vec<&SeriesPoint> = series
-            .iter()
-            .filter(|p| p.t >= from && (p.t < to || to >= end))
-            .collect();
-        let bad = |p: &SeriesPoint| !(p.max_ms < eps) || p.members < members;
-        match window.iter().rposition(|p| bad(p)) {
-            None => window.first().map(|p| p.t),
-            Some(i) => window.get(i + 1).map(|p| p.t),
-        }
+        // The window ends just before the next event (at which the group
+        // changes); the gap must stay under epsilon, with every expected
+        // robot there, for the hold before it.
+        let window = series.iter().filter(|p| p.t >= from && (p.t < to || to >= end));
+        crate::analysis::settled_at(
+            window.map(|p| (p.t, p.max_ms < eps && p.members >= members)),
+            config.hold_s,
+        )
     };
     let members_at = |t: f64| {
         series
@@ -148,6 +153,8 @@ pub(super) fn build(
         duration_s: end,
         convergence_s,
         epsilon_ms: eps,
+        hold_s: config.hold_s,
+        first_event_s: first_event,
         steady_spread_rms_ms,
         steady_spread_max_ms,
         order_parameter_mean,
@@ -210,13 +217,22 @@ impl Report {
     /// The report for people.
     pub fn text(&self) -> String {
         let mut s = String::new();
-        let opt = |v: Option<f64>, unit: &str| v.map_or("never".to_string(), |v| format!("{v:.3} {unit}"));
         s += &format!("robots: {}   simulated: {} s\n", self.robots, self.duration_s);
-        s += &format!(
-            "converged (widest gap < {} ms): {}\n",
-            self.epsilon_ms,
-            opt(self.convergence_s, "s")
-        );
+        let segment = if self.first_event_s < self.duration_s {
+            format!("before the first event at {:.2} s", self.first_event_s)
+        } else {
+            "over the run".to_string()
+        };
+        s += &match self.convergence_s {
+            Some(c) => format!(
+                "converged {segment} (widest gap < {} ms, held ≥ {} s): after {c:.3} s\n",
+                self.epsilon_ms, self.hold_s
+            ),
+            None => format!(
+                "not converged {segment} (widest gap < {} ms, held ≥ {} s)\n",
+                self.epsilon_ms, self.hold_s
+            ),
+        };
         s += &format!(
             "steady spread (last half): rms {:.3} ms, max {:.3} ms; order parameter r = {:.6}\n",
             self.steady_spread_rms_ms, self.steady_spread_max_ms, self.order_parameter_mean
@@ -230,11 +246,14 @@ impl Report {
         }
         for e in &self.events {
             s += &format!(
-                "event at {:.2} s: {}{} — recovered in {}\n",
+                "event at {:.2} s: {}{} — {}\n",
                 e.t_s,
                 e.kind,
                 e.robot.as_ref().map(|r| format!(" {r}")).unwrap_or_default(),
-                opt(e.recovery_s, "s")
+                e.recovery_s
+                    .map_or("not recovered before the next event".to_string(), |r| format!(
+                        "recovered in {r:.3} s"
+                    ))
             );
         }
         s += &format!(

@@ -410,3 +410,31 @@ fn a_python_export_nested_without_end_is_refused_with_its_line() {
         "{e}"
     );
 }
+
+/// A reader that closes the pipe early (`chorus check … | head`) ends the
+/// command quietly, as SIGPIPE ends a Unix tool, not with a panic; an OS
+/// error is said once.
+#[test]
+fn a_closed_pipe_and_an_os_error_are_said_plainly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["check", concat!(env!("CARGO_MANIFEST_DIR"), "/choreographies/demo.ron")])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("chorus check");
+    // Closed before the command has read the dance, let alone printed.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+
+    let out = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["check", "/nonexistent/dance.ron"])
+        .output()
+        .expect("chorus check");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert_eq!(stderr.matches("No such file or directory").count(), 1, "{stderr}");
+    assert!(stderr.contains("/nonexistent/dance.ron"), "{stderr}");
+}

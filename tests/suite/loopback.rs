@@ -100,7 +100,8 @@ fn four_robots_converge_within_the_contraction_bound() {
     let to = t.iter().map(|r| r[r.len() - 1].time).fold(f64::INFINITY, f64::min);
     let samples = spread_over(&t, from, to);
     let initial = samples.first().expect("samples").spread;
-    let converged_at = analysis::convergence_time(&samples, 10.0).expect("converged under 10 ms") - from;
+    let converged_at =
+        analysis::convergence_time(&samples, 10.0, analysis::DEFAULT_HOLD_S).expect("converged under 10 ms") - from;
 
     // Theory: the distance between two robots decays at least like
     // e^{−ω(Nκ−1)t}, from the widest initial chord to a 10 ms chord.

@@ -343,3 +343,72 @@ fn clocks_seconds_apart_keep_the_spread_of_true_clocks() {
         );
     }
 }
+
+/// "Converged" needs the gap held under epsilon for the hold, not one good
+/// final sample: a run that only just gets under it is "not converged",
+/// and the text says over which stretch it looked.
+#[test]
+fn convergence_is_held_not_one_good_sample() {
+    // 8 robots scattered over 3 rad close the gap in about 0.2 s (κ = 1).
+    let run = |duration_s: f64, hold_s: f64| {
+        simulate(&SwarmConfig {
+            duration_s,
+            hold_s,
+            ..base()
+        })
+        .expect("runs")
+        .0
+    };
+    let settled = run(5.0, 1.0).convergence_s.expect("converged in 5 s");
+    assert!(settled > 0.05 && settled < 1.0, "{settled}");
+    // The same run, cut to end just after it gets under epsilon.
+    let short = run(settled + 0.3, 1.0);
+    assert_eq!(short.convergence_s, None, "granted on {:.2} s of good samples", 0.3);
+    assert!(short.text().contains("not converged over the run"), "{}", short.text());
+    assert_eq!(run(settled + 0.3, 0.2).convergence_s, Some(settled));
+    // With an event, the figure is for the stretch before it, and says so.
+    let c = SwarmConfig {
+        events: vec![Event::Fall {
+            robot: "r1".into(),
+            t: 3.0,
+        }],
+        ..base()
+    };
+    let text = simulate(&c).expect("runs").0.text();
+    assert!(text.contains("converged before the first event at 3.00 s"), "{text}");
+}
+
+/// `chorus sweep` refuses the options it would drop, and a scenario's
+/// switch can be turned off from the command line.
+#[test]
+fn the_lab_s_command_line_drops_nothing_silently() {
+    let chorus = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
+            .args(args)
+            .output()
+            .expect("chorus")
+    };
+    for (option, by) in [("--latency", "--latencies"), ("--jitter", "--jitter-ratio")] {
+        let out = chorus(&["sweep", option, "100", "--duration", "1"]);
+        assert!(!out.status.success());
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(e.contains(&format!("give {by} instead")), "{e}");
+    }
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/music-leader.ron");
+    let with = chorus(&["swarm", "--scenario", scenario, "--duration", "2", "--json"]);
+    let without = chorus(&[
+        "swarm",
+        "--scenario",
+        scenario,
+        "--duration",
+        "2",
+        "--json",
+        "--leader=false",
+    ]);
+    let lag = |o: &std::process::Output| {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+        v["leader_lag_ms"].is_number()
+    };
+    assert!(lag(&with), "the scenario has a leader");
+    assert!(!lag(&without), "--leader=false left the leader in");
+}

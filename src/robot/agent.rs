@@ -527,7 +527,7 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
         }
     };
     rt.block_on(async {
-        let mut backoff = Duration::from_millis(100);
+        let mut backoff = super::core::Backoff::new();
         while !shared.stop.load(Ordering::Relaxed) {
             match tokio::time::timeout(Duration::from_secs(1), TcpStream::connect(&config.server)).await {
                 Ok(Ok(stream)) => {
@@ -538,7 +538,7 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
                     // use) is tried again ever more slowly; one that went
                     // away, at once.
                     if !reason.ends_with(NAME_IN_USE) {
-                        backoff = Duration::from_millis(100);
+                        backoff.reset();
                     }
                     // Without a server the robot runs at nominal speed, not
                     // pulled towards an old mean.
@@ -550,11 +550,10 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
                 Ok(Err(e)) => tracing::debug!(server = %config.server, "connect failed: {e}"),
                 Err(_) => tracing::debug!(server = %config.server, "connect timed out"),
             }
-            let until = tokio::time::Instant::now() + backoff;
+            let until = tokio::time::Instant::now() + Duration::from_secs_f64(backoff.next_wait_s());
             while tokio::time::Instant::now() < until && !shared.stop.load(Ordering::Relaxed) {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
-            backoff = (backoff * 2).min(Duration::from_secs(2));
         }
     });
 }

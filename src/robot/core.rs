@@ -22,6 +22,46 @@ pub struct StepOutcome {
     pub reinitialized: bool,
 }
 
+/// How a robot waits between tries to reach a server that is gone: 0.1 s,
+/// doubling to 2 s, and 0.1 s again once connected. One schedule for the
+/// agent and for the swarm lab's robots, so the lab's outage figures count
+/// the reconnection a real robot makes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    next_s: f64,
+}
+
+impl Default for Backoff {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Backoff {
+    /// The first wait, s.
+    pub const FIRST_S: f64 = 0.1;
+    /// The longest wait, s.
+    pub const MAX_S: f64 = 2.0;
+
+    /// A schedule at its first wait.
+    pub fn new() -> Self {
+        Self { next_s: Self::FIRST_S }
+    }
+
+    /// Connected: the next loss starts from the first wait again.
+    pub fn reset(&mut self) {
+        self.next_s = Self::FIRST_S;
+    }
+
+    /// The wait before the next try, s; the one after is twice as long, up
+    /// to [`Self::MAX_S`].
+    pub fn next_wait_s(&mut self) -> f64 {
+        let wait = self.next_s;
+        self.next_s = (wait * 2.0).min(Self::MAX_S);
+        wait
+    }
+}
+
 /// A robot's oscillator and how it steps.
 #[derive(Debug, Clone)]
 pub struct AgentCore {
@@ -172,6 +212,15 @@ pub fn join_target(answer: &MeanMsg, now: f64, omega: f64, lead_s: f64, predicti
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_backoff_doubles_to_two_seconds_and_starts_again() {
+        let mut b = Backoff::new();
+        let waits: Vec<f64> = (0..7).map(|_| b.next_wait_s()).collect();
+        assert_eq!(waits, [0.1, 0.2, 0.4, 0.8, 1.6, 2.0, 2.0]);
+        b.reset();
+        assert_eq!(b.next_wait_s(), 0.1);
+    }
     use std::f64::consts::PI;
 
     fn mean_at(time: f64, phase: f64, n: u32, kappa: f64) -> MeanMsg {

@@ -22,4 +22,4 @@ pub mod sink;
 pub mod trace;
 
 pub use agent::{run, run_dancing, run_music_leader, Dancer, RobotConfig, RunSummary};
-pub use core::{join_target, AgentCore, StepOutcome};
+pub use core::{join_target, AgentCore, Backoff, StepOutcome};

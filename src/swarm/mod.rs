@@ -18,7 +18,7 @@ use std::collections::BinaryHeap;
 
 use crate::protocol::{ClockReport, MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
-use crate::robot::{join_target, AgentCore};
+use crate::robot::{join_target, AgentCore, Backoff};
 use crate::sync::clock_offset::{
     silence_limit, stale_limit, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
 };
@@ -347,6 +347,10 @@ struct SimRobot {
     next_send: f64,
     /// It has danced already (a join after this is a return).
     joined_before: bool,
+    /// With its connection lost, when it next tries to connect; and the
+    /// agent's schedule for the tries after.
+    reconnect_at: Option<f64>,
+    backoff: Backoff,
 }
 
 impl SimRobot {
@@ -546,6 +550,8 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             down_free_at: 0.0,
             next_send: rng.unit() / config.send_rate_hz,
             joined_before: !joins_later,
+            reconnect_at: None,
+            backoff: Backoff::new(),
         });
     }
     for e in &config.events {
@@ -645,26 +651,35 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
         let outage = in_outage(t);
         if outage && !was_in_outage {
             // The server process is gone: every robot sees its connection
-            // drop and runs at nominal speed (the agent clears its answer).
-            for r in robots.iter_mut() {
+            // drop, runs at nominal speed (the agent clears its answer) and
+            // tries to connect again on the agent's schedule.
+            for r in robots.iter_mut().filter(|r| r.status != Status::Absent) {
                 r.answer = None;
                 r.inbox.clear();
+                r.backoff.reset();
+                r.reconnect_at = Some(t + r.backoff.next_wait_s());
             }
         }
         if was_in_outage && !outage {
-            // The server comes back empty.
-            let ids: Vec<(u64, Message)> = robots
-                .iter()
-                .filter(|r| r.status != Status::Absent)
-                .map(|r| (r.id, hello(&r.name, r.core.leader)))
-                .collect();
+            // The server comes back empty; each robot is in again at its
+            // first try after this.
             table = new_table(table.kappa);
-            for (id, hello) in ids {
-                table.connect(id);
-                table.handle(id, hello, t);
-            }
         }
         was_in_outage = outage;
+        for r in robots.iter_mut() {
+            while let Some(at) = r.reconnect_at.filter(|&at| at <= t) {
+                if in_outage(at) {
+                    r.reconnect_at = Some(at + r.backoff.next_wait_s());
+                } else {
+                    r.reconnect_at = None;
+                    r.backoff.reset();
+                    if r.status != Status::Absent {
+                        table.connect(r.id);
+                        table.handle(r.id, hello(&r.name, r.core.leader), t);
+                    }
+                }
+            }
+        }
 
         // The server: states that have arrived, then a broadcast when due.
         let mut pongs = Vec::new();
@@ -696,7 +711,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 let mean = table.mean(t);
                 for r in robots
                     .iter_mut()
-                    .filter(|r| r.status != Status::Absent && !config.uncoupled)
+                    .filter(|r| r.status != Status::Absent && r.reconnect_at.is_none() && !config.uncoupled)
                 {
                     let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
                     let msg = Message::Mean(mean);

@@ -87,7 +87,9 @@ fn outage_keeps_nominal_speed_and_a_fall_recovers() {
     );
     let fall = report.events.iter().find(|e| e.kind == "fall").expect("fall reported");
     let rec = fall.recovery_s.expect("recovers");
-    assert!((1.0..1.1).contains(&rec), "fall recovery {rec} s");
+    // The simulator stands it up after exactly the paper's 1 s; the group
+    // is within epsilon at the next sample.
+    assert!((1.0..1.015).contains(&rec), "fall recovery {rec} s");
     // The fallen robot's hello takes its old state out of the mean, so the
     // others are not dragged while it gets up, and it comes back where they
     // are: the first sample with it is within a millisecond.
@@ -411,4 +413,33 @@ fn the_lab_s_command_line_drops_nothing_silently() {
     };
     assert!(lag(&with), "the scenario has a leader");
     assert!(!lag(&without), "--leader=false left the leader in");
+}
+
+/// After an outage each robot reconnects on the real agent's schedule (0.1 s
+/// doubling to 2 s from the loss): a 10 s outage from 15 s has its tries at
+/// 15.1, 15.3, 15.7, 16.5, 18.1, 20.1, 22.1, 24.1 and 26.1 s, so the group,
+/// drifted apart by ±0.5 % timers, is back 1.1 s after the server plus the
+/// contraction, not at once.
+#[test]
+fn after_an_outage_robots_reconnect_with_the_agent_s_backoff() {
+    let c = SwarmConfig {
+        duration_s: 32.0,
+        clock_rate_error: 0.005,
+        events: vec![Event::Outage { from: 15.0, to: 25.0 }],
+        ..base()
+    };
+    let (report, series) = simulate(&c).expect("runs");
+    let rec = report.events[0].recovery_s.expect("recovers");
+    assert!((1.1..1.3).contains(&rec), "recovered {rec:.3} s after the server");
+    // Until the first try after the server is back, no robot is pulled:
+    // the gap it grew during the outage is still there.
+    let widest = |from: f64, to: f64| {
+        series
+            .iter()
+            .filter(|p| p.t >= from && p.t < to)
+            .map(|p| p.max_ms)
+            .fold(0.0, f64::max)
+    };
+    assert!(widest(25.0, 26.09) > 50.0, "pulled before reconnecting");
+    assert!(widest(26.5, 32.0) < 10.0);
 }

@@ -16,17 +16,34 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let name = path
         .file_name()
         .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "no file name"))?;
-    let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
+    // Unique per write, not only per process: two threads (or two
+    // documents) saving at once must not share a temporary file.
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{}.{}.{n}.tmp", name.to_string_lossy(), std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, path)?;
+        // The rename is in the directory: sync it too, or a crash can
+        // bring back the old name.
+        sync_dir(dir)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+#[cfg(unix)]
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    std::fs::File::open(dir)?.sync_all()
+}
+
+#[cfg(not(unix))]
+fn sync_dir(_dir: &Path) -> std::io::Result<()> {
+    Ok(())
 }
 
 /// A RON text that is not what was expected, and where.
@@ -63,6 +80,36 @@ pub fn parse_ron<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Eight threads saving the same file at once: every save succeeds and
+    /// the file is one of them whole (a temporary name per process let one
+    /// thread rename another's half-written file away).
+    #[test]
+    fn saves_from_many_threads_at_once_never_mix() {
+        let dir = std::env::temp_dir().join(format!("chorus-fsutil-threads-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("dance.ron");
+        let writers: Vec<_> = (0..8u8)
+            .map(|i| {
+                let path = path.clone();
+                std::thread::spawn(move || {
+                    let body = vec![b'a' + i; 64 * 1024];
+                    (0..40)
+                        .map(|_| write_atomic(&path, &body))
+                        .collect::<Result<Vec<()>, _>>()
+                })
+            })
+            .collect();
+        for w in writers {
+            w.join().expect("thread").expect("every save succeeds");
+        }
+        let got = std::fs::read(&path).expect("read");
+        assert_eq!(got.len(), 64 * 1024);
+        assert!(got.iter().all(|&b| b == got[0]), "two saves mixed");
+        let left: Vec<_> = std::fs::read_dir(&dir).expect("dir").collect();
+        assert_eq!(left.len(), 1, "temporary files left behind");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn replaces_whole_and_leaves_no_temporary() {

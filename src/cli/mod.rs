@@ -523,6 +523,9 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         bail!("--initial-phase must be a finite number of radians");
     }
     let dance = a.choreography.as_ref().map(|p| chorus::choreo::load(p)).transpose()?;
+    if let (Some(d), Some(path)) = (&dance, &a.choreography) {
+        refuse_a_broken_dance(d, path)?;
+    }
     let period = match (a.period, &dance) {
         (Some(p), _) => p,
         (None, Some(d)) => d.period_s(),
@@ -608,6 +611,33 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
         }
         Err(why) => bail!("{}: {why}", a.server),
     }
+}
+
+/// A robot dances only what validates: a key that is not finite, a curve
+/// past a joint's limits or any other error stops it before it moves, with
+/// the errors (the first five; `chorus check` lists them all). Warnings (a
+/// curve faster than a joint's motor) are logged: the NAO will lag there.
+fn refuse_a_broken_dance(dance: &chorus::choreo::Choreography, path: &Path) -> anyhow::Result<()> {
+    use chorus::choreo::Severity;
+    let findings = chorus::choreo::validate(dance);
+    let errors: Vec<String> = findings
+        .iter()
+        .filter(|f| f.severity == Severity::Error)
+        .map(|f| format!("  {f}"))
+        .collect();
+    if !errors.is_empty() {
+        bail!(
+            "{}: {} errors, the robot does not dance it (`chorus check {}` lists them all):\n{}",
+            path.display(),
+            errors.len(),
+            path.display(),
+            errors[..errors.len().min(5)].join("\n")
+        );
+    }
+    for f in findings.iter().filter(|f| f.severity == Severity::Warning) {
+        tracing::warn!("{}: {f}", path.display());
+    }
+    Ok(())
 }
 
 fn analyze(a: AnalyzeArgs) -> anyhow::Result<()> {

@@ -6,7 +6,7 @@
 //! ```
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
@@ -127,8 +127,11 @@ pub fn read_trace(path: &Path) -> Result<Vec<TraceRow>, TraceError> {
         path: path.to_owned(),
         source,
     };
-    let file = File::open(path).map_err(io)?;
-    let lines: Vec<String> = BufReader::new(file).lines().collect::<Result<_, _>>().map_err(io)?;
+    let text = std::fs::read_to_string(path).map_err(io)?;
+    // A line without its newline at the very end is one the writer did not
+    // finish (killed mid-write): that one, and only that one, may be cut.
+    let unfinished = !text.is_empty() && !text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
     let mut rows = Vec::with_capacity(lines.len());
     for (i, line) in lines.iter().enumerate() {
         let lineno = i + 1;
@@ -148,7 +151,7 @@ pub fn read_trace(path: &Path) -> Result<Vec<TraceRow>, TraceError> {
         }
         match parse_row(line) {
             Ok(r) => rows.push(r),
-            Err(_) if lineno == lines.len() => break,
+            Err(_) if unfinished && lineno == lines.len() => break,
             Err((field, what)) => {
                 return Err(TraceError::Bad {
                     path: path.to_owned(),
@@ -226,6 +229,11 @@ mod tests {
         // A truncated last line (killed mid-write) is skipped.
         std::fs::write(&p, format!("{HEADER}\n1,2,3,4,1,4,1\n1,2,3")).expect("write");
         assert_eq!(read_trace(&p).expect("read").len(), 1);
+        // A bad last line that was finished (its newline written) is an
+        // error like any other, not dropped.
+        std::fs::write(&p, format!("{HEADER}\n1,2,3,4,1,4,1\n1,2,3,4,1,nan,1\n")).expect("write");
+        let e = read_trace(&p).expect_err("bad last line");
+        assert!(e.to_string().contains(":3:"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -438,3 +438,34 @@ fn a_closed_pipe_and_an_os_error_are_said_plainly() {
     assert_eq!(stderr.matches("No such file or directory").count(), 1, "{stderr}");
     assert!(stderr.contains("/nonexistent/dance.ron"), "{stderr}");
 }
+
+/// The robot agent dances only what validates: a key that is not a number
+/// (which the motion layer would otherwise send as mid-range) or past a
+/// joint's limits stops it before it connects or moves, naming the errors.
+#[test]
+fn the_agent_refuses_a_dance_that_does_not_validate() {
+    let dir = std::env::temp_dir().join(format!("chorus-broken-dance-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("broken.ron");
+    std::fs::write(
+        &path,
+        r#"(format: 1, name: "broken", robot: "NAO H25", duration_s: 4.0, cycles: 2,
+           tracks: [(joint: "HeadYaw", keys: [(t: 0.0, v: 0.0), (t: 1.0, v: NaN)])])"#,
+    )
+    .expect("write");
+    let trace = dir.join("commands.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["robot", "--server", "127.0.0.1:9", "--duration", "1", "--choreography"])
+        .arg(&path)
+        .arg("--sink")
+        .arg("trace")
+        .arg(&trace)
+        .output()
+        .expect("chorus robot");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "it danced: {stderr}");
+    assert!(stderr.contains("the robot does not dance it"), "{stderr}");
+    assert!(stderr.contains("HeadYaw"), "{stderr}");
+    assert!(!trace.exists(), "a command was written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -68,6 +68,9 @@ pub struct Document {
     selection: BTreeSet<KeyRef>,
     findings: Vec<Finding>,
     revision: u64,
+    /// Where an untitled document's unsaved work goes: a file of its own in
+    /// the user's recovery folder, so that two studios never share one.
+    untitled_recovery: PathBuf,
 }
 
 impl Document {
@@ -83,7 +86,22 @@ impl Document {
             selection: BTreeSet::new(),
             findings,
             revision: next_revision(),
+            untitled_recovery: fresh_untitled_recovery(&untitled_recovery_dir()),
         }
+    }
+
+    /// The same document, its untitled recovery file in `dir` (tests, or a
+    /// folder of the user's choosing).
+    pub fn with_recovery_dir(mut self, dir: &Path) -> Self {
+        self.untitled_recovery = fresh_untitled_recovery(dir);
+        self
+    }
+
+    /// Takes over `recovery` as this untitled document's recovery file (its
+    /// work was recovered from it): later autosaves write there, and a save
+    /// removes it.
+    pub fn adopt_recovery(&mut self, recovery: &Path) {
+        self.untitled_recovery = recovery.to_path_buf();
     }
 
     /// An empty dance: `duration_s` long, `cycles` cycles, no keys.
@@ -478,25 +496,100 @@ impl Document {
     /// recovery file goes.
     pub fn save_as(&mut self, path: &Path) -> Result<String, FileError> {
         file::save(&self.dance, path)?;
+        if self.path.is_none() {
+            // Saved at last: its untitled work is in the file now.
+            let _ = std::fs::remove_file(&self.untitled_recovery);
+        }
         self.path = Some(path.to_path_buf());
         self.changes = 0;
         let _ = std::fs::remove_file(recovery_path(path));
         Ok(format!("saved {}", path.display()))
     }
 
-    /// Writes the recovery file (next to the document, or `untitled` in the
-    /// temporary folder) when there are unsaved changes.
+    /// Writes the recovery file (next to the document, or for an untitled
+    /// one its own file in the user's recovery folder) when there are
+    /// unsaved changes.
     pub fn autosave(&self) -> Result<Option<PathBuf>, FileError> {
         if !self.is_dirty() {
             return Ok(None);
         }
         let path = match &self.path {
             Some(p) => recovery_path(p),
-            None => std::env::temp_dir().join("chorus-untitled.recovery.ron"),
+            None => {
+                if let Some(dir) = self.untitled_recovery.parent() {
+                    std::fs::create_dir_all(dir).map_err(|source| FileError::Io {
+                        path: dir.to_path_buf(),
+                        source,
+                    })?;
+                }
+                self.untitled_recovery.clone()
+            }
         };
         file::save(&self.dance, &path)?;
         Ok(Some(path))
     }
+
+    /// This untitled document's recovery file (written once it has
+    /// unsaved changes).
+    pub fn untitled_recovery(&self) -> &Path {
+        &self.untitled_recovery
+    }
+}
+
+/// The user's folder for untitled documents' recovery files:
+/// `$XDG_STATE_HOME/chorus/recovery`, else `~/.local/state/chorus/recovery`,
+/// else `chorus-recovery` in the temporary folder.
+pub fn untitled_recovery_dir() -> PathBuf {
+    let state = std::env::var_os("XDG_STATE_HOME")
+        .map(PathBuf::from)
+        .filter(|p| p.is_absolute())
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/state")));
+    match state {
+        Some(s) => s.join("chorus").join("recovery"),
+        None => std::env::temp_dir().join("chorus-recovery"),
+    }
+}
+
+/// A recovery file name no other document uses: this process's id, the
+/// time, and a count.
+fn fresh_untitled_recovery(dir: &Path) -> PathBuf {
+    static MADE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let ms = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis());
+    dir.join(format!("untitled-{}-{ms}-{n}.recovery.ron", std::process::id()))
+}
+
+/// Untitled work left in `dir` by a studio that is no longer running (its
+/// process gone), newest first: what a studio that starts untitled offers
+/// to recover.
+pub fn orphaned_untitled_recoveries(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(SystemTime, PathBuf)> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let Some(rest) = name.strip_prefix("untitled-").filter(|_| name.ends_with(".recovery.ron")) else {
+                return false;
+            };
+            let pid: Option<u32> = rest.split('-').next().and_then(|p| p.parse().ok());
+            // A running studio's own file is its, not an orphan.
+            pid.is_some_and(|pid| !process_alive(pid))
+        })
+        .filter_map(|p| Some((std::fs::metadata(&p).and_then(|m| m.modified()).ok()?, p)))
+        .collect();
+    found.sort_by(|a, b| b.0.cmp(&a.0));
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
+/// Whether process `pid` runs (Linux: /proc; elsewhere every pid is taken
+/// as gone, so work is offered rather than hidden).
+fn process_alive(pid: u32) -> bool {
+    pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
 }
 
 /// The recovery file of a document: `NAME.recovery.ron` beside it.
@@ -671,6 +764,42 @@ mod tests {
         assert_eq!(recovered.dance(), d.dance());
         d.save().expect("save");
         assert!(newer_recovery(&path).is_none(), "saving removes the recovery file");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Two untitled documents autosave to files of their own in the user's
+    /// recovery folder; work left there by a studio that is gone is found
+    /// again (newest first), a running one's is not; saving removes the
+    /// untitled file.
+    #[test]
+    fn untitled_work_is_kept_apart_and_offered_back() {
+        let dir = std::env::temp_dir().join(format!("chorus-untitled-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut a = doc().with_recovery_dir(&dir);
+        a.add_key(Joint::HeadPitch, 2.0, 0.1);
+        let mut b = doc().with_recovery_dir(&dir);
+        b.add_key(Joint::HeadPitch, 2.0, -0.1);
+        let (ra, rb) = (
+            a.autosave().expect("a").expect("written"),
+            b.autosave().expect("b").expect("written"),
+        );
+        assert_ne!(ra, rb, "two studios, one file");
+        assert_eq!(Document::open(&ra).expect("a").dance(), a.dance());
+        assert_eq!(Document::open(&rb).expect("b").dance(), b.dance());
+        // This process runs: its files are not orphans.
+        assert!(orphaned_untitled_recoveries(&dir).is_empty());
+        // A studio that crashed (a pid no process has) left work behind.
+        let left = dir.join("untitled-4000000000-1-0.recovery.ron");
+        std::fs::copy(&ra, &left).expect("copy");
+        assert_eq!(orphaned_untitled_recoveries(&dir), [left.clone()]);
+        let mut c = doc().with_recovery_dir(&dir);
+        c.adopt_recovery(&left);
+        c.add_key(Joint::HeadYaw, 1.0, 0.2);
+        assert_eq!(c.autosave().expect("c").as_deref(), Some(left.as_path()));
+        c.save_as(&dir.join("saved.ron")).expect("save");
+        assert!(!left.exists(), "saved: the untitled recovery file goes");
+        a.save_as(&dir.join("a.ron")).expect("save");
+        assert!(!ra.exists());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

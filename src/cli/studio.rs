@@ -143,7 +143,8 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
         multisampling: 0,
         ..Default::default()
     };
-    let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).context("starting the quorum")?;
+    let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).context("starting the quorum")?;
+    studio.author().offer_untitled_recovery();
     eframe::run_native(
         "Chorus studio",
         options,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::timeline::{self, TimelineState};
-use crate::choreo::edit::{newer_recovery, Clipboard, Document};
+use crate::choreo::edit::{newer_recovery, orphaned_untitled_recoveries, untitled_recovery_dir, Clipboard, Document};
 use crate::choreo::nao::{head_pitch_range, Joint, Part, Pose, ALL};
 use crate::choreo::{Sampler, Severity, Tangent};
 
@@ -82,6 +82,8 @@ impl Author {
     /// Authoring `doc`; offers recovery when its recovery file is newer.
     pub fn new(doc: Document) -> Self {
         let sampler = Sampler::new(doc.dance());
+        // A named dance offers its own recovery file when newer (an untitled
+        // one: see `offer_untitled_recovery`).
         let dialog = doc
             .path()
             .and_then(newer_recovery)
@@ -100,6 +102,19 @@ impl Author {
             last_autosave: Instant::now(),
             dialog,
             close_confirmed: false,
+        }
+    }
+
+    /// For an untitled dance, offers the newest untitled work that a
+    /// studio that is gone left in the user's recovery folder. The studio
+    /// the user starts asks this; tests do not, so that what a crashed run
+    /// left never changes what they draw.
+    pub fn offer_untitled_recovery(&mut self) {
+        if self.doc.path().is_some() || self.dialog.is_some() {
+            return;
+        }
+        if let Some(recovery) = orphaned_untitled_recoveries(&untitled_recovery_dir()).into_iter().next() {
+            self.dialog = Some(Dialog::Recover { recovery });
         }
     }
 
@@ -577,7 +592,12 @@ impl Author {
                 egui::Window::new("Recover unsaved work?")
                     .collapsible(false)
                     .show(ctx, |ui| {
-                        ui.label(format!("{} is newer than the dance.", recovery.display()));
+                        let untitled = self.doc.path().is_none();
+                        ui.label(if untitled {
+                            format!("Unsaved untitled work from a studio that closed: {}", recovery.display())
+                        } else {
+                            format!("{} is newer than the dance.", recovery.display())
+                        });
                         ui.horizontal(|ui| {
                             if ui.button("Recover").clicked() {
                                 let path = self.doc.path().map(Path::to_path_buf);
@@ -586,6 +606,10 @@ impl Author {
                                         // The recovered dance, as unsaved changes to the original file.
                                         let mut doc = Document::new(self.doc.dance().clone(), path);
                                         doc.replace_dance(rec.dance().clone());
+                                        if untitled {
+                                            // Its file carries on as this one's.
+                                            doc.adopt_recovery(&recovery);
+                                        }
                                         self.doc = doc;
                                         status = Some("recovered the unsaved work".into());
                                     }
@@ -594,6 +618,13 @@ impl Author {
                                 close = true;
                             }
                             if ui.button("Ignore").clicked() {
+                                close = true;
+                            }
+                            if ui.button("Discard").clicked() {
+                                status = Some(match std::fs::remove_file(&recovery) {
+                                    Ok(()) => format!("discarded {}", recovery.display()),
+                                    Err(e) => format!("not discarded: {}: {e}", recovery.display()),
+                                });
                                 close = true;
                             }
                         });

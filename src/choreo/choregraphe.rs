@@ -119,16 +119,22 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
     let num = |n: &roxmltree::Node, attr: &str| -> Result<Option<f64>, ImportError> {
         match n.attribute(attr) {
             None => Ok(None),
-            Some(s) => s.trim().parse::<f64>().map(Some).map_err(|_| {
-                invalid(
-                    origin,
-                    format!(
-                        "line {}: <{}> {attr}=\"{s}\" is not a number",
-                        line(n),
-                        n.tag_name().name()
-                    ),
-                )
-            }),
+            Some(s) => s
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .map(Some)
+                .ok_or_else(|| {
+                    invalid(
+                        origin,
+                        format!(
+                            "line {}: <{}> {attr}=\"{s}\" is not a finite number",
+                            line(n),
+                            n.tag_name().name()
+                        ),
+                    )
+                }),
         }
     };
     let fps = num(chosen, "fps")?.filter(|f| *f > 0.0).ok_or_else(|| {
@@ -336,12 +342,15 @@ fn parse_value(s: &str) -> Result<Value, String> {
             *i += 1;
         }
         let text = std::str::from_utf8(&b[from..*i]).unwrap_or("");
-        text.parse::<f64>().map(Value::Num).map_err(|_| {
-            format!(
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(Value::Num(v)),
+            // Python reads 1e999 as inf: no angle or time.
+            Ok(_) => Err(format!("`{text}` is not a finite number")),
+            Err(_) => Err(format!(
                 "expected a number at `{}`",
                 String::from_utf8_lossy(&b[from..(from + 12).min(b.len())])
-            )
-        })
+            )),
+        }
     }
     let b = s.as_bytes();
     let mut i = 0;

@@ -572,8 +572,14 @@ pub fn orphaned_untitled_recoveries(dir: &Path) -> Vec<PathBuf> {
         .filter_map(Result::ok)
         .map(|e| e.path())
         .filter(|p| {
-            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            let Some(rest) = name.strip_prefix("untitled-").filter(|_| name.ends_with(".recovery.ron")) else {
+            let name = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let Some(rest) = name
+                .strip_prefix("untitled-")
+                .filter(|_| name.ends_with(".recovery.ron"))
+            else {
                 return false;
             };
             let pid: Option<u32> = rest.split('-').next().and_then(|p| p.parse().ok());
@@ -582,7 +588,7 @@ pub fn orphaned_untitled_recoveries(dir: &Path) -> Vec<PathBuf> {
         })
         .filter_map(|p| Some((std::fs::metadata(&p).and_then(|m| m.modified()).ok()?, p)))
         .collect();
-    found.sort_by(|a, b| b.0.cmp(&a.0));
+    found.sort_by_key(|f| std::cmp::Reverse(f.0));
     found.into_iter().map(|(_, p)| p).collect()
 }
 
@@ -791,7 +797,7 @@ mod tests {
         // A studio that crashed (a pid no process has) left work behind.
         let left = dir.join("untitled-4000000000-1-0.recovery.ron");
         std::fs::copy(&ra, &left).expect("copy");
-        assert_eq!(orphaned_untitled_recoveries(&dir), [left.clone()]);
+        assert_eq!(orphaned_untitled_recoveries(&dir), std::slice::from_ref(&left));
         let mut c = doc().with_recovery_dir(&dir);
         c.adopt_recovery(&left);
         c.add_key(Joint::HeadYaw, 1.0, 0.2);

@@ -113,7 +113,10 @@ impl Author {
         if self.doc.path().is_some() || self.dialog.is_some() {
             return;
         }
-        if let Some(recovery) = orphaned_untitled_recoveries(&untitled_recovery_dir()).into_iter().next() {
+        if let Some(recovery) = orphaned_untitled_recoveries(&untitled_recovery_dir())
+            .into_iter()
+            .next()
+        {
             self.dialog = Some(Dialog::Recover { recovery });
         }
     }
@@ -594,7 +597,10 @@ impl Author {
                     .show(ctx, |ui| {
                         let untitled = self.doc.path().is_none();
                         ui.label(if untitled {
-                            format!("Unsaved untitled work from a studio that closed: {}", recovery.display())
+                            format!(
+                                "Unsaved untitled work from a studio that closed: {}",
+                                recovery.display()
+                            )
                         } else {
                             format!("{} is newer than the dance.", recovery.display())
                         });

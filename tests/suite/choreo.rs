@@ -469,3 +469,32 @@ fn the_agent_refuses_a_dance_that_does_not_validate() {
     assert!(!trace.exists(), "a command was written");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A value that is not a finite number (XAR `value="nan"`, Python `1e999`,
+/// which Python reads as infinity) is refused with its line, never written
+/// into the dance.
+#[test]
+fn non_finite_values_are_refused_on_import_with_their_line() {
+    let xar = r#"<Timeline fps="25"><ActuatorList>
+<ActuatorCurve actuator="HeadYaw" unit="0">
+<Key frame="1" value="0"/>
+<Key frame="25" value="nan"/>
+</ActuatorCurve></ActuatorList></Timeline>"#;
+    let e = match choregraphe::import_xar(xar, "nan.xar", None) {
+        Ok(_) => panic!("value=\"nan\" imported"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("nan.xar") && e.contains("line 4") && e.contains("not a finite number"),
+        "{e}"
+    );
+    let py = "names = list()\ntimes = list()\nkeys = list()\n\nnames.append(\"HeadYaw\")\ntimes.append([0.5, 1e999])\nkeys.append([[0, [3, -0.1, 0], [3, 0.1, 0]], [0.2, [3, -0.1, 0], [3, 0.1, 0]]])\n";
+    let e = match choregraphe::import_python(py, "inf.py", "inf") {
+        Ok(_) => panic!("1e999 imported"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("inf.py") && e.contains("line 6") && e.contains("1e999"),
+        "{e}"
+    );
+}

@@ -433,13 +433,9 @@ fn after_an_outage_robots_reconnect_with_the_agent_s_backoff() {
     assert!((1.1..1.3).contains(&rec), "recovered {rec:.3} s after the server");
     // Until the first try after the server is back, no robot is pulled:
     // the gap it grew during the outage is still there.
-    let widest = |from: f64, to: f64| {
-        series
-            .iter()
-            .filter(|p| p.t >= from && p.t < to)
-            .map(|p| p.max_ms)
-            .fold(0.0, f64::max)
-    };
-    assert!(widest(25.0, 26.09) > 50.0, "pulled before reconnecting");
-    assert!(widest(26.5, 32.0) < 10.0);
+    let window = |from: f64, to: f64| series.iter().filter(move |p| p.t >= from && p.t < to);
+    let narrowest = window(25.0, 26.09).map(|p| p.max_ms).fold(f64::INFINITY, f64::min);
+    assert!(narrowest > 50.0, "pulled before reconnecting: {narrowest:.1} ms");
+    let widest = window(26.5, 32.0).map(|p| p.max_ms).fold(0.0, f64::max);
+    assert!(widest < 10.0, "{widest:.1} ms after reconnecting");
 }

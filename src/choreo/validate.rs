@@ -47,6 +47,14 @@ impl std::fmt::Display for Finding {
 /// The curve is checked between keys every this many seconds.
 const STEP_S: f64 = 0.01;
 
+/// How far past a joint's limit a value may lie and still be at it, rad:
+/// the joint tables (`choreo::nao`) give radians to four decimals, while
+/// Choregraphe keeps its limits in tenths of a degree, so a key at
+/// Choregraphe's LElbowRoll limit of −88.5° (−1.544616 rad) is past the
+/// table's −1.5446 by 1.6e-5. Half a unit of the tables' last decimal and a
+/// margin: 1e-4 rad, 0.006°.
+pub const LIMIT_TOLERANCE_RAD: f64 = 1e-4;
+
 /// Every finding, errors first, then by track and time.
 pub fn validate(c: &Choreography) -> Vec<Finding> {
     let mut out = Vec::new();
@@ -121,13 +129,13 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
                     format!("key {i} is outside the dance (0 to {} s)", c.duration_s),
                 );
             }
-            if !(k.v >= spec.min - 1e-9 && k.v <= spec.max + 1e-9) {
+            if !(k.v >= spec.min - LIMIT_TOLERANCE_RAD && k.v <= spec.max + LIMIT_TOLERANCE_RAD) {
                 push(
                     Severity::Error,
                     name,
                     Some(k.t),
                     format!(
-                        "value {:.4} outside the joint's limits {:.4} to {:.4}",
+                        "value {:.6} outside the joint's limits {:.6} to {:.6}",
                         k.v, spec.min, spec.max
                     ),
                 );
@@ -157,7 +165,7 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
             for s in 1..=steps {
                 let t = (s as f64 * STEP_S).min(c.duration_s);
                 let v = sampler.value(joint, t).unwrap_or(prev);
-                if over_limit.is_none() && !(v >= spec.min - 1e-6 && v <= spec.max + 1e-6) {
+                if over_limit.is_none() && !(v >= spec.min - LIMIT_TOLERANCE_RAD && v <= spec.max + LIMIT_TOLERANCE_RAD) {
                     over_limit = Some((t, v));
                 }
                 let speed = (v - prev).abs() / STEP_S;
@@ -172,7 +180,7 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
                     spec.name,
                     Some(t),
                     format!(
-                        "the curve between keys reaches {v:.4}, outside the limits {:.4} to {:.4}",
+                        "the curve between keys reaches {v:.6}, outside the limits {:.6} to {:.6}",
                         spec.min, spec.max
                     ),
                 );

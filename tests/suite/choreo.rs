@@ -498,3 +498,33 @@ fn non_finite_values_are_refused_on_import_with_their_line() {
         "{e}"
     );
 }
+
+/// Keys exactly at Choregraphe's own limits (kept in tenths of a degree:
+/// LElbowRoll −88.5°, RWristYaw 104.5°) validate; a tenth of a degree past
+/// is an error that prints enough digits to show the difference.
+#[test]
+fn keys_at_choregraphe_s_limits_validate() {
+    let dance = |joint: &str, deg: f64| choreo::Choreography {
+        format: 1,
+        name: "limits".into(),
+        robot: choreo::NAO_H25.into(),
+        duration_s: 2.0,
+        cycles: 1,
+        music: None,
+        tracks: vec![choreo::Track {
+            joint: joint.into(),
+            mute: false,
+            keys: vec![Key::auto(0.0, deg.to_radians()), Key::auto(1.0, deg.to_radians())],
+        }],
+    };
+    for (joint, deg) in [("LElbowRoll", -88.5), ("RWristYaw", 104.5), ("RWristYaw", -104.5)] {
+        let f = choreo::validate(&dance(joint, deg));
+        assert!(f.iter().all(|x| x.severity != Severity::Error), "{joint} at {deg}°: {f:#?}");
+    }
+    let f = choreo::validate(&dance("LElbowRoll", -88.6));
+    let e = f
+        .iter()
+        .find(|x| x.severity == Severity::Error && x.message.contains("outside the joint's limits"))
+        .expect("-88.6° is past the limit");
+    assert!(e.message.contains("-1.546362") && e.message.contains("-1.544600"), "{}", e.message);
+}

@@ -81,6 +81,10 @@ pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, Impo
     }
 }
 
+/// The earliest time an export writes, s: ALMotion takes only positive
+/// times, and a millisecond moves the first key by less than a frame.
+pub const FIRST_TIME_S: f64 = 0.001;
+
 /// The cycles chosen for an imported dance: the period nearest 2 s (a
 /// choreographer can change it in the file).
 fn default_cycles(duration_s: f64) -> u32 {
@@ -143,11 +147,14 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
             format!("line {}: Timeline fps must be a positive number", line(chosen)),
         )
     })?;
-    let start = num(chosen, "start_frame")?.unwrap_or(0.0);
+    // Frame f plays f/fps after the timeline starts, as Choregraphe's own
+    // Python export writes it (frames count from 1; `start_frame` does not
+    // move them): the XAR, the .crg and the Python export of one dance then
+    // give the same times.
     let end = num(chosen, "end_frame")?.unwrap_or(-1.0);
     let mut tracks = Vec::new();
     let mut skipped = Vec::new();
-    let mut last_frame = start;
+    let mut last_frame = 0.0f64;
     for curve in chosen.descendants().filter(|n| is(n, "ActuatorCurve")) {
         let actuator = curve
             .attribute("actuator")
@@ -170,7 +177,7 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
                 num(&k, "frame")?.ok_or_else(|| invalid(origin, format!("line {}: Key without frame", line(&k))))?;
             let value =
                 num(&k, "value")?.ok_or_else(|| invalid(origin, format!("line {}: Key without value", line(&k))))?;
-            let mut key = Key::auto((frame - start) / fps, value * scale);
+            let mut key = Key::auto(frame / fps, value * scale);
             for tan in k.children().filter(|n| is(n, "Tangent")) {
                 let dx = num(&tan, "abscissaParam")?.unwrap_or(0.0) / fps;
                 let dy = num(&tan, "ordinateParam")?.unwrap_or(0.0) * scale;
@@ -214,7 +221,7 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
         });
     }
     let end_frame = if end < 0.0 { last_frame } else { end.max(last_frame) };
-    let duration_s = ((end_frame - start) / fps).max(1.0 / fps);
+    let duration_s = (end_frame / fps).max(1.0 / fps);
     let name = box_name(chosen);
     Ok(Imported {
         choreography: Choreography {
@@ -486,12 +493,13 @@ pub fn import_python(text: &str, origin: &str, name: &str) -> Result<Imported, I
 /// Choregraphe's Python bezier form of a dance: `names`, `times` and `keys`
 /// lists played by `ALMotion.angleInterpolationBezier`. Every handle is
 /// written resolved (auto tangents computed, linear segments as straight
-/// cubics). ALMotion needs positive times, so times are written one 25 fps
-/// frame later than the dance's (Choregraphe's own convention, f/fps).
-/// Returns the text and the warnings (constant segments, which a cubic
-/// cannot hold exactly, are written as a smooth step).
+/// cubics). Times are the dance's own, so that importing the export gives
+/// the dance back and a NAO playing it keeps time with the music; only a
+/// key at 0 s, which ALMotion does not take (its times must be positive),
+/// is written at [`FIRST_TIME_S`], with a warning. Returns the text and the
+/// warnings (also for constant segments, which a cubic cannot hold exactly
+/// and are written as a smooth step).
 pub fn export_python(c: &Choreography) -> (String, Vec<String>) {
-    const SHIFT: f64 = 0.04;
     let mut warnings = Vec::new();
     let mut s = format!(
         "# Choregraphe bezier export in Python, written by Chorus from `{}`.\n\
@@ -535,7 +543,16 @@ pub fn export_python(c: &Choreography) -> (String, Vec<String>) {
                     r = (d / 3.0, dv / 3.0);
                 }
             }
-            ts.push(format!("{}", k.t + SHIFT));
+            let t = if k.t < FIRST_TIME_S {
+                warnings.push(format!(
+                    "{} at {:.3} s: written at {FIRST_TIME_S} s (ALMotion's times are positive)",
+                    track.joint, k.t
+                ));
+                FIRST_TIME_S
+            } else {
+                k.t
+            };
+            ts.push(format!("{t}"));
             ks.push(format!("[{}, [3, {}, {}], [3, {}, {}]]", k.v, l.0, l.1, r.0, r.1));
         }
         s += &format!(

@@ -165,7 +165,8 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
             for s in 1..=steps {
                 let t = (s as f64 * STEP_S).min(c.duration_s);
                 let v = sampler.value(joint, t).unwrap_or(prev);
-                if over_limit.is_none() && !(v >= spec.min - LIMIT_TOLERANCE_RAD && v <= spec.max + LIMIT_TOLERANCE_RAD) {
+                if over_limit.is_none() && !(v >= spec.min - LIMIT_TOLERANCE_RAD && v <= spec.max + LIMIT_TOLERANCE_RAD)
+                {
                     over_limit = Some((t, v));
                 }
                 let speed = (v - prev).abs() / STEP_S;

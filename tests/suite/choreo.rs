@@ -46,17 +46,17 @@ fn vangelis_xar() {
     let c = &i.choreography;
     assert_eq!(i.timeline.as_deref(), Some("Dance_Vangelis"));
     assert_eq!((c.tracks.len(), c.key_count()), (26, 1721));
-    close(c.duration_s, 149.20, "duration (3731 − 1)/25");
+    close(c.duration_s, 149.24, "duration 3731/25: frame f plays at f/fps");
     // At a key (frame 2094), at the last key, between flat extrema (mean)
     // and on a sloped auto segment (auto tangents with anti-overshoot).
     close(
-        value(c, "LElbowRoll", 83.72),
+        value(c, "LElbowRoll", 83.76),
         -43.3282 * DEG,
         "LElbowRoll at frame 2094",
     );
-    close(value(c, "HeadYaw", 149.20), 18.9822 * DEG, "HeadYaw last key");
-    close(value(c, "HeadYaw", 9.16), 27.63955 * DEG, "HeadYaw between extrema");
-    close(value(c, "HeadYaw", 35.00), -21.814775 * DEG, "HeadYaw sloped");
+    close(value(c, "HeadYaw", 149.24), 18.9822 * DEG, "HeadYaw last key");
+    close(value(c, "HeadYaw", 9.20), 27.63955 * DEG, "HeadYaw between extrema");
+    close(value(c, "HeadYaw", 35.04), -21.814775 * DEG, "HeadYaw sloped");
     // Hands are dimensionless (unit 1).
     let hand = c.track("LHand").expect("LHand");
     assert!(hand.keys.iter().all(|k| (0.0..=1.0).contains(&k.v)));
@@ -68,13 +68,13 @@ fn christmas_xar_has_two_timelines() {
     assert_eq!(hello.timelines, vec!["Hello".to_string(), "Wipe Forehead".to_string()]);
     let c = &hello.choreography;
     assert_eq!((c.tracks.len(), c.key_count()), (14, 75));
-    close(c.duration_s, 4.56, "end_frame -1: the last key");
-    close(value(c, "HeadYaw", 0.76), -7.73688 * DEG, "first key");
-    close(value(c, "RElbowRoll", 2.60), 11.0 * DEG, "extremum");
-    close(value(c, "HeadYaw", 4.00), -25.6668 * DEG, "mean between flat keys");
-    close(value(c, "HeadYaw", 2.48), -23.90895 * DEG, "sloped");
+    close(c.duration_s, 4.60, "end_frame -1: the last key");
+    close(value(c, "HeadYaw", 0.80), -7.73688 * DEG, "first key");
+    close(value(c, "RElbowRoll", 2.64), 11.0 * DEG, "extremum");
+    close(value(c, "HeadYaw", 4.04), -25.6668 * DEG, "mean between flat keys");
+    close(value(c, "HeadYaw", 2.52), -23.90895 * DEG, "sloped");
     // unit -1: a hand stays dimensionless.
-    close(value(c, "RHand", 1.36), 0.853478, "RHand, legacy unit");
+    close(value(c, "RHand", 1.40), 0.853478, "RHand, legacy unit");
 
     let wipe = import("nao_christmas_song.behavior.xar", Some("Wipe Forehead"));
     let c = &wipe.choreography;
@@ -84,8 +84,8 @@ fn christmas_xar_has_two_timelines() {
         11,
         "muted empty leg curves kept"
     );
-    close(c.duration_s, 5.04, "muted curves do not count for the end");
-    close(value(c, "RShoulderPitch", 3.88), -1.70986 * DEG, "sloped with clamp");
+    close(c.duration_s, 5.08, "muted curves do not count for the end");
+    close(value(c, "RShoulderPitch", 3.92), -1.70986 * DEG, "sloped with clamp");
     let missing = choregraphe::import_file(&fixture("nao_christmas_song.behavior.xar"), Some("Nope"));
     assert!(missing
         .expect_err("no such timeline")
@@ -101,16 +101,16 @@ fn pepper_xar_reports_the_joints_a_nao_lacks() {
     assert_eq!(i.skipped.iter().map(|(_, n)| n).sum::<usize>(), 1002);
     let c = &i.choreography;
     assert_eq!((c.tracks.len(), c.key_count()), (14, 3394));
-    close(c.duration_s, 112.88, "end_frame 2823");
-    close(value(c, "HeadPitch", 61.16), -7.5 * DEG, "at a key");
+    close(c.duration_s, 112.92, "end_frame 2823");
+    close(value(c, "HeadPitch", 61.20), -7.5 * DEG, "at a key");
     // An explicit Bézier handle: the cubic x(s) = t solved.
-    close(value(c, "HeadPitch", 5.24), 8.230171 * DEG, "explicit tangent");
+    close(value(c, "HeadPitch", 5.28), 8.230171 * DEG, "explicit tangent");
     close(
-        value(c, "RShoulderPitch", 109.36),
+        value(c, "RShoulderPitch", 109.40),
         89.595403 * DEG,
         "explicit, last segment",
     );
-    close(value(c, "LHand", 0.16), 0.68, "held before the first key");
+    close(value(c, "LHand", 0.20), 0.68, "held before the first key");
     // Pepper's hand goes below a NAO's range: the validator says so.
     let errors = choreo::validate(c);
     assert!(errors
@@ -166,23 +166,80 @@ fn python_exports_both_forms() {
     close(value(c, "HeadPitch", 1.0), -0.17, "single key");
 }
 
+/// Export then import is the identity: the demo dance and every fixture,
+/// exported as Choregraphe's Python and imported again, keep every key's
+/// time and play the same poses, sampled every 10 ms (only a key at 0 s is
+/// written 1 ms later, since ALMotion's times are positive). Before, every
+/// key came back one 25 fps frame (40 ms) late.
 #[test]
-fn export_to_python_and_back_plays_the_same() {
-    let c = import("dancebot_macarena.crg", None).choreography;
-    let (text, warnings) = choregraphe::export_python(&c);
-    assert!(warnings.is_empty());
-    assert!(text.contains("angleInterpolationBezier(names, times, keys)"));
-    let back = choregraphe::import_python(&text, "export", "back").expect("our own export imports");
-    assert_eq!(back.choreography.key_count(), c.key_count());
-    // The export writes times one 25 fps frame later (ALMotion wants t > 0).
-    for t in [0.5, 3.3, 8.36, 12.0, 17.0] {
-        for j in ["HeadYaw", "LShoulderPitch", "RElbowRoll"] {
-            close(
-                value(&back.choreography, j, t + 0.04),
-                value(&c, j, t),
-                &format!("{j} at {t}"),
-            );
+fn export_then_import_is_the_identity() {
+    let mut dances = vec![("demo".to_string(), choreo::demo::demo_dance())];
+    for (name, timeline) in [
+        ("vangelis_dance.behavior.xar", None),
+        ("nao_christmas_song.behavior.xar", None),
+        ("nao_christmas_song.behavior.xar", Some("Wipe Forehead")),
+        ("pepper_dance_sample.behavior.xar", None),
+        ("dancebot_macarena.crg", None),
+        ("dancebot_i_clap.py", None),
+        ("dancebot_i_macarena.py", None),
+        ("socialrobotenv_rozpaz_ruky.bezier.py", None),
+    ] {
+        dances.push((format!("{name} {timeline:?}"), import(name, timeline).choreography));
+    }
+    for (name, c) in &dances {
+        let (text, warnings) = choregraphe::export_python(c);
+        let back = choregraphe::import_python(&text, "export", "back")
+            .unwrap_or_else(|e| panic!("{name}: our own export does not import: {e}"))
+            .choreography;
+        let played: Vec<&choreo::Track> = c
+            .tracks
+            .iter()
+            .filter(|t| !t.mute && Joint::from_name(&t.joint).is_some() && !t.keys.is_empty())
+            .collect();
+        assert_eq!(back.tracks.len(), played.len(), "{name}");
+        for (a, b) in played.iter().zip(&back.tracks) {
+            assert_eq!(a.joint, b.joint, "{name}");
+            let times = |t: &choreo::Track| {
+                t.keys
+                    .iter()
+                    .map(|k| k.t.max(choregraphe::FIRST_TIME_S))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(times(a), times(b), "{name} {}: key times", a.joint);
         }
+        // Constant segments are written as smooth steps (and said): those
+        // tracks are compared at their keys only.
+        let stepped: Vec<&str> = warnings
+            .iter()
+            .filter(|w| w.contains("constant"))
+            .map(|w| w.split(' ').next().unwrap_or(""))
+            .collect();
+        let (sa, sb) = (Sampler::new(c), Sampler::new(&back));
+        let mut worst = (0.0f64, String::new());
+        for t in played.iter().filter(|t| !stepped.contains(&t.joint.as_str())) {
+            let j = Joint::from_name(&t.joint).expect("a NAO joint");
+            let end = t.keys.last().map_or(0.0, |k| k.t);
+            // A first key moved to 1 ms bends its first segment a little
+            // (0.7 mrad in the demo): compared from the second key on.
+            let moved = t.keys[0].t < choregraphe::FIRST_TIME_S;
+            let mut time = if moved {
+                t.keys.get(1).map_or(end, |k| k.t)
+            } else {
+                t.keys[0].t
+            };
+            while time <= end {
+                let (va, vb) = (sa.value(j, time), sb.value(j, time));
+                let d = match (va, vb) {
+                    (Some(x), Some(y)) => (x - y).abs(),
+                    _ => f64::INFINITY,
+                };
+                if d > worst.0 {
+                    worst = (d, format!("{} at {time:.2} s", t.joint));
+                }
+                time += 0.01;
+            }
+        }
+        assert!(worst.0 < 1e-9, "{name}: {} rad apart at {}", worst.0, worst.1);
     }
 }
 
@@ -519,12 +576,19 @@ fn keys_at_choregraphe_s_limits_validate() {
     };
     for (joint, deg) in [("LElbowRoll", -88.5), ("RWristYaw", 104.5), ("RWristYaw", -104.5)] {
         let f = choreo::validate(&dance(joint, deg));
-        assert!(f.iter().all(|x| x.severity != Severity::Error), "{joint} at {deg}°: {f:#?}");
+        assert!(
+            f.iter().all(|x| x.severity != Severity::Error),
+            "{joint} at {deg}°: {f:#?}"
+        );
     }
     let f = choreo::validate(&dance("LElbowRoll", -88.6));
     let e = f
         .iter()
         .find(|x| x.severity == Severity::Error && x.message.contains("outside the joint's limits"))
         .expect("-88.6° is past the limit");
-    assert!(e.message.contains("-1.546362") && e.message.contains("-1.544600"), "{}", e.message);
+    assert!(
+        e.message.contains("-1.546362") && e.message.contains("-1.544600"),
+        "{}",
+        e.message
+    );
 }

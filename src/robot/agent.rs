@@ -287,12 +287,16 @@ fn run_with(
             .spawn(move || network_thread(&config, &shared))?
     };
     let result = oscillator_loop(&config, &shared, trace.as_mut(), music.as_deref(), dancer.as_mut());
-    if let Some(d) = dancer.as_mut() {
-        // The safe rest, whatever ended the loop.
-        if let Err(e) = d.sink.finish() {
+    // The safe rest, whatever ended the loop; a rest the robot did not
+    // confirm fails the run (after the rest of the clean-up), so that no
+    // one takes a stiff NAO for one at rest.
+    let rest = match dancer.as_mut() {
+        Some(d) => d.sink.finish().map_err(|e| {
             tracing::error!("the safe rest failed: {e}");
-        }
-    }
+            e
+        }),
+        None => Ok(()),
+    };
     stop.store(true, Ordering::Relaxed);
     if net.join().is_err() {
         tracing::error!("the network thread panicked");
@@ -301,6 +305,7 @@ fn run_with(
         t.flush().context("flushing the trace")?;
     }
     let mut summary = result?;
+    rest.context("the safe rest")?;
     summary.connections = shared.connections.load(Ordering::Relaxed);
     Ok(summary)
 }

@@ -248,6 +248,13 @@ fn the_agent_survives_a_nao_that_goes_away() {
     assert!(after.iter().any(|c| method(c) == "rest"), "no rest at the end");
     let reconnect_s = resumed[0].0 - back_at;
     eprintln!("back at the NAO {reconnect_s:.2} s after it returned (the slow move is 1 s)");
+    // The bridge is restarted within its backoff (0.2 s doubling to 5 s,
+    // about 3 s in at most for a 1.5 s absence), then the 1 s slow move:
+    // the dance is back within 7 s, and never before the slow move.
+    assert!(
+        (1.0..7.0).contains(&reconnect_s),
+        "back at the NAO {reconnect_s:.2} s after it returned"
+    );
     // Nothing queued while it was away: every move is a fresh command.
     each_move_is_a_fresh_command(&resumed, &osc);
     // The oscillator ran on through the outage: an oscillator that waited
@@ -298,4 +305,29 @@ fn ctrl_c_puts_the_nao_to_rest() {
     assert_eq!(method(&calls[n - 2]), "rest", "{:?}", &calls[n.saturating_sub(3)..]);
     assert_eq!(method(&calls[n - 1]), "setStiffnesses");
     assert_eq!(calls[n - 1][3].as_f64(), Some(0.0), "stiffness off after Ctrl-C");
+}
+
+/// A NAO that does not confirm its safe rest (gone before the end) fails
+/// the run: the agent exits with an error naming the rest, never 0 with a
+/// robot that may still be stiff.
+#[test]
+fn a_rest_the_nao_does_not_confirm_fails_the_run() {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let (calls_file, osc) = (temp("unrested.json"), temp("osc4.csv"));
+    let (mut nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on(&server, &url, 3.0, &osc);
+    std::thread::sleep(Duration::from_millis(1_500));
+    // The NAO goes away for good before the dance ends.
+    let _ = nao.kill();
+    let _ = nao.wait();
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = robot.try_wait().expect("wait") {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "the robot did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(!status.success(), "exit 0 with no rest confirmed");
 }

@@ -76,6 +76,8 @@ mod tests {
         let e = parse_scenario("(robots: \"many\")", "bad.ron").expect_err("wrong type");
         assert!(e.to_string().starts_with("bad.ron:1:"), "{e}");
         let e = parse_scenario("(events: [Fall(robot: \"r1\")])", "bad.ron").expect_err("missing t");
-        assert!(e.to_string().contains('t'), "{e}");
+        // It names the field that is missing, not just any `t`.
+        assert!(e.to_string().contains("`t`"), "{e}");
+        assert!(e.to_string().starts_with("bad.ron:1:"), "{e}");
     }
 }

@@ -324,7 +324,11 @@ fn malformed_files_say_where_and_what() {
         "bad.ron",
     )
     .expect_err("a key without a value");
-    assert!(e.to_string().contains('v'), "{e}");
+    // It names the missing field, not just any `v`.
+    assert!(
+        e.to_string().contains("`v`") && e.to_string().starts_with("bad.ron:1:"),
+        "{e}"
+    );
     let e = choreo::parse("(name: \"x\", duraton_s: 4.0)", "bad.ron").expect_err("typo");
     assert!(e.to_string().contains("duraton_s"), "{e}");
     let e = choregraphe::import_xar("<Timeline fps=\"25\"><ActuatorList>", "bad.xar", None).expect_err("broken XML");

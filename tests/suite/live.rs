@@ -6,26 +6,31 @@ use std::time::{Duration, Instant};
 use chorus::live::{Conditions, EmbeddedServer, ImpairedLink};
 use chorus::quorum::ServerConfig;
 
-/// Round trip of a ping through the link, s.
-fn ping_rtt(addr: std::net::SocketAddr) -> f64 {
+/// Round trip of a ping through the link, s; `None` if no pong came back
+/// within `wait` (the connection itself must open).
+fn ping_rtt_within(addr: std::net::SocketAddr, wait: Duration) -> Option<f64> {
     let mut s = std::net::TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_millis(50))).expect("timeout");
     let start = Instant::now();
     s.write_all(b"hello:probe:observer:none;ping:1;").expect("send");
     let mut got = Vec::new();
     let mut buf = [0u8; 4096];
-    while start.elapsed() < Duration::from_secs(5) {
+    while start.elapsed() < wait {
         if let Ok(n) = s.read(&mut buf) {
             if n == 0 {
                 break;
             }
             got.extend_from_slice(&buf[..n]);
             if String::from_utf8_lossy(&got).contains("pong:1:") {
-                return start.elapsed().as_secs_f64();
+                return Some(start.elapsed().as_secs_f64());
             }
         }
     }
-    panic!("no pong in 5 s: {}", String::from_utf8_lossy(&got));
+    None
+}
+
+fn ping_rtt(addr: std::net::SocketAddr) -> f64 {
+    ping_rtt_within(addr, Duration::from_secs(5)).expect("a pong within 5 s")
 }
 
 /// The studio's impaired link delays each message by the latency set
@@ -43,14 +48,18 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
     });
     let slow = ping_rtt(link.addr);
     assert!((0.29..0.45).contains(&slow), "2 × 150 ms expected, got {slow} s");
-    // Every message lost: nothing comes back.
     link.set(Conditions {
         latency_s: 0.0,
         jitter_s: 0.0,
         loss: 1.0,
     });
-    let r = std::panic::catch_unwind(|| ping_rtt(link.addr));
-    assert!(r.is_err(), "a fully lossy link delivered a pong");
+    // Every message lost: no pong in a second (ten times the round trip
+    // the link had).
+    assert_eq!(
+        ping_rtt_within(link.addr, Duration::from_secs(1)),
+        None,
+        "a fully lossy link delivered a pong"
+    );
 }
 
 /// The studio's pieces with a show key: its simulated robots, its watcher

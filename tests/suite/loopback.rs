@@ -108,7 +108,10 @@ fn four_robots_converge_within_the_contraction_bound() {
     let d0 = 2.0 * (initial.max_rad / 2.0).sin();
     let d_eps = 2.0 * (0.010 * OMEGA / 2.0).sin();
     let bound = (d0 / d_eps).ln() / (OMEGA * (4.0 - 1.0));
-    let margin = 1.0;
+    // The network loop (a state's age and a broadcast's, ~30 ms) and the
+    // 10 ms sampling, with room for a loaded machine; measured 0.430 s
+    // against a bound of 0.439 s.
+    let margin = 0.25;
     let half = from + (to - from) / 2.0;
     let steady: Vec<_> = samples.iter().copied().filter(|s| s.t >= half).collect();
     let (rms, max) = analysis::steady_spread_ms(&steady).expect("steady samples");

@@ -246,8 +246,10 @@ fn followers_follow_the_music_through_a_seek() {
     // Slower than the continuous equations: the runtime carries each state
     // along the free flow for the ~30 ms a message is old, and during the
     // recovery the followers move faster than that flow.
+    // Measured 1.64 s against 1.32 s (1.24×); the window leaves 0.3 s for
+    // a loaded machine and none for a recovery faster than the equations.
     assert!(
-        (0.6 * theory..2.0 * theory).contains(&back),
+        (0.9 * theory..1.5 * theory).contains(&back),
         "recovered in {back:.2} s, theory {theory:.2} s"
     );
 }

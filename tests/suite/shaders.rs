@@ -11,15 +11,7 @@ fn every_shader_validates() {
             continue;
         }
         let src = std::fs::read_to_string(&path).expect("read");
-        let module = naga::front::wgsl::parse_str(&src)
-            .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&src)));
-        naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
-        )
-        .validate(&module)
-        .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&src)));
-        assert!(!module.entry_points.is_empty(), "{}: no entry point", path.display());
+        check_wgsl(&src).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         checked.push(
             path.file_name()
                 .map(|n| n.to_string_lossy().to_string())
@@ -30,18 +22,38 @@ fn every_shader_validates() {
     assert_eq!(checked, vec!["blit.wgsl", "scene.wgsl"]);
 }
 
+/// The check `every_shader_validates` makes of each file: it parses, it
+/// validates, and it has an entry point.
+fn check_wgsl(src: &str) -> Result<(), String> {
+    let module = naga::front::wgsl::parse_str(src).map_err(|e| e.emit_to_string(src))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(src))?;
+    if module.entry_points.is_empty() {
+        return Err("no entry point".into());
+    }
+    Ok(())
+}
+
+/// The check itself catches what would break the studio at startup: a
+/// shader that names what does not exist, one whose types do not agree, one
+/// with nothing to run; and it passes a sound one.
 #[test]
-fn a_broken_shader_is_caught() {
-    // The check above would see this: an undefined name.
-    let src = "@fragment fn f() -> @location(0) vec4<f32> { return colour; }";
-    let parsed = naga::front::wgsl::parse_str(src);
-    let valid = parsed.as_ref().ok().map(|m| {
-        naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
-        )
-        .validate(m)
-        .is_ok()
-    });
-    assert!(parsed.is_err() || valid == Some(false));
+fn the_shader_check_catches_broken_shaders() {
+    let sound = "@fragment fn f() -> @location(0) vec4<f32> { return vec4<f32>(1.0); }";
+    assert_eq!(check_wgsl(sound), Ok(()));
+    for (broken, what) in [
+        (
+            "@fragment fn f() -> @location(0) vec4<f32> { return colour; }",
+            "colour",
+        ),
+        ("@fragment fn f() -> @location(0) vec4<f32> { return 1.0; }", "return"),
+        ("fn helper() -> f32 { return 1.0; }", "no entry point"),
+    ] {
+        let e = check_wgsl(broken).expect_err(broken);
+        assert!(e.contains(what), "{broken}: {e}");
+    }
 }

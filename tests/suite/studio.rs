@@ -293,7 +293,7 @@ fn a_real_robot_appears_and_greys_out_when_it_stops() {
     assert!(!seen.stale);
     assert_eq!(seen.drives, Drives::Trace, "marked as a real (recording) robot");
     assert!(
-        appeared < Duration::from_secs(1) + Duration::from_millis(500),
+        appeared < Duration::from_secs(1),
         "appeared after {appeared:?} (includes process start)"
     );
     let _ = robot.kill();

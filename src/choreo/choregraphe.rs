@@ -91,34 +91,171 @@ fn default_cycles(duration_s: f64) -> u32 {
     (duration_s / 2.0).round().clamp(1.0, 1e6) as u32
 }
 
-/// Imports a timeline from a `behavior.xar`.
+/// One timeline of a `behavior.xar`, as `chorus import --list` shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimelineSummary {
+    /// Its place among the file's timelines, in document order (`#N` for
+    /// `--timeline`).
+    pub index: usize,
+    /// The names of the boxes it lies in, from the outermost, `/`-joined
+    /// (`root/Pos: Blow Kisses`).
+    pub path: String,
+    /// Its own box's name.
+    pub name: String,
+    /// Frames per second.
+    pub fps: f64,
+    /// How deep it is nested in other timelines (0: none).
+    pub depth: usize,
+    /// Its own actuator curves (not those of timelines inside it).
+    pub curves: usize,
+    /// Keys on them.
+    pub keys: usize,
+    /// Its last key's time, s.
+    pub duration_s: f64,
+}
+
+fn is_element(n: &roxmltree::Node, name: &str) -> bool {
+    n.is_element() && n.tag_name().name() == name
+}
+
+/// The nearest timeline above `n`.
+fn timeline_of<'a, 'i>(n: &roxmltree::Node<'a, 'i>) -> Option<roxmltree::Node<'a, 'i>> {
+    n.ancestors().skip(1).find(|a| is_element(a, "Timeline"))
+}
+
+/// The timelines of a parsed XAR with an `fps`, in document order, each with
+/// its own curves (a curve belongs to the nearest timeline above it: a
+/// container's curves are not its children's).
+fn timelines<'a, 'i>(doc: &'a roxmltree::Document<'i>) -> Vec<(TimelineSummary, roxmltree::Node<'a, 'i>)> {
+    let box_name = |n: &roxmltree::Node| n.attribute("name").unwrap_or("timeline").to_string();
+    doc.descendants()
+        .filter(|n| is_element(n, "Timeline") && n.attribute("fps").is_some())
+        .enumerate()
+        .map(|(index, t)| {
+            let mut boxes: Vec<String> = t
+                .ancestors()
+                .filter(|a| is_element(a, "Box"))
+                .map(|b| box_name(&b))
+                .collect();
+            boxes.reverse();
+            let name = t
+                .parent()
+                .filter(|p| is_element(p, "Box"))
+                .map_or("timeline".to_string(), |b| box_name(&b));
+            let fps = t
+                .attribute("fps")
+                .and_then(|f| f.trim().parse::<f64>().ok())
+                .unwrap_or(0.0);
+            let own: Vec<roxmltree::Node> = t
+                .descendants()
+                .filter(|c| is_element(c, "ActuatorCurve") && timeline_of(c).map(|o| o.id()) == Some(t.id()))
+                .collect();
+            let frames = own.iter().flat_map(|c| c.children().filter(|k| is_element(k, "Key")));
+            let (mut keys, mut last) = (0, 0.0f64);
+            for k in frames {
+                keys += 1;
+                if let Some(f) = k.attribute("frame").and_then(|f| f.trim().parse::<f64>().ok()) {
+                    last = last.max(f);
+                }
+            }
+            let depth = t.ancestors().skip(1).filter(|a| is_element(a, "Timeline")).count();
+            (
+                TimelineSummary {
+                    index,
+                    path: if boxes.is_empty() {
+                        name.clone()
+                    } else {
+                        boxes.join("/")
+                    },
+                    name,
+                    fps,
+                    depth,
+                    curves: own.len(),
+                    keys,
+                    duration_s: if fps > 0.0 { last / fps } else { 0.0 },
+                },
+                t,
+            )
+        })
+        .collect()
+}
+
+/// Every timeline of a `behavior.xar` (for `chorus import --list`).
+pub fn list_xar(text: &str, origin: &str) -> Result<Vec<TimelineSummary>, ImportError> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| invalid(origin, format!("not valid XML: {e}")))?;
+    Ok(timelines(&doc).into_iter().map(|(s, _)| s).collect())
+}
+
+/// Imports a timeline from a `behavior.xar`: the one `wanted` names (its
+/// box name, its path `root/Pos: Blow Kisses`, or `#N` its index, where
+/// names repeat), else the one with the most keys of its own. Each timeline
+/// is a dance of its own, timed with its own fps: a container's curves are
+/// never merged with those of the timelines inside it.
 pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Imported, ImportError> {
     let doc = roxmltree::Document::parse(text).map_err(|e| invalid(origin, format!("not valid XML: {e}")))?;
-    let is = |n: &roxmltree::Node, name: &str| n.is_element() && n.tag_name().name() == name;
-    let motion: Vec<roxmltree::Node> = doc
-        .descendants()
-        .filter(|n| is(n, "Timeline") && n.attribute("fps").is_some() && n.children().any(|c| is(&c, "ActuatorList")))
-        .collect();
-    let box_name = |t: &roxmltree::Node| {
-        t.parent()
-            .filter(|p| is(p, "Box"))
-            .and_then(|p| p.attribute("name"))
-            .unwrap_or("timeline")
-            .to_string()
-    };
-    let names: Vec<String> = motion.iter().map(box_name).collect();
-    let chosen = match wanted {
-        Some(w) => motion.iter().find(|t| box_name(t) == w).ok_or_else(|| {
-            invalid(
-                origin,
-                format!("no timeline named `{w}`; timelines with motion: {}", names.join(", ")),
-            )
-        })?,
-        None => motion
+    let is = is_element;
+    let all = timelines(&doc);
+    let with_motion: Vec<&(TimelineSummary, roxmltree::Node)> = all.iter().filter(|(s, _)| s.keys > 0).collect();
+    let names: Vec<String> = with_motion.iter().map(|(s, _)| s.name.clone()).collect();
+    let listing = || {
+        with_motion
             .iter()
-            .find(|t| t.descendants().any(|k| is(&k, "Key")))
-            .ok_or_else(|| invalid(origin, "no timeline with motion (a Timeline with fps and keys)"))?,
+            .map(|(s, _)| format!("#{} {}", s.index, s.path))
+            .collect::<Vec<_>>()
+            .join(", ")
     };
+    let (summary, chosen) = match wanted {
+        Some(w) => {
+            let by_index = w.strip_prefix('#').and_then(|n| n.parse::<usize>().ok());
+            let found: Vec<&(TimelineSummary, roxmltree::Node)> = all
+                .iter()
+                .filter(|(s, _)| match by_index {
+                    Some(i) => s.index == i,
+                    None if w.contains('/') => s.path == w,
+                    None => s.name == w,
+                })
+                .collect();
+            match found.as_slice() {
+                [one] => (&one.0, one.1),
+                [] => {
+                    return Err(invalid(
+                        origin,
+                        format!("no timeline `{w}`; timelines with motion: {}", listing()),
+                    ))
+                }
+                many => {
+                    return Err(invalid(
+                        origin,
+                        format!(
+                            "{} timelines are named `{w}`: give its path or its index ({})",
+                            many.len(),
+                            many.iter()
+                                .map(|(s, _)| format!("#{} {}", s.index, s.path))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    ))
+                }
+            }
+        }
+        None => {
+            let best = with_motion
+                .iter()
+                .copied()
+                .fold(None::<&(TimelineSummary, roxmltree::Node)>, |best, t| match best {
+                    Some(b) if b.0.keys >= t.0.keys => Some(b),
+                    _ => Some(t),
+                })
+                .ok_or_else(|| {
+                    invalid(
+                        origin,
+                        "no timeline with motion (a Timeline with fps and keys of its own)",
+                    )
+                })?;
+            (&best.0, best.1)
+        }
+    };
+    let chosen = &chosen;
     let line = |n: &roxmltree::Node| doc.text_pos_at(n.range().start).row;
     let num = |n: &roxmltree::Node, attr: &str| -> Result<Option<f64>, ImportError> {
         match n.attribute(attr) {
@@ -155,7 +292,8 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
     let mut tracks = Vec::new();
     let mut skipped = Vec::new();
     let mut last_frame = 0.0f64;
-    for curve in chosen.descendants().filter(|n| is(n, "ActuatorCurve")) {
+    let own = |c: &roxmltree::Node| timeline_of(c).map(|o| o.id()) == Some(chosen.id());
+    for curve in chosen.descendants().filter(|n| is(n, "ActuatorCurve") && own(n)) {
         let actuator = curve
             .attribute("actuator")
             .ok_or_else(|| invalid(origin, format!("line {}: ActuatorCurve without actuator", line(&curve))))?;
@@ -222,7 +360,7 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
     }
     let end_frame = if end < 0.0 { last_frame } else { end.max(last_frame) };
     let duration_s = (end_frame / fps).max(1.0 / fps);
-    let name = box_name(chosen);
+    let name = summary.name.clone();
     Ok(Imported {
         choreography: Choreography {
             format: 1,
@@ -233,7 +371,7 @@ pub fn import_xar(text: &str, origin: &str, wanted: Option<&str>) -> Result<Impo
             music: None,
             tracks,
         },
-        timeline: Some(name),
+        timeline: Some(summary.path.clone()),
         timelines: names,
         skipped,
     })

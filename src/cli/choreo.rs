@@ -30,11 +30,17 @@ pub struct ImportArgs {
     /// A Choregraphe behavior.xar, .crg or Python export (.py).
     file: PathBuf,
     /// Where to write the choreography (.ron).
-    #[arg(short, long)]
-    output: PathBuf,
-    /// The timeline to import, by its box name (default: the first with motion).
+    #[arg(short, long, required_unless_present = "list")]
+    output: Option<PathBuf>,
+    /// The timeline to import: its box name, its path (`root/Pos: Blow
+    /// Kisses`) or `#N`, its index in `--list` (default: the one with the
+    /// most keys of its own).
     #[arg(long)]
     timeline: Option<String>,
+    /// List the file's timelines (a XAR or .crg) with their fps, duration
+    /// and curves, and import nothing.
+    #[arg(long)]
+    list: bool,
 }
 
 #[derive(Args, Debug)]
@@ -111,6 +117,12 @@ pub fn sample(a: SampleArgs) -> anyhow::Result<()> {
 }
 
 pub fn import(a: ImportArgs) -> anyhow::Result<()> {
+    if a.list {
+        return list_timelines(&a.file);
+    }
+    let Some(output) = &a.output else {
+        bail!("--output is needed to import (or --list to see the timelines)");
+    };
     let imported = choregraphe::import_file(&a.file, a.timeline.as_deref())?;
     let c = &imported.choreography;
     for (joint, keys) in &imported.skipped {
@@ -119,7 +131,7 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
     if imported.timelines.len() > 1 {
         outln!("timelines with motion: {}", imported.timelines.join(", "));
     }
-    choreo::save(c, &a.output)?;
+    choreo::save(c, output)?;
     let findings = choreo::validate(c);
     let (errors, warnings) = print_findings(&findings);
     outln!(
@@ -130,11 +142,40 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
             .as_ref()
             .map(|t| format!(" [{t}]"))
             .unwrap_or_default(),
-        a.output.display(),
+        output.display(),
         c.tracks.len(),
         c.key_count(),
         c.duration_s
     );
+    Ok(())
+}
+
+/// `chorus import --list`: the timeline tree of a XAR or .crg.
+fn list_timelines(path: &std::path::Path) -> anyhow::Result<()> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let origin = path.display().to_string();
+    let text = if path.extension().is_some_and(|e| e == "crg") {
+        choregraphe::crg_behavior(&bytes, &origin)?
+    } else {
+        String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("{origin}: not UTF-8 text"))?
+    };
+    let list = choregraphe::list_xar(&text, &origin)?;
+    if list.is_empty() {
+        outln!("{origin}: no timeline");
+    }
+    for t in &list {
+        outln!(
+            "#{:<3} {}{}   {} fps, {:.2} s, {} curves, {} keys{}",
+            t.index,
+            "  ".repeat(t.depth),
+            t.path,
+            t.fps,
+            t.duration_s,
+            t.curves,
+            t.keys,
+            if t.keys == 0 { " (no motion of its own)" } else { "" }
+        );
+    }
     Ok(())
 }
 

@@ -44,7 +44,7 @@ const DEG: f64 = std::f64::consts::PI / 180.0;
 fn vangelis_xar() {
     let i = import("vangelis_dance.behavior.xar", None);
     let c = &i.choreography;
-    assert_eq!(i.timeline.as_deref(), Some("Dance_Vangelis"));
+    assert_eq!(i.timeline.as_deref(), Some("root/Dance_Vangelis"));
     assert_eq!((c.tracks.len(), c.key_count()), (26, 1721));
     close(c.duration_s, 149.24, "duration 3731/25: frame f plays at f/fps");
     // At a key (frame 2094), at the last key, between flat extrema (mean)
@@ -64,8 +64,15 @@ fn vangelis_xar() {
 
 #[test]
 fn christmas_xar_has_two_timelines() {
-    let hello = import("nao_christmas_song.behavior.xar", None);
+    // The default is the timeline with the most keys of its own.
+    let default = import("nao_christmas_song.behavior.xar", None);
+    assert_eq!(default.timeline.as_deref(), Some("root/Wipe Forehead"));
+    let hello = import("nao_christmas_song.behavior.xar", Some("Hello"));
     assert_eq!(hello.timelines, vec!["Hello".to_string(), "Wipe Forehead".to_string()]);
+    assert_eq!(
+        import("nao_christmas_song.behavior.xar", Some("#0")).choreography,
+        hello.choreography
+    );
     let c = &hello.choreography;
     assert_eq!((c.tracks.len(), c.key_count()), (14, 75));
     close(c.duration_s, 4.60, "end_frame -1: the last key");
@@ -122,7 +129,7 @@ fn pepper_xar_reports_the_joints_a_nao_lacks() {
 fn crg_and_its_python_export_agree() {
     let crg = import("dancebot_macarena.crg", None);
     let c = &crg.choreography;
-    assert_eq!(crg.timeline.as_deref(), Some("Macarena"));
+    assert_eq!(crg.timeline.as_deref(), Some("root/Macarena"));
     assert_eq!((c.tracks.len(), c.key_count()), (26, 508));
     close(c.duration_s, 17.28, "start_frame 0");
     close(value(c, "LElbowRoll", 8.36), -44.8224 * DEG, "at a key");
@@ -594,5 +601,86 @@ fn keys_at_choregraphe_s_limits_validate() {
         e.message.contains("-1.546362") && e.message.contains("-1.544600"),
         "{}",
         e.message
+    );
+}
+
+/// Nested timelines, as public Choregraphe projects have them: a root
+/// timeline at 10 fps with an empty actuator list holds boxes with
+/// timelines of their own; one of them (at 25 fps) holds a child ("End
+/// pose", at 10 fps); two boxes are both named "Timeline". Each timeline is
+/// a dance of its own with its own curves, timed with its own fps; the
+/// container is never the default; names that repeat are told apart by
+/// path or index.
+#[test]
+fn nested_timelines_are_dances_of_their_own() {
+    let curve = |joint: &str, frames: &[(u32, f64)]| {
+        let keys: String = frames
+            .iter()
+            .map(|(f, v)| format!(r#"<Key frame="{f}" value="{v}"/>"#))
+            .collect();
+        format!(r#"<ActuatorCurve actuator="{joint}" unit="0">{keys}</ActuatorCurve>"#)
+    };
+    let boxed = |name: &str, fps: u32, curves: &str, inner: &str| {
+        format!(
+            r#"<Box name="{name}"><Timeline fps="{fps}" start_frame="1" end_frame="-1"><ActuatorList>{curves}</ActuatorList><BehaviorLayer><BehaviorKeyframe><Diagram>{inner}</Diagram></BehaviorKeyframe></BehaviorLayer></Timeline></Box>"#
+        )
+    };
+    let end_pose = boxed("End pose", 10, &curve("HeadYaw", &[(1, 0.0), (20, 10.0)]), "");
+    let kisses = boxed(
+        "Pos: Blow Kisses",
+        25,
+        &(curve("HeadPitch", &[(1, 0.0), (25, 5.0), (50, 0.0)]) + &curve("LElbowRoll", &[(1, -30.0), (50, -60.0)])),
+        &end_pose,
+    );
+    let first = boxed("Timeline", 25, &curve("HeadYaw", &[(1, 0.0), (10, 20.0)]), "");
+    let second = boxed("Timeline", 25, &curve("HeadYaw", &[(1, 0.0), (30, -20.0)]), "");
+    let xar = format!(
+        r#"<?xml version="1.0"?><ChoregrapheProject>{}</ChoregrapheProject>"#,
+        boxed("root", 10, "", &(kisses + &first + &second))
+    );
+    let list = choregraphe::list_xar(&xar, "nested.xar").expect("lists");
+    let paths: Vec<(&str, usize, usize)> = list.iter().map(|t| (t.path.as_str(), t.curves, t.keys)).collect();
+    assert_eq!(
+        paths,
+        [
+            ("root", 0, 0),
+            ("root/Pos: Blow Kisses", 2, 5),
+            ("root/Pos: Blow Kisses/End pose", 1, 2),
+            ("root/Timeline", 1, 2),
+            ("root/Timeline", 1, 2),
+        ]
+    );
+    // The default: the most keys of its own, never the empty container,
+    // and only its own curves (End pose's HeadYaw stays out).
+    let d = choregraphe::import_xar(&xar, "nested.xar", None).expect("imports");
+    assert_eq!(d.timeline.as_deref(), Some("root/Pos: Blow Kisses"));
+    let joints: Vec<&str> = d.choreography.tracks.iter().map(|t| t.joint.as_str()).collect();
+    assert_eq!(joints, ["HeadPitch", "LElbowRoll"]);
+    assert!((d.choreography.duration_s - 2.0).abs() < 1e-9, "50 frames at 25 fps");
+    // The child, named, is timed with its own 10 fps: frame 20 at 2.0 s.
+    let e = choregraphe::import_xar(&xar, "nested.xar", Some("End pose")).expect("imports");
+    let keys = &e.choreography.tracks[0].keys;
+    assert_eq!(e.choreography.tracks.len(), 1);
+    assert!(
+        (keys[1].t - 2.0).abs() < 1e-9,
+        "frame 20 at 10 fps, got {} s",
+        keys[1].t
+    );
+    // Two boxes named "Timeline": the name is refused with the choices;
+    // the index picks one.
+    let e = choregraphe::import_xar(&xar, "nested.xar", Some("Timeline")).expect_err("ambiguous");
+    assert!(
+        e.to_string().contains("#3 root/Timeline") && e.to_string().contains("#4"),
+        "{e}"
+    );
+    let fourth = choregraphe::import_xar(&xar, "nested.xar", Some("#4")).expect("by index");
+    assert!((fourth.choreography.duration_s - 30.0 / 25.0).abs() < 1e-9);
+    // A path with a slash picks by path.
+    let by_path = choregraphe::import_xar(&xar, "nested.xar", Some("root/Pos: Blow Kisses/End pose")).expect("by path");
+    assert_eq!(
+        by_path.choreography,
+        choregraphe::import_xar(&xar, "nested.xar", Some("End pose"))
+            .expect("by name")
+            .choreography
     );
 }

@@ -457,50 +457,187 @@ enum Value {
 /// recursion, which must not overflow the stack.
 const MAX_LIST_DEPTH: usize = 16;
 
-fn parse_value(s: &str) -> Result<Value, String> {
-    fn inner(b: &[u8], i: &mut usize, depth: usize) -> Result<Value, String> {
-        while *i < b.len() && b[*i].is_ascii_whitespace() {
+/// A Python literal as Choregraphe writes one: a number, or a list of them
+/// (nested), with Python's own syntax (commas between items, one trailing
+/// comma allowed, no empty items). Returns the value and the byte offset
+/// after it; errors carry the byte offset where they are.
+fn parse_value(s: &str) -> Result<(Value, usize), PyError> {
+    fn skip_ws(b: &[u8], i: &mut usize) {
+        while *i < b.len() && (b[*i] == b' ' || b[*i] == b'\t') {
             *i += 1;
         }
-        if b.get(*i) == Some(&b'[') {
-            if depth >= MAX_LIST_DEPTH {
-                return Err(format!("lists nested deeper than {MAX_LIST_DEPTH}"));
-            }
-            *i += 1;
-            let mut items = Vec::new();
-            loop {
-                while *i < b.len() && (b[*i].is_ascii_whitespace() || b[*i] == b',') {
-                    *i += 1;
-                }
-                match b.get(*i) {
-                    Some(b']') => {
-                        *i += 1;
-                        return Ok(Value::List(items));
-                    }
-                    None => return Err("a list is not closed".into()),
-                    _ => items.push(inner(b, i, depth + 1)?),
-                }
-            }
-        }
+    }
+    fn number(b: &[u8], i: &mut usize) -> Result<f64, PyError> {
         let from = *i;
-        while *i < b.len() && (b[*i].is_ascii_digit() || b"+-.eE".contains(&b[*i])) {
+        if matches!(b.get(*i), Some(b'-' | b'+')) {
             *i += 1;
+        }
+        let digits = |i: &mut usize| {
+            let start = *i;
+            while *i < b.len() && b[*i].is_ascii_digit() {
+                *i += 1;
+            }
+            *i - start
+        };
+        let int_digits = digits(i);
+        let mut frac_digits = 0;
+        let mut point = false;
+        if b.get(*i) == Some(&b'.') {
+            point = true;
+            *i += 1;
+            frac_digits = digits(i);
+        }
+        if int_digits + frac_digits == 0 {
+            let shown = String::from_utf8_lossy(&b[from..(from + 12).min(b.len())]).into_owned();
+            return Err((from, format!("expected a number at `{shown}`")));
+        }
+        let mut exponent = false;
+        if matches!(b.get(*i), Some(b'e' | b'E')) {
+            exponent = true;
+            *i += 1;
+            if matches!(b.get(*i), Some(b'-' | b'+')) {
+                *i += 1;
+            }
+            if digits(i) == 0 {
+                return Err((*i, "an exponent needs digits".into()));
+            }
         }
         let text = std::str::from_utf8(&b[from..*i]).unwrap_or("");
+        let unsigned = text.trim_start_matches(['-', '+']);
+        if !point && !exponent && unsigned.len() > 1 && unsigned.starts_with('0') && unsigned.bytes().any(|c| c != b'0')
+        {
+            // Python 3: "leading zeros in decimal integer literals are not permitted".
+            return Err((from, format!("`{text}`: a whole number does not start with 0")));
+        }
         match text.parse::<f64>() {
-            Ok(v) if v.is_finite() => Ok(Value::Num(v)),
+            Ok(v) if v.is_finite() => Ok(v),
             // Python reads 1e999 as inf: no angle or time.
-            Ok(_) => Err(format!("`{text}` is not a finite number")),
-            Err(_) => Err(format!(
-                "expected a number at `{}`",
-                String::from_utf8_lossy(&b[from..(from + 12).min(b.len())])
-            )),
+            Ok(_) => Err((from, format!("`{text}` is not a finite number"))),
+            Err(_) => Err((from, format!("`{text}` is not a number"))),
+        }
+    }
+    fn inner(b: &[u8], i: &mut usize, depth: usize) -> Result<Value, PyError> {
+        skip_ws(b, i);
+        if b.get(*i) != Some(&b'[') {
+            return number(b, i).map(Value::Num);
+        }
+        if depth >= MAX_LIST_DEPTH {
+            return Err((*i, format!("lists nested deeper than {MAX_LIST_DEPTH}")));
+        }
+        *i += 1;
+        let mut items = Vec::new();
+        loop {
+            skip_ws(b, i);
+            match b.get(*i) {
+                Some(b']') => {
+                    *i += 1;
+                    return Ok(Value::List(items));
+                }
+                None => return Err((*i, "a list is not closed".into())),
+                Some(b',') => return Err((*i, "a comma with no item before it".into())),
+                _ => {}
+            }
+            items.push(inner(b, i, depth + 1)?);
+            skip_ws(b, i);
+            match b.get(*i) {
+                Some(b',') => *i += 1,
+                Some(b']') => {}
+                None => return Err((*i, "a list is not closed".into())),
+                Some(_) => return Err((*i, "expected `,` or `]` after an item".into())),
+            }
         }
     }
     let b = s.as_bytes();
     let mut i = 0;
     let v = inner(b, &mut i, 0)?;
-    Ok(v)
+    Ok((v, i))
+}
+
+/// Where in a line a Python error is (0-based byte), and what it is.
+type PyError = (usize, String);
+
+/// One line of a Choregraphe Python export, as Choregraphe writes it.
+enum PyLine<'a> {
+    /// Nothing that matters: blank, a comment, the imports, the three
+    /// `list()`, the try block that plays the lists.
+    Other,
+    /// `names.append("JOINT")`.
+    Name(&'a str),
+    /// `times.append(…)` or `keys.append(…)`: the value and its column
+    /// (0-based byte) in the line.
+    Times(&'a str, usize),
+    Keys(&'a str, usize),
+}
+
+/// Reads a line of the subset of Python that Choregraphe writes; anything
+/// else (which Python might read, or refuse) is an error with its column.
+fn python_line(line: &str) -> Result<PyLine<'_>, PyError> {
+    let body = line.trim_end();
+    let indent = body.len() - body.trim_start().len();
+    let l = body.trim_start();
+    if l.is_empty() || l.starts_with('#') {
+        return Ok(PyLine::Other);
+    }
+    const FIXED: [&str; 4] = [
+        "names = list()",
+        "times = list()",
+        "keys = list()",
+        "from naoqi import ALProxy",
+    ];
+    const PLAY: [&str; 8] = [
+        "try:",
+        "except BaseException as err:",
+        "except BaseException, err:",
+        "print(err)",
+        "print err",
+        "motion = ALProxy(\"ALMotion\")",
+        "motion.angleInterpolationBezier(names, times, keys)",
+        "motion.angleInterpolation(names, keys, times, True)",
+    ];
+    if (indent == 0 && FIXED.contains(&l)) || PLAY.contains(&l) {
+        return Ok(PyLine::Other);
+    }
+    if indent > 0 {
+        return Err((0, "unexpected indent".into()));
+    }
+    let call = |prefix: &str| -> Option<Result<(&str, usize), PyError>> {
+        let rest = l.strip_prefix(prefix)?;
+        Some(match rest.strip_suffix(')') {
+            Some(arg) => Ok((arg, prefix.len())),
+            None => Err((
+                l.len(),
+                format!("`{}` is not closed with `)`", prefix.trim_end_matches('(')),
+            )),
+        })
+    };
+    if let Some(r) = call("names.append(") {
+        let (arg, at) = r?;
+        let quote = arg.chars().next().filter(|c| *c == '"' || *c == '\'');
+        let Some(q) = quote else {
+            return Err((at, "a joint name is a quoted string".into()));
+        };
+        let inside = &arg[1..];
+        return match inside.find(q) {
+            Some(end) if end + 2 == arg.len() => Ok(PyLine::Name(&inside[..end])),
+            Some(end) => Err((at + end + 2, "unexpected text after the joint's name".into())),
+            None => Err((
+                at,
+                "the joint's name is not closed (a string without its closing quote)".into(),
+            )),
+        };
+    }
+    for (prefix, keys) in [("times.append(", false), ("keys.append(", true)] {
+        if let Some(r) = call(prefix) {
+            let (arg, at) = r?;
+            return Ok(if keys {
+                PyLine::Keys(arg, at)
+            } else {
+                PyLine::Times(arg, at)
+            });
+        }
+    }
+    let shown: String = l.chars().take(40).collect();
+    Err((0, format!("not part of a Choregraphe export: `{shown}`")))
 }
 
 /// Imports Choregraphe's "export to Python", either form: bezier (each key
@@ -512,30 +649,40 @@ pub fn import_python(text: &str, origin: &str, name: &str) -> Result<Imported, I
     let mut keys: Vec<Vec<Value>> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line_no = n + 1;
-        let l = line.trim();
-        let arg = |prefix: &str| -> Option<&str> { l.strip_prefix(prefix).and_then(|r| r.strip_suffix(')')) };
-        if let Some(a) = arg("names.append(") {
-            let joint = a.trim().trim_matches(|c| c == '"' || c == '\'').to_string();
-            names.push((joint, line_no));
-        } else if let Some(a) = arg("times.append(") {
-            let v = parse_value(a).map_err(|e| invalid(origin, format!("line {line_no}: {e}")))?;
-            let Value::List(items) = v else {
-                return Err(invalid(origin, format!("line {line_no}: times must be a list")));
-            };
-            let ts = items
-                .into_iter()
-                .map(|x| match x {
-                    Value::Num(t) => Ok(t),
-                    Value::List(_) => Err(invalid(origin, format!("line {line_no}: a time must be a number"))),
-                })
-                .collect::<Result<Vec<f64>, _>>()?;
-            times.push(ts);
-        } else if let Some(a) = arg("keys.append(") {
-            let v = parse_value(a).map_err(|e| invalid(origin, format!("line {line_no}: {e}")))?;
-            let Value::List(items) = v else {
-                return Err(invalid(origin, format!("line {line_no}: keys must be a list")));
-            };
-            keys.push(items);
+        // Errors say file:line:column (1-based), as Python's do.
+        let at = |col: usize, what: String| invalid(&format!("{origin}:{line_no}:{}", col + 1), what);
+        let indent = line.len() - line.trim_start().len();
+        let parsed = python_line(line).map_err(|(col, e)| at(indent + col, e))?;
+        let value = |arg: &str, col: usize| -> Result<Value, ImportError> {
+            let col = indent + col;
+            let (v, end) = parse_value(arg).map_err(|(c, e)| at(col + c, e))?;
+            if !arg[end..].trim().is_empty() {
+                return Err(at(col + end, "unexpected text after the list".into()));
+            }
+            Ok(v)
+        };
+        match parsed {
+            PyLine::Other => {}
+            PyLine::Name(joint) => names.push((joint.to_string(), line_no)),
+            PyLine::Times(arg, col) => {
+                let Value::List(items) = value(arg, col)? else {
+                    return Err(at(indent + col, "times must be a list".into()));
+                };
+                let ts = items
+                    .into_iter()
+                    .map(|x| match x {
+                        Value::Num(t) => Ok(t),
+                        Value::List(_) => Err(at(indent + col, "a time must be a number".into())),
+                    })
+                    .collect::<Result<Vec<f64>, _>>()?;
+                times.push(ts);
+            }
+            PyLine::Keys(arg, col) => {
+                let Value::List(items) = value(arg, col)? else {
+                    return Err(at(indent + col, "keys must be a list".into()));
+                };
+                keys.push(items);
+            }
         }
     }
     if names.is_empty() {

@@ -474,7 +474,7 @@ fn a_python_export_nested_without_end_is_refused_with_its_line() {
         Err(e) => e.to_string(),
     };
     assert!(
-        e.contains("deep.py") && e.contains("line 7") && e.contains("nested deeper than 16"),
+        e.starts_with("deep.py:7:") && e.contains("nested deeper than 16"),
         "{e}"
     );
 }
@@ -561,10 +561,7 @@ fn non_finite_values_are_refused_on_import_with_their_line() {
         Ok(_) => panic!("1e999 imported"),
         Err(e) => e.to_string(),
     };
-    assert!(
-        e.contains("inf.py") && e.contains("line 6") && e.contains("1e999"),
-        "{e}"
-    );
+    assert!(e.starts_with("inf.py:6:20:") && e.contains("1e999"), "{e}");
 }
 
 /// Keys exactly at Choregraphe's own limits (kept in tenths of a degree:
@@ -683,4 +680,53 @@ fn nested_timelines_are_dances_of_their_own() {
             .expect("by name")
             .choreography
     );
+}
+
+/// The Python importer takes the subset of Python Choregraphe writes and
+/// refuses, with file:line:column, what Python would refuse (and anything
+/// that is no part of an export), where it used to import such files
+/// silently.
+#[test]
+fn the_python_importer_refuses_what_python_would() {
+    let export = |times: &str, extra: &str| {
+        format!(
+            "# Choregraphe simplified export in Python.\nnames = list()\ntimes = list()\nkeys = list()\n\nnames.append(\"HeadYaw\")\ntimes.append({times})\nkeys.append([0.1, 0.2])\n{extra}"
+        )
+    };
+    // Sound: imports (a trailing comma is Python too).
+    for good in [
+        export("[1, 1.96]", ""),
+        export("[1, 1.96,]", ""),
+        export("[1.0, 2e0]", "\n# the end\n"),
+    ] {
+        choregraphe::import_python(&good, "good.py", "good").unwrap_or_else(|e| panic!("{good}: {e}"));
+    }
+    for (text, at, what) in [
+        (export("[1,, 1.96]", ""), "bad.py:7:17:", "comma"),
+        (export("[1 1.96]", ""), "bad.py:7:17:", "expected `,` or `]`"),
+        (export("[1, 1.96", ""), "bad.py:7:", "not closed"),
+        (export("[01, 1.96]", ""), "bad.py:7:15:", "start with 0"),
+        (export("[1, 1.96] + x", ""), "bad.py:7:", "unexpected text"),
+        (
+            export("[1, 1.96]", "names.append(\"LHand)\n"),
+            "bad.py:9:",
+            "not closed",
+        ),
+        (
+            export("[1, 1.96]", "import os\n"),
+            "bad.py:9:1:",
+            "not part of a Choregraphe export",
+        ),
+        (
+            export("[1, 1.96]", "  keys.append([1])\n"),
+            "bad.py:9:3:",
+            "unexpected indent",
+        ),
+    ] {
+        let e = match choregraphe::import_python(&text, "bad.py", "bad") {
+            Ok(_) => panic!("imported:\n{text}"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.starts_with(at) && e.contains(what), "{e}\nfor\n{text}");
+    }
 }

@@ -387,6 +387,8 @@ fn oscillator_loop(
     shared.link().state = Some(core.state_msg());
     let mut cycles = CycleCounter::new(0);
     let mut clamped = [false; crate::choreo::nao::JOINT_COUNT];
+    let mut too_fast = [false; crate::choreo::nao::JOINT_COUNT];
+    let mut speed = super::motion::SpeedLimiter::new();
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
         let k = shared
@@ -395,7 +397,9 @@ fn oscillator_loop(
             .and_then(|c| c.cycle_at(shared.server_now(), phase, config.period_s));
         cycles.set(k.unwrap_or(0));
         cycles.update(phase);
-        let (first, _) = d.choreographer.command(shared.server_now(), phase, cycles.cycle());
+        let (mut first, _) = d.choreographer.command(shared.server_now(), phase, cycles.cycle());
+        // The start is a slow move to the first pose; the limits run from it.
+        speed.limit(&mut first);
         d.sink.start(&first).context("starting the robot")?;
     }
 
@@ -464,7 +468,17 @@ fn oscillator_loop(
             t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
         }
         if let Some(d) = dancer.as_deref_mut() {
-            let (command, clamps) = d.choreographer.command(now, out.phase, cycles.cycle());
+            let (mut command, clamps) = d.choreographer.command(now, out.phase, cycles.cycle());
+            for c in speed.limit(&mut command) {
+                if !std::mem::replace(&mut too_fast[c.joint.index()], true) {
+                    tracing::warn!(
+                        joint = c.joint.name(),
+                        asked = c.asked,
+                        sent = c.sent,
+                        "the dance is faster than the joint's motor: held to its speed"
+                    );
+                }
+            }
             for c in clamps {
                 // Once per joint: a dance that leaves a limit does so every loop.
                 if !std::mem::replace(&mut clamped[c.joint.index()], true) {

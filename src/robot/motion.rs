@@ -46,6 +46,49 @@ pub struct Clamp {
     pub sent: f64,
 }
 
+/// Holds the commands within each joint's motor speed: a target may move
+/// from the one before by at most the joint's `max_speed` times the time
+/// between them. Where the dance is faster than a motor (the validator
+/// warns) the robot lags there and catches up, instead of being asked for
+/// what its motors cannot do; after a jump in the music it turns to the
+/// new place at full speed, not at once.
+#[derive(Debug, Clone, Default)]
+pub struct SpeedLimiter {
+    last: Option<(f64, Vec<f64>)>,
+}
+
+impl SpeedLimiter {
+    /// A limiter with no command before.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Limits `command` against the one before, in place; returns what it
+    /// moved (asked: the dance's target, sent: the limited one).
+    pub fn limit(&mut self, command: &mut JointCommand) -> Vec<Clamp> {
+        let mut moved = Vec::new();
+        if let Some((t0, prev)) = &self.last {
+            let dt = (command.time - t0).max(0.0);
+            if prev.len() == command.angles.len() {
+                for ((a, p), j) in command.angles.iter_mut().zip(prev).zip(&command.joints) {
+                    let step = j.spec().max_speed * dt;
+                    let sent = a.clamp(p - step, p + step);
+                    if sent != *a {
+                        moved.push(Clamp {
+                            joint: *j,
+                            asked: *a,
+                            sent,
+                        });
+                        *a = sent;
+                    }
+                }
+            }
+        }
+        self.last = Some((command.time, command.angles.clone()));
+        moved
+    }
+}
+
 /// Counts oscillator cycles from the phase: +1 at each forward wrap
 /// (φ jumps down by more than π), −1 at a backward one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -179,6 +222,38 @@ pub fn clamp_pose(pose: &[f64; JOINT_COUNT], joints: &[Joint]) -> (Vec<f64>, Vec
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn commands_stay_within_the_motors_speed() {
+        let joints = vec![Joint::HeadYaw, Joint::LHand];
+        let command = |time: f64, yaw: f64| JointCommand {
+            time,
+            joints: joints.clone(),
+            angles: vec![yaw, 0.5],
+            duration_s: HORIZON_S,
+        };
+        let mut l = SpeedLimiter::new();
+        let mut first = command(0.0, 0.0);
+        assert!(l.limit(&mut first).is_empty(), "nothing before the first");
+        // A jump of 1 rad in 10 ms: HeadYaw turns at most max_speed × 10 ms.
+        let max = Joint::HeadYaw.spec().max_speed;
+        let mut jump = command(0.01, 1.0);
+        let moved = l.limit(&mut jump);
+        assert_eq!(moved.len(), 1);
+        assert!((jump.angles[0] - max * 0.01).abs() < 1e-12, "{}", jump.angles[0]);
+        assert_eq!(jump.angles[1], 0.5, "the hand did not move");
+        // It catches up, step by step, and then follows exactly.
+        let mut t = 0.01;
+        while jump.angles[0] < 1.0 {
+            t += 0.01;
+            jump = command(t, 1.0);
+            l.limit(&mut jump);
+        }
+        let steps = (t / 0.01).round() as usize;
+        assert_eq!(steps, (1.0 / (max * 0.01)).ceil() as usize);
+        let mut slow = command(t + 0.01, 1.0 + 0.5 * max * 0.01);
+        assert!(l.limit(&mut slow).is_empty(), "half the motor's speed passes");
+    }
 
     #[test]
     fn the_cycle_counter_counts_wraps_both_ways() {

@@ -730,3 +730,78 @@ fn the_python_importer_refuses_what_python_would() {
         assert!(e.starts_with(at) && e.contains(what), "{e}\nfor\n{text}");
     }
 }
+
+/// XML nested 100 000 deep: the XAR importer answers (an error: no
+/// timeline) and does not overflow its stack, so no depth limit of ours is
+/// needed there.
+#[test]
+fn a_xar_nested_deep_does_not_overflow() {
+    let xml = format!("<a>{}{}</a>", "<b>".repeat(100_000), "</b>".repeat(100_000));
+    let r = choregraphe::import_xar(&xml, "deep.xar", None);
+    assert!(r.is_err(), "a file without a timeline imported");
+    assert!(choregraphe::list_xar(&xml, "deep.xar").is_ok_and(|l| l.is_empty()));
+}
+
+/// A dance faster than a motor (HeadYaw across its range in 0.1 s, about
+/// 40 rad/s against the motor's 8.27) is danced, with a warning, but every
+/// command the robot is sent stays within the motor's speed.
+#[test]
+fn the_agent_holds_each_command_to_the_motor_s_speed() {
+    let dir = std::env::temp_dir().join(format!("chorus-fast-dance-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("fast.ron");
+    std::fs::write(
+        &path,
+        r#"(format: 1, name: "fast", robot: "NAO H25", duration_s: 2.0, cycles: 1,
+           tracks: [(joint: "HeadYaw", keys: [(t: 0.0, v: -2.0), (t: 0.9, v: -2.0), (t: 1.0, v: 2.0), (t: 1.9, v: 2.0), (t: 2.0, v: -2.0)])])"#,
+    )
+    .expect("write");
+    let trace = dir.join("commands.csv");
+    let out = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args([
+            "robot",
+            "--server",
+            "127.0.0.1:9",
+            "--no-join",
+            "--duration",
+            "4",
+            "--choreography",
+        ])
+        .arg(&path)
+        .arg("--sink")
+        .arg("trace")
+        .arg(&trace)
+        .output()
+        .expect("chorus robot");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("faster than the joint's motor"), "{stderr}");
+    let text = std::fs::read_to_string(&trace).expect("the commands");
+    let rows: Vec<(f64, f64)> = text
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains("HeadYaw"))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().expect("time"), f[2].parse().expect("angle"))
+        })
+        .collect();
+    assert!(rows.len() > 200, "{} commands", rows.len());
+    let max_speed = Joint::HeadYaw.spec().max_speed;
+    let fastest = rows
+        .windows(2)
+        .filter(|w| w[1].0 > w[0].0)
+        .map(|w| (w[1].1 - w[0].1).abs() / (w[1].0 - w[0].0))
+        .fold(0.0, f64::max);
+    // Within the trace's own rounding of times (µs in 10 ms steps).
+    assert!(
+        fastest <= max_speed * (1.0 + 1e-3),
+        "{fastest} rad/s against {max_speed}"
+    );
+    // And it did cross the range: the limit slows the move, it does not stop it.
+    let (lo, hi) = rows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| (a.min(r.1), b.max(r.1)));
+    assert!(lo < -1.9 && hi > 1.9, "{lo}..{hi}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -285,7 +285,7 @@ fn watch_once(
         let mut means = Vec::new();
         let mut challenge = None;
         framer.push(&buf[..n], |f| match f {
-            Frame::Message(Message::Peer(p)) => peers.push(p),
+            Frame::Message(Message::Peer(p)) => peers.push(*p),
             Frame::Message(Message::Refused(r)) => refused.push(r),
             Frame::Message(Message::Mean(m)) => {
                 means.push((m, std::mem::take(&mut peers), std::mem::take(&mut refused)));

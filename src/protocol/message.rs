@@ -357,7 +357,9 @@ pub enum Message {
     Watch,
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
     /// to observers before each mean.
-    Peer(PeerMsg),
+    /// (Boxed: the widest message, it would make every other one as wide,
+    /// and the swarm lab moves millions of them through its queues.)
+    Peer(Box<PeerMsg>),
     /// `refused:ID:NAME:COUNT;` — a connection whose states the server
     /// refused (implausible, or sent without admission), sent to observers
     /// with the peers.
@@ -750,7 +752,7 @@ impl Message {
                 } else {
                     None
                 };
-                Ok(Self::Peer(PeerMsg {
+                Ok(Self::Peer(Box::new(PeerMsg {
                     id,
                     name: fields[2].into(),
                     role,
@@ -758,7 +760,7 @@ impl Message {
                     age_s: f(5)?,
                     state,
                     clock,
-                }))
+                })))
             }
             "ok" => {
                 expect_fields(&fields, 2, "2 (ok:WHAT)", text)?;
@@ -995,7 +997,7 @@ mod tests {
             y: wide,
             dy: wide,
         };
-        let peer = Message::Peer(PeerMsg {
+        let peer = Message::Peer(Box::new(PeerMsg {
             id: u64::MAX,
             name: "n".repeat(MAX_NAME_LEN),
             role: Role::Observer,
@@ -1008,7 +1010,7 @@ mod tests {
                 round_trip_s: -wide,
                 drift_ppm: wide,
             }),
-        });
+        }));
         let wire = peer.to_wire();
         let body = wire.trim_end_matches(';');
         assert!(

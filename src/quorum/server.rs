@@ -219,7 +219,7 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
             Message::Cycle(c).write_to(&mut b.cycle);
         }
         for p in peers {
-            Message::Peer(p).write_to(&mut b.peers);
+            Message::Peer(Box::new(p)).write_to(&mut b.peers);
         }
         for r in refusals {
             Message::Refused(r).write_to(&mut b.peers);

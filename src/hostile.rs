@@ -33,8 +33,34 @@ pub struct ProbeLog {
 /// on the unit circle at 50 Hz, and logs every mean's age and N.
 pub struct HonestProbe {
     log: Arc<Mutex<ProbeLog>>,
+    _thread: Stopped,
+}
+
+/// A thread with a stop flag, stopped and joined when dropped.
+struct Stopped {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+}
+
+impl Stopped {
+    fn spawn(name: String, run: impl FnOnce(&AtomicBool) + Send + 'static) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let thread = std::thread::Builder::new().name(name).spawn(move || run(&s))?;
+        Ok(Self {
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 impl HonestProbe {
@@ -45,31 +71,15 @@ impl HonestProbe {
         stream.set_read_timeout(Some(Duration::from_millis(5)))?;
         stream.write_all(format!("hello:{name}:robot:sim;").as_bytes())?;
         let log = Arc::new(Mutex::new(ProbeLog::default()));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (l, s) = (log.clone(), stop.clone());
+        let l = log.clone();
         let omega = std::f64::consts::TAU / period_s;
-        let thread = std::thread::Builder::new()
-            .name(format!("probe-{name}"))
-            .spawn(move || probe_loop(stream, omega, &l, &s))?;
-        Ok(Self {
-            log,
-            stop,
-            thread: Some(thread),
-        })
+        let thread = Stopped::spawn(format!("probe-{name}"), move |stop| probe_loop(stream, omega, &l, stop))?;
+        Ok(Self { log, _thread: thread })
     }
 
     /// What it saw since the last call.
     pub fn take(&self) -> ProbeLog {
         std::mem::take(&mut *self.log.lock().unwrap_or_else(|e| e.into_inner()))
-    }
-}
-
-impl Drop for HonestProbe {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
@@ -176,8 +186,7 @@ pub struct AttackCounts {
 pub struct Attack {
     /// What it achieved so far.
     pub counts: Arc<AttackCounts>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _thread: Stopped,
 }
 
 impl Attack {
@@ -186,25 +195,14 @@ impl Attack {
     /// [`AttackKind::NameInUse`].
     pub fn start(server: SocketAddr, kind: AttackKind, connections: usize, victim: &str) -> std::io::Result<Self> {
         let counts = Arc::new(AttackCounts::default());
-        let stop = Arc::new(AtomicBool::new(false));
-        let (c, s, victim) = (counts.clone(), stop.clone(), victim.to_string());
-        let thread = std::thread::Builder::new()
-            .name("attack".into())
-            .spawn(move || attack_loop(server, kind, connections, &victim, &c, &s))?;
+        let (c, victim) = (counts.clone(), victim.to_string());
+        let thread = Stopped::spawn("attack".into(), move |stop| {
+            attack_loop(server, kind, connections, &victim, &c, stop)
+        })?;
         Ok(Self {
             counts,
-            stop,
-            thread: Some(thread),
+            _thread: thread,
         })
-    }
-}
-
-impl Drop for Attack {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 

@@ -24,7 +24,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
 use super::core::{join_target, AgentCore, StepOutcome};
-use super::motion::{Choreographer, CycleCounter};
+use super::motion::{Choreographer, Clamp, CycleCounter, SpeedLimiter};
 use super::sink::CommandSink;
 use super::trace::{TraceRow, TraceWriter};
 use crate::clock::unix_now;
@@ -388,7 +388,7 @@ fn oscillator_loop(
     let mut cycles = CycleCounter::new(0);
     let mut clamped = [false; crate::choreo::nao::JOINT_COUNT];
     let mut too_fast = [false; crate::choreo::nao::JOINT_COUNT];
-    let mut speed = super::motion::SpeedLimiter::new();
+    let mut speed = SpeedLimiter::new();
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
         let k = shared
@@ -469,27 +469,13 @@ fn oscillator_loop(
         }
         if let Some(d) = dancer.as_deref_mut() {
             let (mut command, clamps) = d.choreographer.command(now, out.phase, cycles.cycle());
-            for c in speed.limit(&mut command) {
-                if !std::mem::replace(&mut too_fast[c.joint.index()], true) {
-                    tracing::warn!(
-                        joint = c.joint.name(),
-                        asked = c.asked,
-                        sent = c.sent,
-                        "the dance is faster than the joint's motor: held to its speed"
-                    );
-                }
-            }
-            for c in clamps {
-                // Once per joint: a dance that leaves a limit does so every loop.
-                if !std::mem::replace(&mut clamped[c.joint.index()], true) {
-                    tracing::warn!(
-                        joint = c.joint.name(),
-                        asked = c.asked,
-                        sent = c.sent,
-                        "the dance leaves the joint's limits: clamped"
-                    );
-                }
-            }
+            let slowed = speed.limit(&mut command);
+            warn_once_per_joint(
+                &mut too_fast,
+                &slowed,
+                "the dance is faster than the joint's motor: held to its speed",
+            );
+            warn_once_per_joint(&mut clamped, &clamps, "the dance leaves the joint's limits: clamped");
             d.sink.command(&command).context("sending the joint command")?;
             summary.commands += 1;
         }
@@ -507,6 +493,16 @@ fn oscillator_loop(
     }
     summary.reinitializations = core.reinitializations();
     Ok(summary)
+}
+
+/// Logs each joint's first clamp of a kind: a dance that leaves a limit
+/// does so every loop.
+fn warn_once_per_joint(told: &mut [bool; crate::choreo::nao::JOINT_COUNT], clamps: &[Clamp], what: &str) {
+    for c in clamps {
+        if !std::mem::replace(&mut told[c.joint.index()], true) {
+            tracing::warn!(joint = c.joint.name(), asked = c.asked, sent = c.sent, "{what}");
+        }
+    }
 }
 
 /// How often the clock estimate goes to the log.
@@ -552,18 +548,18 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
                 Ok(Ok(stream)) => {
                     shared.connections.fetch_add(1, Ordering::Relaxed);
                     tracing::info!(server = %config.server, "connected");
-                    let reason = session(config, shared, stream).await;
+                    let ended = session(config, shared, stream).await;
                     // A server that turned this agent away (its name is in
                     // use) is tried again ever more slowly; one that went
                     // away, at once.
-                    if !reason.ends_with(NAME_IN_USE) {
+                    if !ended.turned_away {
                         backoff.reset();
                     }
                     // Without a server the robot runs at nominal speed, not
                     // pulled towards an old mean.
                     shared.link().answer = None;
                     if !shared.stop.load(Ordering::Relaxed) {
-                        tracing::warn!(server = %config.server, "connection lost: {reason}");
+                        tracing::warn!(server = %config.server, "connection lost: {}", ended.reason);
                     }
                 }
                 Ok(Err(e)) => tracing::debug!(server = %config.server, "connect failed: {e}"),
@@ -577,11 +573,27 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
     });
 }
 
-/// How a session that the server turned away for its name ends its reason.
-const NAME_IN_USE: &str = " (name-in-use)";
+/// How a session ended.
+struct Ended {
+    /// Why, for the log.
+    reason: String,
+    /// The server turned this agent away (its name is in use): it is tried
+    /// again ever more slowly, where a server that went away is tried at
+    /// once.
+    turned_away: bool,
+}
+
+impl Ended {
+    fn lost(reason: impl Into<String>) -> Self {
+        Self {
+            reason: reason.into(),
+            turned_away: false,
+        }
+    }
+}
 
 /// One connection to the server, until it ends; returns why it ended.
-async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> String {
+async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> Ended {
     let _ = stream.set_nodelay(true);
     let (mut reader, mut writer) = stream.into_split();
     let role = if config.leader { Role::Leader } else { Role::Robot };
@@ -591,7 +603,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
         drives: config.drives,
     };
     if let Err(e) = writer.write_all(hello.to_wire().as_bytes()).await {
-        return e.to_string();
+        return Ended::lost(e.to_string());
     }
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.send_rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -615,7 +627,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
         tokio::select! {
             _ = tick.tick() => {
                 if shared.stop.load(Ordering::Relaxed) {
-                    return "stopping".into();
+                    return Ended::lost("stopping");
                 }
                 let (state, cycle) = {
                     let link = shared.link();
@@ -628,7 +640,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                         Message::Cycle(c).write_to(&mut out);
                     }
                     if let Err(e) = writer.write_all(out.as_bytes()).await {
-                        return e.to_string();
+                        return Ended::lost(e.to_string());
                     }
                 }
             }
@@ -647,15 +659,15 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                         }
                     }
                     if let Err(e) = writer.write_all(out.as_bytes()).await {
-                        return e.to_string();
+                        return Ended::lost(e.to_string());
                     }
                 }
             }
             read = reader.read(&mut buf) => {
                 let n = match read {
-                    Ok(0) => return "closed by the server".into(),
+                    Ok(0) => return Ended::lost("closed by the server"),
                     Ok(n) => n,
-                    Err(e) => return e.to_string(),
+                    Err(e) => return Ended::lost(e.to_string()),
                 };
                 let received = unix_now();
                 let mut latest = None;
@@ -691,7 +703,10 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                 if let Some(text) = name_taken {
                     // Its old connection may still be open: try again after
                     // the backoff, by when it has gone silent.
-                    return format!("{text}{NAME_IN_USE}");
+                    return Ended {
+                        reason: text,
+                        turned_away: true,
+                    };
                 }
                 if let Some(nonce) = challenge {
                     match config.key() {
@@ -699,7 +714,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> St
                             admission = Admission::Pending;
                             let auth = Message::Auth { proof: key.prove(&nonce, &config.name, role) };
                             if let Err(e) = writer.write_all(auth.to_wire().as_bytes()).await {
-                                return e.to_string();
+                                return Ended::lost(e.to_string());
                             }
                         }
                         // A server with a leader key alone lets robots in

@@ -229,10 +229,10 @@ impl QuorumTable {
     /// Applies a message from connection `id` received at server time `now`.
     pub fn handle(&mut self, id: u64, message: Message, now: f64) -> Action {
         let allow_observers = self.admission.as_ref().is_some_and(|a| a.allow_observers);
-        if let Some(p) = self.participants.get_mut(&id) {
-            p.spoke = true;
-        }
         if let Message::Hello { name, role, .. } = &message {
+            if let Some(p) = self.participants.get_mut(&id) {
+                p.spoke = true;
+            }
             let role = *role;
             let closed = self
                 .admission
@@ -288,9 +288,11 @@ impl QuorumTable {
                 Action::None
             };
         }
+        // One lookup for everything else (the server takes every state here).
         let Some(p) = self.participants.get_mut(&id) else {
             return Action::None;
         };
+        p.spoke = true;
         // Without the key a connection may say hello, prove it, ping, and
         // (where allowed) watch: nothing it sends counts or steers.
         let open_to_all = matches!(

@@ -13,8 +13,7 @@
 pub mod report;
 pub mod scenario;
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
+use std::collections::VecDeque;
 
 use crate::protocol::{ClockReport, MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
@@ -335,8 +334,10 @@ struct SimRobot {
     /// When it last reported its clock to the server (as the agent does,
     /// once a second, with a ping).
     last_clock_report: f64,
-    /// Answers and pongs in flight.
-    inbox: BinaryHeap<Reverse<Delayed<Message>>>,
+    /// Its stream to the server and the one back (answers and pongs): each
+    /// in order, as TCP is, so a queue in arrival order.
+    outbox: VecDeque<Delayed<Message>>,
+    inbox: VecDeque<Delayed<Message>>,
     answer: Option<MeanMsg>,
     /// When the answer arrived (simulated time).
     answer_at: f64,
@@ -351,6 +352,8 @@ struct SimRobot {
     /// agent's schedule for the tries after.
     reconnect_at: Option<f64>,
     backoff: Backoff,
+    /// Its phase as its loop stepped it this step (`None`: not stepped).
+    stepped_phase: Option<f64>,
 }
 
 impl SimRobot {
@@ -366,8 +369,8 @@ impl SimRobot {
     }
 }
 
-/// A message in flight, ordered by arrival time (then by sending order), so
-/// that a `BinaryHeap<Reverse<_>>` yields the next to arrive.
+/// A message in flight: when it arrives, and its place in the order of
+/// sending over the whole network (which breaks ties between streams).
 #[derive(Debug, Clone, Copy)]
 struct Delayed<T> {
     at: f64,
@@ -375,30 +378,12 @@ struct Delayed<T> {
     msg: T,
 }
 
-impl<T> PartialEq for Delayed<T> {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o) == std::cmp::Ordering::Equal
-    }
-}
-impl<T> Eq for Delayed<T> {}
-impl<T> PartialOrd for Delayed<T> {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl<T> Ord for Delayed<T> {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        self.at.total_cmp(&o.at).then(self.seq.cmp(&o.seq))
-    }
-}
-
-/// Pops every message that has arrived by `t`.
 /// Puts a message sent at `sent_at` on a robot's stream (up or down): lost
 /// when `delay` is `None`, else arriving `delay` later but never before the
 /// message ahead of it (one TCP stream per robot: in order, so a late
 /// message holds back those behind it).
 fn post<T>(
-    heap: &mut BinaryHeap<Reverse<Delayed<T>>>,
+    stream: &mut VecDeque<Delayed<T>>,
     free_at: &mut f64,
     sent_at: f64,
     delay: Option<f64>,
@@ -411,22 +396,23 @@ fn post<T>(
         Some(d) => {
             *seq += 1;
             *free_at = free_at.max(sent_at + d);
-            heap.push(Reverse(Delayed {
+            stream.push_back(Delayed {
                 at: *free_at,
                 seq: *seq,
                 msg,
-            }));
+            });
         }
         None => messages.dropped += 1,
     }
 }
 
-/// Hands `f` every message that has arrived by `t`, with its arrival time
-/// (between two steps: a clock read on arrival, as a pong's is, reads that).
-fn arrived<T>(heap: &mut BinaryHeap<Reverse<Delayed<T>>>, t: f64, mut f: impl FnMut(f64, T)) {
-    while heap.peek().is_some_and(|Reverse(d)| d.at <= t) {
-        if let Some(Reverse(d)) = heap.pop() {
-            f(d.at, d.msg);
+/// Hands `f` every message on a stream that has arrived by `t`, with its
+/// arrival time and sending order (between two steps: a clock read on
+/// arrival, as a pong's is, reads that).
+fn arrived<T>(stream: &mut VecDeque<Delayed<T>>, t: f64, mut f: impl FnMut(f64, u64, T)) {
+    while stream.front().is_some_and(|d| d.at <= t) {
+        if let Some(d) = stream.pop_front() {
+            f(d.at, d.seq, d.msg);
         }
     }
 }
@@ -543,7 +529,8 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             } else {
                 f64::INFINITY
             },
-            inbox: BinaryHeap::new(),
+            outbox: VecDeque::new(),
+            inbox: VecDeque::new(),
             answer: None,
             answer_at: 0.0,
             up_free_at: 0.0,
@@ -552,6 +539,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             joined_before: !joins_later,
             reconnect_at: None,
             backoff: Backoff::new(),
+            stepped_phase: None,
         });
     }
     for e in &config.events {
@@ -573,12 +561,12 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
     let mut event_reports: Vec<EventReport> = Vec::new();
 
     let mut messages = Messages::default();
-    let mut server_inbox: BinaryHeap<Reverse<Delayed<(u64, Message)>>> = BinaryHeap::new();
     let mut seq = 0u64;
     let broadcast_period = 1.0 / config.rate_hz;
     let mut next_broadcast = 0.0;
     let mut next_sample = 0.0;
     let mut series = Vec::new();
+    let mut phases: Vec<f64> = Vec::with_capacity(robots.len());
     let steps = (config.duration_s / config.step_s).round() as u64;
 
     let in_outage = |t: f64| {
@@ -618,11 +606,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                         seq += 1;
                         messages.sent += 1;
                         r.up_free_at = r.up_free_at.max(t + config.latency_s);
-                        server_inbox.push(Reverse(Delayed {
+                        r.outbox.push_back(Delayed {
                             at: r.up_free_at,
                             seq,
-                            msg: (r.id, hello(&r.name, r.core.leader)),
-                        }));
+                            msg: hello(&r.name, r.core.leader),
+                        });
                     }
                 }
                 Event::Leave { robot, .. } => {
@@ -681,27 +669,33 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             }
         }
 
-        // The server: states that have arrived, then a broadcast when due.
+        // The server: what has arrived on every robot's stream, then a
+        // broadcast when due. Streams are taken one after the other; a
+        // state's effect does not depend on the order between robots, and
+        // pongs leave in the order their pings arrived.
         let mut pongs = Vec::new();
-        arrived(&mut server_inbox, t, |at, (id, message)| {
-            if outage {
-                messages.dropped += 1;
-            } else {
-                // A ping is answered the moment it arrives; the rest are
-                // taken at the step, as before.
-                let now = if matches!(message, Message::Ping { .. }) { at } else { t };
-                if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, now) {
-                    pongs.push((id, at, pong));
+        for r in robots.iter_mut() {
+            let id = r.id;
+            arrived(&mut r.outbox, t, |at, seq, message| {
+                if outage {
+                    messages.dropped += 1;
+                } else {
+                    // A ping is answered the moment it arrives; the rest
+                    // are taken at the step.
+                    let now = if matches!(message, Message::Ping { .. }) { at } else { t };
+                    if let Action::Reply(pong @ Message::Pong { .. }) = table.handle(id, message, now) {
+                        pongs.push((at, seq, id, pong));
+                    }
+                    messages.delivered += 1;
                 }
-                messages.delivered += 1;
-            }
-        });
-        for (id, at, pong) in pongs {
+            });
+        }
+        pongs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (at, _, id, pong) in pongs {
             // Ids are positions + 1.
             let Some(r) = robots.get_mut((id as usize).wrapping_sub(1)).filter(|r| r.id == id) else {
                 continue;
             };
-            // The server answers a ping the moment it arrives.
             let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
             post(&mut r.inbox, &mut r.down_free_at, at, d, &mut seq, &mut messages, pong);
         }
@@ -722,10 +716,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
 
         // Every robot's loop.
         for r in robots.iter_mut() {
+            r.stepped_phase = None;
             let local = r.local(t);
             let (offset, drift) = (r.clock_offset_s, r.clock_drift);
             let (answer, answer_at, samples) = (&mut r.answer, &mut r.answer_at, &mut r.clock_samples);
-            arrived(&mut r.inbox, t, |at, m| {
+            arrived(&mut r.inbox, t, |at, _, m| {
                 messages.delivered += 1;
                 match m {
                     Message::Mean(m) if answer.is_none_or(|a| m.time >= a.time) => {
@@ -750,12 +745,12 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                     PING_INTERVAL_S
                 };
                 let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
-                let msg = (r.id, Message::Ping { t: local });
-                post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                let msg = Message::Ping { t: local };
+                post(&mut r.outbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
                 if let Some(e) = r.clock_samples.latest().filter(|_| t - r.last_clock_report >= 1.0) {
                     r.last_clock_report = t;
-                    let msg = (r.id, Message::Clock(ClockReport::from_estimate(&e)));
-                    post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                    let msg = Message::Clock(ClockReport::from_estimate(&e));
+                    post(&mut r.outbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
                 }
             }
             let now = r.clock(t);
@@ -811,26 +806,28 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 r.answer
             };
             let out = r.core.step(now, answer.as_ref());
+            r.stepped_phase = Some(out.phase);
             if t + 1e-12 >= r.next_send && !config.uncoupled {
                 r.next_send += 1.0 / config.send_rate_hz;
                 let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
-                let msg = (r.id, Message::State(out.state));
-                post(&mut server_inbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                let msg = Message::State(out.state);
+                post(&mut r.outbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
             }
         }
 
         if t + 1e-12 >= next_sample {
             next_sample += config.sample_s;
-            let phases: Vec<f64> = robots
-                .iter()
-                .filter(|r| r.status == Status::Active && !r.core.leader)
-                .map(|r| r.core.oscillator().phase())
-                .collect();
+            // The phase its step just gave (the same atan2, not taken twice).
+            let phase = |r: &SimRobot| r.stepped_phase.unwrap_or_else(|| r.core.oscillator().phase());
+            phases.clear();
+            phases.extend(
+                robots
+                    .iter()
+                    .filter(|r| r.status == Status::Active && !r.core.leader)
+                    .map(phase),
+            );
             let s = phase_spread(&phases, omega);
-            let leader_phase = robots
-                .iter()
-                .find(|r| r.core.leader)
-                .map(|r| r.core.oscillator().phase());
+            let leader_phase = robots.iter().find(|r| r.core.leader).map(phase);
             series.push(SeriesPoint {
                 t,
                 members: phases.len(),

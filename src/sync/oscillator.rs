@@ -36,9 +36,12 @@ impl Vec2 {
         Self::new(phi.cos(), phi.sin())
     }
 
-    /// Euclidean norm.
+    /// Euclidean norm. Without `hypot`'s guard against overflow (it is
+    /// several times slower, and the loop and the server take it for every
+    /// state): past about 1e154 the norm is +inf, which every check that
+    /// uses it reads as too far.
     pub fn norm(self) -> f64 {
-        self.x.hypot(self.y)
+        self.norm2().sqrt()
     }
 
     /// Squared norm.

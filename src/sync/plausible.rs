@@ -82,8 +82,9 @@ fn in_disk(pos: Vec2) -> Result<(), Implausible> {
     if !(pos.is_finite()) {
         return Err(Implausible::NotFinite);
     }
-    let radius = pos.norm();
-    if !(radius <= MAX_RADIUS) {
+    if !(pos.norm() <= MAX_RADIUS) {
+        // Told as it is, however large.
+        let radius = pos.x.hypot(pos.y);
         return Err(Implausible::OutsideDisk { radius });
     }
     Ok(())

@@ -15,6 +15,9 @@ use crate::protocol::auth::ShowKey;
 use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, PeerMsg, Role};
 use crate::quorum::{self, ServerConfig};
 use crate::robot::{self, RobotConfig};
+use crate::sync::clock_offset::{
+    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+};
 
 /// A quorum server on a free loopback port, stopped when dropped.
 pub struct EmbeddedServer {
@@ -209,7 +212,22 @@ pub struct Snapshot {
     pub interval_s: Option<f64>,
     /// Whether the watcher is connected.
     pub connected: bool,
+    /// The watcher's own clock against the server's, measured with ping and
+    /// pong as a robot measures its own (`None` before the first pong).
+    pub clock: Option<OffsetEstimate>,
 }
+
+impl Snapshot {
+    /// Local time `local` on the server's clock, as far as the watcher
+    /// knows it (the local time itself before the first pong): the time to
+    /// read every state's and mean's timestamp against.
+    pub fn server_time(&self, local: f64) -> f64 {
+        self.clock.map_or(local, |e| e.server_time(local))
+    }
+}
+
+/// A local clock, seconds on the Unix time line as this machine reads it.
+pub type LocalClock = Arc<dyn Fn() -> f64 + Send + Sync>;
 
 /// Follows a server's peer stream (`hello` as an observer, then `watch`),
 /// reconnecting when the server goes away.
@@ -222,12 +240,31 @@ pub struct Watcher {
 impl Watcher {
     /// Starts watching `server` under `name`.
     pub fn start(server: SocketAddr, name: &str, show_key: Option<ShowKey>) -> std::io::Result<Self> {
+        Self::start_on(server, name, show_key, Arc::new(unix_now))
+    }
+
+    /// Starts watching with `local` as this machine's clock (a test shifts
+    /// it; the studio uses the system's).
+    pub fn start_on(
+        server: SocketAddr,
+        name: &str,
+        show_key: Option<ShowKey>,
+        local: LocalClock,
+    ) -> std::io::Result<Self> {
         let state = Arc::new(Mutex::new(Snapshot::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let (st, flag, name) = (state.clone(), stop.clone(), name.to_string());
         let thread = std::thread::Builder::new().name("chorus-watch".into()).spawn(move || {
+            // The clocks outlive a connection: the estimate carries over.
+            let mut clock = OffsetEstimator::default();
             while !flag.load(Ordering::Relaxed) {
-                if let Err(e) = watch_once(server, &name, show_key.as_ref(), &st, &flag) {
+                let watch = Watch {
+                    server,
+                    name: &name,
+                    key: show_key.as_ref(),
+                    local: &local,
+                };
+                if let Err(e) = watch.run(&st, &flag, &mut clock) {
                     tracing::debug!("watcher: {e}");
                 }
                 lock(&st).connected = false;
@@ -260,55 +297,84 @@ fn lock(m: &Mutex<Snapshot>) -> std::sync::MutexGuard<'_, Snapshot> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn watch_once(
+/// One connection of the watcher.
+struct Watch<'a> {
     server: SocketAddr,
-    name: &str,
-    key: Option<&ShowKey>,
-    state: &Mutex<Snapshot>,
-    stop: &AtomicBool,
-) -> std::io::Result<()> {
-    let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1))?;
-    stream.set_read_timeout(Some(Duration::from_millis(100)))?;
-    stream.write_all(format!("hello:{name}:observer:none;watch;").as_bytes())?;
-    lock(state).connected = true;
-    let mut framer = Framer::from_server();
-    let mut buf = [0u8; 16 * 1024];
-    let mut peers = Vec::new();
-    let mut refused = Vec::new();
-    while !stop.load(Ordering::Relaxed) {
-        let n = match stream.read(&mut buf) {
-            Ok(0) => return Ok(()),
-            Ok(n) => n,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
-            Err(e) => return Err(e),
-        };
-        let mut means = Vec::new();
-        let mut challenge = None;
-        framer.push(&buf[..n], |f| match f {
-            Frame::Message(Message::Peer(p)) => peers.push(*p),
-            Frame::Message(Message::Refused(r)) => refused.push(r),
-            Frame::Message(Message::Mean(m)) => {
-                means.push((m, std::mem::take(&mut peers), std::mem::take(&mut refused)));
+    name: &'a str,
+    key: Option<&'a ShowKey>,
+    local: &'a LocalClock,
+}
+
+impl Watch<'_> {
+    /// Watches until the connection ends or `stop`; pings as a robot does
+    /// (a burst, then [`PING_INTERVAL_S`]) so that `clock` follows the
+    /// server's clock.
+    fn run(&self, state: &Mutex<Snapshot>, stop: &AtomicBool, clock: &mut OffsetEstimator) -> std::io::Result<()> {
+        let now = || (self.local)();
+        let mut stream = TcpStream::connect_timeout(&self.server, Duration::from_secs(1))?;
+        // Woken at the pings' beat at least.
+        stream.set_read_timeout(Some(Duration::from_secs_f64(BURST_INTERVAL_S)))?;
+        stream.write_all(format!("hello:{}:observer:none;watch;", self.name).as_bytes())?;
+        lock(state).connected = true;
+        let mut framer = Framer::from_server();
+        let mut buf = [0u8; 16 * 1024];
+        let mut peers = Vec::new();
+        let mut refused = Vec::new();
+        let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
+        while !stop.load(Ordering::Relaxed) {
+            let local = now();
+            let interval = if pings < PING_BURST {
+                BURST_INTERVAL_S
+            } else {
+                PING_INTERVAL_S
+            };
+            if local - last_ping >= interval - 0.005 {
+                pings += 1;
+                last_ping = local;
+                stream.write_all(Message::Ping { t: local }.to_wire().as_bytes())?;
             }
-            Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
-            _ => {}
-        });
-        if let (Some(nonce), Some(k)) = (challenge, key) {
-            // Proven, then watch again: the first watch came before the proof.
-            let proof = k.prove(&nonce, name, Role::Observer);
-            stream.write_all(format!("{}watch;", Message::Auth { proof }).as_bytes())?;
-        }
-        if let Some((mean, ps, rs)) = means.pop() {
-            let now = unix_now();
+            let n = match stream.read(&mut buf) {
+                Ok(0) => return Ok(()),
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
+                Err(e) => return Err(e),
+            };
+            let received = now();
+            let mut means = Vec::new();
+            let mut challenge = None;
+            framer.push(&buf[..n], |f| match f {
+                Frame::Message(Message::Peer(p)) => peers.push(*p),
+                Frame::Message(Message::Refused(r)) => refused.push(r),
+                Frame::Message(Message::Mean(m)) => {
+                    means.push((m, std::mem::take(&mut peers), std::mem::take(&mut refused)));
+                }
+                Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
+                Frame::Message(Message::Pong { t, server_t }) => {
+                    clock.add(PingSample {
+                        sent: t,
+                        server: server_t,
+                        received,
+                    });
+                }
+                _ => {}
+            });
+            if let (Some(nonce), Some(k)) = (challenge, self.key) {
+                // Proven, then watch again: the first watch came before the proof.
+                let proof = k.prove(&nonce, self.name, Role::Observer);
+                stream.write_all(format!("{}watch;", Message::Auth { proof }).as_bytes())?;
+            }
             let mut s = lock(state);
-            s.interval_s = (s.received_at > 0.0).then(|| now - s.received_at);
-            s.peers = ps;
-            s.refused = rs;
-            s.mean = Some(mean);
-            s.received_at = now;
+            s.clock = clock.latest();
+            if let Some((mean, ps, rs)) = means.pop() {
+                s.interval_s = (s.received_at > 0.0).then(|| received - s.received_at);
+                s.peers = ps;
+                s.refused = rs;
+                s.mean = Some(mean);
+                s.received_at = received;
+            }
         }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Sends a κ change as the operator and waits (up to 2 s) for the server's

@@ -283,7 +283,7 @@ fn render_phase_circle(a: &RenderArgs, dance: &Choreography, (w, h): (u32, u32))
                 .collect()
         }
     };
-    let (list, _, mean) = phase::participants(&sightings, now, omega);
+    let (list, _, mean) = phase::participants(&sightings, now, now, omega);
     let gpu = render::Headless::new()?;
     let size = (w.min(h) as f32 * 0.8).max(40.0);
     let pixels = chorus::studio::offscreen::render_ui(&gpu, w, h, |ui| {

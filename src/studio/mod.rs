@@ -331,11 +331,14 @@ impl Studio {
         }
     }
 
-    /// The participants as of `now`: the latest broadcast's, and those seen
-    /// in the last [`FORGET_S`] that have since gone (stale); with the
-    /// reference phase and the fresh followers' mean vector.
+    /// The participants as of local time `now`: the latest broadcast's, and
+    /// those seen in the last [`FORGET_S`] that have since gone (stale);
+    /// with the reference phase and the fresh followers' mean vector. Their
+    /// phases are read at `now` on the server's clock, as the watcher
+    /// measures it.
     pub fn participants(&mut self, now: f64) -> (Vec<phase::Participant>, Option<f64>, (f64, f64)) {
         let snapshot = self.snapshot();
+        let server_now = snapshot.server_time(now);
         for p in &snapshot.peers {
             let sighting = phase::Sighting {
                 peer: p.clone(),
@@ -346,7 +349,7 @@ impl Studio {
         }
         self.seen.retain(|_, s| now - s.received_at <= FORGET_S);
         let sightings: Vec<phase::Sighting> = self.seen.values().cloned().collect();
-        phase::participants(&sightings, now, self.omega())
+        phase::participants(&sightings, now, server_now, self.omega())
     }
 
     fn omega(&self) -> f64 {
@@ -354,7 +357,7 @@ impl Studio {
     }
 
     /// One robot view per follower, in name order, posed by its own phase.
-    fn robot_views(&self, list: &[phase::Participant], now: f64) -> Vec<RobotView> {
+    fn robot_views(&self, list: &[phase::Participant], server_now: f64) -> Vec<RobotView> {
         let period = self.dance.period_s();
         list.iter()
             .filter(|p| p.role == Role::Robot)
@@ -363,7 +366,7 @@ impl Studio {
                 // The cycle index: the one this phase falls in on the
                 // shared time line (the studio watches phases, not cycles).
                 let s = p.phase.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU;
-                let cycle = (now / period - s).round().max(0.0) as u64;
+                let cycle = (server_now / period - s).round().max(0.0) as u64;
                 let sampler = self.roles.sampler(i).unwrap_or(&self.sampler);
                 RobotView {
                     pose: finite_pose(sampler.pose_at_phase(cycle, p.phase)),
@@ -417,6 +420,25 @@ impl Studio {
             Some(s) => format!("widest gap {s:.2} ms"),
             None => "widest gap: —".into(),
         });
+        if live {
+            // The studio reads every timestamp on the server's clock.
+            let text = match snapshot.clock {
+                Some(c) => format!(
+                    "studio clock {:+.1} ms ± {:.1} ms to the server's",
+                    c.offset_s * 1e3,
+                    c.uncertainty_s * 1e3
+                ),
+                None => "studio clock: not measured yet".into(),
+            };
+            let r = ui.label(text);
+            if let Some(c) = snapshot.clock {
+                r.on_hover_text(format!(
+                    "measured with ping/pong: shortest round trip {:.2} ms, drift {:+.1} ppm",
+                    c.round_trip_s * 1e3,
+                    c.drift_ppm
+                ));
+            }
+        }
         // Connections whose states the server refuses: a robot with a bad
         // clock or a bug, or a stranger without the key.
         if !snapshot.refused.is_empty() {
@@ -794,7 +816,7 @@ impl Studio {
                         })
                         .collect()
                 } else {
-                    self.robot_views(&list, now)
+                    self.robot_views(&list, snapshot.server_time(now))
                 };
                 let robots = if self.mode == Mode::Author && self.author.solo {
                     robots.into_iter().take(1).collect()

@@ -42,10 +42,18 @@ pub struct Sighting {
     pub broadcast_time: Option<f64>,
 }
 
-/// The group as of `now`, from the latest sightings (a peer that has left
-/// keeps its last one, and so ages into stale): participants sorted by name,
-/// the reference phase and the fresh followers' mean vector (length r).
-pub fn participants(sightings: &[Sighting], now: f64, omega: f64) -> (Vec<Participant>, Option<f64>, (f64, f64)) {
+/// The group as of local time `now`, which the server's clock reads as
+/// `server_now`, from the latest sightings (a peer that has left keeps its
+/// last one, and so ages into stale): participants sorted by name, the
+/// reference phase and the fresh followers' mean vector (length r). Ages
+/// are local (arrival to now); phases are carried on the server's clock,
+/// the one every state is stamped in.
+pub fn participants(
+    sightings: &[Sighting],
+    now: f64,
+    server_now: f64,
+    omega: f64,
+) -> (Vec<Participant>, Option<f64>, (f64, f64)) {
     let mut list: Vec<Participant> = sightings
         .iter()
         .filter(|s| matches!(s.peer.role, Role::Robot | Role::Leader))
@@ -60,7 +68,7 @@ pub fn participants(sightings: &[Sighting], now: f64, omega: f64) -> (Vec<Partic
                 name: p.name.clone(),
                 role: p.role,
                 drives: p.drives,
-                phase: p.phase_at(now),
+                phase: p.phase_at(server_now),
                 age_s,
                 stale: age_s > 1.0,
                 latency_s,

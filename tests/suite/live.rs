@@ -113,3 +113,53 @@ fn the_studio_s_pieces_prove_the_show_key() {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// The studio's watcher measures its own clock against the server's, as a
+/// robot does: with its clock 2.5 s behind, it finds the offset within a
+/// millisecond, and reads a robot's phase (at one instant of the true
+/// clock) as a watcher on the server's own clock does.
+#[test]
+fn the_watcher_measures_its_clock_and_reads_phases_on_the_servers() {
+    use chorus::clock::unix_now;
+    use chorus::live::{LocalClock, SimRobot, Watcher};
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let _robot = SimRobot::start(server.addr, "s1", 2.0, false, Some(0.0), None).expect("robot");
+    let behind: LocalClock = std::sync::Arc::new(|| unix_now() - 2.5);
+    let shifted = Watcher::start_on(server.addr, "studio", None, behind).expect("watcher");
+    let straight = Watcher::start(server.addr, "probe", None).expect("watcher");
+    let start = Instant::now();
+    let ready = |w: &Watcher| {
+        let s = w.snapshot();
+        s.clock.is_some() && s.peers.iter().any(|p| p.name == "s1")
+    };
+    while !(ready(&shifted) && ready(&straight)) {
+        assert!(start.elapsed() < Duration::from_secs(5), "no estimate or no robot");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Past the burst of six pings.
+    std::thread::sleep(Duration::from_millis(500));
+    let estimate = shifted.snapshot().clock.expect("estimate");
+    assert!(
+        (estimate.offset_s - 2.5).abs() < 1e-3,
+        "offset {:.6} s for a clock 2.5 s behind",
+        estimate.offset_s
+    );
+    assert!(estimate.uncertainty_s < 1e-3, "± {:.6} s", estimate.uncertainty_s);
+    let (a, b) = (shifted.snapshot(), straight.snapshot());
+    let truth = unix_now();
+    let phase = |s: &chorus::live::Snapshot, local: f64| {
+        s.peers
+            .iter()
+            .find(|p| p.name == "s1")
+            .expect("s1")
+            .phase_at(s.server_time(local))
+    };
+    let omega = std::f64::consts::PI;
+    let apart_ms = chorus::sync::wrap_angle(phase(&a, truth - 2.5) - phase(&b, truth)).abs() / omega * 1e3;
+    eprintln!(
+        "watcher 2.5 s behind: offset off by {:.3} ms (± {:.3} ms); s1 read {apart_ms:.3} ms apart",
+        (estimate.offset_s - 2.5) * 1e3,
+        estimate.uncertainty_s * 1e3
+    );
+    assert!(apart_ms < 2.0, "the two watchers read s1 {apart_ms:.3} ms apart");
+}

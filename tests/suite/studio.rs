@@ -73,6 +73,7 @@ fn fixed_snapshot() -> Snapshot {
         interval_s: Some(0.02),
         connected: true,
         refused: Vec::new(),
+        clock: None,
     }
 }
 
@@ -192,7 +193,7 @@ fn phase_panel_snapshot_with_eight_robots() {
             broadcast_time: snap.mean.map(|m| m.time),
         })
         .collect();
-    let (list, reference, mean) = chorus::studio::phase::participants(&sightings, T0, omega);
+    let (list, reference, mean) = chorus::studio::phase::participants(&sightings, T0, T0, omega);
     // Latency: broadcast at T0 + 30 ms, states of T0 received 10 ms before it.
     let r1 = list.iter().find(|p| p.name == "r1").expect("r1");
     assert!(
@@ -698,4 +699,37 @@ fn ctrl_drag_in_the_3d_view_poses_the_robot() {
         .find(|k| k.t == 0.0)
         .expect("a key at 0 s");
     assert!((key.v - after[i]).abs() < 1e-9, "stored {} against {}", key.v, after[i]);
+}
+
+/// The studio reads every state on the server's clock, as its watcher
+/// measures it: with the studio's clock 0.5 s behind the server's (a
+/// quarter of a 2 s cycle), each robot is shown a quarter turn further on
+/// than a studio that assumed the clocks agree would show it, and the
+/// errors between robots are the same.
+#[test]
+fn phases_are_read_on_the_servers_clock() {
+    let assumed = fixed_snapshot();
+    let mut measured = fixed_snapshot();
+    measured.clock = Some(chorus::sync::clock_offset::OffsetEstimate {
+        at: T0,
+        offset_s: 0.5,
+        uncertainty_s: 0.0002,
+        drift_ppm: 0.0,
+        round_trip_s: 0.0004,
+        last_round_trip_s: 0.0004,
+    });
+    let mut a = Studio::fixed(assumed, dance(), Box::new(|| T0));
+    let mut b = Studio::fixed(measured, dance(), Box::new(|| T0));
+    let (la, ..) = a.participants(T0);
+    let (lb, ..) = b.participants(T0);
+    assert_eq!(la.len(), lb.len());
+    for (pa, pb) in la.iter().zip(&lb) {
+        let turned = chorus::sync::wrap_angle(pb.phase - pa.phase);
+        assert!(
+            (turned - std::f64::consts::FRAC_PI_2).abs() < 1e-6,
+            "{}: turned {turned} rad",
+            pa.name
+        );
+        assert!((pa.error_ms - pb.error_ms).abs() < 1e-6, "{}", pa.name);
+    }
 }

@@ -581,8 +581,9 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
     config.validate()?;
     let summary = match (dance, sink) {
         (Some(dance), Some((_, sink))) => {
-            let choreographer = Choreographer::new(&dance);
-            robot::run_dancing(config, stop_on_ctrl_c(), Dancer { choreographer, sink })?
+            // Validated already, with the file's name (refuse_a_broken_dance).
+            let dancer = Dancer::new(&dance, sink)?;
+            robot::run_dancing(config, stop_on_ctrl_c(), dancer)?
         }
         (Some(dance), None) => {
             tracing::info!("no --sink: the oscillator runs, no joint is commanded");

@@ -16,6 +16,23 @@ pub const SCENE_WGSL: &str = include_str!("../../shaders/scene.wgsl");
 /// The WGSL that draws the view into egui's pass.
 pub const BLIT_WGSL: &str = include_str!("../../shaders/blit.wgsl");
 
+/// The entry points the pipelines name, by shader: what each WGSL must
+/// define, each for its stage (`tests/suite/shaders.rs` checks them).
+pub mod entry {
+    /// Capsules' vertex stage, in [`super::SCENE_WGSL`].
+    pub const VS_CAPSULE: &str = "vs_capsule";
+    /// Capsules' fragment stage.
+    pub const FS_CAPSULE: &str = "fs_capsule";
+    /// The floor's vertex stage.
+    pub const VS_FLOOR: &str = "vs_floor";
+    /// The floor's fragment stage.
+    pub const FS_FLOOR: &str = "fs_floor";
+    /// The blit's vertex stage, in [`super::BLIT_WGSL`].
+    pub const VS_BLIT: &str = "vs_blit";
+    /// The blit's fragment stage.
+    pub const FS_BLIT: &str = "fs_blit";
+}
+
 /// Background colour (sRGB-encoded, as written).
 pub const BACKGROUND: wgpu::Color = wgpu::Color {
     r: 0.07,
@@ -176,7 +193,7 @@ impl SceneRenderer {
             layout: Some(&layout),
             vertex: wgpu::VertexState {
                 module: &shader,
-                entry_point: Some("vs_capsule"),
+                entry_point: Some(entry::VS_CAPSULE),
                 compilation_options: wgpu::PipelineCompilationOptions::default(),
                 buffers: &[
                     Some(wgpu::VertexBufferLayout {
@@ -211,7 +228,7 @@ impl SceneRenderer {
             multisample: wgpu::MultisampleState::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &shader,
-                entry_point: Some("fs_capsule"),
+                entry_point: Some(entry::FS_CAPSULE),
                 compilation_options: wgpu::PipelineCompilationOptions::default(),
                 targets: &target,
             }),
@@ -223,7 +240,7 @@ impl SceneRenderer {
             layout: Some(&layout),
             vertex: wgpu::VertexState {
                 module: &shader,
-                entry_point: Some("vs_floor"),
+                entry_point: Some(entry::VS_FLOOR),
                 compilation_options: wgpu::PipelineCompilationOptions::default(),
                 buffers: &[],
             },
@@ -232,7 +249,7 @@ impl SceneRenderer {
             multisample: wgpu::MultisampleState::default(),
             fragment: Some(wgpu::FragmentState {
                 module: &shader,
-                entry_point: Some("fs_floor"),
+                entry_point: Some(entry::FS_FLOOR),
                 compilation_options: wgpu::PipelineCompilationOptions::default(),
                 targets: &target,
             }),

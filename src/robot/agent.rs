@@ -232,12 +232,39 @@ pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumm
     run_with(config, stop, None, None)
 }
 
-/// A dance and where its joint commands go.
+/// A dance and where its joint commands go: only a dance that validates
+/// ([`Dancer::new`]).
 pub struct Dancer {
-    /// The dance, as commands.
-    pub choreographer: Choreographer,
-    /// Where they go.
-    pub sink: Box<dyn CommandSink>,
+    choreographer: Choreographer,
+    sink: Box<dyn CommandSink>,
+}
+
+/// A dance the robot refuses: it does not validate (`choreo::validate`).
+#[derive(Debug, thiserror::Error)]
+#[error("{} errors, the robot does not dance it:\n  {}", .errors.len(), .errors[..errors.len().min(5)].join("\n  "))]
+pub struct BrokenDance {
+    /// Every error, as `chorus check` prints it.
+    pub errors: Vec<String>,
+}
+
+impl Dancer {
+    /// The dance `dance` sent to `sink`, if it validates: a NaN angle, a
+    /// key past a joint's limits or a move faster than its motor is
+    /// refused here, before a joint moves, not clamped into a surprise.
+    pub fn new(dance: &crate::choreo::Choreography, sink: Box<dyn CommandSink>) -> Result<Self, BrokenDance> {
+        let errors: Vec<String> = crate::choreo::validate(dance)
+            .iter()
+            .filter(|f| f.severity == crate::choreo::Severity::Error)
+            .map(ToString::to_string)
+            .collect();
+        if !errors.is_empty() {
+            return Err(BrokenDance { errors });
+        }
+        Ok(Self {
+            choreographer: Choreographer::new(dance),
+            sink,
+        })
+    }
 }
 
 /// Runs the agent dancing: every loop, the pose 150 ms ahead goes to the

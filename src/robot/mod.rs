@@ -21,5 +21,5 @@ pub mod naoqi;
 pub mod sink;
 pub mod trace;
 
-pub use agent::{run, run_dancing, run_music_leader, Dancer, RobotConfig, RunSummary};
+pub use agent::{run, run_dancing, run_music_leader, BrokenDance, Dancer, RobotConfig, RunSummary};
 pub use core::{join_target, AgentCore, Backoff, StepOutcome};

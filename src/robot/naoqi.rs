@@ -272,10 +272,13 @@ fn read_events(shared: &Shared, out: std::process::ChildStdout) {
                 tracing::warn!(reason = v["reason"].as_str().unwrap_or(""), "NAO away; reconnecting")
             }
             Some("rested") => {
-                shared
-                    .rested
-                    .store(v["reached"].as_bool().unwrap_or(false), Ordering::Relaxed);
-                tracing::info!("NAO at rest, stiffness off");
+                let reached = v["reached"].as_bool().unwrap_or(false);
+                shared.rested.store(reached, Ordering::Relaxed);
+                if reached {
+                    tracing::info!("NAO at rest, stiffness off");
+                } else {
+                    tracing::error!("the NAO did not reach its safe rest: it may still be stiff");
+                }
             }
             Some("error") => tracing::warn!("NAOqi bridge: {}", v["text"].as_str().unwrap_or("")),
             _ => tracing::debug!("NAOqi bridge: {line}"),

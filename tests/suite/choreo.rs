@@ -535,6 +535,13 @@ fn the_agent_refuses_a_dance_that_does_not_validate() {
     assert!(stderr.contains("the robot does not dance it"), "{stderr}");
     assert!(stderr.contains("HeadYaw"), "{stderr}");
     assert!(!trace.exists(), "a command was written");
+    // The library refuses it too: no Dancer is made of it, whoever calls.
+    let dance = chorus::choreo::load(&path).expect("it parses");
+    let sink = chorus::robot::sink::TraceSink::create(&dir.join("library.csv")).expect("sink");
+    let e = chorus::robot::Dancer::new(&dance, Box::new(sink))
+        .err()
+        .expect("a broken dance made a Dancer");
+    assert!(e.to_string().contains("HeadYaw"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -647,6 +654,23 @@ fn nested_timelines_are_dances_of_their_own() {
             ("root/Timeline", 1, 2),
         ]
     );
+    // Each with its own fps and duration (its last key at frame/fps), and
+    // its depth.
+    let timing: Vec<(f64, f64, usize)> = list.iter().map(|t| (t.fps, t.duration_s, t.depth)).collect();
+    let expected = [
+        (10.0, 0.0, 0),
+        (25.0, 2.0, 1),
+        (10.0, 2.0, 2),
+        (25.0, 0.4, 1),
+        (25.0, 1.2, 1),
+    ];
+    assert_eq!(timing.len(), expected.len());
+    for (got, want) in timing.iter().zip(&expected) {
+        assert!(
+            got.0 == want.0 && (got.1 - want.1).abs() < 1e-9 && got.2 == want.2,
+            "{timing:?}"
+        );
+    }
     // The default: the most keys of its own, never the empty container,
     // and only its own curves (End pose's HeadYaw stays out).
     let d = choregraphe::import_xar(&xar, "nested.xar", None).expect("imports");

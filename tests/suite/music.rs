@@ -246,8 +246,10 @@ fn followers_follow_the_music_through_a_seek() {
     // Slower than the continuous equations: the runtime carries each state
     // along the free flow for the ~30 ms a message is old, and during the
     // recovery the followers move faster than that flow.
-    // Measured 1.64 s against 1.32 s (1.24×); the window leaves 0.3 s for
-    // a loaded machine and none for a recovery faster than the equations.
+    // Measured 1.64–1.84 s against 1.32 s (1.24–1.39×: docs/results.md g,
+    // and 1.76 s in a debug build beside other tests); the window leaves
+    // 0.14 s above the slowest for a loaded machine and none for a
+    // recovery faster than the equations.
     assert!(
         (0.9 * theory..1.5 * theory).contains(&back),
         "recovered in {back:.2} s, theory {theory:.2} s"
@@ -370,10 +372,7 @@ fn a_robot_that_joins_mid_show_dances_the_music_s_cycle() {
         ..RobotConfig::default()
     };
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let dancer = Dancer {
-        choreographer: Choreographer::new(&dance),
-        sink: Box::new(sink),
-    };
+    let dancer = Dancer::new(&dance, Box::new(sink)).expect("the dance validates");
     chorus::robot::run_dancing(config, stop, dancer).expect("the robot danced");
 
     // The commands of the last second, against the music's own place.

@@ -84,7 +84,10 @@ fn calls_of(mut nao: Child, calls: &Path) -> Vec<Value> {
     serde_json::from_str::<Vec<Value>>(&text).expect("JSON calls")
 }
 
+/// `chorus robot` dancing on the NAO at `url`; its log goes to
+/// `osc_trace` with `.log` added.
 fn dance_on(server: &EmbeddedServer, url: &str, seconds: f64, osc_trace: &Path) -> Child {
+    let log = std::fs::File::create(osc_trace.with_extension("log")).expect("log file");
     Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "nao1", "--no-join", "--server"])
         .arg(server.addr.to_string())
@@ -96,7 +99,7 @@ fn dance_on(server: &EmbeddedServer, url: &str, seconds: f64, osc_trace: &Path) 
         .arg(osc_trace)
         .env("CHORUS_PYTHON", python())
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(log)
         .spawn()
         .expect("chorus robot")
 }
@@ -330,4 +333,10 @@ fn a_rest_the_nao_does_not_confirm_fails_the_run() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert!(!status.success(), "exit 0 with no rest confirmed");
+    let log = std::fs::read_to_string(osc.with_extension("log")).expect("the robot's log");
+    assert!(!log.contains("NAO at rest"), "the log claims a rest:\n{log}");
+    assert!(
+        log.contains("safe rest"),
+        "the log does not say the rest failed:\n{log}"
+    );
 }

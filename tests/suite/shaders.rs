@@ -1,5 +1,9 @@
 //! Every WGSL shader in shaders/ parses and validates with naga (the
-//! compiler wgpu itself uses), so a broken shader fails here, not at startup.
+//! compiler wgpu itself uses), and defines, for its stage, every entry
+//! point the project's pipelines name: a broken or renamed shader fails
+//! here, not at startup.
+
+use chorus::render::gpu::{self, entry};
 
 #[test]
 fn every_shader_validates() {
@@ -20,6 +24,49 @@ fn every_shader_validates() {
     }
     checked.sort();
     assert_eq!(checked, vec!["blit.wgsl", "scene.wgsl"]);
+}
+
+/// The shaders the binary embeds define what its pipelines ask for: each
+/// entry point by name, at its stage.
+#[test]
+fn the_pipelines_entry_points_are_in_their_shaders() {
+    use naga::ShaderStage::{Fragment, Vertex};
+    for (name, src, wanted) in [
+        (
+            "scene",
+            gpu::SCENE_WGSL,
+            vec![
+                (entry::VS_CAPSULE, Vertex),
+                (entry::FS_CAPSULE, Fragment),
+                (entry::VS_FLOOR, Vertex),
+                (entry::FS_FLOOR, Fragment),
+            ],
+        ),
+        (
+            "blit",
+            gpu::BLIT_WGSL,
+            vec![(entry::VS_BLIT, Vertex), (entry::FS_BLIT, Fragment)],
+        ),
+    ] {
+        check_wgsl(src).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let found = entry_points(src);
+        for (point, stage) in wanted {
+            assert!(
+                found.contains(&(point.to_string(), stage)),
+                "{name}.wgsl has no {stage:?} entry point {point}: it has {found:?}"
+            );
+        }
+    }
+    // And the check finds a stage mismatch.
+    let swapped = "@vertex fn fs_blit() -> @builtin(position) vec4<f32> { return vec4<f32>(0.0); }";
+    assert!(!entry_points(swapped).contains(&(entry::FS_BLIT.to_string(), Fragment)));
+}
+
+/// Each entry point of a WGSL module with its stage.
+fn entry_points(src: &str) -> Vec<(String, naga::ShaderStage)> {
+    naga::front::wgsl::parse_str(src)
+        .map(|m| m.entry_points.iter().map(|e| (e.name.clone(), e.stage)).collect())
+        .unwrap_or_default()
 }
 
 /// The check `every_shader_validates` makes of each file: it parses, it

@@ -390,8 +390,12 @@ fn the_lab_s_command_line_drops_nothing_silently() {
             .output()
             .expect("chorus")
     };
-    for (option, by) in [("--latency", "--latencies"), ("--jitter", "--jitter-ratio")] {
-        let out = chorus(&["sweep", option, "100", "--duration", "1"]);
+    for (option, value, by) in [
+        ("--latency", "100", "--latencies"),
+        ("--jitter", "100", "--jitter-ratio"),
+        ("--prediction", "rotation", "--predictions"),
+    ] {
+        let out = chorus(&["sweep", option, value, "--duration", "1"]);
         assert!(!out.status.success());
         let e = String::from_utf8_lossy(&out.stderr);
         assert!(e.contains(&format!("give {by} instead")), "{e}");
@@ -413,6 +417,19 @@ fn the_lab_s_command_line_drops_nothing_silently() {
     };
     assert!(lag(&with), "the scenario has a leader");
     assert!(!lag(&without), "--leader=false left the leader in");
+    // A scenario's NTP start (no coupling: nothing sent) undone by
+    // `--ntp-start=false`.
+    let ntp = std::env::temp_dir().join(format!("chorus-ntp-{}.ron", std::process::id()));
+    std::fs::write(&ntp, "(robots: 4, duration_s: 2.0, uncoupled: true)").expect("scenario");
+    let ntp = ntp.to_string_lossy().to_string();
+    let sent = |o: &std::process::Output| {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+        v["messages"]["sent"].as_u64().expect("sent")
+    };
+    let uncoupled = chorus(&["swarm", "--scenario", &ntp, "--json"]);
+    let coupled = chorus(&["swarm", "--scenario", &ntp, "--json", "--ntp-start=false"]);
+    assert_eq!(sent(&uncoupled), 0, "an NTP start sends nothing");
+    assert!(sent(&coupled) > 0, "--ntp-start=false left the NTP start in");
 }
 
 /// After an outage each robot reconnects on the real agent's schedule (0.1 s

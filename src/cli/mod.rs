@@ -48,7 +48,6 @@ mod swarm;
 use chorus::analysis;
 use chorus::protocol::{Drives, Message};
 use chorus::quorum::{self, ServerConfig};
-use chorus::robot::motion::Choreographer;
 use chorus::robot::naoqi::NaoqiSink;
 use chorus::robot::sink::{CommandSink, TraceSink};
 use chorus::robot::{self, trace::read_trace, Dancer, RobotConfig};

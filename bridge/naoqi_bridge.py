@@ -25,6 +25,10 @@ import qi
 
 SLOW_MOVE_S = 2.0
 RECONNECT_MOVE_S = 1.0
+# While the NAO is away, connect again after this long, doubling to the
+# most: not at the rate moves come in (a hundred a second).
+RETRY_FIRST_S = 0.2
+RETRY_MOST_S = 2.0
 
 
 def emit(event, **fields):
@@ -89,10 +93,12 @@ def main():
     started = None  # the pose to go back to after a reconnect
     newest = None
     pending = None  # the async call in flight
+    retry = RETRY_FIRST_S
     while True:
         if motion is None:
             try:
                 session, motion = connect(url)
+                retry = RETRY_FIRST_S
                 emit("connected", url=url)
                 if started is not None:
                     motion.setStiffnesses("Body", 1.0)
@@ -103,13 +109,21 @@ def main():
                         inbox.move = None
             except RuntimeError as e:
                 session = motion = None
-                emit("disconnected", reason=str(e))
-                msg = inbox.take(0.5)
-                if msg is not None and msg.get("op") == "rest":
-                    emit("rested", reached=False)
-                    return
-                if msg is not None and msg.get("op") == "start":
-                    started = msg
+                emit("disconnected", reason=str(e), retry_s=retry)
+                # Until the next try, only a rest or a start matters (moves
+                # are dropped: the newest is taken after the reconnect).
+                deadline = time.monotonic() + retry
+                retry = min(retry * 2.0, RETRY_MOST_S)
+                while True:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    msg = inbox.take(left)
+                    if msg is not None and msg.get("op") == "rest":
+                        emit("rested", reached=False)
+                        return
+                    if msg is not None and msg.get("op") == "start":
+                        started = msg
                 continue
         msg = inbox.take(0.1)
         if msg is None:

@@ -269,7 +269,11 @@ fn read_events(shared: &Shared, out: std::process::ChildStdout) {
         match v["event"].as_str() {
             Some("connected") => tracing::info!(url = v["url"].as_str().unwrap_or(""), "NAO connected"),
             Some("disconnected") => {
-                tracing::warn!(reason = v["reason"].as_str().unwrap_or(""), "NAO away; reconnecting")
+                tracing::warn!(
+                    reason = v["reason"].as_str().unwrap_or(""),
+                    retry_s = v["retry_s"].as_f64().unwrap_or(0.0),
+                    "NAO away; reconnecting"
+                )
             }
             Some("rested") => {
                 let reached = v["reached"].as_bool().unwrap_or(false);

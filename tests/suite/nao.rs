@@ -251,13 +251,19 @@ fn the_agent_survives_a_nao_that_goes_away() {
     assert!(after.iter().any(|c| method(c) == "rest"), "no rest at the end");
     let reconnect_s = resumed[0].0 - back_at;
     eprintln!("back at the NAO {reconnect_s:.2} s after it returned (the slow move is 1 s)");
-    // The bridge is restarted within its backoff (0.2 s doubling to 5 s,
-    // about 3 s in at most for a 1.5 s absence), then the 1 s slow move:
-    // the dance is back within 7 s, and never before the slow move.
+    // The bridge tries again 0.2, 0.6, 1.4, 3.0 and 5.0 s after the loss
+    // (0.2 s doubling to 2 s), so for a 1.5 s absence it is back at the
+    // 3.0 s try (or the 5.0 s one, if the NAO is slow to listen), then the
+    // 1 s slow move: 2.5 s after the return (4.5 s at worst). Measured 2.46 s.
     assert!(
-        (1.0..7.0).contains(&reconnect_s),
+        (2.0..4.8).contains(&reconnect_s),
         "back at the NAO {reconnect_s:.2} s after it returned"
     );
+    // And it tried on that schedule, not at the rate moves come in (it
+    // used to try a hundred times a second, a warning each).
+    let log = std::fs::read_to_string(osc.with_extension("log")).expect("the robot's log");
+    let tries = log.matches("NAO away; reconnecting").count();
+    assert!((2..=6).contains(&tries), "{tries} tries while the NAO was away 1.5 s");
     // Nothing queued while it was away: every move is a fresh command.
     each_move_is_a_fresh_command(&resumed, &osc);
     // The oscillator ran on through the outage: an oscillator that waited

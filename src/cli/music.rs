@@ -127,7 +127,8 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
 pub struct TempoArgs {
     /// A music file: WAV, OGG Vorbis, MP3 or FLAC.
     file: PathBuf,
-    /// Print JSON: {"bpm": .., "beats": [..]}.
+    /// Print the beat map as JSON: {"bpm": median, "beats": [..],
+    /// "downbeats": [..], "meter": beats a bar, "tempo": [{"t", "bpm"}, ..]}.
     #[arg(long)]
     json: bool,
 }
@@ -139,9 +140,22 @@ pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {
-        outln!("{:.2} BPM, {} beats", analysis.bpm, analysis.beats.len());
-        let times: Vec<String> = analysis.beats.iter().map(|t| format!("{t:.3}")).collect();
-        outln!("beats (s): {}", times.join(" "));
+        let (lo, hi) = analysis
+            .tempo
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.bpm), hi.max(p.bpm))
+            });
+        outln!(
+            "{:.2} BPM (median; {lo:.1} to {hi:.1} along the song), {} beats, {} bars of {}",
+            analysis.bpm,
+            analysis.beats.len(),
+            analysis.downbeats.len(),
+            analysis.meter
+        );
+        let times = |v: &[f64]| v.iter().map(|t| format!("{t:.3}")).collect::<Vec<String>>().join(" ");
+        outln!("beats (s): {}", times(&analysis.beats));
+        outln!("downbeats (s): {}", times(&analysis.downbeats));
     }
     Ok(())
 }

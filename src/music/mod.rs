@@ -15,6 +15,7 @@
 
 pub mod leader;
 pub mod playback;
+pub mod spectrum;
 pub mod synth;
 pub mod tempo;
 pub mod wav;

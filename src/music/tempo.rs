@@ -1,81 +1,38 @@
-//! Tempo and beats from audio: an onset envelope (log-energy flux, low
-//! band and full band), the tempo from a comb over the envelope's
-//! autocorrelation with a broad prior around 120 BPM, and beat times by
-//! dynamic programming (Ellis 2007: onsets rewarded, spacing other than the
-//! period penalized). The MIREX beat F-measure scores the result.
+//! The beat map of a recording: an onset envelope (spectral flux,
+//! [`spectrum`]), the tempo from a comb over the envelope's autocorrelation
+//! with a broad prior around 120 BPM, the local tempo followed through
+//! changes, beat times by dynamic programming (Ellis 2007: onsets rewarded,
+//! spacing other than the local period penalized), and the bars (meter and
+//! downbeats) from the harmonic change and the bass at each beat. The MIREX
+//! beat F-measure scores the result.
 
-/// Envelope frames per second, nominally (the hop is a whole number of
-/// samples, so the exact rate is `sample_rate / hop`: see [`hop`]).
-pub const ENVELOPE_RATE: f64 = 200.0;
-
-/// The envelope's hop in samples, and its exact frame rate.
-pub fn hop(sample_rate: u32) -> (usize, f64) {
-    let hop = (f64::from(sample_rate) / ENVELOPE_RATE).round().max(1.0) as usize;
-    (hop, f64::from(sample_rate) / hop as f64)
-}
+use super::spectrum::{self, Features};
 
 /// The tempo search range, BPM.
 pub const BPM_RANGE: (f64, f64) = (60.0, 200.0);
 
-/// What the analysis found.
+/// A point of the tempo curve: the local tempo at a beat.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TempoPoint {
+    /// The beat, s.
+    pub t: f64,
+    /// Beats per minute there (the median of the five spacings around it).
+    pub bpm: f64,
+}
+
+/// What the analysis found: the beat map.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Analysis {
-    /// Tempo, beats per minute.
+    /// The median tempo, beats per minute.
     pub bpm: f64,
     /// Beat times, s.
     pub beats: Vec<f64>,
-}
-
-/// The onset envelope at [`ENVELOPE_RATE`]: how much new energy starts in
-/// each frame (log-energy flux, the low band weighted most), normalized
-/// (the local mean removed, unit variance).
-pub fn onset_envelope(samples: &[f32], sample_rate: u32) -> Vec<f64> {
-    let (hop, _) = hop(sample_rate);
-    let win = 2 * hop;
-    let frames = samples.len().saturating_sub(win) / hop + 1;
-    // Two bands: below about 200 Hz (the kick and the bass, where the beat
-    // is) through a one-pole low-pass, and the whole signal (hats, snare).
-    let a = (-std::f64::consts::TAU * 200.0 / f64::from(sample_rate)).exp();
-    let mut low = Vec::with_capacity(samples.len());
-    let mut y = 0.0f64;
-    for &x in samples {
-        y = a * y + (1.0 - a) * f64::from(x);
-        low.push(y);
-    }
-    let mut lo = Vec::with_capacity(frames);
-    let mut hi = Vec::with_capacity(frames);
-    for k in 0..frames {
-        let range = k * hop..(k * hop + win).min(samples.len());
-        let e_low: f64 = low[range.clone()].iter().map(|v| v * v).sum();
-        let e_all: f64 = samples[range].iter().map(|v| f64::from(*v) * f64::from(*v)).sum();
-        lo.push((1.0 + 1000.0 * e_low / win as f64).ln());
-        hi.push((1.0 + 1000.0 * e_all / win as f64).ln());
-    }
-    let mut flux = vec![0.0; frames];
-    for k in 1..frames {
-        // The low band weighs most: off-beat hats must not look like beats.
-        flux[k] = (lo[k] - lo[k - 1]).max(0.0) + 0.25 * (hi[k] - hi[k - 1]).max(0.0);
-    }
-    // Remove the local mean (half a second) and scale to unit variance.
-    let half = (ENVELOPE_RATE * 0.25) as usize;
-    let mut prefix = vec![0.0; frames + 1];
-    for k in 0..frames {
-        prefix[k + 1] = prefix[k] + flux[k];
-    }
-    let mut env: Vec<f64> = (0..frames)
-        .map(|k| {
-            let (a, b) = (k.saturating_sub(half), (k + half + 1).min(frames));
-            (flux[k] - (prefix[b] - prefix[a]) / (b - a) as f64).max(0.0)
-        })
-        .collect();
-    let n = env.len().max(1) as f64;
-    let sd = (env.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
-    if sd > 0.0 {
-        for v in env.iter_mut() {
-            *v /= sd;
-        }
-    }
-    env
+    /// Bar starts, s (a subset of the beats).
+    pub downbeats: Vec<f64>,
+    /// Beats in a bar.
+    pub meter: usize,
+    /// The tempo along the song, one point per beat.
+    pub tempo: Vec<TempoPoint>,
 }
 
 fn autocorrelation(env: &[f64], max_lag: usize) -> Vec<f64> {
@@ -164,16 +121,69 @@ pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
     Some(fine)
 }
 
-/// Beat frames by dynamic programming over the envelope: each frame's
-/// score is its onset plus the best predecessor's score less a penalty for
-/// a spacing other than the period (none if no chain is worth continuing).
-fn track_beats(env: &[f64], period: f64) -> Vec<usize> {
+/// The local beat period in frames at every frame: the global `period`
+/// followed through tempo changes. Every second, the lag within ±25 % of
+/// the period whose multiples the autocorrelation of the surrounding
+/// [`LOCAL_WINDOW_S`] favours most; a median over five of those, held
+/// between them.
+fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
+    let n = env.len();
+    let step = rate.round().max(1.0) as usize;
+    let half = (LOCAL_WINDOW_S * rate / 2.0) as usize;
+    let (lo, hi) = (period * 0.78, period * 1.28);
+    let mut centres = Vec::new();
+    let mut picks = Vec::new();
+    let mut c = 0;
+    while c < n {
+        let (a, b) = (c.saturating_sub(half), (c + half).min(n));
+        let w = &env[a..b];
+        let max_lag = (hi * 3.0).ceil() as usize + 2;
+        let pick = if w.len() > max_lag + step {
+            let ac = autocorrelation(w, max_lag);
+            let comb = |lag: f64| (1..=3).map(|i| at(&ac, lag * i as f64)).sum::<f64>();
+            let mut best = period;
+            let mut lag = lo;
+            while lag <= hi {
+                if comb(lag) > comb(best) {
+                    best = lag;
+                }
+                lag += 0.25;
+            }
+            best
+        } else {
+            period
+        };
+        centres.push(c);
+        picks.push(pick);
+        c += step;
+    }
+    let smooth: Vec<f64> = (0..picks.len())
+        .map(|i| {
+            let mut v: Vec<f64> = picks[i.saturating_sub(2)..(i + 3).min(picks.len())].to_vec();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    (0..n)
+        .map(|k| smooth.get(k / step).copied().unwrap_or(period))
+        .collect()
+}
+
+/// Seconds of music each local period is read from.
+const LOCAL_WINDOW_S: f64 = 8.0;
+
+/// Beat frames by dynamic programming over the envelope (Ellis 2007): each
+/// frame's score is its onset plus the best predecessor's score less a
+/// penalty for a spacing other than the local period there (none if no
+/// chain is worth continuing).
+fn track_beats(env: &[f64], periods: &[f64]) -> Vec<usize> {
     let n = env.len();
     let tightness = 100.0;
     let mut score = vec![f64::NEG_INFINITY; n];
     let mut back = vec![usize::MAX; n];
-    let (lo, hi) = ((period * 0.5).round() as usize, (period * 2.0).round() as usize);
     for t in 0..n {
+        let period = periods[t];
+        let (lo, hi) = ((period * 0.5).round() as usize, (period * 2.0).round() as usize);
         let mut best = 0.0;
         let mut from = usize::MAX;
         for gap in lo.max(1)..=hi {
@@ -192,7 +202,8 @@ fn track_beats(env: &[f64], period: f64) -> Vec<usize> {
         back[t] = if best > 0.0 { from } else { usize::MAX };
     }
     // End at the best score within the last period, then walk back.
-    let tail = n.saturating_sub(period.ceil() as usize);
+    let last_period = periods.last().copied().unwrap_or(1.0);
+    let tail = n.saturating_sub(last_period.ceil() as usize);
     let Some(mut t) = (tail..n).max_by(|a, b| score[*a].total_cmp(&score[*b])) else {
         return Vec::new();
     };
@@ -205,12 +216,169 @@ fn track_beats(env: &[f64], period: f64) -> Vec<usize> {
     beats
 }
 
-/// Tempo and beats of a recording.
+/// The meters the analysis tells apart, beats per bar.
+pub const METERS: [usize; 5] = [2, 3, 4, 5, 6];
+
+/// The bar: its length in beats and the beat each bar starts on. Each
+/// beat gets a downbeat cue, the harmonic change into it (chroma of the
+/// beat against the beat before) plus half its bass onset, as z-scores;
+/// the meter is the one whose best phase stands out most over the other
+/// beats; the phase is then followed by dynamic programming (a beat is
+/// the next beat of the bar, or, at a price, a new bar starts: a beat
+/// missed or added), so that a slip costs a few bars, not the song.
+fn bars(features: &Features, frames: &[usize]) -> (usize, Vec<usize>) {
+    let n = frames.len();
+    if n < 8 {
+        return (4, (0..n).step_by(4).collect());
+    }
+    let segment = |i: usize| {
+        let (a, b) = (frames[i], frames.get(i + 1).copied().unwrap_or(features.chroma.len()));
+        let mut c = [0.0f64; 12];
+        for f in &features.chroma[a..b.min(features.chroma.len())] {
+            for (x, v) in c.iter_mut().zip(f) {
+                *x += v;
+            }
+        }
+        c
+    };
+    let chroma: Vec<[f64; 12]> = (0..n).map(segment).collect();
+    let cosine = |a: &[f64; 12], b: &[f64; 12]| {
+        let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+        let na: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let nb: f64 = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if na > 0.0 && nb > 0.0 {
+            dot / (na * nb)
+        } else {
+            1.0
+        }
+    };
+    let change: Vec<f64> = (0..n)
+        .map(|i| {
+            if i == 0 {
+                0.0
+            } else {
+                1.0 - cosine(&chroma[i - 1], &chroma[i])
+            }
+        })
+        .collect();
+    let bass: Vec<f64> = frames
+        .iter()
+        .map(|&k| {
+            features.low[k.saturating_sub(2)..(k + 3).min(features.low.len())]
+                .iter()
+                .fold(0.0f64, |m, v| m.max(*v))
+        })
+        .collect();
+    let z = |x: &[f64]| {
+        let m = x.iter().sum::<f64>() / x.len() as f64;
+        let sd = (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+        x.iter()
+            .map(|v| if sd > 0.0 { (v - m) / sd } else { 0.0 })
+            .collect::<Vec<f64>>()
+    };
+    let (zc, zb) = (z(&change), z(&bass));
+    let cue: Vec<f64> = zc.iter().zip(&zb).map(|(c, b)| c + 0.5 * b).collect();
+    // The meter: the contrast of the best phase, with a slight preference
+    // for the common meters.
+    let prior = |m: usize| match m {
+        4 => 1.15,
+        3 => 1.0,
+        2 => 0.8,
+        _ => 0.9,
+    };
+    let contrast = |m: usize| {
+        (0..m)
+            .map(|phase| {
+                let (mut on, mut non, mut off, mut noff) = (0.0, 0, 0.0, 0);
+                for (i, c) in cue.iter().enumerate() {
+                    if i % m == phase {
+                        on += c;
+                        non += 1;
+                    } else {
+                        off += c;
+                        noff += 1;
+                    }
+                }
+                on / non.max(1) as f64 - off / noff.max(1) as f64
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let meter = METERS
+        .iter()
+        .copied()
+        .max_by(|a, b| (contrast(*a) * prior(*a)).total_cmp(&(contrast(*b) * prior(*b))))
+        .unwrap_or(4);
+    // Six beats whose fourth also stands out are two bars of three (a
+    // groove with a two-bar pattern makes every other bar louder).
+    let meter = if meter == 6 && half_bar_stands_out(&cue, 6) {
+        3
+    } else {
+        meter
+    };
+    // The phase along the song: state = the beat's place in the bar.
+    let slip = 4.0;
+    let mut score = vec![vec![f64::NEG_INFINITY; meter]; n];
+    let mut back = vec![vec![0usize; meter]; n];
+    for (p, s) in score[0].iter_mut().enumerate() {
+        *s = if p == 0 { cue[0] } else { 0.0 };
+    }
+    for i in 1..n {
+        let (best_q, best) = (0..meter)
+            .map(|q| (q, score[i - 1][q]))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
+        for p in 0..meter {
+            let q = (p + meter - 1) % meter;
+            let (from, s) = if score[i - 1][q] >= best - slip {
+                (q, score[i - 1][q])
+            } else {
+                (best_q, best - slip)
+            };
+            score[i][p] = s + if p == 0 { cue[i] } else { 0.0 };
+            back[i][p] = from;
+        }
+    }
+    let mut p = (0..meter)
+        .max_by(|a, b| score[n - 1][*a].total_cmp(&score[n - 1][*b]))
+        .unwrap_or(0);
+    let mut places = vec![0usize; n];
+    for i in (0..n).rev() {
+        places[i] = p;
+        p = back[i][p];
+    }
+    let downbeats = (0..n).filter(|&i| places[i] == 0).collect();
+    (meter, downbeats)
+}
+
+/// Whether, at the best phase p of bars of `m` beats, the beat half a bar
+/// on (p + m/2) rises above the other beats by at least
+/// [`HALF_BAR_SHARE`] of what p does.
+fn half_bar_stands_out(cue: &[f64], m: usize) -> bool {
+    let mean_at = |ph: usize| {
+        let v: Vec<f64> = cue.iter().skip(ph).step_by(m).copied().collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let means: Vec<f64> = (0..m).map(mean_at).collect();
+    let Some(p) = (0..m).max_by(|a, b| means[*a].total_cmp(&means[*b])) else {
+        return false;
+    };
+    let half = (p + m / 2) % m;
+    let rest: Vec<f64> = (0..m).filter(|&q| q != p && q != half).map(|q| means[q]).collect();
+    let base = rest.iter().sum::<f64>() / rest.len().max(1) as f64;
+    means[p] > base && (means[half] - base) >= HALF_BAR_SHARE * (means[p] - base)
+}
+
+/// See [`half_bar_stands_out`].
+const HALF_BAR_SHARE: f64 = 0.3;
+
+/// The beat map of a recording: beats, bars and the tempo along it.
 pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
-    let env = onset_envelope(samples, sample_rate);
-    let (hop, rate) = hop(sample_rate);
-    let period = beat_period(&env, rate)?;
-    let mut frames = track_beats(&env, period);
+    let features = spectrum::features(samples, sample_rate);
+    let env = &features.onset;
+    let rate = features.rate;
+    let period = beat_period(env, rate)?;
+    let periods = local_periods(env, rate, period);
+    let mut frames = track_beats(env, &periods);
     // Beats placed where nothing happens (a tempo-free intro, a fade): drop
     // those at either end whose onset is under a quarter of the median beat's.
     let strength = |k: usize| {
@@ -227,13 +395,92 @@ pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
     while frames.last().is_some_and(|&k| strength(k) < 0.25 * median) {
         frames.pop();
     }
-    // A flux frame k compares frames k−1 and k, which start one hop apart:
-    // the onset sits about one hop after frame k's start.
-    let offset = hop as f64 / f64::from(sample_rate);
+    let time = |k: usize| k as f64 / rate + features.offset_s - ONSET_LAG_S;
+    let beats: Vec<f64> = frames.iter().map(|&k| time(k)).collect();
+    let (meter, bar_starts) = bars(&features, &frames);
+    let downbeats = bar_starts.iter().map(|&i| beats[i]).collect();
+    let tempo = tempo_curve(&beats);
+    let mut gaps: Vec<f64> = beats.windows(2).map(|w| w[1] - w[0]).collect();
+    gaps.sort_by(f64::total_cmp);
+    let bpm = gaps
+        .get(gaps.len() / 2)
+        .filter(|g| **g > 0.0)
+        .map_or(60.0 * rate / period, |g| 60.0 / g);
     Some(Analysis {
-        bpm: 60.0 * rate / period,
-        beats: frames.into_iter().map(|k| k as f64 / rate + offset).collect(),
+        bpm,
+        beats,
+        downbeats,
+        meter,
+        tempo,
     })
+}
+
+/// One beat of the grid a choreographer reads: its bar (numbered from 1
+/// at the first downbeat; 0 before it) and its count of eight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mark {
+    /// The beat, s.
+    pub t: f64,
+    /// It starts a bar.
+    pub downbeat: bool,
+    /// The bar it lies in: 1 from the first downbeat on, 0 before it (a
+    /// pick-up).
+    pub bar: u32,
+    /// Its count, 1 to 8, counted from the first downbeat (a pick-up
+    /// counts back from 8).
+    pub count: u8,
+}
+
+/// The grid of `beats` with its `downbeats` (a subset, as the analysis
+/// gives them): each beat's bar and count of eight. A downbeat that is no
+/// beat is left out.
+pub fn marks(beats: &[f64], downbeats: &[f64]) -> Vec<Mark> {
+    let is_down = |t: f64| downbeats.iter().any(|d| (d - t).abs() < 1e-9);
+    let first = beats.iter().position(|&t| is_down(t));
+    let mut bar = 0u32;
+    beats
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| {
+            let downbeat = is_down(t);
+            if downbeat {
+                bar += 1;
+            }
+            let since = match first {
+                Some(f) => i as i64 - f as i64,
+                None => i as i64,
+            };
+            Mark {
+                t,
+                downbeat,
+                bar,
+                count: (since.rem_euclid(8) + 1) as u8,
+            }
+        })
+        .collect()
+}
+
+/// How late the flux's peak sits after a note starts, s: a frame's flux
+/// compares it with the frame 20 ms before, and a note's energy reaches
+/// the window's centre as the attack ends. Measured on the dev beat set
+/// (scripts/beats, never on the held-out one): 9.2 ms median over 615
+/// beats, 3.9–12.6 ms by song.
+const ONSET_LAG_S: f64 = 0.009;
+
+/// The local tempo at each beat: the median of the (up to) five spacings
+/// around it.
+fn tempo_curve(beats: &[f64]) -> Vec<TempoPoint> {
+    let gaps: Vec<f64> = beats.windows(2).map(|w| w[1] - w[0]).collect();
+    beats
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &t)| {
+            let mut around: Vec<f64> = gaps[i.saturating_sub(2)..(i + 3).min(gaps.len())].to_vec();
+            around.sort_by(f64::total_cmp);
+            let g = *around.get(around.len() / 2)?;
+            (g > 0.0).then(|| TempoPoint { t, bpm: 60.0 / g })
+        })
+        .collect()
 }
 
 /// The MIREX beat F-measure: an estimated beat within ± `window` s of a
@@ -268,6 +515,19 @@ pub fn f_measure(reference: &[f64], estimated: &[f64], window: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn marks_number_the_bars_and_count_eights_from_the_first_downbeat() {
+        let beats: Vec<f64> = (0..12).map(|k| f64::from(k) * 0.5).collect();
+        // A pick-up of two beats, then bars of four.
+        let downbeats = [1.0, 3.0, 5.0];
+        let m = marks(&beats, &downbeats);
+        let bars: Vec<u32> = m.iter().map(|m| m.bar).collect();
+        let counts: Vec<u8> = m.iter().map(|m| m.count).collect();
+        assert_eq!(bars, [0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3]);
+        assert_eq!(counts, [7, 8, 1, 2, 3, 4, 5, 6, 7, 8, 1, 2]);
+        assert_eq!(m.iter().filter(|m| m.downbeat).count(), 3);
+    }
 
     #[test]
     fn f_measure_counts_each_match_once() {

@@ -26,6 +26,30 @@ pub enum Beats {
 }
 
 impl Beats {
+    /// The grid up to `duration_s`: each beat with its bar and count of
+    /// eight. A dance's tempo has no bars of its own: every fourth beat
+    /// from its offset starts one.
+    pub fn marks(&self, duration_s: f64) -> Vec<tempo::Mark> {
+        match self {
+            Self::Detected(a) => tempo::marks(&a.beats, &a.downbeats),
+            _ => {
+                let beats = self.times(duration_s);
+                let downbeats: Vec<f64> = match self {
+                    Self::Dance { bpm, offset_s } if *bpm > 0.0 => {
+                        let bar = 4.0 * 60.0 / bpm;
+                        beats
+                            .iter()
+                            .copied()
+                            .filter(|t| (((t - offset_s) / bar).round() * bar - (t - offset_s)).abs() < 1e-6)
+                            .collect()
+                    }
+                    _ => Vec::new(),
+                };
+                tempo::marks(&beats, &downbeats)
+            }
+        }
+    }
+
     /// Beat times in the music, s, up to `duration_s`.
     pub fn times(&self, duration_s: f64) -> Vec<f64> {
         match self {
@@ -44,7 +68,19 @@ impl Beats {
     pub fn describe(&self) -> String {
         match self {
             Self::Dance { bpm, .. } => format!("beats: {bpm:.1} BPM from the dance"),
-            Self::Detected(a) => format!("beats: {:.2} BPM found in the music", a.bpm),
+            Self::Detected(a) => {
+                let (lo, hi) = a.tempo.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p.bpm), hi.max(p.bpm))
+                });
+                if hi - lo > 0.04 * a.bpm {
+                    format!(
+                        "beats: {:.1} BPM ({lo:.0}–{hi:.0}) in {}/4, found in the music",
+                        a.bpm, a.meter
+                    )
+                } else {
+                    format!("beats: {:.1} BPM in {}/4, found in the music", a.bpm, a.meter)
+                }
+            }
             Self::Finding => "beats: finding the tempo…".into(),
             Self::Unknown => "beats: no tempo".into(),
         }
@@ -58,6 +94,21 @@ pub struct Music {
     pub label: String,
     beats: Beats,
     finding: Option<mpsc::Receiver<Option<Analysis>>>,
+    /// The peak level of every [`WAVEFORM_STEP_S`] of the music.
+    waveform: Vec<f32>,
+}
+
+/// The waveform's resolution, s.
+const WAVEFORM_STEP_S: f64 = 0.01;
+
+/// The peak of each [`WAVEFORM_STEP_S`] of `pcm`, all channels.
+fn waveform(pcm: &Pcm) -> Vec<f32> {
+    let frame = usize::from(pcm.channels()).max(1);
+    let step = ((f64::from(pcm.rate()) * WAVEFORM_STEP_S) as usize).max(1) * frame;
+    pcm.samples()
+        .chunks(step)
+        .map(|c| c.iter().fold(0.0f32, |m, v| m.max(v.abs())))
+        .collect()
 }
 
 impl Music {
@@ -81,11 +132,13 @@ impl Music {
                 }
             }
         };
+        let waveform = waveform(&pcm);
         Self {
             playback: Playback::open(pcm, options),
             label,
             beats,
             finding,
+            waveform,
         }
     }
 
@@ -177,8 +230,8 @@ impl Music {
             let beats = self.beats().describe();
             ui.label(beats);
         });
-        let beats = self.beats().times(duration);
-        if let Some(to) = strip(ui, &beats, duration, period_s, reading.position_s) {
+        let marks = self.beats().marks(duration);
+        if let Some(to) = strip(ui, &marks, &self.waveform, duration, period_s, reading.position_s) {
             transport.seek(to);
             status = Some(format!("seek to {to:.2} s"));
         }
@@ -186,10 +239,18 @@ impl Music {
     }
 }
 
-/// The track as a strip: beats (every fourth stronger), cycle boundaries
-/// and the playhead; a click or a drag seeks. Returns where to seek.
-fn strip(ui: &mut egui::Ui, beats: &[f64], duration: f64, period_s: f64, position: f64) -> Option<f64> {
-    let size = egui::vec2(ui.available_width().max(100.0), 34.0);
+/// The track as a strip over its waveform: beats, downbeats with their bar
+/// numbers, counts of eight where there is room, cycle boundaries and the
+/// playhead; a click or a drag seeks. Returns where to seek.
+fn strip(
+    ui: &mut egui::Ui,
+    marks: &[tempo::Mark],
+    waveform: &[f32],
+    duration: f64,
+    period_s: f64,
+    position: f64,
+) -> Option<f64> {
+    let size = egui::vec2(ui.available_width().max(100.0), 46.0);
     let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 2.0, egui::Color32::from_gray(28));
@@ -197,6 +258,28 @@ fn strip(ui: &mut egui::Ui, beats: &[f64], duration: f64, period_s: f64, positio
         return None;
     }
     let x = |t: f64| rect.left() + (t / duration).clamp(0.0, 1.0) as f32 * rect.width();
+    // The waveform: the peak of each pixel column, mirrored about the middle.
+    if !waveform.is_empty() {
+        let mid = rect.center().y;
+        let columns = rect.width().max(1.0) as usize;
+        for c in 0..columns {
+            let (t0, t1) = (
+                c as f64 / columns as f64 * duration,
+                (c + 1) as f64 / columns as f64 * duration,
+            );
+            let (a, b) = (
+                ((t0 / WAVEFORM_STEP_S) as usize).min(waveform.len() - 1),
+                ((t1 / WAVEFORM_STEP_S) as usize).clamp(0, waveform.len()),
+            );
+            let peak = waveform[a..b.max(a + 1)].iter().fold(0.0f32, |m, v| m.max(*v)).min(1.0);
+            let h = peak * (rect.height() * 0.45);
+            let xx = rect.left() + c as f32 + 0.5;
+            painter.line_segment(
+                [egui::pos2(xx, mid - h), egui::pos2(xx, mid + h)],
+                egui::Stroke::new(1.0, egui::Color32::from_rgb(52, 64, 58)),
+            );
+        }
+    }
     let cycles = (duration / period_s).floor() as i64;
     if period_s > 0.0 && cycles < 2_000 {
         for k in 0..=cycles {
@@ -207,18 +290,44 @@ fn strip(ui: &mut egui::Ui, beats: &[f64], duration: f64, period_s: f64, positio
             );
         }
     }
-    if beats.len() < 20_000 {
-        for (i, &b) in beats.iter().enumerate() {
-            let xx = x(b);
-            let top = if i % 4 == 0 {
-                rect.top() + 8.0
+    if marks.len() < 20_000 {
+        let spacing = if marks.len() > 1 {
+            rect.width() / marks.len() as f32
+        } else {
+            rect.width()
+        };
+        // Labels where they fit: every bar's number, or every fourth, …
+        let bar_every = (28.0 / (spacing * 4.0)).ceil().max(1.0) as u32;
+        let font = egui::FontId::monospace(9.0);
+        for m in marks {
+            let xx = x(m.t);
+            let top = if m.downbeat {
+                rect.top() + 12.0
             } else {
-                rect.top() + 18.0
+                rect.top() + 26.0
             };
             painter.line_segment(
                 [egui::pos2(xx, top), egui::pos2(xx, rect.bottom())],
-                egui::Stroke::new(1.0, egui::Color32::from_gray(if i % 4 == 0 { 170 } else { 100 })),
+                egui::Stroke::new(1.0, egui::Color32::from_gray(if m.downbeat { 190 } else { 100 })),
             );
+            if m.downbeat && m.bar % bar_every == 1 % bar_every {
+                painter.text(
+                    egui::pos2(xx + 2.0, rect.top() + 1.0),
+                    egui::Align2::LEFT_TOP,
+                    m.bar.to_string(),
+                    font.clone(),
+                    egui::Color32::from_gray(200),
+                );
+            }
+            if spacing >= 9.0 {
+                painter.text(
+                    egui::pos2(xx + 1.5, rect.bottom() - 1.0),
+                    egui::Align2::LEFT_BOTTOM,
+                    m.count.to_string(),
+                    font.clone(),
+                    egui::Color32::from_gray(if m.count == 1 { 220 } else { 130 }),
+                );
+            }
         }
     }
     let px = x(position);
@@ -226,7 +335,9 @@ fn strip(ui: &mut egui::Ui, beats: &[f64], duration: f64, period_s: f64, positio
         [egui::pos2(px, rect.top()), egui::pos2(px, rect.bottom())],
         egui::Stroke::new(2.0, egui::Color32::from_rgb(240, 80, 70)),
     );
-    let response = response.on_hover_text("Click or drag to seek; blue: oscillator cycles; grey: beats");
+    let response = response.on_hover_text(
+        "Click or drag to seek; blue: oscillator cycles; grey: beats, bars numbered, counts of eight below",
+    );
     if response.clicked() || response.dragged() {
         let p = response.interact_pointer_pos()?;
         return Some(((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration);
@@ -252,5 +363,17 @@ mod tests {
             offset_s: 2.5,
         };
         assert_eq!(b.times(3.0), vec![0.5, 1.5, 2.5]);
+    }
+
+    #[test]
+    fn a_dance_tempo_starts_a_bar_every_fourth_beat_from_its_offset() {
+        let b = Beats::Dance {
+            bpm: 120.0,
+            offset_s: 0.25,
+        };
+        let m = b.marks(4.0);
+        let down: Vec<f64> = m.iter().filter(|m| m.downbeat).map(|m| m.t).collect();
+        assert_eq!(down, vec![0.25, 2.25]);
+        assert_eq!(m.last().map(|m| (m.bar, m.count)), Some((2, 8)));
     }
 }

@@ -1,0 +1,180 @@
+#!/usr/bin/env python3
+"""The beat set: songs rendered from chord charts through MMA and a General
+MIDI soundfont (Debian's mma, fluidsynth and fluid-soundfont-gm), each with
+its exact beats and downbeats read off the MIDI file's own tempo map.
+
+Two sets that share no style: `dev`, the songs the tracker may be tuned
+on, and `heldout`, the songs it is measured on and never tuned on (other
+styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
+
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|all]
+
+writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz) and NAME.json:
+{"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
+ "style": ..., "drums": bool, "tempo": "const" | "ramp" | "jump" | "rubato"}.
+Deterministic: each song's chords and rubato come from its own seed.
+"""
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+import tempfile
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import midi  # noqa: E402
+
+SOUNDFONT = "/usr/share/sounds/sf2/FluidR3_GM.sf2"
+RATE = 22050
+
+# name, groove, beats per bar, bpm, bars, drums, tempo plan, seed
+DEV = [
+    ("dev-rock-120", "Rock128", 4, 120, 16, True, "const", 1),
+    ("dev-8beat-96", "8Beat", 4, 96, 16, True, "const", 2),
+    ("dev-swing-140", "Swing", 4, 140, 20, True, "const", 3),
+    ("dev-waltz-150", "Waltz", 3, 150, 20, True, "const", 4),
+    ("dev-ballad-72", "Ballad", 4, 72, 12, True, "const", 5),
+    ("dev-bossa-132", "BossaNova", 4, 132, 16, True, "ramp", 6),
+    ("dev-folk-110", "Folk", 4, 110, 16, False, "const", 7),
+    ("dev-jazzwaltz-180", "JazzWaltz", 3, 180, 24, True, "rubato", 8),
+    ("dev-blues-84", "Blues", 4, 84, 12, True, "jump", 9),
+    ("dev-calypso-160", "Calypso", 4, 160, 16, True, "const", 10),
+]
+
+HELDOUT = [
+    ("ho-50srock-138", "50sRock", 4, 138, 16, True, "const", 101),
+    ("ho-60srock-126", "60sRock", 4, 126, 16, True, "const", 102),
+    ("ho-basicrock-100", "BasicRock", 4, 100, 16, True, "const", 103),
+    ("ho-softrock-88", "SoftRock", 4, 88, 12, True, "const", 104),
+    ("ho-popballad-66", "PopBallad", 4, 66, 10, True, "const", 105),
+    ("ho-funk-104", "BVFunk", 4, 104, 16, True, "const", 106),
+    ("ho-ska-152", "Ska", 4, 152, 20, True, "const", 107),
+    ("ho-samba-176", "Samba", 4, 176, 24, True, "const", 108),
+    ("ho-salsa-190", "Salsa", 4, 190, 24, True, "const", 109),
+    ("ho-tango-118", "Tango", 4, 118, 16, True, "const", 110),
+    ("ho-rhumba-127", "Rhumba", 4, 127, 16, True, "const", 111),
+    ("ho-bigband-168", "BigBand", 4, 168, 20, True, "const", 112),
+    ("ho-countrywaltz-105", "CountryWaltz", 3, 105, 20, True, "const", 113),
+    ("ho-vienesewaltz-174", "VieneseWaltz", 3, 174, 24, True, "const", 114),
+    ("ho-fastjazzwaltz-200", "FastJazzWaltz", 3, 200, 24, True, "const", 115),
+    ("ho-jazz54-132", "Jazz54", 5, 132, 16, True, "rubato", 116),
+    ("ho-hymn-76", "Hymn", 4, 76, 12, False, "const", 117),
+    ("ho-pianoballad-64", "PianoBallad", 4, 64, 10, False, "const", 118),
+    ("ho-arpeggio-112", "Arpeggio8", 4, 112, 16, False, "const", 119),
+    ("ho-frenchwaltz-132", "FrenchWaltz", 3, 132, 20, False, "const", 120),
+    ("ho-slowjazz-80", "SlowJazz", 4, 80, 12, True, "rubato", 121),
+    ("ho-polka-122", "Polka", 4, 122, 16, True, "ramp", 122),
+    ("ho-foxtrot-116", "Foxtrot", 4, 116, 16, True, "ramp", 123),
+    ("ho-merengue-148", "Merengue", 4, 148, 20, True, "jump", 124),
+    ("ho-countryswing-136", "CountrySwing", 4, 136, 20, True, "jump", 125),
+    ("ho-zydeco-144", "Zydeco", 4, 144, 20, True, "rubato", 126),
+]
+
+CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
+
+
+def chart(groove, per_bar, bpm, bars, drums, plan, seed):
+    """The MMA chart and its tempo plan."""
+    rng = random.Random(seed)
+    lines = ["Tempo %d" % bpm, "Groove %s" % groove]
+    if not drums:
+        lines.append("AllTracks Drum Off")
+    for bar in range(1, bars + 1):
+        if plan == "ramp" and bar == 3:
+            # +10 % over six bars, then back over six.
+            lines.append("Tempo %d 6" % round(bpm * 1.1))
+        elif plan == "ramp" and bar == 9:
+            lines.append("Tempo %d 6" % bpm)
+        elif plan == "jump" and bar == bars // 2 + 1:
+            lines.append("Tempo %d" % round(bpm * 1.2))
+        elif plan == "rubato" and bar > 1:
+            lines.append("Tempo %d" % round(bpm * (1 + rng.uniform(-0.05, 0.05))))
+        lines.append("%d %s" % (bar, rng.choice(CHORDS)))
+    return "\n".join(lines) + "\n"
+
+
+def reference(mid, per_bar, bars):
+    division, tempos, notes = midi.read(mid)
+    if not notes:
+        raise RuntimeError("%s: no notes" % mid)
+    beats = [midi.seconds(k * division, division, tempos) for k in range(per_bar * bars)]
+    downbeats = beats[::per_bar]
+    gaps = sorted(b - a for a, b in zip(beats, beats[1:]))
+    return beats, downbeats, 60.0 / gaps[len(gaps) // 2]
+
+
+def render(song, out_dir):
+    name, groove, per_bar, bpm, bars, drums, plan, seed = song
+    os.makedirs(out_dir, exist_ok=True)
+    wav = os.path.join(out_dir, name + ".wav")
+    with tempfile.TemporaryDirectory() as tmp:
+        src = os.path.join(tmp, name + ".mma")
+        mid = os.path.join(tmp, name + ".mid")
+        stereo = os.path.join(tmp, name + ".wav")
+        with open(src, "w") as f:
+            f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed))
+        subprocess.run(["mma", "-f", mid, src], check=True, capture_output=True)
+        subprocess.run(
+            ["fluidsynth", "-ni", "-g", "0.6", "-r", str(RATE), "-F", stereo, SOUNDFONT, mid],
+            check=True,
+            capture_output=True,
+        )
+        subprocess.run(
+            ["sox", stereo, "-c", "1", "-b", "16", wav], check=True, capture_output=True
+        ) if has("sox") else mono(stereo, wav)
+        beats, downbeats, median_bpm = reference(mid, per_bar, bars)
+    meta = {
+        "beats": beats,
+        "downbeats": downbeats,
+        "meter": per_bar,
+        "bpm": median_bpm,
+        "style": groove,
+        "drums": drums,
+        "tempo": plan,
+    }
+    with open(os.path.join(out_dir, name + ".json"), "w") as f:
+        json.dump(meta, f)
+
+
+def has(program):
+    return any(
+        os.access(os.path.join(d, program), os.X_OK) for d in os.environ.get("PATH", "").split(":")
+    )
+
+
+def mono(stereo, out):
+    """Down-mixes a 16-bit stereo WAV (fluidsynth's output) to mono."""
+    import wave
+
+    with wave.open(stereo, "rb") as w:
+        channels, width, rate, frames = w.getnchannels(), w.getsampwidth(), w.getframerate(), w.getnframes()
+        data = w.readframes(frames)
+    if width != 2:
+        raise RuntimeError("%s: %d-byte samples" % (stereo, width))
+    import array
+
+    a = array.array("h", data)
+    m = array.array("h", ((sum(a[i : i + channels]) // channels) for i in range(0, len(a), channels)))
+    with wave.open(out, "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(rate)
+        w.writeframes(m.tobytes())
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("out")
+    p.add_argument("--set", choices=["dev", "heldout", "all"], default="all")
+    a = p.parse_args()
+    sets = {"dev": DEV, "heldout": HELDOUT}
+    for which in (["dev", "heldout"] if a.set == "all" else [a.set]):
+        for song in sets[which]:
+            render(song, os.path.join(a.out, which))
+            print("%s/%s" % (which, song[0]), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -195,6 +195,31 @@ impl LeaderAgent {
         })?;
         Ok(Self { _agent: agent })
     }
+
+    /// Starts the leader named `name` reading `clock` through `leader` (a
+    /// beat map, whose speed it shares as the tempo moves).
+    pub fn start_on(
+        server: SocketAddr,
+        name: &str,
+        leader: crate::music::leader::MusicLeader,
+        clock: Arc<dyn crate::music::playback::MusicClock>,
+        leader_key: Option<ShowKey>,
+    ) -> std::io::Result<Self> {
+        let config = RobotConfig {
+            server: server.to_string(),
+            name: name.to_string(),
+            period_s: leader.period_s(),
+            drives: Drives::None,
+            leader_key,
+            ..RobotConfig::default()
+        };
+        let agent = AgentThread::spawn("chorus-leader".into(), move |stop| {
+            if let Err(e) = robot::run_music_leader_on(config, stop, clock, leader) {
+                tracing::warn!("the music leader stopped: {e:#}");
+            }
+        })?;
+        Ok(Self { _agent: agent })
+    }
 }
 
 /// What the watcher saw last: one broadcast's peers and mean.

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use anyhow::Context as _;
 use clap::Args;
 
-use chorus::music::leader::period_from_tempo;
+use chorus::music::leader::MusicLeader;
 use chorus::music::playback::{decode_file, Pcm, Playback, PlaybackOptions};
 use chorus::music::{synth, tempo, wav};
 use chorus::robot::{self, RobotConfig};
@@ -52,37 +52,55 @@ pub struct LeaderArgs {
     leader_key: Option<PathBuf>,
 }
 
-/// The leader's period: `--period`, else the dance's, else one bar of the
-/// music's tempo.
-fn leader_period(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(f64, String)> {
+/// The leader's timing: `--period` as given; else the music's beat map,
+/// a cycle every as many beats as the dance's period holds at the music's
+/// tempo (with `--choreography`) or every bar, from the first downbeat, so
+/// that each cycle starts on its beat however the tempo moves.
+fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, String)> {
     if let Some(p) = a.period {
         chorus::bounds::check("--period", p, chorus::bounds::PERIOD_S, " s")?;
-        return Ok((p, "--period".into()));
-    }
-    if let Some(path) = &a.choreography {
-        let dance = chorus::choreo::load(path)?;
-        return Ok((
-            dance.period_s(),
-            format!("{} ({} cycles)", path.display(), dance.cycles),
-        ));
+        let leader = MusicLeader::new(p).context("the period must be positive")?;
+        return Ok((leader, "--period".into()));
     }
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
         format!(
-            "{}: too short to find a tempo (needs about 14 s); give --period",
+            "{}: too short to find a beat map (needs about 14 s); give --period",
             a.music.display()
         )
     })?;
-    let period = period_from_tempo(analysis.bpm).context("the tempo found is not a positive number")?;
+    let (per_cycle, from) = match &a.choreography {
+        Some(path) => {
+            let dance = chorus::choreo::load(path)?;
+            let beats = (dance.period_s() * analysis.bpm / 60.0).round().max(1.0) as usize;
+            (
+                beats,
+                format!("{}'s period ({} beats at the music's tempo)", path.display(), beats),
+            )
+        }
+        None => (analysis.meter, format!("one bar of {}", analysis.meter)),
+    };
+    let origin = analysis
+        .downbeats
+        .first()
+        .and_then(|d| analysis.beats.iter().position(|b| b == d))
+        .unwrap_or(0);
+    let leader =
+        MusicLeader::on_beats(&analysis.beats, per_cycle, origin).context("the music has too few beats to lead by")?;
     Ok((
-        period,
-        format!("the tempo, {:.2} BPM, one bar of 4 beats", analysis.bpm),
+        leader,
+        format!(
+            "the music's beat map ({:.1} BPM median, {} beats), a cycle every {from}",
+            analysis.bpm,
+            analysis.beats.len()
+        ),
     ))
 }
 
 pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     chorus::bounds::check("--latency-ms", a.latency_ms, chorus::bounds::AUDIO_LATENCY_MS, " ms")?;
     let pcm = decode_file(&a.music)?;
-    let (period_s, from) = leader_period(&a, &pcm)?;
+    let (music_leader, from) = leader_timing(&a, &pcm)?;
+    let period_s = music_leader.period_s();
     let duration_s = pcm.duration_s();
     let playback = Playback::open(
         pcm,
@@ -118,7 +136,7 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         leader_key: super::load_show_key(a.leader_key.as_deref())?,
         ..RobotConfig::default()
     };
-    let summary = robot::run_music_leader(config, stop, transport)?;
+    let summary = robot::run_music_leader_on(config, stop, transport, music_leader)?;
     tracing::info!(?summary, "leader stopped");
     Ok(())
 }

@@ -1,8 +1,11 @@
 //! The leader oscillator, driven by the music's position (pure).
 //!
-//! The music never changes pace, so its oscillator is not integrated: it is
-//! read off the playback clock. At position p seconds into the track and
-//! period T, the phase is φ = 2π·p/T and the cycle index k = ⌊p/T⌋; the
+//! The music's oscillator is not integrated: it is read off the playback
+//! clock. At a fixed period T, position p seconds into the track has phase
+//! φ = 2π·p/T and cycle index k = ⌊p/T⌋; on a beat map (a song whose tempo
+//! moves) the phase moves by 2π/B from one beat to the next for B beats a
+//! cycle, so that every cycle starts on its beat, and the leader shares its
+//! speed there with the followers. The
 //! state is the point of the limit cycle at φ, X = (cos φ, sin φ), with the
 //! free-flow derivative ω·(−sin φ, cos φ) while the music plays and zero while
 //! it is paused (a paused leader stands, and the server's extrapolation of
@@ -22,38 +25,105 @@ pub const BEATS_PER_CYCLE: f64 = 4.0;
 /// The leader's state at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LeaderState {
-    /// φ = 2π·p/T, in [0, 2π).
+    /// φ, in [0, 2π).
     pub phase: f64,
-    /// The cycle index ⌊p/T⌋.
+    /// The cycle index.
     pub cycle: i64,
     /// The message for the server.
     pub state: StateMsg,
+    /// Its phase speed here, rad/s, to share with the followers where the
+    /// tempo moves (a leader on a beat map); `None` at a fixed period.
+    pub shared_omega: Option<f64>,
 }
 
-/// The music's oscillator: a period and nothing else.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The music's oscillator: a fixed period, or a beat map it follows.
+#[derive(Debug, Clone, PartialEq)]
 pub struct MusicLeader {
-    period_s: f64,
+    timing: Timing,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Timing {
+    Period(f64),
+    /// A cycle is `per_cycle` beats; cycle 0 starts at beat `origin`.
+    Beats {
+        beats: std::sync::Arc<[f64]>,
+        per_cycle: f64,
+        origin: usize,
+    },
 }
 
 impl MusicLeader {
     /// A leader of period `period_s`; `None` unless it is positive and finite.
     pub fn new(period_s: f64) -> Option<Self> {
-        (period_s.is_finite() && period_s > 0.0).then_some(Self { period_s })
+        (period_s.is_finite() && period_s > 0.0).then_some(Self {
+            timing: Timing::Period(period_s),
+        })
     }
 
-    /// The period T, seconds.
+    /// A leader that follows `beats` (music times, s, increasing), a cycle
+    /// every `per_cycle` beats from beat `origin` (the first downbeat): the
+    /// phase moves by 2π/`per_cycle` from one beat to the next, so every
+    /// cycle starts on its beat however the tempo moves. Between beats the
+    /// speed is constant; before the first and after the last, the nearest
+    /// spacing goes on. `None` for fewer than two beats, beats that are not
+    /// finite and increasing, or a `per_cycle` that is not a positive
+    /// whole number.
+    pub fn on_beats(beats: &[f64], per_cycle: usize, origin: usize) -> Option<Self> {
+        let sound = beats.len() >= 2
+            && beats.iter().all(|b| b.is_finite())
+            && beats.windows(2).all(|w| w[1] > w[0])
+            && per_cycle > 0
+            && origin < beats.len();
+        sound.then(|| Self {
+            timing: Timing::Beats {
+                beats: beats.into(),
+                per_cycle: per_cycle as f64,
+                origin,
+            },
+        })
+    }
+
+    /// The period T, seconds: at a beat map, the median beat spacing's.
     pub fn period_s(&self) -> f64 {
-        self.period_s
+        match &self.timing {
+            Timing::Period(p) => *p,
+            Timing::Beats { beats, per_cycle, .. } => {
+                let mut gaps: Vec<f64> = beats.windows(2).map(|w| w[1] - w[0]).collect();
+                gaps.sort_by(f64::total_cmp);
+                per_cycle * gaps[gaps.len() / 2]
+            }
+        }
+    }
+
+    /// Cycles since cycle 0 began at music position `p`, and the speed
+    /// there, rad/s.
+    fn turns(&self, p: f64) -> (f64, f64) {
+        match &self.timing {
+            Timing::Period(period) => (p / period, TAU / period),
+            Timing::Beats {
+                beats,
+                per_cycle,
+                origin,
+            } => {
+                let n = beats.len();
+                // The segment [b_i, b_i+1) holding p (the first or the last
+                // one outside the beats).
+                let i = beats.partition_point(|b| *b <= p).saturating_sub(1).min(n - 2);
+                let gap = beats[i + 1] - beats[i];
+                let beat = i as f64 + (p - beats[i]) / gap;
+                ((beat - *origin as f64) / per_cycle, TAU / (per_cycle * gap))
+            }
+        }
     }
 
     /// The leader at a clock reading, stamped with shared time `time`.
     pub fn at(&self, reading: ClockReading, time: f64) -> LeaderState {
-        let turns = reading.position_s / self.period_s;
+        let (turns, speed) = self.turns(reading.position_s);
         let cycle = turns.floor();
         // Within [0, 2π): the product can round up to 2π.
         let phase = ((turns - cycle) * TAU).min(crate::protocol::CycleMsg::MAX_PHASE);
-        let omega = if reading.playing { TAU / self.period_s } else { 0.0 };
+        let omega = if reading.playing { speed } else { 0.0 };
         let pos = Vec2::from_phase(phase);
         let state = StateMsg::from_timed(&TimedState {
             time,
@@ -64,6 +134,7 @@ impl MusicLeader {
             phase,
             cycle: cycle as i64,
             state,
+            shared_omega: matches!(self.timing, Timing::Beats { .. }).then_some(speed),
         }
     }
 }
@@ -103,6 +174,42 @@ mod tests {
         let s = l.at(reading(-0.01, true), 0.0);
         assert_eq!(s.cycle, -1);
         assert!(s.phase > 0.99 * TAU);
+    }
+
+    /// On a beat map whose tempo ramps, every cycle starts on its beat and
+    /// the speed is that of the beat it is in.
+    #[test]
+    fn a_leader_on_a_beat_map_starts_each_cycle_on_its_beat() {
+        // A pick-up beat, then beats 0.5 s apart slowing by 2 % a beat.
+        let mut beats = vec![0.3, 0.8];
+        while beats.len() < 40 {
+            let (a, b) = (beats[beats.len() - 2], beats[beats.len() - 1]);
+            beats.push(b + (b - a) * 1.02);
+        }
+        let l = MusicLeader::on_beats(&beats, 4, 1).expect("beats");
+        for (k, start) in beats.iter().skip(1).step_by(4).enumerate() {
+            let s = l.at(reading(*start, true), 0.0);
+            let at_start = s.phase.min(TAU - s.phase);
+            assert!(at_start < 1e-9, "cycle {k} starts {at_start} rad off its beat");
+            assert!(s.cycle == k as i64 || (s.cycle == k as i64 - 1 && s.phase > 6.0));
+        }
+        // Halfway between beats 5 and 6, the speed is that segment's.
+        let mid = (beats[5] + beats[6]) / 2.0;
+        let s = l.at(reading(mid, true), 0.0);
+        let speed = s.shared_omega.expect("shared");
+        assert!((speed - TAU / (4.0 * (beats[6] - beats[5]))).abs() < 1e-12);
+        assert!((s.state.dx.hypot(s.state.dy) - speed).abs() < 1e-9);
+        // The pick-up is the end of cycle −1.
+        assert_eq!(l.at(reading(0.5, true), 0.0).cycle, -1);
+        // A fixed period shares no speed; bad maps are refused.
+        assert_eq!(
+            MusicLeader::new(2.0).map(|l| l.at(reading(1.0, true), 0.0).shared_omega),
+            Some(None)
+        );
+        assert!(MusicLeader::on_beats(&[1.0], 4, 0).is_none());
+        assert!(MusicLeader::on_beats(&[1.0, 1.0, 2.0], 4, 0).is_none());
+        assert!(MusicLeader::on_beats(&[1.0, 2.0, f64::NAN], 4, 0).is_none());
+        assert!(MusicLeader::on_beats(&[1.0, 2.0], 0, 0).is_none());
     }
 
     #[test]

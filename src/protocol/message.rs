@@ -184,6 +184,12 @@ pub struct CycleMsg {
     pub cycle: i64,
     /// The phase, [0, 2π).
     pub phase: f64,
+    /// Its phase speed now, rad/s, where it is not the nominal 2π/T: the
+    /// music's leader on a song whose tempo moves (`cycle:TIME:K:PHI:OMEGA`).
+    /// Followers take the leader's, so that they do not lag it by
+    /// Δω/(ωκ) while the tempo changes (a coherent group feels the leader
+    /// through ωκ·(L − X)).
+    pub omega: Option<f64>,
 }
 
 impl CycleMsg {
@@ -775,7 +781,19 @@ impl Message {
                 })
             }
             "cycle" => {
-                expect_fields(&fields, 4, "4 (cycle:TIME:K:PHI)", text)?;
+                if fields.len() != 5 {
+                    expect_fields(&fields, 4, "4 or 5 (cycle:TIME:K:PHI[:OMEGA])", text)?;
+                }
+                let omega = match fields.get(4) {
+                    Some(_) => {
+                        let w = number(&fields, 4, text)?;
+                        if !(w > 0.0 && w <= crate::sync::plausible::MAX_OMEGA) {
+                            return Err(invalid("the cycle's speed must be positive and plausible"));
+                        }
+                        Some(w)
+                    }
+                    None => None,
+                };
                 let k: i64 = fields[2]
                     .parse()
                     .map_err(|_| invalid("the cycle index must be an integer"))?;
@@ -787,6 +805,7 @@ impl Message {
                     time: number(&fields, 1, text)?,
                     cycle: k,
                     phase: phi,
+                    omega,
                 }))
             }
             "ping" => {
@@ -918,7 +937,10 @@ impl fmt::Display for Message {
             Self::Error { code, text } => {
                 write!(f, "error:{}:{};", code.as_str(), field_safe(text).collect::<String>())
             }
-            Self::Cycle(c) => write!(f, "cycle:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase)),
+            Self::Cycle(c) => match c.omega {
+                Some(w) => write!(f, "cycle:{}:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase), Num(w)),
+                None => write!(f, "cycle:{}:{}:{};", Num(c.time), c.cycle, Num(c.phase)),
+            },
             Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
             Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
             Self::Clock(c) => write!(
@@ -949,11 +971,29 @@ mod tests {
             time: 1_765_670_400.0,
             cycle: 41,
             phase: CycleMsg::MAX_PHASE,
+            omega: None,
         };
         assert_eq!(
             parse(Message::Cycle(c).to_wire().trim_end_matches(';')),
             Ok(Message::Cycle(c))
         );
+        // With the sender's speed (a leader whose tempo moves), and refused
+        // where the speed is none an oscillator could have.
+        let fast = CycleMsg { omega: Some(3.3), ..c };
+        let wire = Message::Cycle(fast).to_wire();
+        assert!(wire.ends_with(":3.3;"), "{wire}");
+        assert_eq!(
+            parse(Message::Cycle(fast).to_wire().trim_end_matches(';')),
+            Ok(Message::Cycle(fast))
+        );
+        for bad in [
+            "cycle:5:1:0.5:0",
+            "cycle:5:1:0.5:-1",
+            "cycle:5:1:0.5:1e9",
+            "cycle:5:1:0.5:x",
+        ] {
+            assert!(parse(bad).is_err(), "{bad} was taken");
+        }
         // A robot a hair past the wrap, 0.01 s later at T = 2 s, is in cycle 42.
         assert_eq!(c.cycle_at(c.time + 0.01, 0.02, 2.0), Some(42));
         // One still just before it is in 41.

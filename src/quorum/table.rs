@@ -422,7 +422,10 @@ impl QuorumTable {
                 if matches!(p.role, Role::Observer | Role::Operator) {
                     return refuse("an observer or operator is in no cycle");
                 }
-                p.cycle = Some(c);
+                // Only the leader's speed is shared: a robot that says one
+                // steers nobody (the median report is relayed without it).
+                let omega = if p.role == Role::Leader { c.omega } else { None };
+                p.cycle = Some(CycleMsg { omega, ..c });
                 if !p.since.is_finite() {
                     p.since = now;
                 }
@@ -580,6 +583,7 @@ mod tests {
                 time: 10.0,
                 cycle: k,
                 phase: 1.0,
+                omega: None,
             })
         };
         let state = Message::State(StateMsg {
@@ -612,6 +616,43 @@ mod tests {
         assert_eq!(t.group_cycle(20.0), None);
     }
 
+    /// The leader's speed is relayed with its cycle; a robot's is dropped,
+    /// so that no robot sets everyone's tempo.
+    #[test]
+    fn only_the_leader_s_speed_is_relayed() {
+        let mut t = table();
+        let state = Message::State(StateMsg {
+            time: 10.0,
+            x: 1.0,
+            dx: 0.0,
+            y: 0.0,
+            dy: 1.0,
+        });
+        let fast = Message::Cycle(CycleMsg {
+            time: 10.0,
+            cycle: 3,
+            phase: 1.0,
+            omega: Some(4.0),
+        });
+        for (id, role) in [(1, Role::Robot), (2, Role::Leader)] {
+            t.connect(id);
+            t.handle(
+                id,
+                Message::Hello {
+                    name: format!("p{id}"),
+                    role,
+                    drives: Drives::Sim,
+                },
+                1.0,
+            );
+            t.handle(id, state.clone(), 10.0);
+        }
+        t.handle(1, fast.clone(), 10.0);
+        assert_eq!(t.group_cycle(10.0).map(|c| (c.cycle, c.omega)), Some((3, None)));
+        t.handle(2, fast, 10.0);
+        assert_eq!(t.group_cycle(10.0).map(|c| c.omega), Some(Some(4.0)));
+    }
+
     /// One robot, the longest running of all, reports another place in the
     /// dance: the median of the others' holds, and it moves no one.
     #[test]
@@ -622,6 +663,7 @@ mod tests {
                 time: 10.0,
                 cycle: k,
                 phase,
+                omega: None,
             })
         };
         for id in 1..=4 {

@@ -279,19 +279,33 @@ pub fn run_dancing(config: RobotConfig, stop: Arc<AtomicBool>, dancer: Dancer) -
 /// is read off the playback clock every loop (phase 2π·position/T) instead of
 /// integrated, and it is announced as the leader, so it is never pulled.
 pub fn run_music_leader(
-    mut config: RobotConfig,
+    config: RobotConfig,
     stop: Arc<AtomicBool>,
     clock: Arc<dyn MusicClock>,
 ) -> anyhow::Result<RunSummary> {
+    let leader = MusicLeader::new(config.period_s).context("the leader's period must be positive")?;
+    run_music_leader_on(config, stop, clock, leader)
+}
+
+/// Runs the music's leader with `leader` reading the clock: a fixed period
+/// or a beat map ([`MusicLeader::on_beats`]), whose speed it shares with
+/// the followers as the tempo moves.
+pub fn run_music_leader_on(
+    mut config: RobotConfig,
+    stop: Arc<AtomicBool>,
+    clock: Arc<dyn MusicClock>,
+    leader: MusicLeader,
+) -> anyhow::Result<RunSummary> {
     config.leader = true;
     config.join = false;
-    run_with(config, stop, Some(clock), None)
+    config.period_s = leader.period_s();
+    run_with(config, stop, Some((clock, leader)), None)
 }
 
 fn run_with(
     config: RobotConfig,
     stop: Arc<AtomicBool>,
-    music: Option<Arc<dyn MusicClock>>,
+    music: Option<(Arc<dyn MusicClock>, MusicLeader)>,
     mut dancer: Option<Dancer>,
 ) -> anyhow::Result<RunSummary> {
     config.validate()?;
@@ -313,7 +327,13 @@ fn run_with(
             .name("chorus-net".into())
             .spawn(move || network_thread(&config, &shared))?
     };
-    let result = oscillator_loop(&config, &shared, trace.as_mut(), music.as_deref(), dancer.as_mut());
+    let result = oscillator_loop(
+        &config,
+        &shared,
+        trace.as_mut(),
+        music.as_ref().map(|(c, l)| (c.as_ref(), l)),
+        dancer.as_mut(),
+    );
     // The safe rest, whatever ended the loop; a rest the robot did not
     // confirm fails the run (after the rest of the clean-up), so that no
     // one takes a stiff NAO for one at rest.
@@ -352,7 +372,7 @@ fn oscillator_loop(
     config: &RobotConfig,
     shared: &Shared,
     mut trace: Option<&mut TraceWriter>,
-    music: Option<&dyn MusicClock>,
+    music: Option<(&dyn MusicClock, &MusicLeader)>,
     mut dancer: Option<&mut Dancer>,
 ) -> anyhow::Result<RunSummary> {
     // The server's clock first: a burst of pings answers within a few
@@ -363,13 +383,6 @@ fn oscillator_loop(
         std::thread::sleep(Duration::from_millis(5));
     }
     let started = shared.server_now();
-    let music = match music {
-        Some(clock) => Some((
-            clock,
-            MusicLeader::new(config.period_s).context("the leader's period must be positive")?,
-        )),
-        None => None,
-    };
     let deadline = config.duration_s.map(|d| started + d);
     let omega = std::f64::consts::TAU / config.period_s;
     let mut summary = RunSummary::default();
@@ -442,18 +455,30 @@ fn oscillator_loop(
         // The limits grow with the round trip the pings measure.
         let round_trip = shared.clock_estimate().map(|e| e.round_trip_s);
         core.stale_s = stale_limit(config.stale_s, round_trip);
-        let (out, music_cycle) = match music {
+        let (out, music_cycle, shared_omega) = match music {
             Some((clock, leader)) => {
                 // The reading and its time stamp, taken back to back.
                 let reading = clock.reading();
                 let l = leader.at(reading, shared.server_now());
-                (leader_outcome(l), Some(l.cycle))
+                (leader_outcome(l), Some(l.cycle), l.shared_omega)
             }
             None => {
-                let answer = shared
-                    .link()
-                    .fresh_answer(now, silence_limit(config.silence_s, round_trip));
-                (core.step(now, answer.as_ref()), None)
+                let (answer, group) = {
+                    let link = shared.link();
+                    (
+                        link.fresh_answer(now, silence_limit(config.silence_s, round_trip)),
+                        link.group_cycle,
+                    )
+                };
+                // The leader's speed where it shares one (its tempo moves),
+                // else our own: followers at their own ω would lag it by
+                // Δω/(ωκ) while the music speeds up.
+                let leader_omega = group
+                    .filter(|c| answer.is_some() && (now - c.time).abs() <= core.stale_s)
+                    .and_then(|c| c.omega)
+                    .filter(|w| (0.5 * omega..=2.0 * omega).contains(w));
+                core.set_omega(leader_omega.unwrap_or(omega));
+                (core.step(now, answer.as_ref()), None, None)
             }
         };
         cycles.update(out.phase);
@@ -484,6 +509,7 @@ fn oscillator_loop(
                 cycle: cycles.cycle(),
                 // In [0, 2π) even where rem_euclid rounds up to 2π.
                 phase: out.phase.rem_euclid(std::f64::consts::TAU).min(CycleMsg::MAX_PHASE),
+                omega: shared_omega,
             });
         }
         summary.steps += 1;

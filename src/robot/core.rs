@@ -102,6 +102,14 @@ impl AgentCore {
         &self.osc
     }
 
+    /// Runs at speed `omega` from now on (the leader's, shared while the
+    /// music's tempo moves); the state stays where it is.
+    pub fn set_omega(&mut self, omega: f64) {
+        if omega.is_finite() && omega > 0.0 {
+            self.osc.omega = omega;
+        }
+    }
+
     /// The time the state stands for.
     pub fn state_time(&self) -> f64 {
         self.state_time

@@ -21,5 +21,7 @@ pub mod naoqi;
 pub mod sink;
 pub mod trace;
 
-pub use agent::{run, run_dancing, run_music_leader, BrokenDance, Dancer, RobotConfig, RunSummary};
+pub use agent::{
+    run, run_dancing, run_music_leader, run_music_leader_on, BrokenDance, Dancer, RobotConfig, RunSummary,
+};
 pub use core::{join_target, AgentCore, Backoff, StepOutcome};

@@ -417,3 +417,63 @@ fn a_robot_that_joins_mid_show_dances_the_music_s_cycle() {
         "cycles 0–1 and the music's look alike: the check proves nothing"
     );
 }
+
+/// A song whose tempo ramps up 10 % and back (issue 17, item 3): the leader
+/// follows its beat map, every cycle on its beat, and shares its speed;
+/// the followers take it and stay within 5 ms of the leader, so of the
+/// beats they should land on, through the ramp (measured 0.92 ms). At
+/// their own ω a coherent group, which feels the leader through
+/// ωκ·(L − X), would lag it by Δω/(ωκ) = 0.1 rad at the top, 32 ms at
+/// T = 2 s (measured with the sharing turned off: 43.7 ms).
+#[test]
+fn followers_keep_to_the_beats_through_a_tempo_ramp() {
+    use chorus::music::leader::MusicLeader;
+    let _one = one_at_a_time();
+    // 120 BPM for 4 s, +10 % over 4 s, held 4 s, back over 4 s, then 120.
+    let bpm = |t: f64| {
+        let ramp = |x: f64| x.clamp(0.0, 1.0);
+        120.0 * (1.0 + 0.1 * (ramp((t - 4.0) / 4.0) - ramp((t - 12.0) / 4.0)))
+    };
+    let mut beats = vec![0.0f64];
+    while beats[beats.len() - 1] < 24.0 {
+        let t = beats[beats.len() - 1];
+        beats.push(t + 60.0 / bpm(t));
+    }
+    let leader = MusicLeader::on_beats(&beats, 4, 0).expect("a beat map");
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let playback = silent_playback(24.0, false);
+    playback.transport().play();
+    let transport = playback.transport().clone();
+    let _leader = LeaderAgent::start_on(server.addr, "music", leader, transport.clone(), None).expect("leader");
+    std::thread::sleep(Duration::from_millis(300));
+    let _robots: Vec<SimRobot> = (1..=3)
+        .map(|i| SimRobot::start(server.addr, &format!("r{i}"), PERIOD_S, false, None, None).expect("robot"))
+        .collect();
+    let watcher = Watcher::start(server.addr, "probe", None).expect("watcher");
+    // Settled before the ramp; then every broadcast until the music ends.
+    let settled = wait_for(&watcher, 6.0, |s| {
+        leader_gap(s).is_some_and(|(gap, _, n)| n == 3 && gap < 2.0)
+    });
+    assert!(settled.is_some(), "the followers never reached the music");
+    let (mut worst, mut worst_at, mut samples) = (0.0f64, 0.0, 0usize);
+    while transport.reading().position_s < 20.0 {
+        let position = transport.reading().position_s;
+        if let Some((gap, _, 3)) = leader_gap(&watcher.snapshot()) {
+            if position > 4.0 {
+                samples += 1;
+                if gap > worst {
+                    (worst, worst_at) = (gap, position);
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!(
+        "FIGURE tempo ramp ±10 %: widest follower–leader gap {worst:.3} ms (at {worst_at:.1} s), {samples} samples"
+    );
+    assert!(samples > 300, "only {samples} samples");
+    assert!(
+        worst < 5.0,
+        "a follower {worst:.2} ms from the music at {worst_at:.1} s"
+    );
+}

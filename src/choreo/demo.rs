@@ -131,6 +131,7 @@ pub fn demo_dance() -> Choreography {
             file: "../assets/demo.wav".into(),
             bpm: Some(120.0),
             offset_s: 0.0,
+            grid: None,
         }),
         tracks,
     }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 use super::file::{self, FileError};
-use super::model::{Choreography, Key, Tangent, Track};
+use super::model::{BeatGrid, Choreography, Key, Music, Tangent, Track};
 use super::nao::{Joint, Part, Pose, ALL};
 use super::validate::{validate, Finding};
 
@@ -441,6 +441,25 @@ impl Document {
             *d = dance;
             (Vec::new(), "dance replaced".into())
         })
+    }
+
+    /// Sets the music's corrected beat grid (`None`: back to the
+    /// analysis's), saved with the dance; the selection stays.
+    pub fn set_grid(&mut self, grid: Option<BeatGrid>, what: &str) -> String {
+        let selection = self.selection.clone();
+        let what = what.to_string();
+        let line = self.apply(|d| {
+            let m = d.music.get_or_insert_with(|| Music {
+                file: String::new(),
+                bpm: None,
+                offset_s: 0.0,
+                grid: None,
+            });
+            m.grid = grid;
+            (Vec::new(), what)
+        });
+        self.selection = selection;
+        line
     }
 
     /// Sets how the selected keys interpolate (both sides).

@@ -18,6 +18,6 @@ pub mod show;
 pub mod validate;
 
 pub use file::{load, parse, save, to_ron, FileError};
-pub use model::{Choreography, Key, Music, Sampler, Tangent, Track, NAO_H25};
+pub use model::{BeatGrid, Choreography, Key, Music, Sampler, Tangent, Track, NAO_H25};
 pub use nao::{forward_kinematics, Figure, Joint, Pose, JOINT_COUNT};
 pub use validate::{validate, Finding, Severity};

@@ -88,6 +88,21 @@ pub struct Music {
     /// Where the dance's time 0 is in the music, s.
     #[serde(default)]
     pub offset_s: f64,
+    /// The music's beat grid as the choreographer corrected it: the studio's
+    /// strip, the preview and `chorus leader` use it instead of the
+    /// analysis (`chorus tempo`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grid: Option<BeatGrid>,
+}
+
+/// Beats and bar starts of a piece of music, s on the music's time line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeatGrid {
+    /// Every beat, increasing.
+    pub beats: Vec<f64>,
+    /// The beats that start a bar.
+    pub downbeats: Vec<f64>,
 }
 
 /// The robot model every choreography names.

@@ -77,6 +77,36 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
     if c.cycles == 0 {
         push(Severity::Error, "", None, "cycles must be at least 1".into());
     }
+    if let Some(g) = c.music.as_ref().and_then(|m| m.grid.as_ref()) {
+        if let Some(i) = g.beats.iter().position(|b| !(b.is_finite() && *b >= 0.0)) {
+            push(
+                Severity::Error,
+                "",
+                None,
+                format!("music.grid.beats[{i}] is {}: a beat is a time ≥ 0 s", g.beats[i]),
+            );
+        } else if let Some(i) = g.beats.windows(2).position(|w| !(w[1] > w[0])) {
+            push(
+                Severity::Error,
+                "",
+                None,
+                format!(
+                    "music.grid.beats[{}] = {} s does not come after the beat before ({} s)",
+                    i + 1,
+                    g.beats[i + 1],
+                    g.beats[i]
+                ),
+            );
+        }
+        if let Some(d) = g.downbeats.iter().find(|d| !g.beats.contains(d)) {
+            push(
+                Severity::Error,
+                "",
+                None,
+                format!("music.grid.downbeats has {d} s, which is none of the beats"),
+            );
+        }
+    }
     if c.robot != super::model::NAO_H25 {
         push(
             Severity::Error,

@@ -62,22 +62,46 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
         let leader = MusicLeader::new(p).context("the period must be positive")?;
         return Ok((leader, "--period".into()));
     }
+    // The dance's grid, corrected by hand in the studio, over the analysis.
+    let dance = a.choreography.as_ref().map(|p| chorus::choreo::load(p)).transpose()?;
+    if let (Some(dance), Some(path)) = (&dance, &a.choreography) {
+        if let Some(g) = dance.music.as_ref().and_then(|m| m.grid.as_ref()) {
+            let mut gaps: Vec<f64> = g.beats.windows(2).map(|w| w[1] - w[0]).collect();
+            gaps.sort_by(f64::total_cmp);
+            let beat = gaps.get(gaps.len() / 2).copied().unwrap_or(0.5);
+            let per_cycle = (dance.period_s() / beat).round().max(1.0) as usize;
+            let origin = g
+                .downbeats
+                .first()
+                .and_then(|d| g.beats.iter().position(|b| b == d))
+                .unwrap_or(0);
+            let leader = MusicLeader::on_beats(&g.beats, per_cycle, origin)
+                .with_context(|| format!("{}: its music grid has too few beats to lead by", path.display()))?;
+            return Ok((
+                leader,
+                format!(
+                    "{}'s corrected beat grid ({} beats), a cycle every {per_cycle} beats",
+                    path.display(),
+                    g.beats.len()
+                ),
+            ));
+        }
+    }
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
         format!(
             "{}: too short to find a beat map (needs about 14 s); give --period",
             a.music.display()
         )
     })?;
-    let (per_cycle, from) = match &a.choreography {
-        Some(path) => {
-            let dance = chorus::choreo::load(path)?;
+    let (per_cycle, from) = match (&a.choreography, &dance) {
+        (Some(path), Some(dance)) => {
             let beats = (dance.period_s() * analysis.bpm / 60.0).round().max(1.0) as usize;
             (
                 beats,
                 format!("{}'s period ({} beats at the music's tempo)", path.display(), beats),
             )
         }
-        None => (analysis.meter, format!("one bar of {}", analysis.meter)),
+        _ => (analysis.meter, format!("one bar of {}", analysis.meter)),
     };
     let origin = analysis
         .downbeats

@@ -13,6 +13,7 @@
 //!   silent one. The only part with I/O.
 //! * [`leader`]: the leader's state read off the clock (pure).
 
+pub mod grid;
 pub mod leader;
 pub mod playback;
 pub mod spectrum;

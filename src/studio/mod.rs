@@ -279,6 +279,9 @@ impl Studio {
             self.dance = self.author.doc.dance().clone();
             self.sampler = Sampler::new(&self.dance);
             self.roles.main_changed(&self.dance);
+            if let Some(m) = &mut self.music {
+                m.follow(self.dance.music.as_ref());
+            }
         }
     }
 
@@ -696,8 +699,20 @@ impl Studio {
         if let Some(music) = &mut self.music {
             let period = self.dance.period_s();
             egui::Panel::bottom("chorus-transport").show(ui, |ui| {
-                if let Some(line) = music.ui(ui, period) {
+                let (line, edit) = music.ui(ui, period, self.mode == Mode::Author);
+                if let Some(line) = line {
                     self.status = line;
+                }
+                // A grid correction is an edit of the dance: saved with it,
+                // undone like any other.
+                match edit {
+                    Some(transport::GridEdit::Set(g, what)) => {
+                        self.status = self.author.doc.set_grid(Some(g), &what);
+                    }
+                    Some(transport::GridEdit::Clear) => {
+                        self.status = self.author.doc.set_grid(None, "the grid found in the music again");
+                    }
+                    None => {}
                 }
             });
         }

@@ -3,7 +3,8 @@
 
 use std::sync::{mpsc, Arc};
 
-use crate::choreo;
+use crate::choreo::{self, BeatGrid};
+use crate::music::grid;
 use crate::music::playback::{MusicClock as _, Pcm, Playback, PlaybackOptions, Transport};
 use crate::music::tempo::{self, Analysis};
 
@@ -19,6 +20,8 @@ pub enum Beats {
     },
     /// Found in the music by [`tempo::analyze`].
     Detected(Analysis),
+    /// Corrected by hand and saved with the dance.
+    Corrected(BeatGrid),
     /// The analysis runs.
     Finding,
     /// No tempo: the dance has none and the music has no beat to find.
@@ -32,6 +35,7 @@ impl Beats {
     pub fn marks(&self, duration_s: f64) -> Vec<tempo::Mark> {
         match self {
             Self::Detected(a) => tempo::marks(&a.beats, &a.downbeats),
+            Self::Corrected(g) => tempo::marks(&g.beats, &g.downbeats),
             _ => {
                 let beats = self.times(duration_s);
                 let downbeats: Vec<f64> = match self {
@@ -60,7 +64,25 @@ impl Beats {
                 (0..n.clamp(0, 100_000)).map(|k| first + k as f64 * step).collect()
             }
             Self::Detected(a) => a.beats.clone(),
+            Self::Corrected(g) => g.beats.clone(),
             _ => Vec::new(),
+        }
+    }
+
+    /// The grid to correct: the corrected one, the analysis's, or the
+    /// dance tempo's over `duration_s`.
+    pub fn grid(&self, duration_s: f64) -> Option<BeatGrid> {
+        match self {
+            Self::Corrected(g) => Some(g.clone()),
+            Self::Detected(a) => Some(grid::from_analysis(a)),
+            Self::Dance { .. } => {
+                let marks = self.marks(duration_s);
+                Some(BeatGrid {
+                    beats: marks.iter().map(|m| m.t).collect(),
+                    downbeats: marks.iter().filter(|m| m.downbeat).map(|m| m.t).collect(),
+                })
+            }
+            _ => None,
         }
     }
 
@@ -81,6 +103,7 @@ impl Beats {
                     format!("beats: {:.1} BPM in {}/4, found in the music", a.bpm, a.meter)
                 }
             }
+            Self::Corrected(g) => format!("beats: corrected by hand, bars of {}", grid::meter(g)),
             Self::Finding => "beats: finding the tempo…".into(),
             Self::Unknown => "beats: no tempo".into(),
         }
@@ -96,6 +119,22 @@ pub struct Music {
     finding: Option<mpsc::Receiver<Option<Analysis>>>,
     /// The peak level of every [`WAVEFORM_STEP_S`] of the music.
     waveform: Vec<f32>,
+    /// The grid before a hand correction (to go back to).
+    uncorrected: Option<Beats>,
+    /// Music times of the taps so far (a new run after a pause of 3 s).
+    taps: Vec<f64>,
+    /// The beat a shift-drag on the strip holds.
+    held: Option<usize>,
+}
+
+/// A correction of the beat grid made in the transport panel, for the
+/// dance's music section.
+#[derive(Debug, Clone, PartialEq)]
+pub enum GridEdit {
+    /// The corrected grid, and what was done.
+    Set(BeatGrid, String),
+    /// Back to the analysis.
+    Clear,
 }
 
 /// The waveform's resolution, s.
@@ -115,7 +154,9 @@ impl Music {
     /// Opens `pcm` for playback. The beat grid comes from the dance's tempo
     /// when it has one, else from the music (found on a thread of its own).
     pub fn open(pcm: Pcm, label: String, dance: Option<&choreo::Music>, options: &PlaybackOptions) -> Self {
+        let corrected = dance.and_then(|m| m.grid.clone());
         let (beats, finding) = match dance.and_then(|m| m.bpm.map(|bpm| (bpm, m.offset_s))) {
+            _ if corrected.is_some() => (corrected.map_or(Beats::Unknown, Beats::Corrected), None),
             Some((bpm, offset_s)) if bpm.is_finite() && bpm > 0.0 => (Beats::Dance { bpm, offset_s }, None),
             _ => {
                 let (tx, rx) = mpsc::channel();
@@ -139,6 +180,9 @@ impl Music {
             beats,
             finding,
             waveform,
+            uncorrected: None,
+            taps: Vec::new(),
+            held: None,
         }
     }
 
@@ -165,9 +209,85 @@ impl Music {
         &self.beats
     }
 
-    /// The transport panel: returns a line for the status bar when the user
-    /// did something.
-    pub fn ui(&mut self, ui: &mut egui::Ui, period_s: f64) -> Option<String> {
+    /// Follows the dance's music section: its corrected grid when it has
+    /// one (after an edit, an undo or a redo), else the grid from before.
+    pub fn follow(&mut self, music: Option<&choreo::Music>) {
+        match music.and_then(|m| m.grid.clone()) {
+            Some(g) => {
+                if self.beats != Beats::Corrected(g.clone()) {
+                    if !matches!(self.beats, Beats::Corrected(_)) {
+                        self.uncorrected = Some(self.beats.clone());
+                    }
+                    self.beats = Beats::Corrected(g);
+                }
+            }
+            None => {
+                if matches!(self.beats, Beats::Corrected(_)) {
+                    self.beats = self.uncorrected.take().unwrap_or(Beats::Unknown);
+                }
+            }
+        }
+    }
+
+    /// The grid tools: tap the tempo, set the meter, put bar 1 at the
+    /// playhead, go back to the analysis. A correction to save with the
+    /// dance, if one was made.
+    fn grid_tools(&mut self, ui: &mut egui::Ui, position: f64, duration: f64) -> Option<GridEdit> {
+        let current = self.beats().grid(duration)?;
+        let mut edit = None;
+        ui.horizontal(|ui| {
+            ui.label("grid");
+            let tap = ui
+                .button("Tap")
+                .on_hover_text("Tap along with the music, once a beat, the first tap on bar 1 (four taps or more)");
+            if tap.clicked() {
+                if self.taps.last().is_some_and(|t| position - t > 3.0 || position < *t) {
+                    self.taps.clear();
+                }
+                self.taps.push(position);
+                if let Some(g) = grid::tapped(&self.taps, duration, grid::meter(&current)) {
+                    let bpm = 60.0 / (g.beats[1] - g.beats[0]);
+                    edit = Some(GridEdit::Set(
+                        g,
+                        format!("tempo tapped: {bpm:.1} BPM ({} taps)", self.taps.len()),
+                    ));
+                }
+            }
+            let mut meter = grid::meter(&current);
+            let m = ui
+                .add(egui::DragValue::new(&mut meter).range(1..=12).prefix("bars of "))
+                .on_hover_text("Beats a bar; bar 1 stays where it is");
+            if m.changed() {
+                edit = Some(GridEdit::Set(
+                    grid::with_meter(&current, meter),
+                    format!("bars of {meter}"),
+                ));
+            }
+            if ui
+                .button("Bar 1 here")
+                .on_hover_text("The beat nearest the playhead starts a bar")
+                .clicked()
+            {
+                let g = grid::bar_starts_at(&current, position, meter);
+                edit = Some(GridEdit::Set(g, format!("bar 1 at {position:.2} s")));
+            }
+            let corrected = matches!(self.beats, Beats::Corrected(_));
+            if ui
+                .add_enabled(corrected, egui::Button::new("Reset grid"))
+                .on_hover_text("Back to the grid found in the music")
+                .clicked()
+            {
+                edit = Some(GridEdit::Clear);
+            }
+            ui.weak("shift-drag a beat on the strip to move it");
+        });
+        edit
+    }
+
+    /// The transport panel: a line for the status bar when the user did
+    /// something, and (with `edit_grid`, the author's panel) a correction
+    /// of the beat grid to save with the dance.
+    pub fn ui(&mut self, ui: &mut egui::Ui, period_s: f64, edit_grid: bool) -> (Option<String>, Option<GridEdit>) {
         let transport = self.transport().clone();
         let reading = transport.reading();
         let duration = transport.duration_s();
@@ -230,18 +350,50 @@ impl Music {
             let beats = self.beats().describe();
             ui.label(beats);
         });
+        let mut edit = if edit_grid {
+            self.grid_tools(ui, reading.position_s, duration)
+        } else {
+            None
+        };
         let marks = self.beats().marks(duration);
-        if let Some(to) = strip(ui, &marks, &self.waveform, duration, period_s, reading.position_s) {
-            transport.seek(to);
-            status = Some(format!("seek to {to:.2} s"));
+        match strip(
+            ui,
+            &marks,
+            &self.waveform,
+            duration,
+            period_s,
+            reading.position_s,
+            &mut self.held,
+        ) {
+            Some(StripAction::Seek(to)) => {
+                transport.seek(to);
+                status = Some(format!("seek to {to:.2} s"));
+            }
+            Some(StripAction::MoveBeat(i, to)) if edit_grid => {
+                if let Some(g) = self.beats().grid(duration) {
+                    edit = Some(GridEdit::Set(
+                        grid::moved(&g, i, to),
+                        format!("beat {} moved to {to:.3} s", i + 1),
+                    ));
+                }
+            }
+            _ => {}
         }
-        status
+        (status, edit)
     }
 }
 
 /// The track as a strip over its waveform: beats, downbeats with their bar
 /// numbers, counts of eight where there is room, cycle boundaries and the
 /// playhead; a click or a drag seeks. Returns where to seek.
+/// What a click or a drag on the strip asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum StripAction {
+    Seek(f64),
+    /// Beat `index` moved to the time (a shift-drag released).
+    MoveBeat(usize, f64),
+}
+
 fn strip(
     ui: &mut egui::Ui,
     marks: &[tempo::Mark],
@@ -249,7 +401,8 @@ fn strip(
     duration: f64,
     period_s: f64,
     position: f64,
-) -> Option<f64> {
+    held: &mut Option<usize>,
+) -> Option<StripAction> {
     let size = egui::vec2(ui.available_width().max(100.0), 46.0);
     let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
     let painter = ui.painter_at(rect);
@@ -336,11 +489,32 @@ fn strip(
         egui::Stroke::new(2.0, egui::Color32::from_rgb(240, 80, 70)),
     );
     let response = response.on_hover_text(
-        "Click or drag to seek; blue: oscillator cycles; grey: beats, bars numbered, counts of eight below",
+        "Click or drag to seek (shift-drag a beat to move it); blue: oscillator cycles; grey: beats, bars numbered, counts of eight below",
     );
+    let at = |p: egui::Pos2| ((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration;
+    let shift = ui.input(|i| i.modifiers.shift);
+    if shift && response.drag_started() {
+        let p = response.interact_pointer_pos()?;
+        *held = crate::music::grid::nearest(&marks.iter().map(|m| m.t).collect::<Vec<f64>>(), at(p))
+            .filter(|&i| (x(marks[i].t) - p.x).abs() <= 6.0);
+    }
+    if let Some(i) = *held {
+        let p = response.interact_pointer_pos();
+        if let Some(p) = p {
+            painter.line_segment(
+                [egui::pos2(p.x, rect.top()), egui::pos2(p.x, rect.bottom())],
+                egui::Stroke::new(2.0, egui::Color32::from_rgb(250, 200, 80)),
+            );
+        }
+        if response.drag_stopped() {
+            *held = None;
+            return p.map(|p| StripAction::MoveBeat(i, at(p)));
+        }
+        return None;
+    }
     if response.clicked() || response.dragged() {
         let p = response.interact_pointer_pos()?;
-        return Some(((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration);
+        return Some(StripAction::Seek(at(p)));
     }
     None
 }

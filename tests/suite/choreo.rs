@@ -297,6 +297,7 @@ fn files_round_trip_exactly_and_saves_are_atomic() {
         file: "song.ogg".into(),
         bpm: Some(117.5),
         offset_s: 0.25,
+        grid: None,
     });
     let text = choreo::to_ron(&c).expect("ron");
     let back = choreo::parse(&text, "t").unwrap_or_else(|e| panic!("{e}"));

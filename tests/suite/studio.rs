@@ -733,3 +733,51 @@ fn phases_are_read_on_the_servers_clock() {
         assert!((pa.error_ms - pb.error_ms).abs() < 1e-6, "{}", pa.name);
     }
 }
+
+/// The beat grid corrected by hand (issue 17, item 4): "Bar 1 here" at the
+/// playhead (5 s) makes the beat there a downbeat, every fourth beat either
+/// side too; the correction is an edit of the dance, saved in its music
+/// section, shown on the strip, and undone like any other.
+#[test]
+fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
+    use chorus::choreo::edit::Document;
+    let dir = temp_dir("grid");
+    let path = dir.join("dance.ron");
+    Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
+    let doc = Document::open(&path).expect("open");
+    let mut h = author_harness(doc, Some(paused_music()));
+    h.run();
+    h.get_by_label("beats: 120.0 BPM from the dance");
+    // The demo grid: 120 BPM from 0 s, bars from 0 s. Bar 1 a beat later.
+    h.state_mut().music().expect("music").transport().seek(5.5);
+    h.run();
+    h.get_by_label("Bar 1 here").click();
+    h.run();
+    h.get_by_label("bar 1 at 5.50 s");
+    let grid = h
+        .state_mut()
+        .author()
+        .doc
+        .dance()
+        .music
+        .as_ref()
+        .and_then(|m| m.grid.clone())
+        .expect("a grid in the dance");
+    assert!(
+        grid.downbeats.contains(&5.5) && grid.downbeats.contains(&1.5),
+        "{:?}",
+        &grid.downbeats[..4]
+    );
+    assert!(!grid.downbeats.contains(&5.0));
+    h.get_by_label("beats: corrected by hand, bars of 4");
+    // Saved with the dance.
+    h.state_mut().author().doc.save().expect("save");
+    let saved = chorus::choreo::load(&path).expect("load");
+    assert_eq!(saved.music.and_then(|m| m.grid), Some(grid));
+    // And undone like any edit: the dance's own grid again.
+    h.state_mut().author().doc.undo();
+    h.run();
+    h.run();
+    h.get_by_label("beats: 120.0 BPM from the dance");
+    let _ = std::fs::remove_dir_all(&dir);
+}

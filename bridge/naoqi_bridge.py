@@ -110,8 +110,8 @@ def main():
             except RuntimeError as e:
                 session = motion = None
                 emit("disconnected", reason=str(e), retry_s=retry)
-                # Until the next try, only a rest or a start matters (moves
-                # are dropped: the newest is taken after the reconnect).
+                # Until the next try: a rest ends it, a start or a move is
+                # the pose the slow move goes to after the reconnect.
                 deadline = time.monotonic() + retry
                 retry = min(retry * 2.0, RETRY_MOST_S)
                 while True:
@@ -124,6 +124,9 @@ def main():
                         return
                     if msg is not None and msg.get("op") == "start":
                         started = msg
+                    elif msg is not None and msg.get("op") == "move":
+                        # The pose to go back to once the NAO is there.
+                        newest = msg
                 continue
         msg = inbox.take(0.1)
         if msg is None:

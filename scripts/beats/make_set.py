@@ -9,7 +9,7 @@ styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
     scripts/beats/make_set.py OUT_DIR [--set dev|heldout|all]
 
-writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz) and NAME.json:
+writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
  "style": ..., "drums": bool, "tempo": "const" | "ramp" | "jump" | "rubato"}.
 Deterministic: each song's chords and rubato come from its own seed.
@@ -105,7 +105,7 @@ def reference(mid, per_bar, bars):
     return beats, downbeats, 60.0 / gaps[len(gaps) // 2]
 
 
-def render(song, out_dir):
+def render(song, out_dir, rate=RATE):
     name, groove, per_bar, bpm, bars, drums, plan, seed = song
     os.makedirs(out_dir, exist_ok=True)
     wav = os.path.join(out_dir, name + ".wav")
@@ -117,7 +117,7 @@ def render(song, out_dir):
             f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed))
         subprocess.run(["mma", "-f", mid, src], check=True, capture_output=True)
         subprocess.run(
-            ["fluidsynth", "-ni", "-g", "0.6", "-r", str(RATE), "-F", stereo, SOUNDFONT, mid],
+            ["fluidsynth", "-ni", "-g", "0.6", "-r", str(rate), "-F", stereo, SOUNDFONT, mid],
             check=True,
             capture_output=True,
         )
@@ -168,11 +168,12 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
     p.add_argument("--set", choices=["dev", "heldout", "all"], default="all")
+    p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
     sets = {"dev": DEV, "heldout": HELDOUT}
     for which in (["dev", "heldout"] if a.set == "all" else [a.set]):
         for song in sets[which]:
-            render(song, os.path.join(a.out, which))
+            render(song, os.path.join(a.out, which), a.rate)
             print("%s/%s" % (which, song[0]), flush=True)
 
 

@@ -98,6 +98,19 @@ pub fn validate(c: &Choreography) -> Vec<Finding> {
                 ),
             );
         }
+        if let Some(i) = g.downbeats.windows(2).position(|w| !(w[1] > w[0])) {
+            push(
+                Severity::Error,
+                "",
+                None,
+                format!(
+                    "music.grid.downbeats[{}] = {} s does not come after the one before ({} s)",
+                    i + 1,
+                    g.downbeats[i + 1],
+                    g.downbeats[i]
+                ),
+            );
+        }
         if let Some(d) = g.downbeats.iter().find(|d| !g.beats.contains(d)) {
             push(
                 Severity::Error,

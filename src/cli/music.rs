@@ -7,7 +7,7 @@ use std::sync::Arc;
 use anyhow::Context as _;
 use clap::Args;
 
-use chorus::music::leader::MusicLeader;
+use chorus::music::leader::{MusicLeader, BEATS_PER_CYCLE};
 use chorus::music::playback::{decode_file, Pcm, Playback, PlaybackOptions};
 use chorus::music::{synth, tempo, wav};
 use chorus::robot::{self, RobotConfig};
@@ -89,7 +89,7 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
     }
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
         format!(
-            "{}: too short to find a beat map (needs about 14 s); give --period",
+            "{}: too short or too quiet for a beat map (it needs about 4 s of beats); give --period",
             a.music.display()
         )
     })?;
@@ -101,7 +101,13 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
                 format!("{}'s period ({} beats at the music's tempo)", path.display(), beats),
             )
         }
-        _ => (analysis.meter, format!("one bar of {}", analysis.meter)),
+        // Four beats, not the meter found: the meter is the analysis's
+        // least sure figure (docs/results.md i), and a wrong one would
+        // change every follower's speed by a quarter or more.
+        _ => (
+            BEATS_PER_CYCLE as usize,
+            format!("{BEATS_PER_CYCLE} beats (bars of {} found)", analysis.meter),
+        ),
     };
     let origin = analysis
         .downbeats
@@ -177,8 +183,12 @@ pub struct TempoArgs {
 
 pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
     let pcm = decode_file(&a.file)?;
-    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate())
-        .with_context(|| format!("{}: too short to find a tempo (needs about 14 s)", a.file.display()))?;
+    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
+        format!(
+            "{}: too short or too quiet for a beat map (it needs about 4 s of beats)",
+            a.file.display()
+        )
+    })?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {

@@ -17,7 +17,8 @@ pub fn from_analysis(a: &Analysis) -> BeatGrid {
 /// Beats a bar: the most common spacing of the downbeats, in beats (4
 /// with fewer than two downbeats).
 pub fn meter(g: &BeatGrid) -> usize {
-    let places = downbeat_indices(g);
+    let mut places = downbeat_indices(g);
+    places.sort_unstable();
     let mut counts = [0usize; 13];
     for w in places.windows(2) {
         if let Some(c) = counts.get_mut(w[1] - w[0]) {

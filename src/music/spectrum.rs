@@ -25,6 +25,8 @@ const HIGHEST_HZ: f64 = 8000.0;
 const LOW_HZ: f64 = 200.0;
 /// Chroma from these frequencies (C2 to C7).
 const CHROMA_HZ: (f64, f64) = (65.0, 2100.0);
+/// The analysis window, s: 1 024 samples at 22.05 kHz, 2 048 at 44.1 kHz.
+const WINDOW_S: f64 = 1024.0 / 22_050.0;
 /// Each frame's flux compares it with the frame this long before (the
 /// window overlaps its neighbours by far more than a hop).
 const FLUX_LAG_S: f64 = 0.02;
@@ -48,8 +50,8 @@ pub struct Features {
 pub fn features(samples: &[f32], sample_rate: u32) -> Features {
     let (hop, rate) = hop(sample_rate);
     let sr = f64::from(sample_rate);
-    let n = (sr * 0.046).round().max(64.0) as usize;
-    let n = n.next_power_of_two();
+    // The same window in time at every rate (rustfft takes any length).
+    let n = (sr * WINDOW_S).round().max(64.0) as usize;
     let frames = if samples.len() >= n {
         (samples.len() - n) / hop + 1
     } else {

@@ -122,8 +122,8 @@ pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
 }
 
 /// The local beat period in frames at every frame: the global `period`
-/// followed through tempo changes. Every second, the lag within ±25 % of
-/// the period whose multiples the autocorrelation of the surrounding
+/// followed through tempo changes. Every second, the lag within −22 % to
+/// +28 % of the period whose multiples the autocorrelation of the surrounding
 /// [`LOCAL_WINDOW_S`] favours most; a median over five of those, held
 /// between them.
 fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
@@ -224,8 +224,9 @@ pub const METERS: [usize; 5] = [2, 3, 4, 5, 6];
 /// beat against the beat before) plus half its bass onset, as z-scores;
 /// the meter is the one whose best phase stands out most over the other
 /// beats; the phase is then followed by dynamic programming (a beat is
-/// the next beat of the bar, or, at a price, a new bar starts: a beat
-/// missed or added), so that a slip costs a few bars, not the song.
+/// the next beat of the bar, or, at a price, it takes any place in the
+/// bar: a beat missed or added), so that a slip costs a few bars, not the
+/// song.
 fn bars(features: &Features, frames: &[usize]) -> (usize, Vec<usize>) {
     let n = frames.len();
     if n < 8 {
@@ -397,6 +398,10 @@ pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
     }
     let time = |k: usize| k as f64 / rate + features.offset_s - ONSET_LAG_S;
     let beats: Vec<f64> = frames.iter().map(|&k| time(k)).collect();
+    if beats.len() < 2 {
+        // Silence, or one onset: no beat to keep.
+        return None;
+    }
     let (meter, bar_starts) = bars(&features, &frames);
     let downbeats = bar_starts.iter().map(|&i| beats[i]).collect();
     let tempo = tempo_curve(&beats);
@@ -527,6 +532,12 @@ mod tests {
         assert_eq!(bars, [0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3]);
         assert_eq!(counts, [7, 8, 1, 2, 3, 4, 5, 6, 7, 8, 1, 2]);
         assert_eq!(m.iter().filter(|m| m.downbeat).count(), 3);
+    }
+
+    /// Silence has no beat map (it used to give one beat at 120 BPM).
+    #[test]
+    fn silence_has_no_beats() {
+        assert!(analyze(&vec![0.0; 22_050 * 6], 22_050).is_none());
     }
 
     #[test]

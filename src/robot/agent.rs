@@ -429,6 +429,8 @@ fn oscillator_loop(
     let mut clamped = [false; crate::choreo::nao::JOINT_COUNT];
     let mut too_fast = [false; crate::choreo::nao::JOINT_COUNT];
     let mut speed = SpeedLimiter::new();
+    // Said once: a leader's speed this robot will not run at.
+    let mut speed_refused = false;
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
         let k = shared
@@ -473,10 +475,19 @@ fn oscillator_loop(
                 // The leader's speed where it shares one (its tempo moves),
                 // else our own: followers at their own ω would lag it by
                 // Δω/(ωκ) while the music speeds up.
-                let leader_omega = group
+                let offered = group
                     .filter(|c| answer.is_some() && (now - c.time).abs() <= core.stale_s)
-                    .and_then(|c| c.omega)
-                    .filter(|w| (0.5 * omega..=2.0 * omega).contains(w));
+                    .and_then(|c| c.omega);
+                let leader_omega = offered.filter(|w| (0.5 * omega..=2.0 * omega).contains(w));
+                if offered.is_some() && leader_omega.is_none() && !speed_refused {
+                    speed_refused = true;
+                    tracing::warn!(
+                        offered = offered.unwrap_or(0.0),
+                        own = omega,
+                        "the leader's speed is more than twice or under half this robot's: running at its own \
+                         (is its --period the dance's?)"
+                    );
+                }
                 core.set_omega(leader_omega.unwrap_or(omega));
                 (core.step(now, answer.as_ref()), None, None)
             }

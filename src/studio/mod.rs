@@ -123,6 +123,8 @@ pub struct Studio {
     synced_revision: u64,
     /// The point of the robot being posed by a Ctrl-drag in the 3D view.
     grip: Option<crate::render::pose_drag::Grip>,
+    /// The show's health, followed over time.
+    health: crate::sync::health::Monitor,
 }
 
 /// What the studio's window is for.
@@ -256,6 +258,7 @@ impl Studio {
             roles: roles::Roles::default(),
             synced_revision: 0,
             grip: None,
+            health: crate::sync::health::Monitor::new(crate::sync::health::Thresholds::default()),
         }
     }
 
@@ -400,8 +403,16 @@ impl Studio {
         }
     }
 
-    fn operator_panel(&mut self, ui: &mut egui::Ui, snapshot: &Snapshot, spread_ms: Option<f64>, now: f64) {
+    fn operator_panel(
+        &mut self,
+        ui: &mut egui::Ui,
+        snapshot: &Snapshot,
+        spread_ms: Option<f64>,
+        now: f64,
+        health: &(crate::sync::health::Health, Vec<Vec<String>>),
+    ) {
         ui.heading("Operator");
+        show_health(ui, health, &self.health.thresholds);
         let live = matches!(self.feed, Feed::Live { .. });
         let slider = ui.add_enabled(live, egui::Slider::new(&mut self.kappa, 0.0..=4.0).text("κ coupling"));
         if slider.changed() {
@@ -419,10 +430,15 @@ impl Studio {
             Some(i) if i > 0.0 => format!("broadcast {:.0} Hz", 1.0 / i),
             _ => "broadcast: —".into(),
         });
-        ui.label(match spread_ms {
-            Some(s) => format!("widest gap {s:.2} ms"),
-            None => "widest gap: —".into(),
-        });
+        match spread_ms {
+            Some(s) => {
+                let c = phase::error_colour(ui, s, &self.health.thresholds);
+                ui.colored_label(c, format!("widest gap {s:.2} ms"));
+            }
+            None => {
+                ui.label("widest gap: —");
+            }
+        }
         if live {
             // The studio reads every timestamp on the server's clock.
             let text = match snapshot.clock {
@@ -578,6 +594,50 @@ fn operator_thread(
     tx
 }
 
+/// The show's state, large and coloured, with the figures it comes from
+/// and, where the group split, its clusters by name.
+fn show_health(
+    ui: &mut egui::Ui,
+    (h, clusters): &(crate::sync::health::Health, Vec<Vec<String>>),
+    th: &crate::sync::health::Thresholds,
+) {
+    use crate::sync::health::ShowState;
+    let colour = match h.state {
+        ShowState::InSync => egui::Color32::from_rgb(110, 200, 120),
+        ShowState::Converging | ShowState::Gathering => egui::Color32::from_rgb(120, 170, 230),
+        ShowState::Degraded | ShowState::Stopped => egui::Color32::from_rgb(230, 170, 60),
+        ShowState::Split => egui::Color32::from_rgb(235, 85, 75),
+    };
+    ui.label(
+        egui::RichText::new(h.state.word().to_uppercase())
+            .size(24.0)
+            .strong()
+            .color(colour),
+    )
+    .on_hover_text(format!(
+        "in sync: widest gap and every robot's error against the music within {} ms; converging: not yet, {} s after robots came; split: groups more than {} ms apart",
+        th.in_sync_ms, th.converge_s, th.split_ms
+    ));
+    if let Some(e) = h.leader_error_ms {
+        let c = phase::error_colour(ui, e, th);
+        ui.colored_label(c, format!("furthest from the music {e:.1} ms"));
+    }
+    if h.state == ShowState::Split {
+        let red = egui::Color32::from_rgb(235, 85, 75);
+        for (k, names) in clusters.iter().filter(|c| c.len() >= 2).take(4).enumerate() {
+            ui.colored_label(red, format!("group {}: {}", k + 1, names.join(", ")));
+        }
+        let alone: Vec<&str> = clusters
+            .iter()
+            .filter(|c| c.len() == 1)
+            .map(|c| c[0].as_str())
+            .collect();
+        if !alone.is_empty() {
+            ui.colored_label(red, format!("alone: {}", alone.join(", ")));
+        }
+    }
+}
+
 fn spread_plot(ui: &mut egui::Ui, history: &VecDeque<(f64, f64)>, now: f64) {
     let (rect, _) = ui.allocate_exact_size(egui::vec2(ui.available_width().max(120.0), 90.0), egui::Sense::hover());
     let painter = ui.painter_at(rect);
@@ -661,6 +721,32 @@ impl Studio {
             .map(|p| p.phase)
             .collect();
         let spread_ms = (!fresh.is_empty()).then(|| crate::sync::phase_spread(&fresh, omega).max_ms);
+        let health = {
+            use crate::sync::health::Dancer;
+            let robots: Vec<&phase::Participant> = list.iter().filter(|p| p.role == Role::Robot).collect();
+            let dancers: Vec<Dancer> = robots
+                .iter()
+                .map(|p| Dancer {
+                    phase: p.phase,
+                    fresh: !p.stale,
+                })
+                .collect();
+            let leader = list
+                .iter()
+                .find(|p| p.role == Role::Leader && !p.stale)
+                .map(|p| (p.phase, p.moving));
+            let h = self.health.assess(now, &dancers, omega, leader);
+            let names: Vec<Vec<String>> = h
+                .clusters
+                .iter()
+                .map(|c| {
+                    let mut names: Vec<String> = c.iter().map(|&i| robots[i].name.clone()).collect();
+                    names.sort_by(|a, b| phase::natural_cmp(a, b));
+                    names
+                })
+                .collect();
+            (h, names)
+        };
         if let Some(s) = spread_ms {
             if self.spread.back().is_none_or(|(t, _)| now - t >= 0.1) {
                 self.spread.push_back((now, s));
@@ -754,7 +840,7 @@ impl Studio {
             self.sync_dance();
         } else {
             egui::Panel::left("chorus-operator").default_size(230.0).show(ui, |ui| {
-                self.operator_panel(ui, &snapshot, spread_ms, now);
+                self.operator_panel(ui, &snapshot, spread_ms, now, &health);
             });
             egui::Panel::right("chorus-phase").default_size(330.0).show(ui, |ui| {
                 ui.heading("Phases");

@@ -29,6 +29,8 @@ pub struct Participant {
     pub error_ms: f64,
     /// Its clock against the server's, as it measured it (ping/pong).
     pub clock: Option<ClockReport>,
+    /// Its state moves (a paused leader's stands).
+    pub moving: bool,
 }
 
 /// One participant as one broadcast showed it.
@@ -74,10 +76,11 @@ pub fn participants(
                 latency_s,
                 error_ms: 0.0,
                 clock: p.clock,
+                moving: p.state.dx.hypot(p.state.dy) > 1e-9,
             }
         })
         .collect();
-    list.sort_by(|a, b| a.name.cmp(&b.name));
+    list.sort_by(|a, b| natural_cmp(&a.name, &b.name));
     let fresh_followers: Vec<f64> = list
         .iter()
         .filter(|p| p.role == Role::Robot && !p.stale)
@@ -146,8 +149,55 @@ pub fn circle(ui: &mut egui::Ui, list: &[Participant], mean_vec: (f64, f64), siz
     }
 }
 
+/// Names in the order people count them: `sim2` before `sim10` (runs of
+/// digits compare as numbers).
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    fn parts(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for i in 1..=bytes.len() {
+            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
+    }
+    let (pa, pb) = (parts(a), parts(b));
+    for (x, y) in pa.iter().zip(&pb) {
+        let o = match (x.0, y.0) {
+            (true, true) => {
+                let (tx, ty) = (x.1.trim_start_matches('0'), y.1.trim_start_matches('0'));
+                tx.len().cmp(&ty.len()).then(tx.cmp(ty))
+            }
+            _ => x.1.cmp(y.1),
+        };
+        if o != std::cmp::Ordering::Equal {
+            return o;
+        }
+    }
+    pa.len().cmp(&pb.len()).then(a.cmp(b))
+}
+
+/// The colour of an error against the leader (or the group), ms, by the
+/// health thresholds: within "in sync" plain, within ten times it amber,
+/// past it red.
+pub fn error_colour(ui: &egui::Ui, error_ms: f64, th: &crate::sync::health::Thresholds) -> Color32 {
+    let e = error_ms.abs();
+    if e <= th.in_sync_ms {
+        ui.visuals().text_color()
+    } else if e <= 10.0 * th.in_sync_ms {
+        Color32::from_rgb(230, 170, 60)
+    } else {
+        Color32::from_rgb(235, 85, 75)
+    }
+}
+
 /// The list beside the circle.
 pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
+    let th = crate::sync::health::Thresholds::default();
+    let leader_paused = list.iter().any(|p| p.role == Role::Leader && !p.stale && !p.moving);
     egui::Grid::new("phase-table")
         .striped(true)
         .num_columns(6)
@@ -173,7 +223,18 @@ pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
                     _ => "robot",
                 };
                 weak(ui, role.to_string());
-                weak(ui, format!("{:+.1} ms", p.error_ms));
+                // The error against the leader, coloured by threshold; with
+                // the leader paused, every row says so.
+                let error = if leader_paused && p.role == Role::Robot {
+                    format!("{:+.1} ms (paused)", p.error_ms)
+                } else {
+                    format!("{:+.1} ms", p.error_ms)
+                };
+                if p.stale {
+                    ui.weak(error);
+                } else {
+                    ui.colored_label(error_colour(ui, p.error_ms, &th), error);
+                }
                 weak(ui, format!("{:.0} ms", p.age_s * 1000.0));
                 weak(
                     ui,
@@ -199,4 +260,16 @@ pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
                 ui.end_row();
             }
         });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::natural_cmp;
+
+    #[test]
+    fn names_sort_as_people_count() {
+        let mut names = vec!["sim10", "sim2", "nao", "sim1", "sim02b", "r9", "r10"];
+        names.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(names, ["nao", "r9", "r10", "sim1", "sim2", "sim02b", "sim10"]);
+    }
 }

@@ -117,8 +117,8 @@ pub struct Music {
     pub label: String,
     beats: Beats,
     finding: Option<mpsc::Receiver<Option<Analysis>>>,
-    /// The peak level of every [`WAVEFORM_STEP_S`] of the music.
-    waveform: Vec<f32>,
+    /// The peak level of every step of the music, and the step, s.
+    waveform: (Vec<f32>, f64),
     /// The grid before a hand correction (to go back to).
     uncorrected: Option<Beats>,
     /// Music times of the taps so far (a new run after a pause of 3 s).
@@ -140,14 +140,17 @@ pub enum GridEdit {
 /// The waveform's resolution, s.
 const WAVEFORM_STEP_S: f64 = 0.01;
 
-/// The peak of each [`WAVEFORM_STEP_S`] of `pcm`, all channels.
-fn waveform(pcm: &Pcm) -> Vec<f32> {
+/// The peak of each step of about [`WAVEFORM_STEP_S`] of `pcm`, all
+/// channels, and the step's exact length, s.
+fn waveform(pcm: &Pcm) -> (Vec<f32>, f64) {
     let frame = usize::from(pcm.channels()).max(1);
-    let step = ((f64::from(pcm.rate()) * WAVEFORM_STEP_S) as usize).max(1) * frame;
-    pcm.samples()
-        .chunks(step)
+    let frames = ((f64::from(pcm.rate()) * WAVEFORM_STEP_S) as usize).max(1);
+    let peaks = pcm
+        .samples()
+        .chunks(frames * frame)
         .map(|c| c.iter().fold(0.0f32, |m, v| m.max(v.abs())))
-        .collect()
+        .collect();
+    (peaks, frames as f64 / f64::from(pcm.rate().max(1)))
 }
 
 impl Music {
@@ -156,7 +159,6 @@ impl Music {
     pub fn open(pcm: Pcm, label: String, dance: Option<&choreo::Music>, options: &PlaybackOptions) -> Self {
         let corrected = dance.and_then(|m| m.grid.clone());
         let (beats, finding) = match dance.and_then(|m| m.bpm.map(|bpm| (bpm, m.offset_s))) {
-            _ if corrected.is_some() => (corrected.map_or(Beats::Unknown, Beats::Corrected), None),
             Some((bpm, offset_s)) if bpm.is_finite() && bpm > 0.0 => (Beats::Dance { bpm, offset_s }, None),
             _ => {
                 let (tx, rx) = mpsc::channel();
@@ -174,13 +176,19 @@ impl Music {
             }
         };
         let waveform = waveform(&pcm);
+        // A grid corrected by hand shows; what it corrects (the dance's
+        // tempo, or the analysis when it comes) is kept for a reset.
+        let (beats, uncorrected) = match corrected {
+            Some(g) => (Beats::Corrected(g), Some(beats)),
+            None => (beats, None),
+        };
         Self {
             playback: Playback::open(pcm, options),
             label,
             beats,
             finding,
             waveform,
-            uncorrected: None,
+            uncorrected,
             taps: Vec::new(),
             held: None,
         }
@@ -194,16 +202,20 @@ impl Music {
     /// The beat grid (after the analysis, when one ran).
     pub fn beats(&mut self) -> &Beats {
         if let Some(rx) = &self.finding {
-            match rx.try_recv() {
-                Ok(found) => {
-                    self.beats = found.map_or(Beats::Unknown, Beats::Detected);
-                    self.finding = None;
+            let found = match rx.try_recv() {
+                Ok(found) => Some(found.map_or(Beats::Unknown, Beats::Detected)),
+                Err(mpsc::TryRecvError::Disconnected) => Some(Beats::Unknown),
+                Err(mpsc::TryRecvError::Empty) => None,
+            };
+            if let Some(found) = found {
+                self.finding = None;
+                // Under a hand correction the analysis is what a reset
+                // goes back to.
+                if matches!(self.beats, Beats::Corrected(_)) {
+                    self.uncorrected = Some(found);
+                } else {
+                    self.beats = found;
                 }
-                Err(mpsc::TryRecvError::Disconnected) => {
-                    self.beats = Beats::Unknown;
-                    self.finding = None;
-                }
-                Err(mpsc::TryRecvError::Empty) => {}
             }
         }
         &self.beats
@@ -223,7 +235,11 @@ impl Music {
             }
             None => {
                 if matches!(self.beats, Beats::Corrected(_)) {
-                    self.beats = self.uncorrected.take().unwrap_or(Beats::Unknown);
+                    let back = match &self.finding {
+                        Some(_) => Beats::Finding,
+                        None => Beats::Unknown,
+                    };
+                    self.beats = self.uncorrected.take().unwrap_or(back);
                 }
             }
         }
@@ -241,7 +257,7 @@ impl Music {
                 .button("Tap")
                 .on_hover_text("Tap along with the music, once a beat, the first tap on bar 1 (four taps or more)");
             if tap.clicked() {
-                if self.taps.last().is_some_and(|t| position - t > 3.0 || position < *t) {
+                if self.taps.last().is_some_and(|t| position - t > 3.0 || position <= *t) {
                     self.taps.clear();
                 }
                 self.taps.push(position);
@@ -356,15 +372,8 @@ impl Music {
             None
         };
         let marks = self.beats().marks(duration);
-        match strip(
-            ui,
-            &marks,
-            &self.waveform,
-            duration,
-            period_s,
-            reading.position_s,
-            &mut self.held,
-        ) {
+        let held = if edit_grid { Some(&mut self.held) } else { None };
+        match strip(ui, &marks, &self.waveform, duration, period_s, reading.position_s, held) {
             Some(StripAction::Seek(to)) => {
                 transport.seek(to);
                 status = Some(format!("seek to {to:.2} s"));
@@ -397,11 +406,11 @@ enum StripAction {
 fn strip(
     ui: &mut egui::Ui,
     marks: &[tempo::Mark],
-    waveform: &[f32],
+    (waveform, step_s): &(Vec<f32>, f64),
     duration: f64,
     period_s: f64,
     position: f64,
-    held: &mut Option<usize>,
+    held: Option<&mut Option<usize>>,
 ) -> Option<StripAction> {
     let size = egui::vec2(ui.available_width().max(100.0), 46.0);
     let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
@@ -421,8 +430,8 @@ fn strip(
                 (c + 1) as f64 / columns as f64 * duration,
             );
             let (a, b) = (
-                ((t0 / WAVEFORM_STEP_S) as usize).min(waveform.len() - 1),
-                ((t1 / WAVEFORM_STEP_S) as usize).clamp(0, waveform.len()),
+                ((t0 / step_s) as usize).min(waveform.len() - 1),
+                ((t1 / step_s) as usize).clamp(0, waveform.len()),
             );
             let peak = waveform[a..b.max(a + 1)].iter().fold(0.0f32, |m, v| m.max(*v)).min(1.0);
             let h = peak * (rect.height() * 0.45);
@@ -492,6 +501,14 @@ fn strip(
         "Click or drag to seek (shift-drag a beat to move it); blue: oscillator cycles; grey: beats, bars numbered, counts of eight below",
     );
     let at = |p: egui::Pos2| ((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration;
+    // Beats move only where the grid is edited (the author's panel).
+    let Some(held) = held else {
+        if response.clicked() || response.dragged() {
+            let p = response.interact_pointer_pos()?;
+            return Some(StripAction::Seek(at(p)));
+        }
+        return None;
+    };
     let shift = ui.input(|i| i.modifiers.shift);
     if shift && response.drag_started() {
         let p = response.interact_pointer_pos()?;
@@ -537,6 +554,37 @@ mod tests {
             offset_s: 2.5,
         };
         assert_eq!(b.times(3.0), vec![0.5, 1.5, 2.5]);
+    }
+
+    /// A dance saved with a corrected grid opens on it, and a reset goes
+    /// back to what it corrected (here the dance's tempo), not to nothing.
+    #[test]
+    fn a_saved_grid_shows_and_a_reset_goes_back_to_the_dance_tempo() {
+        let grid = BeatGrid {
+            beats: vec![0.1, 0.6, 1.1, 1.6],
+            downbeats: vec![0.1],
+        };
+        let saved = choreo::Music {
+            file: String::new(),
+            bpm: Some(120.0),
+            offset_s: 0.0,
+            grid: Some(grid.clone()),
+        };
+        let options = PlaybackOptions {
+            silent: true,
+            ..PlaybackOptions::default()
+        };
+        let mut m = Music::open(Pcm::silence(4.0), "x".into(), Some(&saved), &options);
+        assert_eq!(m.beats(), &Beats::Corrected(grid));
+        let reset = choreo::Music { grid: None, ..saved };
+        m.follow(Some(&reset));
+        assert_eq!(
+            m.beats(),
+            &Beats::Dance {
+                bpm: 120.0,
+                offset_s: 0.0
+            }
+        );
     }
 
     #[test]

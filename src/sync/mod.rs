@@ -16,6 +16,7 @@
 //!   the order parameter r.
 
 pub mod clock_offset;
+pub mod health;
 pub mod mean;
 pub mod metrics;
 pub mod oscillator;

@@ -465,6 +465,7 @@ fn followers_keep_to_the_beats_through_a_tempo_ramp() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    assert!(gaps.len() > 300, "only {} samples", gaps.len());
     gaps.sort_by(|a, b| a.0.total_cmp(&b.0));
     let at = |q: f64| gaps[((gaps.len() - 1) as f64 * q) as usize];
     let (median, p95, worst) = (at(0.5), at(0.95), at(1.0));
@@ -476,7 +477,6 @@ fn followers_keep_to_the_beats_through_a_tempo_ramp() {
         worst.1,
         gaps.len()
     );
-    assert!(gaps.len() > 300, "only {} samples", gaps.len());
     // The 95th percentile: a state delayed on a loaded machine shows as one
     // wide gap in the watcher, which is the watcher's, not the robots'.
     assert!(

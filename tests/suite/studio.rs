@@ -143,6 +143,9 @@ fn main_window_snapshot() {
     h.get_by_label("music");
     // Errors against the leader: r2 is 0.05 rad (15.9 ms) behind.
     h.get_by_label("-15.9 ms");
+    // The show's state from those figures: apart by 95 ms, just seen.
+    h.get_by_label("CONVERGING");
+    h.get_by_label("furthest from the music 95.5 ms");
     // The NAO's clock against the server's, as it reported it.
     h.get_by_label("+1502.3 ms");
     h.get_by_label("N = 9 in the quorum");
@@ -780,4 +783,31 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     h.run();
     h.get_by_label("beats: 120.0 BPM from the dance");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Two groups half a cycle apart (issue 18, item 1): the console says
+/// SPLIT and names each group's robots.
+#[test]
+fn a_split_is_detected_and_its_groups_named() {
+    let mut snap = fixed_snapshot();
+    let omega = std::f64::consts::PI;
+    // r1-r4 where they are (near the leader), r5-r7 half a cycle on.
+    for p in snap.peers.iter_mut() {
+        if ["r5", "r6", "r7"].contains(&p.name.as_str()) {
+            let (x, y) = (p.state.x, p.state.y);
+            p.state.x = -x;
+            p.state.y = -y;
+            p.state.dx = y * omega;
+            p.state.dy = -x * omega;
+        }
+    }
+    let mut h = studio_harness([1280.0, 720.0], |rs| {
+        Studio::fixed(snap, dance(), Box::new(|| T0))
+            .with_music(paused_music())
+            .with_gpu(Some(rs))
+    });
+    h.run();
+    h.get_by_label("SPLIT");
+    h.get_by_label("group 1: r1, r2, r3, r4");
+    h.get_by_label("group 2: r5, r6, r7");
 }

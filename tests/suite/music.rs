@@ -277,6 +277,7 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
     assert!(joined.is_some(), "no convergence before the loop");
     // Watch across the loop point.
     let mut widest: f64 = 0.0;
+    let mut all = Vec::new();
     let mut wrapped_at = None;
     let mut last = transport.reading().position_s;
     let start = Instant::now();
@@ -290,14 +291,30 @@ fn a_loop_of_whole_cycles_does_not_disturb_the_followers() {
         last = pos;
         if let Some((gap, _, _)) = leader_gap(&watcher.snapshot()) {
             widest = widest.max(gap);
+            all.push((start.elapsed().as_secs_f64(), gap));
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    eprintln!("widest gap across the loop: {widest:.2} ms");
     assert!(wrapped_at.is_some(), "the track did not loop");
-    // Noise on a loaded 2-core machine is a few ms; a loop that jolted the
-    // phase would throw them a fraction of a cycle off (a tenth of T is 200 ms).
-    assert!(widest < 10.0, "the loop threw the followers {widest:.2} ms off");
+    assert!(all.len() > 100, "only {} samples", all.len());
+    let mut sorted: Vec<f64> = all.iter().map(|a| a.1).collect();
+    sorted.sort_by(f64::total_cmp);
+    let p95 = sorted[(sorted.len() - 1) * 95 / 100];
+    eprintln!(
+        "gap across the loop: median {:.2} ms, 95th percentile {p95:.2} ms, widest {widest:.2} ms",
+        sorted[sorted.len() / 2]
+    );
+    // A loop that jolted the phase would throw the followers a fraction of
+    // a cycle off (a tenth of T is 200 ms), for the whole recovery. A state
+    // delayed on a loaded 2-core machine shows in the watcher as one wide
+    // sample of a few ms (measured up to 8 ms in a debug build): the 95th
+    // percentile, which such a sample cannot move, and a ceiling far under
+    // a jolt.
+    assert!(
+        p95 < 5.0,
+        "95 % of the time within {p95:.2} ms of the music across the loop"
+    );
+    assert!(widest < 50.0, "the loop threw the followers {widest:.2} ms off");
     drop(robots);
 }
 

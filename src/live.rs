@@ -30,6 +30,12 @@ pub struct EmbeddedServer {
 impl EmbeddedServer {
     /// Starts the server on 127.0.0.1 (port chosen by the system).
     pub fn start(config: ServerConfig) -> std::io::Result<Self> {
+        Self::start_on(config, SocketAddr::from(([127, 0, 0, 1], 0)))
+    }
+
+    /// Starts the server listening on `listen` (port 0: chosen by the
+    /// system); an address in use is an error that names it.
+    pub fn start_on(config: ServerConfig, listen: SocketAddr) -> std::io::Result<Self> {
         config
             .validate()
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
@@ -51,10 +57,13 @@ impl EmbeddedServer {
                     }
                 };
                 rt.block_on(async {
-                    let listener = match tokio::net::TcpListener::bind("127.0.0.1:0").await {
+                    let listener = match tokio::net::TcpListener::bind(listen).await {
                         Ok(l) => l,
                         Err(e) => {
-                            let _ = tx.send(Err(e));
+                            let _ = tx.send(Err(std::io::Error::new(
+                                e.kind(),
+                                format!("listening on {listen}: {e}"),
+                            )));
                             return;
                         }
                     };

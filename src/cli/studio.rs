@@ -14,8 +14,13 @@ use chorus::studio::{Studio, StudioConfig, DEMO_DANCE};
 #[derive(Args, Debug)]
 pub struct StudioArgs {
     /// Connect to this quorum server instead of starting one.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "listen")]
     server: Option<SocketAddr>,
+    /// Where the embedded server listens (default: loopback, a port the
+    /// system chooses). Fix it so that robots can be started against a
+    /// known address: `--listen 0.0.0.0:7400` for robots on the network.
+    #[arg(long, value_name = "ADDR")]
+    listen: Option<SocketAddr>,
     /// Simulated robots to start.
     #[arg(long, default_value_t = 8)]
     robots: usize,
@@ -57,6 +62,7 @@ impl StudioArgs {
     pub fn default_for_quick_start() -> Self {
         Self {
             server: None,
+            listen: None,
             robots: 8,
             choreography: None,
             kappa: 1.0,
@@ -125,6 +131,7 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
             silent: a.silent,
         },
         server: a.server,
+        listen: a.listen,
         robots: a.robots,
         kappa: a.kappa,
         token: a.operator_token,

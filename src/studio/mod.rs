@@ -45,8 +45,11 @@ pub type Clock = Box<dyn Fn() -> f64 + Send>;
 
 /// How the studio starts.
 pub struct StudioConfig {
-    /// An external server; `None` starts one embedded on loopback.
+    /// An external server; `None` starts one embedded.
     pub server: Option<SocketAddr>,
+    /// Where the embedded server listens (`None`: loopback, a port the
+    /// system chooses).
+    pub listen: Option<SocketAddr>,
     /// Simulated robots to start.
     pub robots: usize,
     /// Initial κ (embedded server).
@@ -148,13 +151,16 @@ impl Studio {
         }
         let embedded = match config.server {
             Some(_) => None,
-            None => Some(EmbeddedServer::start(ServerConfig {
-                kappa: config.kappa,
-                operator_token: Some(config.token.clone()),
-                show_key: config.show_key.clone(),
-                leader_key: config.leader_key.clone(),
-                ..ServerConfig::default()
-            })?),
+            None => Some(EmbeddedServer::start_on(
+                ServerConfig {
+                    kappa: config.kappa,
+                    operator_token: Some(config.token.clone()),
+                    show_key: config.show_key.clone(),
+                    leader_key: config.leader_key.clone(),
+                    ..ServerConfig::default()
+                },
+                config.listen.unwrap_or(SocketAddr::from(([127, 0, 0, 1], 0))),
+            )?),
         };
         let server = config
             .server
@@ -778,6 +784,19 @@ impl Studio {
                 } else {
                     "not connected"
                 });
+                if let Some(server) = self.server() {
+                    ui.separator();
+                    ui.monospace(format!("server {server}"));
+                    let command = format!("chorus robot --server {server}");
+                    if ui
+                        .small_button("copy robot command")
+                        .on_hover_text(format!("Copies `{command}`: a robot started with it joins this show"))
+                        .clicked()
+                    {
+                        ui.ctx().copy_text(command.clone());
+                        self.status = format!("copied: {command}");
+                    }
+                }
                 ui.separator();
                 ui.label(&self.status);
             });

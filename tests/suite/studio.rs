@@ -89,6 +89,7 @@ fn silent() -> PlaybackOptions {
 fn live_config() -> StudioConfig {
     StudioConfig {
         server: None,
+        listen: None,
         robots: 0,
         kappa: 1.0,
         token: "t".into(),
@@ -810,4 +811,42 @@ fn a_split_is_detected_and_its_groups_named() {
     h.get_by_label("SPLIT");
     h.get_by_label("group 1: r1, r2, r3, r4");
     h.get_by_label("group 2: r5, r6, r7");
+}
+
+/// `chorus studio --listen ADDR` (issue 18, item 6): the embedded server
+/// listens where it is told, the top bar keeps the address (a status line
+/// does not replace it) with the command to start a robot against it, and
+/// an address in use is an error that names it.
+#[test]
+fn the_embedded_server_listens_where_it_is_told_and_says_where() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let listen: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().expect("addr");
+    let config = StudioConfig {
+        robots: 0,
+        listen: Some(listen),
+        ..live_config()
+    };
+    let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    assert_eq!(studio.server(), Some(listen));
+    // The port is taken now: a second studio on it says so.
+    let taken = StudioConfig {
+        robots: 0,
+        listen: Some(listen),
+        ..live_config()
+    };
+    let e = Studio::live(taken, Box::new(chorus::clock::unix_now))
+        .err()
+        .expect("a second server on the same port");
+    assert!(e.to_string().contains(&listen.to_string()), "{e}");
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    h.run_steps(2);
+    h.get_by_label(&format!("server {listen}"));
+    h.get_by_label("copy robot command").click();
+    h.run_steps(2);
+    h.get_by_label(&format!("copied: chorus robot --server {listen}"));
+    // Still there after a status line.
+    h.get_by_label(&format!("server {listen}"));
 }

@@ -189,20 +189,13 @@ impl LeaderAgent {
         clock: Arc<dyn crate::music::playback::MusicClock>,
         leader_key: Option<ShowKey>,
     ) -> std::io::Result<Self> {
-        let config = RobotConfig {
-            server: server.to_string(),
-            name: name.to_string(),
-            period_s,
-            drives: Drives::None,
-            leader_key,
-            ..RobotConfig::default()
-        };
-        let agent = AgentThread::spawn("chorus-leader".into(), move |stop| {
-            if let Err(e) = robot::run_music_leader(config, stop, clock) {
-                tracing::warn!("the music leader stopped: {e:#}");
-            }
+        let leader = crate::music::leader::MusicLeader::new(period_s).ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("the leader's period must be positive, not {period_s}"),
+            )
         })?;
-        Ok(Self { _agent: agent })
+        Self::start_on(server, name, leader, clock, leader_key)
     }
 
     /// Starts the leader named `name` reading `clock` through `leader` (a

@@ -70,12 +70,7 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
             gaps.sort_by(f64::total_cmp);
             let beat = gaps.get(gaps.len() / 2).copied().unwrap_or(0.5);
             let per_cycle = (dance.period_s() / beat).round().max(1.0) as usize;
-            let origin = g
-                .downbeats
-                .first()
-                .and_then(|d| g.beats.iter().position(|b| b == d))
-                .unwrap_or(0);
-            let leader = MusicLeader::on_beats(&g.beats, per_cycle, origin)
+            let leader = MusicLeader::on_beat_map(&g.beats, &g.downbeats, per_cycle)
                 .with_context(|| format!("{}: its music grid has too few beats to lead by", path.display()))?;
             return Ok((
                 leader,
@@ -109,13 +104,8 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
             format!("{BEATS_PER_CYCLE} beats (bars of {} found)", analysis.meter),
         ),
     };
-    let origin = analysis
-        .downbeats
-        .first()
-        .and_then(|d| analysis.beats.iter().position(|b| b == d))
-        .unwrap_or(0);
-    let leader =
-        MusicLeader::on_beats(&analysis.beats, per_cycle, origin).context("the music has too few beats to lead by")?;
+    let leader = MusicLeader::on_beat_map(&analysis.beats, &analysis.downbeats, per_cycle)
+        .context("the music has too few beats to lead by")?;
     Ok((
         leader,
         format!(
@@ -192,12 +182,7 @@ pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {
-        let (lo, hi) = analysis
-            .tempo
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p.bpm), hi.max(p.bpm))
-            });
+        let (lo, hi) = analysis.tempo_range();
         outln!(
             "{:.2} BPM (median; {lo:.1} to {hi:.1} along the song), {} beats, {} bars of {}",
             analysis.bpm,

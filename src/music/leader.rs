@@ -84,6 +84,16 @@ impl MusicLeader {
         })
     }
 
+    /// [`Self::on_beats`] with cycle 0 on the first of `downbeats` (a
+    /// subset of `beats`; the first beat where none is one).
+    pub fn on_beat_map(beats: &[f64], downbeats: &[f64], per_cycle: usize) -> Option<Self> {
+        let origin = downbeats
+            .first()
+            .and_then(|d| beats.iter().position(|b| b == d))
+            .unwrap_or(0);
+        Self::on_beats(beats, per_cycle, origin)
+    }
+
     /// The period T, seconds: at a beat map, the median beat spacing's.
     pub fn period_s(&self) -> f64 {
         match &self.timing {

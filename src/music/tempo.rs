@@ -20,6 +20,17 @@ pub struct TempoPoint {
     pub bpm: f64,
 }
 
+impl Analysis {
+    /// The slowest and the fastest local tempo along the song, BPM.
+    pub fn tempo_range(&self) -> (f64, f64) {
+        self.tempo
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.bpm), hi.max(p.bpm))
+            })
+    }
+}
+
 /// What the analysis found: the beat map.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Analysis {

@@ -91,9 +91,7 @@ impl Beats {
         match self {
             Self::Dance { bpm, .. } => format!("beats: {bpm:.1} BPM from the dance"),
             Self::Detected(a) => {
-                let (lo, hi) = a.tempo.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                    (lo.min(p.bpm), hi.max(p.bpm))
-                });
+                let (lo, hi) = a.tempo_range();
                 if hi - lo > 0.04 * a.bpm {
                     format!(
                         "beats: {:.1} BPM ({lo:.0}–{hi:.0}) in {}/4, found in the music",
@@ -502,32 +500,26 @@ fn strip(
     );
     let at = |p: egui::Pos2| ((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration;
     // Beats move only where the grid is edited (the author's panel).
-    let Some(held) = held else {
-        if response.clicked() || response.dragged() {
+    if let Some(held) = held {
+        if ui.input(|i| i.modifiers.shift) && response.drag_started() {
             let p = response.interact_pointer_pos()?;
-            return Some(StripAction::Seek(at(p)));
+            *held = crate::music::grid::nearest(&marks.iter().map(|m| m.t).collect::<Vec<f64>>(), at(p))
+                .filter(|&i| (x(marks[i].t) - p.x).abs() <= 6.0);
         }
-        return None;
-    };
-    let shift = ui.input(|i| i.modifiers.shift);
-    if shift && response.drag_started() {
-        let p = response.interact_pointer_pos()?;
-        *held = crate::music::grid::nearest(&marks.iter().map(|m| m.t).collect::<Vec<f64>>(), at(p))
-            .filter(|&i| (x(marks[i].t) - p.x).abs() <= 6.0);
-    }
-    if let Some(i) = *held {
-        let p = response.interact_pointer_pos();
-        if let Some(p) = p {
-            painter.line_segment(
-                [egui::pos2(p.x, rect.top()), egui::pos2(p.x, rect.bottom())],
-                egui::Stroke::new(2.0, egui::Color32::from_rgb(250, 200, 80)),
-            );
+        if let Some(i) = *held {
+            let p = response.interact_pointer_pos();
+            if let Some(p) = p {
+                painter.line_segment(
+                    [egui::pos2(p.x, rect.top()), egui::pos2(p.x, rect.bottom())],
+                    egui::Stroke::new(2.0, egui::Color32::from_rgb(250, 200, 80)),
+                );
+            }
+            if response.drag_stopped() {
+                *held = None;
+                return p.map(|p| StripAction::MoveBeat(i, at(p)));
+            }
+            return None;
         }
-        if response.drag_stopped() {
-            *held = None;
-            return p.map(|p| StripAction::MoveBeat(i, at(p)));
-        }
-        return None;
     }
     if response.clicked() || response.dragged() {
         let p = response.interact_pointer_pos()?;

@@ -74,6 +74,11 @@ enum Command {
     Kappa(KappaArgs),
     /// Stop a running server (operator).
     Stop(OperatorArgs),
+    /// Emergency stop (operator): every robot of the show goes to its safe
+    /// rest at once, and so does any that joins, until `chorus release`.
+    Estop(OperatorArgs),
+    /// Release an emergency stop (operator): robots may join and dance again.
+    Release(OperatorArgs),
     /// How synchronized a set of robot traces was.
     Analyze(AnalyzeArgs),
     /// Simulate the whole swarm in virtual time over a simulated network.
@@ -269,6 +274,10 @@ struct OperatorArgs {
     /// The show key file, for a server that has one.
     #[arg(long, env = "CHORUS_SHOW_KEY", value_name = "FILE")]
     show_key: Option<PathBuf>,
+    /// The name this operator says hello with (the server logs it, and
+    /// tells every robot who stopped the show).
+    #[arg(long, default_value = "operator")]
+    name: String,
 }
 
 #[derive(Args, Debug)]
@@ -371,6 +380,18 @@ pub fn main() -> ExitCode {
         Some(Command::Stop(a)) => operator(
             &a,
             Message::Stop {
+                token: a.operator_token.clone(),
+            },
+        ),
+        Some(Command::Estop(a)) => operator(
+            &a,
+            Message::EStop {
+                token: a.operator_token.clone(),
+            },
+        ),
+        Some(Command::Release(a)) => operator(
+            &a,
+            Message::Release {
                 token: a.operator_token.clone(),
             },
         ),
@@ -604,7 +625,7 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
         .next()
         .with_context(|| format!("{} names no address", a.server))?;
     let key = load_show_key(a.show_key.as_deref())?;
-    match chorus::live::operator_command(server, "operator", &message, key.as_ref()) {
+    match chorus::live::operator_command(server, &a.name, &message, key.as_ref()) {
         Ok(what) => {
             outln!("ok: {what}");
             Ok(())

@@ -359,6 +359,26 @@ pub enum Message {
         /// The operator token.
         token: String,
     },
+    /// `estop:TOKEN;` — the operator's emergency stop: every robot to its
+    /// safe rest at once, latched until released.
+    EStop {
+        /// The operator token.
+        token: String,
+    },
+    /// `release:TOKEN;` — the operator releases the emergency stop.
+    Release {
+        /// The operator token.
+        token: String,
+    },
+    /// `halt:TIME:NAME;` — the server to every connection that said hello,
+    /// with every broadcast while an emergency stop is latched: since
+    /// server time TIME, by the operator NAME.
+    Halt {
+        /// Server time the stop was latched.
+        time: f64,
+        /// The operator's name (its hello's).
+        by: String,
+    },
     /// `watch;` — subscribe to the peer stream.
     Watch,
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
@@ -519,10 +539,10 @@ fn quote(bytes: &[u8]) -> String {
 }
 
 /// The words whose first field is a secret: the operator token, the proof.
-const SECRET_FIELD_WORDS: [&[u8]; 3] = [b"kappa:", b"stop:", b"auth:"];
+const SECRET_FIELD_WORDS: [&[u8]; 5] = [b"kappa:", b"stop:", b"estop:", b"release:", b"auth:"];
 
-/// `body` as an error may show it: the secret field of a `kappa`, `stop`
-/// or `auth` message replaced by `<hidden>`, so that no token reaches a
+/// `body` as an error may show it: the secret field of a `kappa`, `stop`,
+/// `estop`, `release` or `auth` message replaced by `<hidden>`, so that no token reaches a
 /// log or an error reply however the message is malformed.
 fn redacted(body: &[u8]) -> std::borrow::Cow<'_, [u8]> {
     let Some(word) = SECRET_FIELD_WORDS.iter().find(|w| body.starts_with(w)) else {
@@ -702,6 +722,34 @@ impl Message {
                 }
                 Ok(Self::Stop {
                     token: fields[1].into(),
+                })
+            }
+            "estop" | "release" => {
+                let expected = if head == "estop" {
+                    "2 (estop:TOKEN)"
+                } else {
+                    "2 (release:TOKEN)"
+                };
+                expect_fields(&fields, 2, expected, text)?;
+                if !valid_token(fields[1]) {
+                    return Err(invalid("token must be 1 to 64 printable bytes"));
+                }
+                let token = fields[1].into();
+                Ok(if head == "estop" {
+                    Self::EStop { token }
+                } else {
+                    Self::Release { token }
+                })
+            }
+            "halt" => {
+                expect_fields(&fields, 3, "3 (halt:TIME:NAME)", text)?;
+                let time = number(&fields, 1, text)?;
+                if !valid_name(fields[2]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                Ok(Self::Halt {
+                    time,
+                    by: fields[2].into(),
                 })
             }
             "watch" => {
@@ -902,6 +950,9 @@ impl fmt::Display for Message {
             }
             Self::SetKappa { token, kappa } => write!(f, "kappa:{token}:{};", Num(*kappa)),
             Self::Stop { token } => write!(f, "stop:{token};"),
+            Self::EStop { token } => write!(f, "estop:{token};"),
+            Self::Release { token } => write!(f, "release:{token};"),
+            Self::Halt { time, by } => write!(f, "halt:{}:{by};", Num(*time)),
             Self::Watch => f.write_str("watch;"),
             Self::Refused(r) => write!(f, "refused:{}:{}:{};", r.id, r.name, r.count),
             Self::Peer(p) => {

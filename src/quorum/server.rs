@@ -88,7 +88,8 @@ impl ServerConfig {
 struct Broadcast {
     mean: String,
     peers: String,
-    /// The group's cycle, for connections that said hello.
+    /// The group's cycle and a latched emergency stop, for connections
+    /// that said hello.
     cycle: String,
 }
 
@@ -204,19 +205,24 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, refusals, cycle) = {
+        let (mean, peers, refusals, cycle, halt) = {
             let table = shared.table();
             let (peers, refusals) = if table.has_watchers() {
                 (table.peers(now), table.refusals())
             } else {
                 (Vec::new(), Vec::new())
             };
-            (table.mean(now), peers, refusals, table.group_cycle(now))
+            (table.mean(now), peers, refusals, table.group_cycle(now), table.halt())
         };
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
         if let Some(c) = cycle {
             Message::Cycle(c).write_to(&mut b.cycle);
+        }
+        // The emergency stop rides with the cycle, to everyone who said
+        // hello, every broadcast while it holds.
+        if let Some(h) = halt {
+            h.write_to(&mut b.cycle);
         }
         for p in peers {
             Message::Peer(Box::new(p)).write_to(&mut b.peers);

@@ -90,6 +90,9 @@ pub struct QuorumTable {
     pub admission: Option<Admission>,
     /// How the mean is made: outliers left out (the default) or the paper's.
     pub mean_rule: MeanRule,
+    /// The operator's emergency stop, latched until released: since when
+    /// (server clock) and by whom.
+    halt: Option<(f64, String)>,
 }
 
 /// A show with keys: each role proves the key it needs before anything it
@@ -143,7 +146,18 @@ impl QuorumTable {
             operator_token,
             admission: None,
             mean_rule: MeanRule::default(),
+            halt: None,
         }
+    }
+
+    /// The latched emergency stop, as every connection that said hello is
+    /// told with each broadcast (`halt:TIME:NAME;`): a robot that joins
+    /// while it holds is stopped at once too.
+    pub fn halt(&self) -> Option<Message> {
+        self.halt.as_ref().map(|(time, by)| Message::Halt {
+            time: *time,
+            by: by.clone(),
+        })
     }
 
     /// With keys, the challenge to open connection `id` with (its nonce is
@@ -418,6 +432,29 @@ impl QuorumTable {
                 }
                 Action::Stop(Message::Ok { what: "stop".into() })
             }
+            Message::EStop { token } => {
+                let by = p.name.clone();
+                if !self.authorized(&token) {
+                    return self.unauthorized("estop");
+                }
+                // Latched once: a second stop keeps the first one's time
+                // and operator.
+                if self.halt.is_none() {
+                    tracing::warn!(%by, "emergency stop: every robot to its safe rest");
+                    self.halt = Some((now, by));
+                }
+                Action::Reply(Message::Ok { what: "estop".into() })
+            }
+            Message::Release { token } => {
+                let by = p.name.clone();
+                if !self.authorized(&token) {
+                    return self.unauthorized("release");
+                }
+                if self.halt.take().is_some() {
+                    tracing::warn!(%by, "emergency stop released");
+                }
+                Action::Reply(Message::Ok { what: "release".into() })
+            }
             Message::Cycle(c) => {
                 if matches!(p.role, Role::Observer | Role::Operator) {
                     return refuse("an observer or operator is in no cycle");
@@ -441,6 +478,7 @@ impl QuorumTable {
             | Message::Refused(_)
             | Message::Ok { .. }
             | Message::Pong { .. }
+            | Message::Halt { .. }
             | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
             Message::Error { .. } => Action::None,
@@ -1062,6 +1100,44 @@ mod tests {
             0.0,
         );
         assert_eq!(open.kappa, 1.0);
+    }
+
+    #[test]
+    fn the_emergency_stop_latches_names_its_operator_and_needs_the_token() {
+        let mut q = table();
+        q.connect(7);
+        q.handle(7, hello("console", Role::Operator), 0.0);
+        q.connect(8);
+        q.handle(8, hello("nao1", Role::Robot), 0.0);
+        let estop = |t: &str| Message::EStop { token: t.into() };
+        let release = |t: &str| Message::Release { token: t.into() };
+        // A robot without the token cannot stop the show, nor release it.
+        assert_eq!(code(&q.handle(8, estop("guess"), 1.0)), Some(ErrorCode::Unauthorized));
+        assert_eq!(q.halt(), None);
+        assert_eq!(
+            q.handle(7, estop("secret"), 2.0),
+            Action::Reply(Message::Ok { what: "estop".into() })
+        );
+        let latched = Some(Message::Halt {
+            time: 2.0,
+            by: "console".into(),
+        });
+        assert_eq!(q.halt(), latched);
+        // A second stop keeps the first one's time; a wrong release holds it.
+        q.handle(7, estop("secret"), 5.0);
+        assert_eq!(code(&q.handle(8, release("guess"), 6.0)), Some(ErrorCode::Unauthorized));
+        assert_eq!(q.halt(), latched);
+        // Nobody but the server says halt.
+        let forged = Message::Halt {
+            time: 0.0,
+            by: "nao1".into(),
+        };
+        assert_eq!(code(&q.handle(8, forged, 6.5)), Some(ErrorCode::Refused));
+        assert_eq!(
+            q.handle(7, release("secret"), 7.0),
+            Action::Reply(Message::Ok { what: "release".into() })
+        );
+        assert_eq!(q.halt(), None);
     }
 
     #[test]

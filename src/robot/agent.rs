@@ -150,6 +150,9 @@ pub struct RunSummary {
     pub joined_group: bool,
     /// Joint commands handed to the sink.
     pub commands: u64,
+    /// The operator who stopped the show with an emergency stop, if one
+    /// ended the run.
+    pub halted_by: Option<String>,
 }
 
 /// What the two threads share.
@@ -181,6 +184,9 @@ struct Shared {
     clock_sync: bool,
     stop: Arc<AtomicBool>,
     connections: AtomicU64,
+    /// Who stopped the show (`halt` from the server): the run ends at once,
+    /// through the safe rest.
+    halted_by: Mutex<Option<String>>,
 }
 
 impl Shared {
@@ -319,6 +325,7 @@ fn run_with(
         clock_sync: config.clock_sync,
         stop: stop.clone(),
         connections: AtomicU64::new(0),
+        halted_by: Mutex::new(None),
     });
     let net = {
         let shared = shared.clone();
@@ -354,6 +361,7 @@ fn run_with(
     let mut summary = result?;
     rest.context("the safe rest")?;
     summary.connections = shared.connections.load(Ordering::Relaxed);
+    summary.halted_by = shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()).clone();
     Ok(summary)
 }
 
@@ -739,7 +747,9 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 let mut pongs = Vec::new();
                 let mut challenge = None;
                 let mut name_taken = None;
+                let mut halt = None;
                 framer.push(&buf[..n], |frame| match frame {
+                    Frame::Message(Message::Halt { by, .. }) => halt = Some(by),
                     Frame::Message(Message::Mean(m)) => {
                         if admission == Admission::Unknown {
                             admission = Admission::Open;
@@ -764,6 +774,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     Frame::Message(_) => {}
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
+                if let Some(by) = halt {
+                    // The operator's emergency stop: the loop ends at its
+                    // next step and the sink takes the robot to its safe rest.
+                    tracing::warn!("emergency stop by {by}: to the safe rest");
+                    *shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()) = Some(by);
+                    shared.stop.store(true, Ordering::Relaxed);
+                    return Ended::lost("emergency stop");
+                }
                 if let Some(text) = name_taken {
                     // Its old connection may still be open: try again after
                     // the backoff, by when it has gone silent.

@@ -346,3 +346,113 @@ fn a_rest_the_nao_does_not_confirm_fails_the_run() {
         "the log does not say the rest failed:\n{log}"
     );
 }
+
+/// `chorus` with `args`, to its end within `limit`: its status and its log
+/// (stderr) and output.
+fn chorus_within(args: &[&str], limit: Duration) -> (std::process::ExitStatus, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("chorus");
+    let start = Instant::now();
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            break;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            panic!("chorus {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().expect("output");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    (out.status, text)
+}
+
+/// The operator's emergency stop (`chorus estop`, through the protocol)
+/// reaches a NAO in the middle of its dance: its agent ends the dance and
+/// puts it to rest at once, says who stopped it, and a robot that joins
+/// while the stop holds does not dance; after `chorus release` robots run
+/// again.
+#[test]
+fn an_emergency_stop_rests_the_nao_and_holds_until_released() {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig {
+        operator_token: Some("s3cret".into()),
+        ..ServerConfig::default()
+    })
+    .expect("server");
+    let addr = server.addr.to_string();
+    let (calls_file, osc) = (temp("estop.json"), temp("osc5.csv"));
+    let (nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on(&server, &url, 60.0, &osc);
+    // The slow move to the first pose takes 2 s; then it dances.
+    std::thread::sleep(Duration::from_millis(3_000));
+    let operator = ["--server", &addr, "--operator-token", "s3cret", "--name", "console"];
+    let sent = chorus::clock::unix_now();
+    let (status, out) = chorus_within(&[&["estop"][..], &operator].concat(), Duration::from_secs(5));
+    assert!(status.success(), "chorus estop: {out}");
+    assert!(out.contains("ok: estop"), "{out}");
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = robot.try_wait().expect("wait") {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(10), "the robot did not stop");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "chorus robot exited with {status}");
+    let log = std::fs::read_to_string(osc.with_extension("log")).expect("robot log");
+    assert!(log.contains("emergency stop by console"), "{log}");
+    let calls = calls_of(nao, &calls_file);
+    assert!(moves(&calls).len() > 20, "the dance had begun");
+    let rest = calls.iter().position(|c| method(c) == "rest").expect("a rest");
+    let rest_at = calls[rest][0].as_f64().expect("time");
+    let latency = rest_at - sent;
+    eprintln!("estop sent to ALMotion.rest: {:.0} ms", latency * 1e3);
+    // The command's own connection (a hello, the first mean), one
+    // broadcast, one loop and the bridge: well under a second. A bound
+    // that only a stop that waited for the dance's end could cross.
+    assert!(latency < 2.0, "the rest came {latency:.3} s after the stop");
+    // Nothing moves after the rest but the stiffness going off.
+    assert!(
+        calls[rest + 1..].iter().all(|c| method(c) == "setStiffnesses"),
+        "{:?}",
+        &calls[rest..]
+    );
+    assert_eq!(calls[calls.len() - 1][3].as_f64(), Some(0.0), "stiffness off");
+    // A robot that joins while the stop holds is stopped at its first
+    // broadcast, long before its 30 s.
+    let late = [
+        "robot",
+        "--name",
+        "late",
+        "--no-join",
+        "--server",
+        &addr,
+        "--duration",
+        "30",
+    ];
+    let (status, out) = chorus_within(&late, Duration::from_secs(10));
+    assert!(status.success(), "{out}");
+    assert!(out.contains("emergency stop by console"), "{out}");
+    // Released: a robot runs its whole (short) dance again.
+    let (status, out) = chorus_within(&[&["release"][..], &operator].concat(), Duration::from_secs(5));
+    assert!(status.success() && out.contains("ok: release"), "{out}");
+    let again = [
+        "robot",
+        "--name",
+        "again",
+        "--no-join",
+        "--server",
+        &addr,
+        "--duration",
+        "1.5",
+    ];
+    let (status, out) = chorus_within(&again, Duration::from_secs(10));
+    assert!(status.success(), "{out}");
+    assert!(!out.contains("emergency stop"), "{out}");
+}

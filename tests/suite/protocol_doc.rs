@@ -40,7 +40,9 @@ fn every_example_in_the_protocol_doc() {
             let (text, code) = line.split_once(" → ").expect("`MESSAGE → code`");
             let err = Message::parse(text.as_bytes()).expect_err(text);
             assert_eq!(err.code().as_str(), code, "`{text}`: {err}");
-            let secret = ["kappa:", "stop:", "auth:"].iter().any(|w| text.starts_with(w));
+            let secret = ["kappa:", "stop:", "estop:", "release:", "auth:"]
+                .iter()
+                .any(|w| text.starts_with(w));
             if secret {
                 // The token or proof is hidden, the rest quoted.
                 let token = text.split(':').nth(1).unwrap_or_default();

@@ -242,6 +242,9 @@ pub struct Snapshot {
     /// The watcher's own clock against the server's, measured with ping and
     /// pong as a robot measures its own (`None` before the first pong).
     pub clock: Option<OffsetEstimate>,
+    /// The emergency stop, while the server says it holds: since when
+    /// (server clock) and by which operator.
+    pub halt: Option<(f64, String)>,
 }
 
 impl Snapshot {
@@ -348,6 +351,7 @@ impl Watch<'_> {
         let mut peers = Vec::new();
         let mut refused = Vec::new();
         let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
+        let mut halt_seen = f64::NEG_INFINITY;
         while !stop.load(Ordering::Relaxed) {
             let local = now();
             let interval = if pings < PING_BURST {
@@ -369,7 +373,9 @@ impl Watch<'_> {
             let received = now();
             let mut means = Vec::new();
             let mut challenge = None;
+            let mut halt = None;
             framer.push(&buf[..n], |f| match f {
+                Frame::Message(Message::Halt { time, by }) => halt = Some((time, by)),
                 Frame::Message(Message::Peer(p)) => peers.push(*p),
                 Frame::Message(Message::Refused(r)) => refused.push(r),
                 Frame::Message(Message::Mean(m)) => {
@@ -392,6 +398,15 @@ impl Watch<'_> {
             }
             let mut s = lock(state);
             s.clock = clock.latest();
+            // The stop rides with every broadcast while it holds: broadcasts
+            // without it for a tenth of a second (five of them; one read may
+            // end between a mean and its halt line) mean it was released.
+            if halt.is_some() {
+                s.halt = halt;
+                halt_seen = received;
+            } else if !means.is_empty() && received - halt_seen > 0.1 {
+                s.halt = None;
+            }
             if let Some((mean, ps, rs)) = means.pop() {
                 s.interval_s = (s.received_at > 0.0).then(|| received - s.received_at);
                 s.peers = ps;

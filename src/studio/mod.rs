@@ -6,6 +6,7 @@
 //! commands run on threads of their own (see [`crate::live`]).
 
 pub mod author;
+pub mod events;
 pub mod offscreen;
 pub mod phase;
 pub mod roles;
@@ -92,7 +93,10 @@ enum Feed {
         next_robot: usize,
         knock: usize,
         show_key: Option<ShowKey>,
-        _leader: Option<LeaderAgent>,
+        leader: Option<LeaderAgent>,
+        /// Whether the studio runs the music's leader, and the key it proves.
+        runs_leader: bool,
+        leader_key: Option<ShowKey>,
         // Dropped last: stops the embedded server after the robots.
         _embedded: Option<EmbeddedServer>,
     },
@@ -109,7 +113,7 @@ pub struct Studio {
     camera: OrbitCamera,
     kappa: f64,
     token: String,
-    operator: Option<mpsc::Sender<f64>>,
+    operator: Option<mpsc::Sender<Command>>,
     replies: mpsc::Receiver<String>,
     status: String,
     spread: VecDeque<(f64, f64)>,
@@ -128,6 +132,32 @@ pub struct Studio {
     grip: Option<crate::render::pose_drag::Grip>,
     /// The show's health, followed over time.
     health: crate::sync::health::Monitor,
+    /// The operator's alarms, followed over time.
+    watchdog: crate::sync::alarms::Watchdog,
+    /// The show's event log (and its file).
+    pub events: events::EventLog,
+    /// The status line last written to the log, the κ and the emergency
+    /// stop last seen on the server: what changed goes to the log.
+    logged_status: String,
+    seen_kappa: Option<f64>,
+    seen_halt: Option<(f64, String)>,
+    /// The event log's file was given ([`Studio::with_event_log`]).
+    explicit_log: bool,
+    /// An untitled show's log file, named once a session.
+    untitled_log: Option<std::path::PathBuf>,
+}
+
+/// What the operator thread sends to the server.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Command {
+    Kappa(f64),
+    EStop,
+    Release,
+}
+
+/// The music's leader, named `music`, on `music`'s transport.
+fn start_leader(server: SocketAddr, period: f64, music: &Music, key: Option<ShowKey>) -> std::io::Result<LeaderAgent> {
+    LeaderAgent::start(server, "music", period, music.transport().clone(), key)
 }
 
 /// What the studio's window is for.
@@ -174,13 +204,7 @@ impl Studio {
         let music = Music::open(pcm, label, config.dance.music.as_ref(), &config.audio);
         music.transport().play();
         let leader = if config.leader {
-            Some(LeaderAgent::start(
-                server,
-                "music",
-                period,
-                music.transport().clone(),
-                config.leader_key.clone(),
-            )?)
+            Some(start_leader(server, period, &music, config.leader_key.clone())?)
         } else {
             None
         };
@@ -215,7 +239,9 @@ impl Studio {
                 next_robot: config.robots + 1,
                 knock: 0,
                 show_key: config.show_key,
-                _leader: leader,
+                leader,
+                runs_leader: config.leader,
+                leader_key: config.leader_key,
                 _embedded: embedded,
             },
             config.dance,
@@ -265,6 +291,134 @@ impl Studio {
             synced_revision: 0,
             grip: None,
             health: crate::sync::health::Monitor::new(crate::sync::health::Thresholds::default()),
+            watchdog: crate::sync::alarms::Watchdog::default(),
+            events: events::EventLog::default(),
+            logged_status: String::new(),
+            seen_kappa: None,
+            seen_halt: None,
+            explicit_log: false,
+            untitled_log: None,
+        }
+    }
+
+    /// Writes the event log to `path` (a test's folder) instead of beside
+    /// the show.
+    pub fn with_event_log(mut self, path: std::path::PathBuf) -> Self {
+        self.events.move_to(path);
+        self.explicit_log = true;
+        self
+    }
+
+    /// The event log's file: beside the show's dance, or for an untitled
+    /// one in the user's state folder, one a session.
+    fn event_log_path(&mut self) -> std::path::PathBuf {
+        if let Some(p) = self.author.doc.path() {
+            return events::beside(p);
+        }
+        self.untitled_log
+            .get_or_insert_with(|| {
+                let dir = crate::choreo::edit::untitled_recovery_dir()
+                    .parent()
+                    .map_or_else(std::env::temp_dir, |p| p.join("logs"));
+                dir.join(format!(
+                    "studio-{}-{}.events.log",
+                    events::utc(crate::clock::unix_now()).replace(':', ""),
+                    std::process::id()
+                ))
+            })
+            .clone()
+    }
+
+    /// What changed since the last frame, into the event log at `at` (the
+    /// studio's clock, unix time): the status
+    /// line (saves, imports, robots added), κ and the emergency stop as the
+    /// server broadcasts them, and the alarms.
+    fn log_events(&mut self, at: f64, snapshot: &Snapshot, alarms: Vec<crate::sync::alarms::Event>) {
+        use crate::sync::alarms::Event;
+        use events::Kind;
+        // A live show's log follows its dance's file (a Save as moves it);
+        // a fixed picture (tests, snapshots) keeps it in memory, and one
+        // given its file keeps that.
+        if matches!(self.feed, Feed::Live { .. }) && !self.explicit_log {
+            let path = self.event_log_path();
+            if self.events.path() != Some(path.as_path()) {
+                self.events.move_to(path);
+            }
+        }
+        if self.status != self.logged_status {
+            self.logged_status = self.status.clone();
+            self.events.push(at, Kind::Studio, self.status.clone());
+        }
+        if let Some(m) = snapshot.mean {
+            if self.seen_kappa.is_some_and(|k| k != m.kappa) {
+                self.events
+                    .push(at, Kind::Operator, format!("κ = {} on the server", m.kappa));
+            }
+            self.seen_kappa = Some(m.kappa);
+        }
+        if snapshot.halt != self.seen_halt {
+            match &snapshot.halt {
+                Some((t, by)) => self.events.push(
+                    at,
+                    Kind::Operator,
+                    format!("EMERGENCY STOP by {by} at {}", events::utc(*t)),
+                ),
+                None => self.events.push(at, Kind::Operator, "emergency stop released"),
+            }
+            self.seen_halt = snapshot.halt.clone();
+        }
+        for e in alarms {
+            let kind = match e {
+                Event::Joined(_) => Kind::Joined,
+                Event::Raised(_) => Kind::Alarm,
+                Event::Cleared(_) => Kind::Cleared,
+            };
+            self.events.push(at, kind, e.text());
+        }
+    }
+
+    /// The emergency stop seen to begin or end: the music pauses at the
+    /// stop; at the release the simulated robots and the leader, which
+    /// the stop ended as it ends every agent, start again.
+    fn follow_halt(&mut self, snapshot: &Snapshot) {
+        let (began, ended) = (
+            snapshot.halt.is_some() && self.seen_halt.is_none(),
+            snapshot.halt.is_none() && self.seen_halt.is_some(),
+        );
+        if began {
+            if let Some(m) = &self.music {
+                m.transport().pause();
+            }
+        }
+        if !ended {
+            return;
+        }
+        let period = self.dance.period_s();
+        if let Feed::Live {
+            server,
+            link,
+            robots,
+            leader,
+            runs_leader,
+            leader_key,
+            show_key,
+            ..
+        } = &mut self.feed
+        {
+            let names: Vec<String> = robots.drain(..).map(|r| r.name).collect();
+            for name in names {
+                match SimRobot::start(link.addr, &name, period, false, None, show_key.clone()) {
+                    Ok(r) => robots.push(r),
+                    Err(e) => self.status = format!("could not restart {name}: {e}"),
+                }
+            }
+            if let (true, Some(music)) = (*runs_leader, &self.music) {
+                *leader = None;
+                match start_leader(*server, period, music, leader_key.clone()) {
+                    Ok(l) => *leader = Some(l),
+                    Err(e) => self.status = format!("could not restart the music's leader: {e}"),
+                }
+            }
         }
     }
 
@@ -409,6 +563,91 @@ impl Studio {
         }
     }
 
+    /// The event log, newest at the bottom, alarms in red.
+    fn event_panel(&self, ui: &mut egui::Ui) {
+        ui.horizontal(|ui| {
+            ui.strong("Event log");
+            match (&self.events.file_error, self.events.path()) {
+                (Some(e), _) => {
+                    ui.colored_label(ui.visuals().warn_fg_color, e);
+                }
+                (None, Some(p)) => {
+                    ui.weak(format!("written to {}", p.display()));
+                }
+                (None, None) => {
+                    ui.weak("kept in memory");
+                }
+            }
+        });
+        let red = egui::Color32::from_rgb(235, 85, 75);
+        let rows = self.events.entries().len();
+        egui::ScrollArea::vertical()
+            .id_salt("event-log")
+            .stick_to_bottom(true)
+            .auto_shrink([false, false])
+            .show_rows(
+                ui,
+                ui.text_style_height(&egui::TextStyle::Monospace),
+                rows,
+                |ui, range| {
+                    for e in self.events.entries().skip(range.start).take(range.len()) {
+                        let time = events::utc(e.at);
+                        let line = format!("{} {:<8} {}", &time[11..23], e.kind.word(), e.text);
+                        let text = egui::RichText::new(line).monospace();
+                        if e.kind == events::Kind::Alarm {
+                            ui.colored_label(red, text);
+                        } else {
+                            ui.label(text);
+                        }
+                    }
+                },
+            );
+    }
+
+    /// The emergency stop, always at the top of the operator panel: one
+    /// click stops every robot (no confirmation: it must be quick); while
+    /// it holds, who stopped the show and the release.
+    fn emergency_stop(&mut self, ui: &mut egui::Ui, snapshot: &Snapshot) {
+        let red = egui::Color32::from_rgb(200, 40, 40);
+        let live = matches!(self.feed, Feed::Live { .. });
+        match &snapshot.halt {
+            None => {
+                let button = egui::Button::new(
+                    egui::RichText::new("EMERGENCY STOP")
+                        .strong()
+                        .size(18.0)
+                        .color(egui::Color32::WHITE),
+                )
+                .fill(red)
+                .min_size(egui::vec2(ui.available_width(), 36.0));
+                let r = ui.add_enabled(live, button).on_hover_text(
+                    "Every robot of the show to its safe rest at once (through the server, with the operator token); robots that join are stopped too until you release it",
+                );
+                if r.clicked() {
+                    if let Some(op) = &self.operator {
+                        let _ = op.send(Command::EStop);
+                    }
+                    self.status = "emergency stop sent".into();
+                }
+            }
+            Some((t, by)) => {
+                ui.colored_label(red, egui::RichText::new(format!("Stopped by {by}")).strong());
+                ui.label(format!("since {}", events::utc(*t)));
+                if ui
+                    .add_enabled(live, egui::Button::new("Release the emergency stop"))
+                    .on_hover_text(
+                        "Robots may join and dance again; the studio's own simulated robots and leader start again",
+                    )
+                    .clicked()
+                {
+                    if let Some(op) = &self.operator {
+                        let _ = op.send(Command::Release);
+                    }
+                }
+            }
+        }
+    }
+
     fn operator_panel(
         &mut self,
         ui: &mut egui::Ui,
@@ -418,12 +657,17 @@ impl Studio {
         health: &(crate::sync::health::Health, Vec<Vec<String>>),
     ) {
         ui.heading("Operator");
+        self.emergency_stop(ui, snapshot);
         show_health(ui, health, &self.health.thresholds);
+        let red = egui::Color32::from_rgb(235, 85, 75);
+        for a in self.watchdog.active() {
+            ui.colored_label(red, format!("ALARM {}", a.text()));
+        }
         let live = matches!(self.feed, Feed::Live { .. });
         let slider = ui.add_enabled(live, egui::Slider::new(&mut self.kappa, 0.0..=4.0).text("κ coupling"));
         if slider.changed() {
             if let Some(op) = &self.operator {
-                let _ = op.send(self.kappa);
+                let _ = op.send(Command::Kappa(self.kappa));
             }
         }
         let n = snapshot.mean.map_or(0, |m| m.n);
@@ -544,7 +788,7 @@ impl Studio {
             let mut loss_pct = conditions.loss * 100.0;
             let a = ui.add(egui::Slider::new(&mut latency_ms, 0.0..=1000.0).text("latency ms"));
             let b = ui.add(egui::Slider::new(&mut jitter_ms, 0.0..=500.0).text("jitter ms"));
-            let c = ui.add(egui::Slider::new(&mut loss_pct, 0.0..=50.0).text("loss %"));
+            let c = ui.add(egui::Slider::new(&mut loss_pct, 0.0..=100.0).text("loss %"));
             if a.changed() || b.changed() || c.changed() {
                 *conditions = Conditions {
                     latency_s: latency_ms / 1000.0,
@@ -575,22 +819,46 @@ fn operator_thread(
     token: String,
     key: Option<ShowKey>,
     replies: mpsc::Sender<String>,
-) -> mpsc::Sender<f64> {
-    let (tx, rx) = mpsc::channel::<f64>();
+) -> mpsc::Sender<Command> {
+    let (tx, rx) = mpsc::channel::<Command>();
     let spawned = std::thread::Builder::new()
         .name("chorus-operator".into())
         .spawn(move || {
-            while let Ok(mut kappa) = rx.recv() {
-                // Only the newest value matters while a slider moves.
-                while let Ok(k) = rx.try_recv() {
-                    kappa = k;
-                }
-                let text = match crate::live::send_kappa(server, &token, kappa, key.as_ref()) {
-                    Ok(()) => format!("κ = {kappa:.2} sent"),
-                    Err(e) => format!("κ refused: {e}"),
-                };
-                if replies.send(text).is_err() {
-                    break;
+            while let Ok(first) = rx.recv() {
+                let mut batch = vec![first];
+                batch.extend(rx.try_iter());
+                for (i, command) in batch.iter().enumerate() {
+                    // Only the newest κ matters while a slider moves; every
+                    // stop and release goes, in order.
+                    if matches!(command, Command::Kappa(_))
+                        && batch[i + 1..].iter().any(|c| matches!(c, Command::Kappa(_)))
+                    {
+                        continue;
+                    }
+                    let (message, what) = match *command {
+                        Command::Kappa(kappa) => (
+                            crate::protocol::Message::SetKappa {
+                                token: token.clone(),
+                                kappa,
+                            },
+                            format!("κ = {kappa:.2}"),
+                        ),
+                        Command::EStop => (
+                            crate::protocol::Message::EStop { token: token.clone() },
+                            "emergency stop".to_string(),
+                        ),
+                        Command::Release => (
+                            crate::protocol::Message::Release { token: token.clone() },
+                            "release".to_string(),
+                        ),
+                    };
+                    let text = match crate::live::operator_command(server, "studio-operator", &message, key.as_ref()) {
+                        Ok(_) => format!("{what} sent"),
+                        Err(e) => format!("{what} refused: {e}"),
+                    };
+                    if replies.send(text).is_err() {
+                        return;
+                    }
                 }
             }
         });
@@ -612,7 +880,7 @@ fn show_health(
         ShowState::InSync => egui::Color32::from_rgb(110, 200, 120),
         ShowState::Converging | ShowState::Gathering => egui::Color32::from_rgb(120, 170, 230),
         ShowState::Degraded | ShowState::Stopped => egui::Color32::from_rgb(230, 170, 60),
-        ShowState::Split => egui::Color32::from_rgb(235, 85, 75),
+        ShowState::Split | ShowState::Halted => egui::Color32::from_rgb(235, 85, 75),
     };
     ui.label(
         egui::RichText::new(h.state.word().to_uppercase())
@@ -741,7 +1009,10 @@ impl Studio {
                 .iter()
                 .find(|p| p.role == Role::Leader && !p.stale)
                 .map(|p| (p.phase, p.moving));
-            let h = self.health.assess(now, &dancers, omega, leader);
+            let mut h = self.health.assess(now, &dancers, omega, leader);
+            if snapshot.halt.is_some() {
+                h.state = crate::sync::health::ShowState::Halted;
+            }
             let names: Vec<Vec<String>> = h
                 .clusters
                 .iter()
@@ -753,6 +1024,22 @@ impl Studio {
                 .collect();
             (h, names)
         };
+        let alarms = {
+            let seen: Vec<crate::sync::alarms::Seen<'_>> = list
+                .iter()
+                .map(|p| crate::sync::alarms::Seen {
+                    name: &p.name,
+                    leader: p.role == Role::Leader,
+                    fresh: !p.stale,
+                    error_ms: p.error_ms,
+                    clock: p.clock.map(|c| (c.offset_s, c.round_trip_s)),
+                })
+                .collect();
+            self.watchdog
+                .update(now, &seen, health.0.state, snapshot.halt.is_some())
+        };
+        self.follow_halt(&snapshot);
+        self.log_events(now, &snapshot, alarms);
         if let Some(s) = spread_ms {
             if self.spread.back().is_none_or(|(t, _)| now - t >= 0.1) {
                 self.spread.push_back((now, s));
@@ -858,6 +1145,10 @@ impl Studio {
             });
             self.sync_dance();
         } else {
+            egui::Panel::bottom("chorus-events")
+                .resizable(true)
+                .default_size(110.0)
+                .show(ui, |ui| self.event_panel(ui));
             egui::Panel::left("chorus-operator").default_size(230.0).show(ui, |ui| {
                 self.operator_panel(ui, &snapshot, spread_ms, now, &health);
             });

@@ -21,6 +21,9 @@ pub enum ShowState {
     Split,
     /// The leader (the music) is paused or gone silent.
     Stopped,
+    /// The operator's emergency stop holds: every robot at its safe rest
+    /// (the console says so; the phases cannot).
+    Halted,
 }
 
 impl ShowState {
@@ -33,6 +36,7 @@ impl ShowState {
             Self::Degraded => "degraded",
             Self::Split => "split",
             Self::Stopped => "stopped",
+            Self::Halted => "halted",
         }
     }
 }

@@ -12,9 +12,12 @@
 //!   ping/pong round trips (the shortest ones, and the drift between them).
 //! * [`plausible`]: what a state or a mean can honestly be (the disk, the
 //!   free flow), for the server's and the robots' checks.
+//! * [`health`] and [`alarms`]: the show's state at a glance and the
+//!   operator's alarms, from the phases and reports the console sees.
 //! * [`metrics`]: phase spread (RMS and max, in radians and milliseconds) and
 //!   the order parameter r.
 
+pub mod alarms;
 pub mod clock_offset;
 pub mod health;
 pub mod mean;

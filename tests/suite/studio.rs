@@ -74,6 +74,7 @@ fn fixed_snapshot() -> Snapshot {
         connected: true,
         refused: Vec::new(),
         clock: None,
+        halt: None,
     }
 }
 
@@ -849,4 +850,104 @@ fn the_embedded_server_listens_where_it_is_told_and_says_where() {
     h.get_by_label(&format!("copied: chorus robot --server {listen}"));
     // Still there after a status line.
     h.get_by_label(&format!("server {listen}"));
+}
+
+/// Steps the harness (a frame every 50 ms) until `done` holds, for at most
+/// `limit`; says `what` did not happen.
+fn step_until(h: &mut Harness<'static, Studio>, limit: Duration, what: &str, done: impl Fn(&mut Studio) -> bool) {
+    let deadline = Instant::now() + limit;
+    loop {
+        h.run_steps(1);
+        if done(h.state_mut()) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{what} within {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn logged(s: &Studio, text: &str) -> bool {
+    s.events.entries().any(|e| e.text.contains(text))
+}
+
+/// Whether the log has `text` as an event of `kind` (its word: `ALARM`,
+/// `cleared`, `joined`).
+fn logged_as(s: &Studio, kind: &str, text: &str) -> bool {
+    s.events.entries().any(|e| e.kind.word() == kind && e.text == text)
+}
+
+/// The network of the simulated robots cut (loss 100 %) raises "lost"
+/// alarms, in the panel and in the event log and its file; the network
+/// back clears them.
+#[test]
+fn a_network_cut_raises_an_alarm_and_its_return_clears_it() {
+    let log = std::env::temp_dir().join(format!("chorus-alarm-{}.events.log", std::process::id()));
+    let _ = std::fs::remove_file(&log);
+    let config = StudioConfig {
+        robots: 2,
+        ..live_config()
+    };
+    let studio = Studio::live(config, Box::new(chorus::clock::unix_now))
+        .expect("live studio")
+        .with_event_log(log.clone());
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    step_until(&mut h, Duration::from_secs(10), "both robots joined", |s| {
+        logged(s, "sim1 joined") && logged(s, "sim2 joined")
+    });
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "loss %")
+        .set_value_accesskit(100.0);
+    step_until(&mut h, Duration::from_secs(10), "the lost alarm", |s| {
+        logged_as(s, "ALARM", "sim1 lost") && logged_as(s, "ALARM", "sim2 lost")
+    });
+    h.run_steps(1);
+    h.get_by_label("ALARM sim1 lost");
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "loss %")
+        .set_value_accesskit(0.0);
+    step_until(&mut h, Duration::from_secs(10), "the alarms cleared", |s| {
+        logged_as(s, "cleared", "sim1 lost") && logged_as(s, "cleared", "sim2 lost")
+    });
+    let text = std::fs::read_to_string(&log).expect("the event log file");
+    for want in ["\tjoined\tsim1 joined", "\tALARM\tsim1 lost", "\tcleared\tsim1 lost"] {
+        assert!(text.contains(want), "{want:?} not in the log file:\n{text}");
+    }
+    let _ = std::fs::remove_file(&log);
+}
+
+/// The operator panel's emergency stop halts the show through the server:
+/// the state reads HALTED with who stopped it, the simulated robots' agents
+/// stop (no "lost" alarm for them), the log says so; the release starts
+/// them again.
+#[test]
+fn the_emergency_stop_button_halts_the_show_and_the_release_resumes_it() {
+    let config = StudioConfig {
+        robots: 2,
+        token: "op-token".into(),
+        ..live_config()
+    };
+    let studio = Studio::live(config, Box::new(chorus::clock::unix_now))
+        .expect("live studio")
+        .with_event_log(std::env::temp_dir().join(format!("chorus-estop-{}.events.log", std::process::id())));
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    step_until(&mut h, Duration::from_secs(10), "both robots joined", |s| {
+        logged(s, "sim1 joined") && logged(s, "sim2 joined")
+    });
+    h.get_by_label("EMERGENCY STOP").click();
+    step_until(&mut h, Duration::from_secs(10), "the halt on the server", |s| {
+        s.snapshot().halt.is_some()
+    });
+    h.run_steps(1);
+    h.get_by_label("HALTED");
+    h.get_by_label("Stopped by studio-operator");
+    step_until(&mut h, Duration::from_secs(10), "the robots stopped", |s| {
+        let (list, ..) = s.participants(chorus::clock::unix_now());
+        list.iter().filter(|p| p.role == Role::Robot).all(|p| p.stale)
+    });
+    assert!(logged(h.state(), "EMERGENCY STOP by studio-operator"));
+    assert!(!logged(h.state(), "lost"), "a halted robot is not lost");
+    h.get_by_label("Release the emergency stop").click();
+    step_until(&mut h, Duration::from_secs(15), "the robots dancing again", |s| {
+        let (list, ..) = s.participants(chorus::clock::unix_now());
+        s.snapshot().halt.is_none() && list.iter().filter(|p| p.role == Role::Robot && !p.stale).count() == 2
+    });
+    assert!(logged(h.state(), "emergency stop released"));
 }

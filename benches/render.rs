@@ -42,10 +42,14 @@ fn frames(c: &mut Criterion) {
                                 *v = 0.0;
                             }
                         }
-                        RobotView { pose, dim: false }
+                        RobotView {
+                            pose,
+                            place: i,
+                            dim: false,
+                        }
                     })
                     .collect();
-                let capsules = formation_capsules(&views);
+                let capsules = formation_capsules(&views, robots);
                 let mut encoder = gpu.device.create_command_encoder(&Default::default());
                 renderer.render(
                     &gpu.device,

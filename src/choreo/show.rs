@@ -11,6 +11,7 @@
 //!     (dance: None, mirror: true),
 //!     (dance: Some("solo.ron"), mirror: false),
 //!   ],
+//!   places: ["nao3", "nao1", "nao2"],
 //! )
 //! ```
 
@@ -46,6 +47,12 @@ pub struct Show {
     /// The roles.
     #[serde(default)]
     pub roles: Vec<Role>,
+    /// The robots' names in formation order: the robot named `places[i]`
+    /// stands at place i (and dances role i) whenever it joins, so a robot
+    /// that joins never moves the others. A robot not named here takes the
+    /// first place after them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub places: Vec<String>,
 }
 
 impl Show {
@@ -180,6 +187,7 @@ mod tests {
                     mirror: true,
                 },
             ],
+            places: vec!["nao3".into(), "nao1".into()],
         };
         let path = dir.join("show.ron");
         show.save(&path).expect("save");

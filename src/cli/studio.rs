@@ -219,7 +219,13 @@ pub fn render(a: RenderArgs) -> anyhow::Result<()> {
             *v = 0.0;
         }
     }
-    let robots = vec![RobotView { pose, dim: false }; a.robots];
+    let robots: Vec<RobotView> = (0..a.robots)
+        .map(|place| RobotView {
+            pose,
+            place,
+            dim: false,
+        })
+        .collect();
     let gpu = render::Headless::new()?;
     tracing::info!(adapter = %gpu.adapter, "rendering");
     let mut renderer = SceneRenderer::new(&gpu.device);

@@ -12,24 +12,29 @@ pub use scene::{formation_position, push_robot, robot_color, Capsule, OrbitCamer
 
 use crate::choreo::Pose;
 
-/// One robot to draw: its pose and whether it is greyed out (stale).
+/// One robot to draw: its pose, its place in the formation (which sets
+/// where it stands and its colour) and whether it is greyed out (stale).
 #[derive(Debug, Clone, Copy)]
 pub struct RobotView {
     /// Joint angles (NaN: not animated, drawn at 0).
     pub pose: Pose,
+    /// Its formation place.
+    pub place: usize,
     /// Grey (stale, or not heard from).
     pub dim: bool,
 }
 
-/// The capsules of a formation, robot `i` at formation place `i`.
-pub fn formation_capsules(robots: &[RobotView]) -> Vec<Capsule> {
+/// The capsules of a formation of `places` places (at least as many as
+/// the robots' places need), each robot at its place, in its colour.
+pub fn formation_capsules(robots: &[RobotView], places: usize) -> Vec<Capsule> {
+    let places = robots.iter().map(|r| r.place + 1).fold(places, usize::max);
     let mut out = Vec::with_capacity(robots.len() * scene::CAPSULES_PER_ROBOT);
-    for (i, r) in robots.iter().enumerate() {
+    for r in robots {
         push_robot(
             &mut out,
             &r.pose,
-            formation_position(i, robots.len()),
-            robot_color(i, r.dim),
+            formation_position(r.place, places),
+            robot_color(r.place, r.dim),
         );
     }
     out
@@ -43,7 +48,7 @@ pub fn render_rgba(
     camera: &OrbitCamera,
     robots: &[RobotView],
 ) -> Result<Vec<u8>, GpuError> {
-    let capsules = formation_capsules(robots);
+    let capsules = formation_capsules(robots, robots.len());
     let (w, h) = target.size;
     let mut encoder = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
         label: Some("chorus render"),

@@ -54,7 +54,8 @@ impl OrbitCamera {
         let (w, d) = formation_extent(robots);
         let size = w.max(d).max(0.8);
         Self {
-            target: Vec3::new(0.0, 0.0, 0.25),
+            // The middle of the formation (its rows run back from the front).
+            target: Vec3::new(front_row_x(robots) - d / 2.0, 0.0, 0.25),
             yaw: 0.35,
             pitch: 0.32,
             distance: 0.9 + size * 1.25,
@@ -114,7 +115,7 @@ pub const SPACING: f32 = 0.6;
 pub const ROW: usize = 4;
 
 fn formation_extent(robots: usize) -> (f32, f32) {
-    let cols = robots.clamp(1, ROW.max(((robots as f32).sqrt()).ceil() as usize));
+    let cols = formation_columns(robots);
     let rows = robots.div_ceil(cols.max(1));
     (
         (cols.saturating_sub(1)) as f32 * SPACING,
@@ -123,34 +124,101 @@ fn formation_extent(robots: usize) -> (f32, f32) {
 }
 
 /// Where robot `i` of `robots` stands (its torso's ground point), facing +x:
-/// rows of four (or of √N for large swarms), centred on the origin.
+/// rows of four (or of √N past sixteen), centred across; one row stands on
+/// the origin, and from two rows on the front row stands half a spacing
+/// ahead of it with the others behind, so that rows added behind (robots
+/// joining) never move those in front: up to sixteen places, a place's
+/// position depends on its index alone once there are eight.
 pub fn formation_position(i: usize, robots: usize) -> Vec3 {
-    let cols = robots.clamp(1, ROW.max(((robots as f32).sqrt()).ceil() as usize));
-    let (w, d) = formation_extent(robots);
+    let cols = formation_columns(robots);
+    let (w, _) = formation_extent(robots);
     let (row, col) = (i / cols, i % cols);
-    Vec3::new(d / 2.0 - row as f32 * SPACING, col as f32 * SPACING - w / 2.0, 0.0)
+    Vec3::new(
+        front_row_x(robots) - row as f32 * SPACING,
+        col as f32 * SPACING - w / 2.0,
+        0.0,
+    )
+}
+
+fn formation_columns(robots: usize) -> usize {
+    robots.clamp(1, ROW.max(((robots as f32).sqrt()).ceil() as usize))
+}
+
+fn front_row_x(robots: usize) -> f32 {
+    if robots > formation_columns(robots) {
+        SPACING / 2.0
+    } else {
+        0.0
+    }
 }
 
 /// The torso's height above the ground when standing straight (sole depth).
 pub const TORSO_HEIGHT: f32 = 0.333;
 
-/// The colour of one robot: its own hue, or grey when `dim`.
+/// Colours the palette keeps apart: 8 hues at each of 3 lightnesses.
+pub const PALETTE_SIZE: usize = 24;
+
+/// The colour of the robot in formation place `i`: one of
+/// [`PALETTE_SIZE`] colours made to stay apart (OKLCH: eight hues 45°
+/// apart at each of three lightnesses, each row's hues turned by 15° from
+/// the last so that no two places share a hue), or grey when `dim`. Past
+/// the palette the colours repeat.
 pub fn robot_color(i: usize, dim: bool) -> [f32; 4] {
     if dim {
         return [0.35, 0.35, 0.37, 1.0];
     }
-    const HUES: [[f32; 3]; 8] = [
-        [0.90, 0.45, 0.12],
-        [0.15, 0.55, 0.90],
-        [0.25, 0.75, 0.35],
-        [0.85, 0.25, 0.35],
-        [0.65, 0.40, 0.85],
-        [0.95, 0.75, 0.15],
-        [0.20, 0.75, 0.75],
-        [0.80, 0.80, 0.82],
+    let k = i % PALETTE_SIZE;
+    let (row, hue) = (k / 8, k % 8);
+    let lightness = [0.70, 0.55, 0.85][row];
+    let chroma = [0.15, 0.14, 0.11][row];
+    let h = (30.0 + 45.0 * hue as f64 + 15.0 * row as f64).to_radians();
+    let [r, g, b] = oklab_to_srgb(lightness, chroma * h.cos(), chroma * h.sin());
+    [r, g, b, 1.0]
+}
+
+/// OKLab (L, a, b) to gamma-encoded sRGB, each channel clamped to [0, 1]
+/// (Björn Ottosson's matrices).
+pub fn oklab_to_srgb(l: f64, a: f64, b: f64) -> [f32; 3] {
+    let l_ = l + 0.396_337_777_4 * a + 0.215_803_757_3 * b;
+    let m_ = l - 0.105_561_345_8 * a - 0.063_854_172_8 * b;
+    let s_ = l - 0.089_484_177_5 * a - 1.291_485_548 * b;
+    let (l3, m3, s3) = (l_.powi(3), m_.powi(3), s_.powi(3));
+    let linear = [
+        4.076_741_662_1 * l3 - 3.307_711_591_3 * m3 + 0.230_969_929_2 * s3,
+        -1.268_438_004_6 * l3 + 2.609_757_401_1 * m3 - 0.341_319_396_5 * s3,
+        -0.004_196_086_3 * l3 - 0.703_418_614_7 * m3 + 1.707_614_701 * s3,
     ];
-    let c = HUES[i % HUES.len()];
-    [c[0], c[1], c[2], 1.0]
+    linear.map(|c| {
+        let c = c.clamp(0.0, 1.0);
+        let v = if c <= 0.003_130_8 {
+            12.92 * c
+        } else {
+            1.055 * c.powf(1.0 / 2.4) - 0.055
+        };
+        v as f32
+    })
+}
+
+/// Gamma-encoded sRGB to OKLab (L, a, b): to measure how far apart two
+/// colours look.
+pub fn srgb_to_oklab(rgb: [f32; 3]) -> [f64; 3] {
+    let lin = rgb.map(|v| {
+        let v = f64::from(v);
+        if v <= 0.040_45 {
+            v / 12.92
+        } else {
+            ((v + 0.055) / 1.055).powf(2.4)
+        }
+    });
+    let l = 0.412_221_470_8 * lin[0] + 0.536_332_536_3 * lin[1] + 0.051_445_992_9 * lin[2];
+    let m = 0.211_903_498_2 * lin[0] + 0.680_699_545_1 * lin[1] + 0.107_396_956_6 * lin[2];
+    let s = 0.088_302_461_9 * lin[0] + 0.281_718_837_6 * lin[1] + 0.629_978_700_5 * lin[2];
+    let (l, m, s) = (l.cbrt(), m.cbrt(), s.cbrt());
+    [
+        0.210_454_255_3 * l + 0.793_617_785 * m - 0.004_072_046_8 * s,
+        1.977_998_495_1 * l - 2.428_592_205 * m + 0.450_593_709_9 * s,
+        0.025_904_037_1 * l + 0.782_771_766_2 * m - 0.808_675_766 * s,
+    ]
 }
 
 /// Appends the capsules of one NAO at `origin` (its ground point, facing
@@ -227,6 +295,54 @@ mod tests {
             (ps[0].x - ps[4].x - SPACING).abs() < 1e-6,
             "second row behind the first"
         );
+    }
+
+    #[test]
+    fn places_do_not_move_as_rows_are_added_behind() {
+        for n in 9..=16 {
+            for i in 0..8 {
+                let (a, b) = (formation_position(i, 8), formation_position(i, n));
+                assert!(
+                    (a - b).length() < 1e-6,
+                    "place {i} moved from {a} to {b} with {n} places"
+                );
+            }
+        }
+        // The camera still looks at the formation's middle.
+        let c = (0..12).fold(Vec3::ZERO, |a, i| a + formation_position(i, 12)) / 12.0;
+        assert!((OrbitCamera::framing(12).target.x - c.x).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_palette_keeps_24_robots_apart_and_none_reads_as_stale_grey() {
+        let lab: Vec<[f64; 3]> = (0..PALETTE_SIZE)
+            .map(|i| {
+                let c = robot_color(i, false);
+                srgb_to_oklab([c[0], c[1], c[2]])
+            })
+            .collect();
+        let d =
+            |a: &[f64; 3], b: &[f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        let mut closest = f64::MAX;
+        for i in 0..lab.len() {
+            for j in i + 1..lab.len() {
+                closest = closest.min(d(&lab[i], &lab[j]));
+            }
+        }
+        // A just-noticeable difference in OKLab is about 0.02.
+        // 0.065 measured.
+        assert!(closest > 0.06, "two robots' colours are {closest:.3} apart");
+        let dim = robot_color(0, true);
+        let grey = srgb_to_oklab([dim[0], dim[1], dim[2]]);
+        for (i, c) in lab.iter().enumerate() {
+            let chroma = c[1].hypot(c[2]);
+            assert!(chroma > 0.07, "place {i} is nearly grey (chroma {chroma:.3})");
+            assert!(d(c, &grey) > 0.1, "place {i} reads like the stale grey");
+        }
+        // The conversion round-trips.
+        let back = oklab_to_srgb(lab[3][0], lab[3][1], lab[3][2]);
+        let c = robot_color(3, false);
+        assert!((back[0] - c[0]).abs() < 1e-3 && (back[2] - c[2]).abs() < 1e-3);
     }
 
     #[test]

@@ -515,7 +515,25 @@ impl Studio {
         }
         self.seen.retain(|_, s| now - s.received_at <= FORGET_S);
         let sightings: Vec<phase::Sighting> = self.seen.values().cloned().collect();
-        phase::participants(&sightings, now, server_now, self.omega())
+        let (mut list, reference, mean) = phase::participants(&sightings, now, server_now, self.omega());
+        // Every robot at its place (by name, in the order people count for
+        // those new to the show): a robot that joins never moves the others.
+        for p in list.iter_mut().filter(|p| p.role == Role::Robot) {
+            p.place = Some(self.roles.place_of(&p.name));
+        }
+        (list, reference, mean)
+    }
+
+    /// The show file of this formation (roles and places) at `show_path`,
+    /// with its main dance at `dance_path`.
+    pub fn show_file(&self, show_path: &std::path::Path, dance_path: &std::path::Path) -> crate::choreo::show::Show {
+        self.roles.to_show(show_path, dance_path)
+    }
+
+    /// The formation's size in places: every place taken (so that nobody
+    /// moves when one more robot joins), and at least eight.
+    fn formation_places(&self) -> usize {
+        self.roles.places().len().max(8)
     }
 
     fn omega(&self) -> f64 {
@@ -527,8 +545,8 @@ impl Studio {
         let period = self.dance.period_s();
         list.iter()
             .filter(|p| p.role == Role::Robot)
-            .enumerate()
-            .map(|(i, p)| {
+            .map(|p| {
+                let i = p.place.unwrap_or(0);
                 // The cycle index: the one this phase falls in on the
                 // shared time line (the studio watches phases, not cycles).
                 let s = p.phase.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU;
@@ -536,6 +554,7 @@ impl Studio {
                 let sampler = self.roles.sampler(i).unwrap_or(&self.sampler);
                 RobotView {
                     pose: finite_pose(sampler.pose_at_phase(cycle, p.phase)),
+                    place: i,
                     dim: p.stale,
                 }
             })
@@ -1129,7 +1148,12 @@ impl Studio {
                     self.author.sliders(ui);
                     ui.separator();
                     egui::CollapsingHeader::new("Roles").default_open(false).show(ui, |ui| {
-                        let robots = list.iter().filter(|p| p.role == Role::Robot).count().max(1);
+                        let robots = list
+                            .iter()
+                            .filter(|p| p.role == Role::Robot)
+                            .count()
+                            .max(self.roles.places().len())
+                            .max(1);
                         let (line, open) = self.roles.ui(ui, &self.dance, self.author.doc.path(), robots);
                         if let Some(l) = line {
                             self.status = l;
@@ -1167,11 +1191,9 @@ impl Studio {
             // knee or a foot of robot 1 to pose it.
             let posing = self.mode == Mode::Author && self.author.preview == author::Preview::Time;
             let ctrl = ui.input(|i| i.modifiers.command);
-            let shown = if self.author.solo {
-                1
-            } else {
-                list.iter().filter(|p| p.role == Role::Robot).count().max(1)
-            };
+            let solo = self.mode == Mode::Author && self.author.solo;
+            // The formation's places: the same layout in both modes.
+            let shown = if solo { 1 } else { self.formation_places() };
             let view_proj = self.camera.view_proj(rect.width() / rect.height().max(1.0));
             let screen = (rect.width(), rect.height());
             let grips = if posing {
@@ -1223,18 +1245,19 @@ impl Studio {
                                 Some(s) => finite_pose(s.pose(t)),
                                 None => pose,
                             },
+                            place: i,
                             dim: false,
                         })
                         .collect()
                 } else {
                     self.robot_views(&list, snapshot.server_time(now))
                 };
-                let robots = if self.mode == Mode::Author && self.author.solo {
+                let robots: Vec<RobotView> = if solo {
                     robots.into_iter().take(1).collect()
                 } else {
                     robots
                 };
-                let capsules = Arc::new(formation_capsules(&robots));
+                let capsules = Arc::new(formation_capsules(&robots, shown));
                 let size_px = (
                     (rect.width() * ppp).round() as u32,
                     (rect.height() * ppp).round() as u32,
@@ -1248,6 +1271,26 @@ impl Studio {
                         size_px,
                     },
                 ));
+                // Each robot's name over its head, in its colour.
+                for r in &robots {
+                    let Some(name) = self.roles.places().get(r.place) else {
+                        continue;
+                    };
+                    let head = crate::render::formation_position(r.place, shown.max(r.place + 1))
+                        + glam::Vec3::new(0.0, 0.0, 0.65);
+                    if let Some((x, y)) = crate::render::pose_drag::project(view_proj, head, screen) {
+                        let at = egui::pos2(rect.left() + x, rect.top() + y);
+                        if rect.contains(at) {
+                            ui.painter().text(
+                                at,
+                                egui::Align2::CENTER_BOTTOM,
+                                name,
+                                egui::FontId::proportional(13.0),
+                                roles::place_colour(r.place, r.dim),
+                            );
+                        }
+                    }
+                }
                 if posing && ctrl {
                     for g in &grips {
                         if let Some((x, y)) = crate::render::pose_drag::project(view_proj, g.world, screen) {

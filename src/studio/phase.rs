@@ -31,6 +31,9 @@ pub struct Participant {
     pub clock: Option<ClockReport>,
     /// Its state moves (a paused leader's stands).
     pub moving: bool,
+    /// Its formation place (a robot's, once the studio has placed it): its
+    /// colour here and its place in the 3D view.
+    pub place: Option<usize>,
 }
 
 /// One participant as one broadcast showed it.
@@ -77,6 +80,7 @@ pub fn participants(
                 error_ms: 0.0,
                 clock: p.clock,
                 moving: p.state.dx.hypot(p.state.dy) > 1e-9,
+                place: None,
             }
         })
         .collect();
@@ -129,8 +133,7 @@ pub fn circle(ui: &mut egui::Ui, list: &[Participant], mean_vec: (f64, f64), siz
         } else if p.role == Role::Leader {
             Color32::from_rgb(255, 210, 60)
         } else {
-            let c = crate::render::robot_color(i, false);
-            Color32::from_rgb((c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8)
+            super::roles::place_colour(p.place.unwrap_or(i), false)
         };
         match (p.role, p.drives) {
             (Role::Leader, _) => {
@@ -214,7 +217,15 @@ pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
                         ui.label(text);
                     }
                 };
-                weak(ui, p.name.clone());
+                ui.horizontal(|ui| {
+                    match (p.role, p.place) {
+                        (Role::Robot, Some(place)) => super::roles::swatch(ui, place, p.stale),
+                        _ => {
+                            ui.add_space(12.0 + ui.spacing().item_spacing.x);
+                        }
+                    }
+                    weak(ui, p.name.clone());
+                });
                 let role = match (p.role, p.drives) {
                     (Role::Leader, _) => "leader",
                     (_, Drives::Nao) => "NAO",

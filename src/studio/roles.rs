@@ -16,10 +16,13 @@ struct Slot {
     sampler: Sampler,
 }
 
-/// The roles of the formation.
+/// The roles of the formation, and who stands where.
 #[derive(Debug, Clone, Default)]
 pub struct Roles {
     slots: Vec<Slot>,
+    /// The robots' names in formation order (a place, once taken, is that
+    /// name's for the show: saved with it, kept when the robot leaves).
+    places: Vec<String>,
     /// The path fields of the panel.
     own_path: String,
     show_path: String,
@@ -70,6 +73,21 @@ impl Roles {
         }
     }
 
+    /// The place of the robot named `name`: its own if it has one, else the
+    /// next after every place taken (nobody else moves).
+    pub fn place_of(&mut self, name: &str) -> usize {
+        if let Some(i) = self.places.iter().position(|n| n == name) {
+            return i;
+        }
+        self.places.push(name.to_string());
+        self.places.len() - 1
+    }
+
+    /// The names in formation order.
+    pub fn places(&self) -> &[String] {
+        &self.places
+    }
+
     /// The show file for these roles, with the main dance at `dance_path`.
     pub fn to_show(&self, show_path: &Path, dance_path: &Path) -> Show {
         Show {
@@ -83,6 +101,7 @@ impl Roles {
                     mirror: s.role.mirror,
                 })
                 .collect(),
+            places: self.places.clone(),
         }
     }
 
@@ -96,6 +115,7 @@ impl Roles {
             };
             roles.set(main, i, r.clone(), own);
         }
+        roles.places = show.places.clone();
         Ok(roles)
     }
 
@@ -118,8 +138,13 @@ impl Roles {
                 (Some(f), false) => f.clone(),
                 (Some(f), true) => format!("{f}, mirrored"),
             };
+            let who = match self.places.get(i) {
+                Some(name) => format!("{}: {name}", i + 1),
+                None => format!("place {}", i + 1),
+            };
             ui.horizontal(|ui| {
-                egui::ComboBox::new(("role", i), format!("robot {}", i + 1))
+                swatch(ui, i, false);
+                egui::ComboBox::new(("role", i), who.clone())
                     .selected_text(current)
                     .show_ui(ui, |ui| {
                         if ui
@@ -178,7 +203,7 @@ impl Roles {
                                 },
                                 Some(d),
                             );
-                            status = Some(format!("robot {} dances {}", i + 1, path.display()));
+                            status = Some(format!("{who} dances {}", path.display()));
                         }
                         Err(e) => status = Some(format!("not loaded: {e}")),
                     }
@@ -214,6 +239,19 @@ impl Roles {
         });
         (status, open)
     }
+}
+
+/// The colour square of formation place `place` (grey when `dim`), as the
+/// 3D view, the phase circle and the list draw it.
+pub fn swatch(ui: &mut egui::Ui, place: usize, dim: bool) {
+    let (rect, _) = ui.allocate_exact_size(egui::vec2(12.0, 12.0), egui::Sense::hover());
+    ui.painter().rect_filled(rect, 2.0, place_colour(place, dim));
+}
+
+/// Formation place `place`'s colour for egui.
+pub fn place_colour(place: usize, dim: bool) -> egui::Color32 {
+    let c = crate::render::robot_color(place, dim);
+    egui::Color32::from_rgb((c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8)
 }
 
 /// `target` relative to the folder of `from` when it lies inside it, else as given.

@@ -399,19 +399,20 @@ fn render_phase_circle_draws_the_panel() {
     let mut buf = vec![0; reader.output_buffer_size().expect("size")];
     reader.next_frame(&mut buf).expect("png frame");
     // At t = 0.5 s of a 2 s cycle the robot is at φ = π/2: the top of the
-    // circle. Its colour (orange, the first robot's) is drawn there and
-    // nowhere at the bottom.
-    let orange = |px: &[u8]| px[0] > 180 && px[1] > 80 && px[1] < 160 && px[2] < 80;
+    // circle. Its colour (the first place's) is drawn there and nowhere at
+    // the bottom.
+    let want = chorus::render::robot_color(0, false).map(|c| (c * 255.0) as i32);
+    let its_colour = |px: &[u8]| (0..3).all(|k| (i32::from(px[k]) - want[k]).abs() < 30);
     let rows = |from: usize, to: usize| {
         (from..to)
             .flat_map(|y| (0..400usize).map(move |x| (y * 400 + x) * 4))
-            .filter(|&i| orange(&buf[i..i + 4]))
+            .filter(|&i| its_colour(&buf[i..i + 4]))
             .count()
     };
     let (top, bottom) = (rows(20, 120), rows(200, 295));
     assert!(
         top > 10 && bottom == 0,
-        "orange pixels: {top} at the top, {bottom} at the bottom"
+        "pixels of the robot's colour: {top} at the top, {bottom} at the bottom"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -612,7 +613,7 @@ fn roles_are_chosen_in_the_panel_and_saved_with_the_show() {
     h.run();
     h.get_by_label("Roles").click();
     h.run();
-    h.get_by_label("robot 1").click();
+    h.get_by_label("1: r1").click();
     h.run();
     h.get_by_label("main, mirrored").click();
     h.run();
@@ -950,4 +951,57 @@ fn the_emergency_stop_button_halts_the_show_and_the_release_resumes_it() {
         s.snapshot().halt.is_none() && list.iter().filter(|p| p.role == Role::Robot && !p.stale).count() == 2
     });
     assert!(logged(h.state(), "emergency stop released"));
+}
+
+/// Every robot keeps its formation place by name: a robot that joins takes
+/// the next place (though its name sorts first) and nobody moves; one that
+/// leaves keeps its place, greyed; the places are saved with the show.
+#[test]
+fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
+    let config = StudioConfig {
+        robots: 2,
+        ..live_config()
+    };
+    let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let addr = studio.server().expect("embedded server");
+    let place = |s: &mut Studio, name: &str| {
+        let (list, ..) = s.participants(chorus::clock::unix_now());
+        list.into_iter().find(|p| p.name == name).map(|p| (p.place, p.stale))
+    };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while place(&mut studio, "sim2").is_none() {
+        assert!(Instant::now() < deadline, "the simulated robots never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(place(&mut studio, "sim1"), Some((Some(0), false)));
+    assert_eq!(place(&mut studio, "sim2"), Some((Some(1), false)));
+    // "aaa" sorts before "sim1" and still stands behind them.
+    let mut robot = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["robot", "--name", "aaa", "--no-join", "--server", &addr.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start chorus robot");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while place(&mut studio, "aaa").is_none() {
+        assert!(Instant::now() < deadline, "the robot never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(place(&mut studio, "aaa"), Some((Some(2), false)));
+    assert_eq!(place(&mut studio, "sim1").and_then(|p| p.0), Some(0), "sim1 moved");
+    let _ = robot.kill();
+    let _ = robot.wait();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while place(&mut studio, "aaa") != Some((Some(2), true)) {
+        assert!(
+            Instant::now() < deadline,
+            "the robot that left lost its place or never greyed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let show = studio.show_file(
+        std::path::Path::new("/tmp/s.show.ron"),
+        std::path::Path::new("/tmp/d.ron"),
+    );
+    assert_eq!(show.places, vec!["sim1", "sim2", "aaa"]);
 }

@@ -245,6 +245,8 @@ pub struct Snapshot {
     /// The emergency stop, while the server says it holds: since when
     /// (server clock) and by which operator.
     pub halt: Option<(f64, String)>,
+    /// Where the show stands, once the operator has cued it.
+    pub show: Option<crate::protocol::ShowCue>,
 }
 
 impl Snapshot {
@@ -374,8 +376,10 @@ impl Watch<'_> {
             let mut means = Vec::new();
             let mut challenge = None;
             let mut halt = None;
+            let mut show = None;
             framer.push(&buf[..n], |f| match f {
                 Frame::Message(Message::Halt { time, by }) => halt = Some((time, by)),
+                Frame::Message(Message::Show(c)) => show = Some(c),
                 Frame::Message(Message::Peer(p)) => peers.push(*p),
                 Frame::Message(Message::Refused(r)) => refused.push(r),
                 Frame::Message(Message::Mean(m)) => {
@@ -398,6 +402,9 @@ impl Watch<'_> {
             }
             let mut s = lock(state);
             s.clock = clock.latest();
+            if show.is_some() {
+                s.show = show;
+            }
             // The stop rides with every broadcast while it holds: broadcasts
             // without it for a tenth of a second (five of them; one read may
             // end between a mean and its halt line) mean it was released.
@@ -438,6 +445,19 @@ pub fn operator_command(
     command: &Message,
     key: Option<&ShowKey>,
 ) -> Result<String, String> {
+    operator_command_with(server, name, &|_| command.clone(), key)
+}
+
+/// As [`operator_command`], with the command made from the server's time
+/// as the first mean tells it (`None` where the command goes with the
+/// proof, before any mean: a keyed show): a start "in 5 s" on the
+/// server's clock.
+pub fn operator_command_with(
+    server: SocketAddr,
+    name: &str,
+    command: &dyn Fn(Option<f64>) -> Message,
+    key: Option<&ShowKey>,
+) -> Result<String, String> {
     let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1)).map_err(|e| e.to_string())?;
     stream
         .set_read_timeout(Some(Duration::from_millis(200)))
@@ -474,11 +494,11 @@ pub fn operator_command(
                     .write_to(&mut out),
                     None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
                 }
-                command.write_to(&mut out);
+                command(None).write_to(&mut out);
                 sent = true;
             }
-            Frame::Message(Message::Mean(_)) if !sent => {
-                command.write_to(&mut out);
+            Frame::Message(Message::Mean(m)) if !sent => {
+                command(Some(m.time)).write_to(&mut out);
                 sent = true;
             }
             Frame::Message(Message::Ok { what }) if what != "auth" => answer = Some(Ok(what)),

@@ -79,6 +79,10 @@ enum Command {
     Estop(OperatorArgs),
     /// Release an emergency stop (operator): robots may join and dance again.
     Release(OperatorArgs),
+    /// Cue the show (operator): `arm` (every robot to the dance's first
+    /// pose), `start` (the dance for everyone, `--in` seconds from now on
+    /// the server's clock, at the group's next cycle start), `end`.
+    Cue(CueArgs),
     /// How synchronized a set of robot traces was.
     Analyze(AnalyzeArgs),
     /// Simulate the whole swarm in virtual time over a simulated network.
@@ -281,6 +285,26 @@ struct OperatorArgs {
 }
 
 #[derive(Args, Debug)]
+struct CueArgs {
+    /// arm, start or end.
+    #[arg(value_enum)]
+    cue: CueWord,
+    /// For start: seconds from now (the server's clock, as its broadcast
+    /// tells it), the countdown.
+    #[arg(long = "in", default_value_t = 5.0)]
+    in_s: f64,
+    #[command(flatten)]
+    operator: OperatorArgs,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum CueWord {
+    Arm,
+    Start,
+    End,
+}
+
+#[derive(Args, Debug)]
 struct KappaArgs {
     /// New coupling strength (0 to 1000).
     kappa: f64,
@@ -395,6 +419,7 @@ pub fn main() -> ExitCode {
                 token: a.operator_token.clone(),
             },
         ),
+        Some(Command::Cue(a)) => cue(&a),
         Some(Command::Analyze(a)) => analyze(a),
         Some(Command::Swarm(a)) => swarm::swarm(a),
         Some(Command::Sweep(a)) => swarm::sweep(a),
@@ -631,6 +656,39 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
             Ok(())
         }
         Err(why) => bail!("{}: {why}", a.server),
+    }
+}
+
+fn cue(a: &CueArgs) -> anyhow::Result<()> {
+    use chorus::protocol::Cue;
+    use std::net::ToSocketAddrs as _;
+    let in_s = chorus::bounds::check("--in", a.in_s, 0.0..=3600.0, "s")?;
+    let o = &a.operator;
+    let server = o
+        .server
+        .to_socket_addrs()
+        .with_context(|| format!("resolving {}", o.server))?
+        .next()
+        .with_context(|| format!("{} names no address", o.server))?;
+    let key = load_show_key(o.show_key.as_deref())?;
+    let word = a.cue;
+    let token = o.operator_token.clone();
+    let make = move |server_now: Option<f64>| Message::Cue {
+        token: token.clone(),
+        cue: match word {
+            CueWord::Arm => Cue::Arm,
+            // The server's time from its broadcast; on a keyed show the
+            // command goes before any broadcast, on this machine's clock.
+            CueWord::Start => Cue::Start(server_now.unwrap_or_else(chorus::clock::unix_now) + in_s),
+            CueWord::End => Cue::End,
+        },
+    };
+    match chorus::live::operator_command_with(server, &o.name, &make, key.as_ref()) {
+        Ok(what) => {
+            outln!("ok: {what}");
+            Ok(())
+        }
+        Err(why) => bail!("{}: {why}", o.server),
     }
 }
 

@@ -192,6 +192,36 @@ pub struct CycleMsg {
     pub omega: Option<f64>,
 }
 
+/// What the operator cues (`cue:TOKEN:…;`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cue {
+    /// `arm`: every robot to the dance's first pose, and hold it.
+    Arm,
+    /// `start:TIME`: the dance starts for everyone at server time TIME (or
+    /// the group's first cycle start after it).
+    Start(f64),
+    /// `end`: the show is over; every robot back to the first pose.
+    End,
+}
+
+/// Where the show stands, as the server tells everyone (`show:…;`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ShowCue {
+    /// `armed:TIME` — armed at server time TIME: hold the first pose.
+    Armed(f64),
+    /// `start:TIME:K` — the dance's time 0 is the start of the group's
+    /// cycle K, at server time TIME: before it hold the first pose, from it
+    /// dance cycle k − K.
+    Start {
+        /// Server time of the start.
+        time: f64,
+        /// The group's cycle that begins there.
+        cycle: i64,
+    },
+    /// `ended:TIME` — ended at server time TIME: hold the first pose.
+    Ended(f64),
+}
+
 impl CycleMsg {
     /// The largest phase a cycle report may carry: just under 2π.
     pub const MAX_PHASE: f64 = std::f64::consts::TAU - 1e-12;
@@ -379,6 +409,18 @@ pub enum Message {
         /// The operator's name (its hello's).
         by: String,
     },
+    /// `cue:TOKEN:arm;`, `cue:TOKEN:start:TIME;`, `cue:TOKEN:end;` — the
+    /// operator steers the show.
+    Cue {
+        /// The operator token.
+        token: String,
+        /// What.
+        cue: Cue,
+    },
+    /// `show:armed:TIME;`, `show:start:TIME:K;`, `show:ended:TIME;` — the
+    /// server to everyone who said hello, with each broadcast once the show
+    /// is cued.
+    Show(ShowCue),
     /// `watch;` — subscribe to the peer stream.
     Watch,
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
@@ -539,10 +581,10 @@ fn quote(bytes: &[u8]) -> String {
 }
 
 /// The words whose first field is a secret: the operator token, the proof.
-const SECRET_FIELD_WORDS: [&[u8]; 5] = [b"kappa:", b"stop:", b"estop:", b"release:", b"auth:"];
+const SECRET_FIELD_WORDS: [&[u8]; 6] = [b"kappa:", b"stop:", b"estop:", b"release:", b"cue:", b"auth:"];
 
 /// `body` as an error may show it: the secret field of a `kappa`, `stop`,
-/// `estop`, `release` or `auth` message replaced by `<hidden>`, so that no token reaches a
+/// `estop`, `release`, `cue` or `auth` message replaced by `<hidden>`, so that no token reaches a
 /// log or an error reply however the message is malformed.
 fn redacted(body: &[u8]) -> std::borrow::Cow<'_, [u8]> {
     let Some(word) = SECRET_FIELD_WORDS.iter().find(|w| body.starts_with(w)) else {
@@ -740,6 +782,52 @@ impl Message {
                 } else {
                     Self::Release { token }
                 })
+            }
+            "cue" => {
+                if fields.len() != 4 {
+                    expect_fields(
+                        &fields,
+                        3,
+                        "3 (cue:TOKEN:arm, cue:TOKEN:end) or 4 (cue:TOKEN:start:TIME)",
+                        text,
+                    )?;
+                }
+                if !valid_token(fields[1]) {
+                    return Err(invalid("token must be 1 to 64 printable bytes"));
+                }
+                let cue = match (fields[2], fields.len()) {
+                    ("arm", 3) => Cue::Arm,
+                    ("end", 3) => Cue::End,
+                    ("start", 4) => Cue::Start(number(&fields, 3, text)?),
+                    _ => return Err(invalid("the cue is arm, start:TIME or end")),
+                };
+                Ok(Self::Cue {
+                    token: fields[1].into(),
+                    cue,
+                })
+            }
+            "show" => {
+                if fields.len() != 4 {
+                    expect_fields(
+                        &fields,
+                        3,
+                        "3 (show:armed:TIME, show:ended:TIME) or 4 (show:start:TIME:K)",
+                        text,
+                    )?;
+                }
+                let time = number(&fields, 2, text)?;
+                let cue = match (fields[1], fields.len()) {
+                    ("armed", 3) => ShowCue::Armed(time),
+                    ("ended", 3) => ShowCue::Ended(time),
+                    ("start", 4) => ShowCue::Start {
+                        time,
+                        cycle: fields[3]
+                            .parse()
+                            .map_err(|_| invalid("the start's cycle must be an integer"))?,
+                    },
+                    _ => return Err(invalid("the show is armed:TIME, start:TIME:K or ended:TIME")),
+                };
+                Ok(Self::Show(cue))
             }
             "halt" => {
                 expect_fields(&fields, 3, "3 (halt:TIME:NAME)", text)?;
@@ -953,6 +1041,16 @@ impl fmt::Display for Message {
             Self::EStop { token } => write!(f, "estop:{token};"),
             Self::Release { token } => write!(f, "release:{token};"),
             Self::Halt { time, by } => write!(f, "halt:{}:{by};", Num(*time)),
+            Self::Cue { token, cue } => match cue {
+                Cue::Arm => write!(f, "cue:{token}:arm;"),
+                Cue::Start(t) => write!(f, "cue:{token}:start:{};", Num(*t)),
+                Cue::End => write!(f, "cue:{token}:end;"),
+            },
+            Self::Show(cue) => match cue {
+                ShowCue::Armed(t) => write!(f, "show:armed:{};", Num(*t)),
+                ShowCue::Start { time, cycle } => write!(f, "show:start:{}:{cycle};", Num(*time)),
+                ShowCue::Ended(t) => write!(f, "show:ended:{};", Num(*t)),
+            },
             Self::Watch => f.write_str("watch;"),
             Self::Refused(r) => write!(f, "refused:{}:{}:{};", r.id, r.name, r.count),
             Self::Peer(p) => {

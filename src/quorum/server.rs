@@ -205,14 +205,21 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, refusals, cycle, halt) = {
+        let (mean, peers, refusals, cycle, halt, show) = {
             let table = shared.table();
             let (peers, refusals) = if table.has_watchers() {
                 (table.peers(now), table.refusals())
             } else {
                 (Vec::new(), Vec::new())
             };
-            (table.mean(now), peers, refusals, table.group_cycle(now), table.halt())
+            (
+                table.mean(now),
+                peers,
+                refusals,
+                table.group_cycle(now),
+                table.halt(),
+                table.show(),
+            )
         };
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
@@ -223,6 +230,9 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         // hello, every broadcast while it holds.
         if let Some(h) = halt {
             h.write_to(&mut b.cycle);
+        }
+        if let Some(s) = show {
+            s.write_to(&mut b.cycle);
         }
         for p in peers {
             Message::Peer(Box::new(p)).write_to(&mut b.peers);

@@ -93,6 +93,8 @@ pub struct QuorumTable {
     /// The operator's emergency stop, latched until released: since when
     /// (server clock) and by whom.
     halt: Option<(f64, String)>,
+    /// Where the show stands, once the operator has cued it.
+    show: Option<crate::protocol::ShowCue>,
 }
 
 /// A show with keys: each role proves the key it needs before anything it
@@ -147,6 +149,53 @@ impl QuorumTable {
             admission: None,
             mean_rule: MeanRule::default(),
             halt: None,
+            show: None,
+        }
+    }
+
+    /// Where the show stands, as everyone who said hello is told with each
+    /// broadcast (`show:…;`) once the operator has cued it.
+    pub fn show(&self) -> Option<Message> {
+        self.show.map(Message::Show)
+    }
+
+    /// The group's phase speed at `now`, rad/s: the leader's (0 while its
+    /// music is paused) where there is one, else the mean's, each read off
+    /// its point and derivative (x·ẏ − y·ẋ)/r².
+    fn group_speed(&self, now: f64) -> Option<f64> {
+        let turn = |x: f64, dx: f64, y: f64, dy: f64| {
+            let r2 = x * x + y * y;
+            (r2 > 1e-6).then(|| (x * dy - y * dx) / r2)
+        };
+        let leader = self
+            .participants
+            .values()
+            .find(|p| p.role == Role::Leader && p.state.is_some() && self.heard(p, now));
+        if let Some(s) = leader.and_then(|p| p.state) {
+            return turn(s.x, s.dx, s.y, s.dy);
+        }
+        let m = self.mean(now);
+        (m.n > 0).then(|| turn(m.mx, m.dmx, m.my, m.dmy)).flatten()
+    }
+
+    /// Where a start asked for `requested` (server time) lands: at the
+    /// group's first cycle start at or after it, with that cycle's index, so
+    /// that every robot begins the dance's first cycle together; with the
+    /// leader's music paused (it starts when told), at `requested` on the
+    /// leader's cycle; with no group yet, at `requested`, cycle 0.
+    pub fn start_on_a_cycle(&self, now: f64, requested: f64) -> (f64, i64) {
+        let tau = std::f64::consts::TAU;
+        let Some(c) = self.group_cycle(now) else {
+            return (requested, 0);
+        };
+        match c.omega.or_else(|| self.group_speed(now)) {
+            Some(w) if w > 1e-3 => {
+                let turns = |t: f64| c.cycle as f64 + c.phase / tau + (t - c.time) * w / tau;
+                let k = turns(requested).ceil();
+                let at = c.time + (k - c.cycle as f64 - c.phase / tau) * tau / w;
+                (at, k as i64)
+            }
+            _ => (requested, c.cycle),
         }
     }
 
@@ -455,6 +504,24 @@ impl QuorumTable {
                 }
                 Action::Reply(Message::Ok { what: "release".into() })
             }
+            Message::Cue { token, cue } => {
+                let by = p.name.clone();
+                if !self.authorized(&token) {
+                    return self.unauthorized("cue");
+                }
+                use crate::protocol::{Cue, ShowCue};
+                let show = match cue {
+                    Cue::Arm => ShowCue::Armed(now),
+                    Cue::Start(at) => {
+                        let (time, cycle) = self.start_on_a_cycle(now, at);
+                        ShowCue::Start { time, cycle }
+                    }
+                    Cue::End => ShowCue::Ended(now),
+                };
+                tracing::info!(%by, ?show, "cued");
+                self.show = Some(show);
+                Action::Reply(Message::Ok { what: "cue".into() })
+            }
             Message::Cycle(c) => {
                 if matches!(p.role, Role::Observer | Role::Operator) {
                     return refuse("an observer or operator is in no cycle");
@@ -479,6 +546,7 @@ impl QuorumTable {
             | Message::Ok { .. }
             | Message::Pong { .. }
             | Message::Halt { .. }
+            | Message::Show(_)
             | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
             Message::Error { .. } => Action::None,
@@ -1100,6 +1168,100 @@ mod tests {
             0.0,
         );
         assert_eq!(open.kappa, 1.0);
+    }
+
+    #[test]
+    fn a_start_lands_on_the_groups_next_cycle_and_a_paused_leader_starts_when_told() {
+        use crate::protocol::{Cue, ShowCue};
+        use std::f64::consts::PI;
+        let mut q = table();
+        q.connect(7);
+        q.handle(7, hello("console", Role::Operator), 0.0);
+        // No group yet: at the time asked, cycle 0.
+        assert_eq!(q.start_on_a_cycle(10.0, 12.0), (12.0, 0));
+        // A robot at ω = π (T = 2 s), in cycle 5 at phase π/2 at t = 10.
+        q.connect(8);
+        q.handle(8, hello("nao1", Role::Robot), 10.0);
+        let w = PI;
+        let (x, y) = ((PI / 2.0).cos(), (PI / 2.0).sin());
+        // The state's derivative is the free flow: a turn at ω.
+        q.handle(
+            8,
+            Message::State(StateMsg {
+                time: 10.0,
+                x,
+                dx: -w * y,
+                y,
+                dy: w * x,
+            }),
+            10.0,
+        );
+        q.handle(
+            8,
+            Message::Cycle(CycleMsg {
+                time: 10.0,
+                cycle: 5,
+                phase: PI / 2.0,
+                omega: None,
+            }),
+            10.0,
+        );
+        // At 10.5 s it is at 5.5 turns: the next cycle start is cycle 6, at
+        // 11.5 s; asked for 11.6 s, cycle 7 at 13.5 s.
+        let (t, k) = q.start_on_a_cycle(10.0, 10.5);
+        assert!((t - 11.5).abs() < 1e-9 && k == 6, "{t} {k}");
+        let (t, k) = q.start_on_a_cycle(10.0, 11.6);
+        assert!((t - 13.5).abs() < 1e-9 && k == 7, "{t} {k}");
+        // The cue needs the token, and is told to everyone from then on.
+        let start = Message::Cue {
+            token: "secret".into(),
+            cue: Cue::Start(10.5),
+        };
+        let forged = Message::Cue {
+            token: "guess".into(),
+            cue: Cue::Start(10.5),
+        };
+        assert_eq!(code(&q.handle(8, forged, 10.0)), Some(ErrorCode::Unauthorized));
+        assert_eq!(q.show(), None);
+        assert_eq!(
+            q.handle(7, start, 10.0),
+            Action::Reply(Message::Ok { what: "cue".into() })
+        );
+        match q.show() {
+            Some(Message::Show(ShowCue::Start { time, cycle: 6 })) => assert!((time - 11.5).abs() < 1e-9),
+            other => panic!("{other:?}"),
+        }
+        // A paused leader (its state stands still) in cycle 0: the start is
+        // when asked, on the leader's cycle (its music starts then).
+        q.connect(9);
+        q.handle(9, hello("music", Role::Leader), 10.0);
+        q.handle(
+            9,
+            Message::State(StateMsg {
+                time: 10.0,
+                x: 1.0,
+                dx: 0.0,
+                y: 0.0,
+                dy: 0.0,
+            }),
+            10.0,
+        );
+        q.handle(
+            9,
+            Message::Cycle(CycleMsg {
+                time: 10.0,
+                cycle: 0,
+                phase: 0.0,
+                omega: None,
+            }),
+            10.0,
+        );
+        assert_eq!(q.start_on_a_cycle(10.0, 15.0), (15.0, 0));
+        // Nobody but the server says where the show stands.
+        assert_eq!(
+            code(&q.handle(8, Message::Show(ShowCue::Armed(0.0)), 10.0)),
+            Some(ErrorCode::Refused)
+        );
     }
 
     #[test]

@@ -168,6 +168,10 @@ struct Link {
     cycle: Option<CycleMsg>,
     /// The group's cycle, as the server relays it.
     group_cycle: Option<CycleMsg>,
+    /// Where the show stands, once the operator has cued it (kept through
+    /// a lost connection: a robot does not start dancing because the
+    /// server went away).
+    show: Option<crate::protocol::ShowCue>,
 }
 
 impl Link {
@@ -439,6 +443,7 @@ fn oscillator_loop(
     let mut speed = SpeedLimiter::new();
     // Said once: a leader's speed this robot will not run at.
     let mut speed_refused = false;
+    let mut last_show = None;
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
         let k = shared
@@ -447,7 +452,10 @@ fn oscillator_loop(
             .and_then(|c| c.cycle_at(shared.server_now(), phase, config.period_s));
         cycles.set(k.unwrap_or(0));
         cycles.update(phase);
-        let (mut first, _) = d.choreographer.command(shared.server_now(), phase, cycles.cycle());
+        let show = shared.link().show;
+        let (mut first, _) = d
+            .choreographer
+            .command_in_show(shared.server_now(), phase, cycles.cycle(), show);
         // The start is a slow move to the first pose; the limits run from it.
         speed.limit(&mut first);
         d.sink.start(&first).context("starting the robot")?;
@@ -540,7 +548,12 @@ fn oscillator_loop(
             t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
         }
         if let Some(d) = dancer.as_deref_mut() {
-            let (mut command, clamps) = d.choreographer.command(now, out.phase, cycles.cycle());
+            let show = shared.link().show;
+            if show != last_show {
+                tracing::info!(?show, "the show's cue");
+                last_show = show;
+            }
+            let (mut command, clamps) = d.choreographer.command_in_show(now, out.phase, cycles.cycle(), show);
             let slowed = speed.limit(&mut command);
             warn_once_per_joint(
                 &mut too_fast,
@@ -748,7 +761,9 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 let mut challenge = None;
                 let mut name_taken = None;
                 let mut halt = None;
+                let mut show = None;
                 framer.push(&buf[..n], |frame| match frame {
+                    Frame::Message(Message::Show(c)) => show = Some(c),
                     Frame::Message(Message::Halt { by, .. }) => halt = Some(by),
                     Frame::Message(Message::Mean(m)) => {
                         if admission == Admission::Unknown {
@@ -820,6 +835,9 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 }
                 if let Some(c) = cycle {
                     shared.link().group_cycle = Some(c);
+                }
+                if show.is_some() {
+                    shared.link().show = show;
                 }
             }
         }

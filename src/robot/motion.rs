@@ -9,6 +9,7 @@ use std::f64::consts::TAU;
 
 use crate::choreo::nao::{head_pitch_range, Joint, JOINT_COUNT};
 use crate::choreo::{Choreography, Sampler};
+use crate::protocol::ShowCue;
 
 /// The paper's horizon: a command is the pose this far ahead, to be reached
 /// in this long, seconds.
@@ -159,6 +160,43 @@ impl Choreographer {
         let wraps = (ahead / TAU).floor();
         let k = (cycle + wraps as i64).max(0) as u64;
         let pose = self.sampler.pose_at_phase(k, ahead - wraps * TAU);
+        self.command_for(time, &pose)
+    }
+
+    /// The command at `time` under the operator's cue `show` (`None`: no
+    /// show control, the dance runs as [`Self::command`]): armed or ended,
+    /// the dance's first pose, held; started at server time T on the
+    /// group's cycle K, the first pose until the pose ahead is T's, then the
+    /// dance's cycle k − K, so that every robot starts its first cycle at T.
+    pub fn command_in_show(
+        &self,
+        time: f64,
+        phase: f64,
+        cycle: i64,
+        show: Option<ShowCue>,
+    ) -> (JointCommand, Vec<Clamp>) {
+        match show {
+            None => self.command(time, phase, cycle),
+            Some(ShowCue::Armed(_) | ShowCue::Ended(_)) => self.hold_first_pose(time),
+            Some(ShowCue::Start {
+                time: start,
+                cycle: first,
+            }) => {
+                let ahead = phase.rem_euclid(TAU) + TAU / self.period_s * self.horizon_s;
+                let wraps = (ahead / TAU).floor();
+                let k = cycle + wraps as i64;
+                if time + self.horizon_s < start || k < first {
+                    self.hold_first_pose(time)
+                } else {
+                    self.command(time, phase, cycle - first)
+                }
+            }
+        }
+    }
+
+    /// The dance's first pose (its time 0), reached in `horizon`.
+    pub fn hold_first_pose(&self, time: f64) -> (JointCommand, Vec<Clamp>) {
+        let pose = self.sampler.pose_at_phase(0, 0.0);
         self.command_for(time, &pose)
     }
 

@@ -145,6 +145,19 @@ pub struct Studio {
     explicit_log: bool,
     /// An untitled show's log file, named once a session.
     untitled_log: Option<std::path::PathBuf>,
+    /// The show's countdown, s.
+    countdown_s: f64,
+    /// The start the music was started for.
+    music_started_for: Option<f64>,
+    /// The cue last logged.
+    seen_show: Option<crate::protocol::ShowCue>,
+}
+
+/// A show clock's reading: `m:ss.s`.
+fn show_clock(t: f64) -> String {
+    let t = t.max(0.0);
+    let m = (t / 60.0).floor();
+    format!("{m:.0}:{:04.1}", t - 60.0 * m)
 }
 
 /// What the operator thread sends to the server.
@@ -153,6 +166,9 @@ enum Command {
     Kappa(f64),
     EStop,
     Release,
+    /// A show cue; a start `in` seconds on the server's clock.
+    Cue(crate::protocol::Cue),
+    StartIn(f64),
 }
 
 /// The music's leader, named `music`, on `music`'s transport.
@@ -298,6 +314,9 @@ impl Studio {
             seen_halt: None,
             explicit_log: false,
             untitled_log: None,
+            countdown_s: 5.0,
+            music_started_for: None,
+            seen_show: None,
         }
     }
 
@@ -366,6 +385,20 @@ impl Studio {
                 None => self.events.push(at, Kind::Operator, "emergency stop released"),
             }
             self.seen_halt = snapshot.halt.clone();
+        }
+        if snapshot.show != self.seen_show {
+            use crate::protocol::ShowCue;
+            if let Some(c) = snapshot.show {
+                let text = match c {
+                    ShowCue::Armed(t) => format!("show armed at {}", events::utc(t)),
+                    ShowCue::Start { time, cycle } => {
+                        format!("show starts at {} (the group's cycle {cycle})", events::utc(time))
+                    }
+                    ShowCue::Ended(t) => format!("show ended at {}", events::utc(t)),
+                };
+                self.events.push(at, Kind::Operator, text);
+            }
+            self.seen_show = snapshot.show;
         }
         for e in alarms {
             let kind = match e {
@@ -623,6 +656,80 @@ impl Studio {
             );
     }
 
+    /// Arm, start (after a countdown) and end the show for everyone, with
+    /// the show clock: through the server, so every robot (and one that
+    /// joins late) follows the same cue.
+    fn show_control(&mut self, ui: &mut egui::Ui, snapshot: &Snapshot, now: f64) {
+        use crate::protocol::{Cue, ShowCue};
+        let live = matches!(self.feed, Feed::Live { .. }) && snapshot.halt.is_none();
+        let server_now = snapshot.server_time(now);
+        let clock = match snapshot.show {
+            None => "show: free (no cue)".to_string(),
+            Some(ShowCue::Armed(_)) => "show: ARMED, first pose".to_string(),
+            Some(ShowCue::Start { time, .. }) if server_now < time => {
+                format!("show starts in {:.1} s", time - server_now)
+            }
+            Some(ShowCue::Start { time, .. }) => format!("show clock {}", show_clock(server_now - time)),
+            Some(ShowCue::Ended(_)) => "show: ended".to_string(),
+        };
+        ui.label(egui::RichText::new(clock).monospace().size(15.0));
+        let armed = matches!(snapshot.show, Some(ShowCue::Armed(_)));
+        ui.horizontal(|ui| {
+            let send = |c: Command| {
+                if let Some(op) = &self.operator {
+                    let _ = op.send(c);
+                }
+            };
+            if ui
+                .add_enabled(live, egui::Button::new("Arm"))
+                .on_hover_text("Every robot to the dance's first pose, and hold; the music back to its start")
+                .clicked()
+            {
+                if let Some(m) = &self.music {
+                    m.transport().pause();
+                    m.transport().seek(0.0);
+                }
+                send(Command::Cue(Cue::Arm));
+            }
+            if ui
+                .add_enabled(live && armed, egui::Button::new("Start"))
+                .on_hover_text("Everyone starts the dance together after the countdown (the music with them)")
+                .clicked()
+            {
+                send(Command::StartIn(self.countdown_s));
+            }
+            if ui
+                .add_enabled(live && snapshot.show.is_some(), egui::Button::new("End"))
+                .on_hover_text("The show is over: every robot back to the first pose")
+                .clicked()
+            {
+                if let Some(m) = &self.music {
+                    m.transport().pause();
+                }
+                send(Command::Cue(Cue::End));
+            }
+        });
+        ui.add(egui::Slider::new(&mut self.countdown_s, 1.0..=30.0).text("countdown s"));
+    }
+
+    /// The studio's music follows the cue: it plays from the start when
+    /// the show starts (on the server's clock).
+    fn follow_cue(&mut self, snapshot: &Snapshot, now: f64) {
+        let Some(crate::protocol::ShowCue::Start { time, .. }) = snapshot.show else {
+            return;
+        };
+        if self.music_started_for == Some(time) || snapshot.server_time(now) < time {
+            return;
+        }
+        self.music_started_for = Some(time);
+        if let Some(m) = &self.music {
+            if !m.transport().is_playing() {
+                m.transport().play();
+                self.status = "the show starts: music".into();
+            }
+        }
+    }
+
     /// The emergency stop, always at the top of the operator panel: one
     /// click stops every robot (no confirmation: it must be quick); while
     /// it holds, who stopped the show and the release.
@@ -677,6 +784,7 @@ impl Studio {
     ) {
         ui.heading("Operator");
         self.emergency_stop(ui, snapshot);
+        self.show_control(ui, snapshot, now);
         show_health(ui, health, &self.health.thresholds);
         let red = egui::Color32::from_rgb(235, 85, 75);
         for a in self.watchdog.active() {
@@ -870,6 +978,40 @@ fn operator_thread(
                             crate::protocol::Message::Release { token: token.clone() },
                             "release".to_string(),
                         ),
+                        Command::Cue(cue) => (
+                            crate::protocol::Message::Cue {
+                                token: token.clone(),
+                                cue,
+                            },
+                            match cue {
+                                crate::protocol::Cue::Arm => "arm".to_string(),
+                                crate::protocol::Cue::Start(_) => "start".to_string(),
+                                crate::protocol::Cue::End => "end".to_string(),
+                            },
+                        ),
+                        Command::StartIn(in_s) => {
+                            // On the server's clock, as its first mean tells it.
+                            let token = token.clone();
+                            let make = move |server_now: Option<f64>| crate::protocol::Message::Cue {
+                                token: token.clone(),
+                                cue: crate::protocol::Cue::Start(
+                                    server_now.unwrap_or_else(crate::clock::unix_now) + in_s,
+                                ),
+                            };
+                            let text = match crate::live::operator_command_with(
+                                server,
+                                "studio-operator",
+                                &make,
+                                key.as_ref(),
+                            ) {
+                                Ok(_) => format!("start in {in_s:.0} s sent"),
+                                Err(e) => format!("start refused: {e}"),
+                            };
+                            if replies.send(text).is_err() {
+                                return;
+                            }
+                            continue;
+                        }
                     };
                     let text = match crate::live::operator_command(server, "studio-operator", &message, key.as_ref()) {
                         Ok(_) => format!("{what} sent"),
@@ -1058,6 +1200,7 @@ impl Studio {
                 .update(now, &seen, health.0.state, snapshot.halt.is_some())
         };
         self.follow_halt(&snapshot);
+        self.follow_cue(&snapshot, now);
         self.log_events(now, &snapshot, alarms);
         if let Some(s) = spread_ms {
             if self.spread.back().is_none_or(|(t, _)| now - t >= 0.1) {

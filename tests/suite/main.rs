@@ -12,6 +12,7 @@ mod nao;
 mod procs;
 mod protocol_doc;
 mod shaders;
+mod show;
 #[cfg(feature = "studio")]
 mod studio;
 mod swarm;

@@ -75,6 +75,7 @@ fn fixed_snapshot() -> Snapshot {
         refused: Vec::new(),
         clock: None,
         halt: None,
+        show: None,
     }
 }
 
@@ -1004,4 +1005,60 @@ fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
         std::path::Path::new("/tmp/d.ron"),
     );
     assert_eq!(show.places, vec!["sim1", "sim2", "aaa"]);
+}
+
+/// The operator panel cues the show through the server: Arm (the music
+/// back to its start, paused), Start after the countdown (the music plays
+/// when the server's clock reaches the start, the show clock runs), End.
+#[test]
+fn the_show_is_armed_counted_down_started_and_ended_from_the_panel() {
+    let config = StudioConfig {
+        robots: 2,
+        leader: true,
+        music: Some((chorus::studio::demo_music().expect("demo music"), "demo".into())),
+        ..live_config()
+    };
+    let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let transport = studio.music().expect("music").transport().clone();
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    h.run_steps(2);
+    h.get_by_label("show: free (no cue)");
+    h.get_by_label("Arm").click();
+    step_until(&mut h, Duration::from_secs(10), "armed", |s| {
+        matches!(s.snapshot().show, Some(chorus::protocol::ShowCue::Armed(_)))
+    });
+    h.run_steps(1);
+    h.get_by_label("show: ARMED, first pose");
+    assert!(!transport.is_playing(), "armed, the music waits at its start");
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "countdown s")
+        .set_value_accesskit(2.0);
+    h.run_steps(1);
+    h.get_by_label("Start").click();
+    step_until(&mut h, Duration::from_secs(10), "the start cued", |s| {
+        matches!(s.snapshot().show, Some(chorus::protocol::ShowCue::Start { .. }))
+    });
+    h.run_steps(1);
+    assert!(
+        h.query_by_label_contains("show starts in").is_some(),
+        "the countdown is shown"
+    );
+    assert!(!transport.is_playing(), "the music waits for the start");
+    step_until(
+        &mut h,
+        Duration::from_secs(10),
+        "the music started with the show",
+        |s| s.music().is_some_and(|m| m.transport().is_playing()),
+    );
+    h.run_steps(1);
+    assert!(
+        h.query_by_label_contains("show clock 0:0").is_some(),
+        "the show clock runs"
+    );
+    h.get_by_label("End").click();
+    step_until(&mut h, Duration::from_secs(10), "ended", |s| {
+        matches!(s.snapshot().show, Some(chorus::protocol::ShowCue::Ended(_)))
+    });
+    assert!(
+        logged(h.state(), "show armed at") && logged(h.state(), "show starts at") && logged(h.state(), "show ended at")
+    );
 }

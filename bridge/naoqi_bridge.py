@@ -6,9 +6,14 @@ per line on its stdin:
     {"op": "start", "names": [...], "angles": [...]}   stiffness on, a slow move there
     {"op": "move", "names": [...], "angles": [...], "duration": 0.15}
     {"op": "rest"}                                      safe rest, stiffness off, exit
+    {"op": "identify"}                                  blink the eyes (ALLeds)
 
 It answers with events, one JSON object per line on stdout:
-{"event": "connected" | "disconnected" | "rested" | "error", ...}.
+{"event": "connected" | "disconnected" | "rested" | "error", ...}, and once
+a second while connected {"event": "telemetry", "battery": 0..1,
+"hottest_c": C, "hottest": JOINT, "stiffness": 0..1, "fallen": bool}
+(ALBattery, ALMemory's joint temperatures, ALMotion's stiffnesses,
+ALRobotPosture's posture family), each left out where the NAO cannot say.
 
 Only the newest move is kept: while a call is on its way, or while the NAO
 is away, older moves are dropped, never queued. When the NAO comes back, the
@@ -29,6 +34,9 @@ RECONNECT_MOVE_S = 1.0
 # most: not at the rate moves come in (a hundred a second).
 RETRY_FIRST_S = 0.2
 RETRY_MOST_S = 2.0
+# Telemetry: once a second (a low rate: these are remote calls).
+TELEMETRY_S = 1.0
+TEMPERATURE_KEY = "Device/SubDeviceList/%s/Temperature/Sensor/Value"
 
 
 def emit(event, **fields):
@@ -78,6 +86,48 @@ def connect(url):
     return session, session.service("ALMotion")
 
 
+def telemetry(session, motion, joints):
+    """What the NAO says of its body; a service it lacks is left out."""
+    out = {}
+    try:
+        out["battery"] = float(session.service("ALBattery").getBatteryCharge()) / 100.0
+    except RuntimeError:
+        pass
+    if joints:
+        try:
+            temps = session.service("ALMemory").getListData([TEMPERATURE_KEY % j for j in joints])
+            pairs = [(float(t), j) for t, j in zip(temps, joints) if t is not None]
+            if pairs:
+                c, j = max(pairs)
+                out["hottest_c"], out["hottest"] = c, j
+        except (RuntimeError, TypeError, ValueError):
+            pass
+    try:
+        s = [float(v) for v in motion.getStiffnesses("Body")]
+        if s:
+            out["stiffness"] = sum(s) / len(s)
+    except (RuntimeError, TypeError, ValueError):
+        pass
+    try:
+        family = session.service("ALRobotPosture").getPostureFamily()
+        out["fallen"] = str(family).startswith("Lying")
+    except RuntimeError:
+        pass
+    return out
+
+
+def blink(session):
+    """The eyes blink three times, then back to their colour."""
+    try:
+        leds = session.service("ALLeds")
+        for _ in range(3):
+            leds.fadeRGB("FaceLeds", 0x00FFFFFF, 0.1)
+            leds.fadeRGB("FaceLeds", 0x00000000, 0.1)
+        leds.reset("FaceLeds")
+    except RuntimeError as e:
+        emit("error", text="identify: %s" % e)
+
+
 def rest(motion):
     try:
         motion.rest()
@@ -94,6 +144,7 @@ def main():
     newest = None
     pending = None  # the async call in flight
     retry = RETRY_FIRST_S
+    next_telemetry = time.monotonic()
     while True:
         if motion is None:
             try:
@@ -128,11 +179,18 @@ def main():
                         # The pose to go back to once the NAO is there.
                         newest = msg
                 continue
+        if time.monotonic() >= next_telemetry:
+            next_telemetry = time.monotonic() + TELEMETRY_S
+            joints = (started or {}).get("names", [])
+            emit("telemetry", **telemetry(session, motion, joints))
         msg = inbox.take(0.1)
         if msg is None:
             continue
         try:
             op = msg.get("op")
+            if op == "identify":
+                threading.Thread(target=blink, args=(session,), daemon=True).start()
+                continue
             if op == "start":
                 motion.setStiffnesses("Body", 1.0)
                 motion.angleInterpolation(msg["names"], msg["angles"], SLOW_MOVE_S, True)

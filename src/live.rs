@@ -247,6 +247,11 @@ pub struct Snapshot {
     pub halt: Option<(f64, String)>,
     /// Where the show stands, once the operator has cued it.
     pub show: Option<crate::protocol::ShowCue>,
+    /// What each real robot said of its body, by its connection's id (as
+    /// in its peer line).
+    pub telemetry: Vec<(u64, crate::protocol::Telemetry)>,
+    /// The robot asked to show itself, and until when (server time).
+    pub blink: Option<(String, f64)>,
 }
 
 impl Snapshot {
@@ -352,6 +357,7 @@ impl Watch<'_> {
         let mut buf = [0u8; 16 * 1024];
         let mut peers = Vec::new();
         let mut refused = Vec::new();
+        let mut bodies = Vec::new();
         let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
         let mut halt_seen = f64::NEG_INFINITY;
         while !stop.load(Ordering::Relaxed) {
@@ -377,13 +383,21 @@ impl Watch<'_> {
             let mut challenge = None;
             let mut halt = None;
             let mut show = None;
+            let mut blink = None;
             framer.push(&buf[..n], |f| match f {
                 Frame::Message(Message::Halt { time, by }) => halt = Some((time, by)),
                 Frame::Message(Message::Show(c)) => show = Some(c),
                 Frame::Message(Message::Peer(p)) => peers.push(*p),
                 Frame::Message(Message::Refused(r)) => refused.push(r),
+                Frame::Message(Message::Telemetry { id: Some(id), body }) => bodies.push((id, *body)),
+                Frame::Message(Message::Blink { name, until }) => blink = Some((name, until)),
                 Frame::Message(Message::Mean(m)) => {
-                    means.push((m, std::mem::take(&mut peers), std::mem::take(&mut refused)));
+                    means.push((
+                        m,
+                        std::mem::take(&mut peers),
+                        std::mem::take(&mut refused),
+                        std::mem::take(&mut bodies),
+                    ));
                 }
                 Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
                 Frame::Message(Message::Pong { t, server_t }) => {
@@ -405,6 +419,9 @@ impl Watch<'_> {
             if show.is_some() {
                 s.show = show;
             }
+            if blink.is_some() {
+                s.blink = blink;
+            }
             // The stop rides with every broadcast while it holds: broadcasts
             // without it for a tenth of a second (five of them; one read may
             // end between a mean and its halt line) mean it was released.
@@ -414,10 +431,11 @@ impl Watch<'_> {
             } else if !means.is_empty() && received - halt_seen > 0.1 {
                 s.halt = None;
             }
-            if let Some((mean, ps, rs)) = means.pop() {
+            if let Some((mean, ps, rs, bs)) = means.pop() {
                 s.interval_s = (s.received_at > 0.0).then(|| received - s.received_at);
                 s.peers = ps;
                 s.refused = rs;
+                s.telemetry = bs;
                 s.mean = Some(mean);
                 s.received_at = received;
             }

@@ -79,6 +79,8 @@ enum Command {
     Estop(OperatorArgs),
     /// Release an emergency stop (operator): robots may join and dance again.
     Release(OperatorArgs),
+    /// Ask a robot to show itself (operator): a NAO blinks its eyes for 3 s.
+    Identify(IdentifyArgs),
     /// Cue the show (operator): `arm` (every robot to the dance's first
     /// pose), `start` (the dance for everyone, `--in` seconds from now on
     /// the server's clock, at the group's next cycle start), `end`.
@@ -285,6 +287,14 @@ struct OperatorArgs {
 }
 
 #[derive(Args, Debug)]
+struct IdentifyArgs {
+    /// The robot's name (its hello's).
+    robot: String,
+    #[command(flatten)]
+    operator: OperatorArgs,
+}
+
+#[derive(Args, Debug)]
 struct CueArgs {
     /// arm, start or end.
     #[arg(value_enum)]
@@ -420,6 +430,13 @@ pub fn main() -> ExitCode {
             },
         ),
         Some(Command::Cue(a)) => cue(&a),
+        Some(Command::Identify(a)) => operator(
+            &a.operator,
+            Message::Identify {
+                token: a.operator.operator_token.clone(),
+                name: a.robot.clone(),
+            },
+        ),
         Some(Command::Analyze(a)) => analyze(a),
         Some(Command::Swarm(a)) => swarm::swarm(a),
         Some(Command::Sweep(a)) => swarm::sweep(a),

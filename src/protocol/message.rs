@@ -192,6 +192,54 @@ pub struct CycleMsg {
     pub omega: Option<f64>,
 }
 
+/// A NAO's posture as its fall manager reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Posture {
+    /// On its feet.
+    Standing,
+    /// It fell.
+    Fallen,
+    /// Not known (no NAOqi, or the robot does not say).
+    Unknown,
+}
+
+impl Posture {
+    /// The wire word.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Standing => "standing",
+            Self::Fallen => "fallen",
+            Self::Unknown => "unknown",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Self> {
+        match s {
+            "standing" => Some(Self::Standing),
+            "fallen" => Some(Self::Fallen),
+            "unknown" => Some(Self::Unknown),
+            _ => None,
+        }
+    }
+}
+
+/// What a real robot says of its body, about once a second
+/// (`telemetry:BATTERY:HOTTEST_C:JOINT:STIFFNESS:POSTURE:LINK;`, `-` where
+/// it does not know).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Telemetry {
+    /// Battery charge, 0 to 1.
+    pub battery: Option<f64>,
+    /// The hottest joint's temperature, °C, and that joint (a NAO joint name).
+    pub hottest: Option<(f64, String)>,
+    /// The body's mean stiffness, 0 to 1.
+    pub stiffness: Option<f64>,
+    /// Standing or fallen.
+    pub posture: Posture,
+    /// Whether the agent reaches NAOqi.
+    pub link_up: bool,
+}
+
 /// What the operator cues (`cue:TOKEN:…;`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Cue {
@@ -421,6 +469,30 @@ pub enum Message {
     /// server to everyone who said hello, with each broadcast once the show
     /// is cued.
     Show(ShowCue),
+    /// `telemetry:…;` from a robot; `telemetry:ID:…;` relayed to watchers
+    /// with the peers (ID the server's id for the robot's connection).
+    Telemetry {
+        /// The connection, in the relay.
+        id: Option<u64>,
+        /// What the robot says.
+        body: Box<Telemetry>,
+    },
+    /// `identify:TOKEN:NAME;` — the operator asks the robot named NAME to
+    /// show itself (its eyes blink).
+    Identify {
+        /// The operator token.
+        token: String,
+        /// Which robot.
+        name: String,
+    },
+    /// `blink:NAME:UNTIL;` — the server to everyone who said hello, with
+    /// each broadcast until server time UNTIL: the robot named NAME blinks.
+    Blink {
+        /// Which robot.
+        name: String,
+        /// Until when (server time).
+        until: f64,
+    },
     /// `watch;` — subscribe to the peer stream.
     Watch,
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
@@ -581,7 +653,15 @@ fn quote(bytes: &[u8]) -> String {
 }
 
 /// The words whose first field is a secret: the operator token, the proof.
-const SECRET_FIELD_WORDS: [&[u8]; 6] = [b"kappa:", b"stop:", b"estop:", b"release:", b"cue:", b"auth:"];
+const SECRET_FIELD_WORDS: [&[u8]; 7] = [
+    b"kappa:",
+    b"stop:",
+    b"estop:",
+    b"release:",
+    b"cue:",
+    b"identify:",
+    b"auth:",
+];
 
 /// `body` as an error may show it: the secret field of a `kappa`, `stop`,
 /// `estop`, `release`, `cue` or `auth` message replaced by `<hidden>`, so that no token reaches a
@@ -829,6 +909,93 @@ impl Message {
                 };
                 Ok(Self::Show(cue))
             }
+            "telemetry" => {
+                let id = match fields.len() {
+                    7 => None,
+                    8 => Some(fields[1].parse::<u64>().map_err(|_| ParseError::NotANumber {
+                        field: 2,
+                        value: fields[1].into(),
+                        text: text.into(),
+                    })?),
+                    _ => {
+                        expect_fields(
+                            &fields,
+                            7,
+                            "7 (telemetry:BATTERY:HOTTEST_C:JOINT:STIFFNESS:POSTURE:LINK) or 8 (with the ID)",
+                            text,
+                        )?;
+                        None
+                    }
+                };
+                let o = usize::from(id.is_some());
+                let maybe = |i: usize| -> Result<Option<f64>, ParseError> {
+                    if fields[i] == "-" {
+                        Ok(None)
+                    } else {
+                        number(&fields, i, text).map(Some)
+                    }
+                };
+                let unit = |v: Option<f64>, what: &str| match v {
+                    Some(x) if !(0.0..=1.0).contains(&x) => Err(invalid(&format!("{what} must be 0 to 1"))),
+                    _ => Ok(v),
+                };
+                let battery = unit(maybe(1 + o)?, "the battery")?;
+                let stiffness = unit(maybe(4 + o)?, "the stiffness")?;
+                let hottest = match (maybe(2 + o)?, fields[3 + o]) {
+                    (None, "-") => None,
+                    (Some(c), joint) if crate::choreo::Joint::from_name(joint).is_some() => {
+                        if !(-50.0..=200.0).contains(&c) {
+                            return Err(invalid("a joint temperature must be -50 to 200 °C"));
+                        }
+                        Some((c, joint.to_string()))
+                    }
+                    _ => {
+                        return Err(invalid(
+                            "the hottest joint is a temperature and a NAO joint, or - and -",
+                        ))
+                    }
+                };
+                let posture = Posture::parse(fields[5 + o])
+                    .ok_or_else(|| invalid("posture must be standing, fallen or unknown"))?;
+                let link_up = match fields[6 + o] {
+                    "up" => true,
+                    "down" => false,
+                    _ => return Err(invalid("the link must be up or down")),
+                };
+                Ok(Self::Telemetry {
+                    id,
+                    body: Box::new(Telemetry {
+                        battery,
+                        hottest,
+                        stiffness,
+                        posture,
+                        link_up,
+                    }),
+                })
+            }
+            "identify" => {
+                expect_fields(&fields, 3, "3 (identify:TOKEN:NAME)", text)?;
+                if !valid_token(fields[1]) {
+                    return Err(invalid("token must be 1 to 64 printable bytes"));
+                }
+                if !valid_name(fields[2]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                Ok(Self::Identify {
+                    token: fields[1].into(),
+                    name: fields[2].into(),
+                })
+            }
+            "blink" => {
+                expect_fields(&fields, 3, "3 (blink:NAME:UNTIL)", text)?;
+                if !valid_name(fields[1]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                Ok(Self::Blink {
+                    name: fields[1].into(),
+                    until: number(&fields, 2, text)?,
+                })
+            }
             "halt" => {
                 expect_fields(&fields, 3, "3 (halt:TIME:NAME)", text)?;
                 let time = number(&fields, 1, text)?;
@@ -1041,6 +1208,27 @@ impl fmt::Display for Message {
             Self::EStop { token } => write!(f, "estop:{token};"),
             Self::Release { token } => write!(f, "release:{token};"),
             Self::Halt { time, by } => write!(f, "halt:{}:{by};", Num(*time)),
+            Self::Telemetry { id, body } => {
+                let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| Num(x).to_string());
+                f.write_str("telemetry:")?;
+                if let Some(id) = id {
+                    write!(f, "{id}:")?;
+                }
+                let (c, j) = match &body.hottest {
+                    Some((c, j)) => (Num(*c).to_string(), j.as_str()),
+                    None => ("-".to_string(), "-"),
+                };
+                write!(
+                    f,
+                    "{}:{c}:{j}:{}:{}:{};",
+                    opt(body.battery),
+                    opt(body.stiffness),
+                    body.posture.as_str(),
+                    if body.link_up { "up" } else { "down" }
+                )
+            }
+            Self::Identify { token, name } => write!(f, "identify:{token}:{name};"),
+            Self::Blink { name, until } => write!(f, "blink:{name}:{};", Num(*until)),
             Self::Cue { token, cue } => match cue {
                 Cue::Arm => write!(f, "cue:{token}:arm;"),
                 Cue::Start(t) => write!(f, "cue:{token}:start:{};", Num(*t)),

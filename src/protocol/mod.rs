@@ -19,6 +19,6 @@ pub mod message;
 
 pub use framing::{Frame, Framer};
 pub use message::{
-    ClockReport, Cue, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, RefusedMsg, Role, ShowCue,
-    StateMsg, MAX_MESSAGE_LEN, MAX_NAME_LEN, MAX_SERVER_LINE_LEN,
+    ClockReport, Cue, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Posture, RefusedMsg, Role,
+    ShowCue, StateMsg, Telemetry, MAX_MESSAGE_LEN, MAX_NAME_LEN, MAX_SERVER_LINE_LEN,
 };

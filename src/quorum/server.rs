@@ -205,12 +205,12 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, refusals, cycle, halt, show) = {
+        let (mean, peers, refusals, cycle, halt, show, blink, telemetry) = {
             let table = shared.table();
-            let (peers, refusals) = if table.has_watchers() {
-                (table.peers(now), table.refusals())
+            let (peers, refusals, telemetry) = if table.has_watchers() {
+                (table.peers(now), table.refusals(), table.telemetry())
             } else {
-                (Vec::new(), Vec::new())
+                (Vec::new(), Vec::new(), Vec::new())
             };
             (
                 table.mean(now),
@@ -219,6 +219,8 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
                 table.group_cycle(now),
                 table.halt(),
                 table.show(),
+                table.blink(now),
+                telemetry,
             )
         };
         let mut b = Broadcast::default();
@@ -234,11 +236,17 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         if let Some(s) = show {
             s.write_to(&mut b.cycle);
         }
+        if let Some(s) = blink {
+            s.write_to(&mut b.cycle);
+        }
         for p in peers {
             Message::Peer(Box::new(p)).write_to(&mut b.peers);
         }
         for r in refusals {
             Message::Refused(r).write_to(&mut b.peers);
+        }
+        for t in telemetry {
+            t.write_to(&mut b.peers);
         }
         tx.send_replace(Arc::new(b));
     }

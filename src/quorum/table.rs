@@ -35,6 +35,8 @@ pub struct Participant {
     pub since: f64,
     /// Its clock against the server's, as it last reported it.
     pub clock: Option<ClockReport>,
+    /// What it last said of its body (a real robot's telemetry).
+    pub telemetry: Option<crate::protocol::Telemetry>,
     /// States refused on this connection: implausible, or sent without
     /// admission.
     pub refused_states: u64,
@@ -95,7 +97,12 @@ pub struct QuorumTable {
     halt: Option<(f64, String)>,
     /// Where the show stands, once the operator has cued it.
     show: Option<crate::protocol::ShowCue>,
+    /// The robot asked to show itself, until when (server time).
+    blink: Option<(String, f64)>,
 }
+
+/// How long a robot asked to identify itself blinks, s.
+pub const BLINK_S: f64 = 3.0;
 
 /// A show with keys: each role proves the key it needs before anything it
 /// sends counts.
@@ -150,7 +157,33 @@ impl QuorumTable {
             mean_rule: MeanRule::default(),
             halt: None,
             show: None,
+            blink: None,
         }
+    }
+
+    /// The robot asked to show itself, while it should (`blink:NAME:UNTIL;`
+    /// to everyone who said hello, with each broadcast).
+    pub fn blink(&self, now: f64) -> Option<Message> {
+        self.blink
+            .as_ref()
+            .filter(|(_, until)| now < *until)
+            .map(|(name, until)| Message::Blink {
+                name: name.clone(),
+                until: *until,
+            })
+    }
+
+    /// Each robot's latest telemetry, for watchers (`telemetry:ID:…;`).
+    pub fn telemetry(&self) -> Vec<Message> {
+        self.participants
+            .iter()
+            .filter_map(|(&id, p)| {
+                p.telemetry.clone().map(|t| Message::Telemetry {
+                    id: Some(id),
+                    body: Box::new(t),
+                })
+            })
+            .collect()
     }
 
     /// Where the show stands, as everyone who said hello is told with each
@@ -241,6 +274,7 @@ impl QuorumTable {
                 cycle: None,
                 since: f64::INFINITY,
                 clock: None,
+                telemetry: None,
                 refused_states: 0,
                 nonce: None,
                 // Until it says hello it is a version-1 robot.
@@ -540,6 +574,22 @@ impl QuorumTable {
                 p.clock = Some(c);
                 Action::None
             }
+            Message::Telemetry { id: None, body } => {
+                if p.role != Role::Robot {
+                    return refuse("only a robot reports its body");
+                }
+                p.telemetry = Some(*body);
+                Action::None
+            }
+            Message::Identify { token, name } => {
+                if !self.authorized(&token) {
+                    return self.unauthorized("identify");
+                }
+                self.blink = Some((name, now + BLINK_S));
+                Action::Reply(Message::Ok {
+                    what: "identify".into(),
+                })
+            }
             Message::Mean(_)
             | Message::Peer(_)
             | Message::Refused(_)
@@ -547,6 +597,8 @@ impl QuorumTable {
             | Message::Pong { .. }
             | Message::Halt { .. }
             | Message::Show(_)
+            | Message::Blink { .. }
+            | Message::Telemetry { id: Some(_), .. }
             | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
             Message::Error { .. } => Action::None,

@@ -172,6 +172,10 @@ struct Link {
     /// a lost connection: a robot does not start dancing because the
     /// server went away).
     show: Option<crate::protocol::ShowCue>,
+    /// What the robot's body last said (the sink's telemetry), to send.
+    telemetry: Option<crate::protocol::Telemetry>,
+    /// Until when the operator asked this robot to show itself (server time).
+    blink_until: Option<f64>,
 }
 
 impl Link {
@@ -444,6 +448,7 @@ fn oscillator_loop(
     // Said once: a leader's speed this robot will not run at.
     let mut speed_refused = false;
     let mut last_show = None;
+    let mut last_blink = None;
     if let Some(d) = dancer.as_deref_mut() {
         let phase = core.oscillator().state.phase();
         let k = shared
@@ -548,6 +553,16 @@ fn oscillator_loop(
             t.write(&TraceRow::from_outcome(&out)).context("writing the trace")?;
         }
         if let Some(d) = dancer.as_deref_mut() {
+            if summary.steps % 50 == 1 {
+                let body = d.sink.telemetry();
+                shared.link().telemetry = body;
+            }
+            let blink = shared.link().blink_until;
+            if blink.is_some() && blink != last_blink {
+                tracing::info!("the operator asks this robot to show itself: blinking");
+                d.sink.identify();
+            }
+            last_blink = blink;
             let show = shared.link().show;
             if show != last_show {
                 tracing::info!(?show, "the show's cue");
@@ -738,9 +753,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     // Once a second, what it knows of its clock, for the
                     // operator (the server relays it to observers).
                     if local - last_report >= 1.0 && admission.sends() {
+                        last_report = local;
                         if let Some(e) = shared.clock_estimate() {
-                            last_report = local;
                             Message::Clock(ClockReport::from_estimate(&e)).write_to(&mut out);
+                        }
+                        // And what its body says (a real robot's), as often.
+                        let body = shared.link().telemetry.clone();
+                        if let Some(t) = body {
+                            Message::Telemetry { id: None, body: Box::new(t) }.write_to(&mut out);
                         }
                     }
                     if let Err(e) = writer.write_all(out.as_bytes()).await {
@@ -762,8 +782,10 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 let mut name_taken = None;
                 let mut halt = None;
                 let mut show = None;
+                let mut blink = None;
                 framer.push(&buf[..n], |frame| match frame {
                     Frame::Message(Message::Show(c)) => show = Some(c),
+                    Frame::Message(Message::Blink { name, until }) if name == config.name => blink = Some(until),
                     Frame::Message(Message::Halt { by, .. }) => halt = Some(by),
                     Frame::Message(Message::Mean(m)) => {
                         if admission == Admission::Unknown {
@@ -838,6 +860,9 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 }
                 if show.is_some() {
                     shared.link().show = show;
+                }
+                if blink.is_some() {
+                    shared.link().blink_until = blink;
                 }
             }
         }

@@ -45,6 +45,10 @@ struct Shared {
     ready: Condvar,
     /// The bridge confirmed the safe rest.
     rested: AtomicBool,
+    /// Whether the bridge reaches the NAO, and what the NAO last said of
+    /// its body.
+    link_up: AtomicBool,
+    body: Mutex<Option<crate::protocol::Telemetry>>,
 }
 
 impl Shared {
@@ -96,6 +100,8 @@ impl NaoqiSink {
             mail: Mutex::new(Mailbox::default()),
             ready: Condvar::new(),
             rested: AtomicBool::new(false),
+            link_up: AtomicBool::new(false),
+            body: Mutex::new(None),
         });
         let (s, url, python) = (shared.clone(), url.to_string(), python.to_string());
         let supervisor = std::thread::Builder::new()
@@ -110,6 +116,27 @@ impl NaoqiSink {
 }
 
 impl CommandSink for NaoqiSink {
+    fn telemetry(&self) -> Option<crate::protocol::Telemetry> {
+        let up = self.shared.link_up.load(Ordering::Relaxed);
+        let body = self.shared.body.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        Some(match body {
+            // What it said while the link was up; the link as it is now.
+            Some(t) => crate::protocol::Telemetry { link_up: up, ..t },
+            None => crate::protocol::Telemetry {
+                battery: None,
+                hottest: None,
+                stiffness: None,
+                posture: crate::protocol::Posture::Unknown,
+                link_up: up,
+            },
+        })
+    }
+
+    fn identify(&mut self) {
+        self.shared.mail().control.push(r#"{"op":"identify"}"#.to_string());
+        self.shared.ready.notify_all();
+    }
+
     fn start(&mut self, first: &JointCommand) -> Result<(), SinkError> {
         self.shared.mail().control.push(json_line("start", first));
         self.shared.ready.notify_all();
@@ -256,6 +283,30 @@ fn feed(shared: &Shared, stdin: &mut ChildStdin, child: &mut Child, start_line: 
     }
 }
 
+/// The bridge's telemetry event as the protocol carries it: the values
+/// that are there and in range, the others unknown.
+fn body_of(v: &serde_json::Value) -> crate::protocol::Telemetry {
+    use crate::protocol::{Posture, Telemetry};
+    let unit = |x: Option<f64>| x.filter(|x| (0.0..=1.0).contains(x));
+    let hottest = match (v["hottest_c"].as_f64(), v["hottest"].as_str()) {
+        (Some(c), Some(j)) if (-50.0..=200.0).contains(&c) && crate::choreo::Joint::from_name(j).is_some() => {
+            Some((c, j.to_string()))
+        }
+        _ => None,
+    };
+    Telemetry {
+        battery: unit(v["battery"].as_f64()),
+        hottest,
+        stiffness: unit(v["stiffness"].as_f64()),
+        posture: match v["fallen"].as_bool() {
+            Some(true) => Posture::Fallen,
+            Some(false) => Posture::Standing,
+            None => Posture::Unknown,
+        },
+        link_up: true,
+    }
+}
+
 fn read_events(shared: &Shared, out: std::process::ChildStdout) {
     for line in BufReader::new(out).lines() {
         let Ok(line) = line else { break };
@@ -267,8 +318,15 @@ fn read_events(shared: &Shared, out: std::process::ChildStdout) {
             }
         };
         match v["event"].as_str() {
-            Some("connected") => tracing::info!(url = v["url"].as_str().unwrap_or(""), "NAO connected"),
+            Some("connected") => {
+                shared.link_up.store(true, Ordering::Relaxed);
+                tracing::info!(url = v["url"].as_str().unwrap_or(""), "NAO connected");
+            }
+            Some("telemetry") => {
+                *shared.body.lock().unwrap_or_else(|e| e.into_inner()) = Some(body_of(&v));
+            }
             Some("disconnected") => {
+                shared.link_up.store(false, Ordering::Relaxed);
                 tracing::warn!(
                     reason = v["reason"].as_str().unwrap_or(""),
                     retry_s = v["retry_s"].as_f64().unwrap_or(0.0),

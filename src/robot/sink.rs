@@ -35,6 +35,14 @@ pub trait CommandSink: Send {
     fn command(&mut self, c: &JointCommand) -> Result<(), SinkError>;
     /// At the end (also after Ctrl-C or a fatal error): a safe rest.
     fn finish(&mut self) -> Result<(), SinkError>;
+    /// What the robot last said of its body (a real robot's; `None` for a
+    /// sink with no body).
+    fn telemetry(&self) -> Option<crate::protocol::Telemetry> {
+        None
+    }
+    /// The operator asked this robot to show itself (a NAO blinks its
+    /// eyes); a sink with no body has nothing to show.
+    fn identify(&mut self) {}
 }
 
 /// Writes every command as CSV rows: `time,joint,angle,duration` (one row

@@ -151,6 +151,8 @@ pub struct Studio {
     music_started_for: Option<f64>,
     /// The cue last logged.
     seen_show: Option<crate::protocol::ShowCue>,
+    /// The robot the Identify button asks for.
+    identify: String,
 }
 
 /// A show clock's reading: `m:ss.s`.
@@ -161,7 +163,7 @@ fn show_clock(t: f64) -> String {
 }
 
 /// What the operator thread sends to the server.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 enum Command {
     Kappa(f64),
     EStop,
@@ -169,6 +171,8 @@ enum Command {
     /// A show cue; a start `in` seconds on the server's clock.
     Cue(crate::protocol::Cue),
     StartIn(f64),
+    /// Ask this robot to show itself.
+    Identify(String),
 }
 
 /// The music's leader, named `music`, on `music`'s transport.
@@ -317,6 +321,7 @@ impl Studio {
             countdown_s: 5.0,
             music_started_for: None,
             seen_show: None,
+            identify: String::new(),
         }
     }
 
@@ -554,6 +559,17 @@ impl Studio {
         for p in list.iter_mut().filter(|p| p.role == Role::Robot) {
             p.place = Some(self.roles.place_of(&p.name));
         }
+        // What each real robot said of its body, by its connection.
+        for p in list.iter_mut() {
+            let id = snapshot.peers.iter().find(|q| q.name == p.name).map(|q| q.id);
+            p.body = id.and_then(|id| {
+                snapshot
+                    .telemetry
+                    .iter()
+                    .find(|(i, _)| *i == id)
+                    .map(|(_, t)| t.clone())
+            });
+        }
         (list, reference, mean)
     }
 
@@ -574,8 +590,19 @@ impl Studio {
     }
 
     /// One robot view per follower, in name order, posed by its own phase.
-    fn robot_views(&self, list: &[phase::Participant], server_now: f64) -> Vec<RobotView> {
+    fn robot_views(
+        &self,
+        list: &[phase::Participant],
+        server_now: f64,
+        blink: Option<&(String, f64)>,
+    ) -> Vec<RobotView> {
         let period = self.dance.period_s();
+        // The robot asked to show itself flashes, four times a second.
+        let flashing = |name: &str| {
+            blink.is_some_and(|(n, until)| {
+                n == name && server_now < *until && (server_now * 4.0).floor() as i64 % 2 == 0
+            })
+        };
         list.iter()
             .filter(|p| p.role == Role::Robot)
             .map(|p| {
@@ -588,7 +615,7 @@ impl Studio {
                 RobotView {
                     pose: finite_pose(sampler.pose_at_phase(cycle, p.phase)),
                     place: i,
-                    dim: p.stale,
+                    dim: p.stale || flashing(&p.name),
                 }
             })
             .collect()
@@ -654,6 +681,37 @@ impl Studio {
                     }
                 },
             );
+    }
+
+    /// Which robot is which: the chosen one blinks (a NAO its eyes, through
+    /// the server; every robot flashes in the 3D view).
+    fn identify_ui(&mut self, ui: &mut egui::Ui) {
+        let names = self.roles.places().to_vec();
+        if names.is_empty() {
+            return;
+        }
+        if !names.contains(&self.identify) {
+            self.identify = names[0].clone();
+        }
+        let live = matches!(self.feed, Feed::Live { .. });
+        ui.horizontal(|ui| {
+            egui::ComboBox::new("identify-robot", "robot")
+                .selected_text(self.identify.clone())
+                .show_ui(ui, |ui| {
+                    for n in &names {
+                        ui.selectable_value(&mut self.identify, n.clone(), n.clone());
+                    }
+                });
+            if ui
+                .add_enabled(live, egui::Button::new("Identify"))
+                .on_hover_text("The robot blinks for 3 s: a NAO its eyes, every robot in the 3D view")
+                .clicked()
+            {
+                if let Some(op) = &self.operator {
+                    let _ = op.send(Command::Identify(self.identify.clone()));
+                }
+            }
+        });
     }
 
     /// Arm, start (after a countdown) and end the show for everyone, with
@@ -790,6 +848,7 @@ impl Studio {
         for a in self.watchdog.active() {
             ui.colored_label(red, format!("ALARM {}", a.text()));
         }
+        self.identify_ui(ui);
         let live = matches!(self.feed, Feed::Live { .. });
         let slider = ui.add_enabled(live, egui::Slider::new(&mut self.kappa, 0.0..=4.0).text("κ coupling"));
         if slider.changed() {
@@ -955,6 +1014,7 @@ fn operator_thread(
                 let mut batch = vec![first];
                 batch.extend(rx.try_iter());
                 for (i, command) in batch.iter().enumerate() {
+                    let command = command.clone();
                     // Only the newest κ matters while a slider moves; every
                     // stop and release goes, in order.
                     if matches!(command, Command::Kappa(_))
@@ -962,7 +1022,7 @@ fn operator_thread(
                     {
                         continue;
                     }
-                    let (message, what) = match *command {
+                    let (message, what) = match command {
                         Command::Kappa(kappa) => (
                             crate::protocol::Message::SetKappa {
                                 token: token.clone(),
@@ -988,6 +1048,13 @@ fn operator_thread(
                                 crate::protocol::Cue::Start(_) => "start".to_string(),
                                 crate::protocol::Cue::End => "end".to_string(),
                             },
+                        ),
+                        Command::Identify(name) => (
+                            crate::protocol::Message::Identify {
+                                token: token.clone(),
+                                name: name.clone(),
+                            },
+                            format!("identify {name}"),
                         ),
                         Command::StartIn(in_s) => {
                             // On the server's clock, as its first mean tells it.
@@ -1194,6 +1261,7 @@ impl Studio {
                     fresh: !p.stale,
                     error_ms: p.error_ms,
                     clock: p.clock.map(|c| (c.offset_s, c.round_trip_s)),
+                    body: p.body.as_ref(),
                 })
                 .collect();
             self.watchdog
@@ -1393,7 +1461,7 @@ impl Studio {
                         })
                         .collect()
                 } else {
-                    self.robot_views(&list, snapshot.server_time(now))
+                    self.robot_views(&list, snapshot.server_time(now), snapshot.blink.as_ref())
                 };
                 let robots: Vec<RobotView> = if solo {
                     robots.into_iter().take(1).collect()

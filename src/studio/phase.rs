@@ -34,6 +34,8 @@ pub struct Participant {
     /// Its formation place (a robot's, once the studio has placed it): its
     /// colour here and its place in the 3D view.
     pub place: Option<usize>,
+    /// What it said of its body (a real robot's telemetry).
+    pub body: Option<crate::protocol::Telemetry>,
 }
 
 /// One participant as one broadcast showed it.
@@ -81,6 +83,7 @@ pub fn participants(
                 clock: p.clock,
                 moving: p.state.dx.hypot(p.state.dy) > 1e-9,
                 place: None,
+                body: None,
             }
         })
         .collect();
@@ -197,15 +200,64 @@ pub fn error_colour(ui: &egui::Ui, error_ms: f64, th: &crate::sync::health::Thre
     }
 }
 
+/// A real robot's body, short (battery and the hottest joint), amber or
+/// red past the alarms' limits, the rest in its tooltip.
+fn body(ui: &mut egui::Ui, p: &Participant) {
+    let Some(b) = &p.body else {
+        ui.weak("—");
+        return;
+    };
+    let limits = crate::sync::alarms::Limits::default();
+    let mut text = Vec::new();
+    if let Some(v) = b.battery {
+        text.push(format!("{:.0}%", v * 100.0));
+    }
+    if let Some((c, _)) = &b.hottest {
+        text.push(format!("{c:.0}°C"));
+    }
+    if b.posture == crate::protocol::Posture::Fallen {
+        text.push("FALLEN".into());
+    }
+    if !b.link_up {
+        text.push("no NAOqi".into());
+    }
+    let bad = b.posture == crate::protocol::Posture::Fallen
+        || !b.link_up
+        || b.battery.is_some_and(|v| v < limits.low_battery)
+        || b.hottest.as_ref().is_some_and(|(c, _)| *c >= limits.hot_c);
+    let text = if text.is_empty() {
+        "—".to_string()
+    } else {
+        text.join(" ")
+    };
+    let r = if p.stale {
+        ui.weak(text)
+    } else if bad {
+        ui.colored_label(Color32::from_rgb(235, 85, 75), text)
+    } else {
+        ui.label(text)
+    };
+    r.on_hover_text(format!(
+        "battery {}, hottest joint {}, stiffness {}, {}, NAOqi {}",
+        b.battery.map_or("unknown".into(), |v| format!("{:.0} %", v * 100.0)),
+        b.hottest
+            .as_ref()
+            .map_or("unknown".into(), |(c, j)| format!("{j} {c:.1} °C")),
+        b.stiffness.map_or("unknown".into(), |v| format!("{v:.2}")),
+        b.posture.as_str(),
+        if b.link_up { "up" } else { "down" }
+    ));
+}
+
 /// The list beside the circle.
 pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
     let th = crate::sync::health::Thresholds::default();
     let leader_paused = list.iter().any(|p| p.role == Role::Leader && !p.stale && !p.moving);
     egui::Grid::new("phase-table")
         .striped(true)
-        .num_columns(6)
+        .num_columns(7)
         .show(ui, |ui| {
-            for h in ["name", "role", "error", "age", "latency", "clock"] {
+            for h in ["name", "role", "error", "age", "latency", "clock", "body"] {
                 ui.strong(h);
             }
             ui.end_row();
@@ -268,6 +320,7 @@ pub fn table(ui: &mut egui::Ui, list: &[Participant]) {
                     }
                     None => weak(ui, "—".to_string()),
                 }
+                body(ui, p);
                 ui.end_row();
             }
         });

@@ -24,6 +24,10 @@ pub struct Limits {
     /// A split held this long, s, raises the alarm (a momentary split
     /// while a robot rejoins does not).
     pub split_s: f64,
+    /// A joint this hot, °C (a NAO cuts a joint's stiffness near 75 °C).
+    pub hot_c: f64,
+    /// A battery this low, 0 to 1.
+    pub low_battery: f64,
 }
 
 impl Default for Limits {
@@ -34,6 +38,8 @@ impl Default for Limits {
             max_round_trip_s: 0.25,
             max_offset_s: 10.0,
             split_s: 1.0,
+            hot_c: 70.0,
+            low_battery: 0.2,
         }
     }
 }
@@ -53,6 +59,14 @@ pub enum Alarm {
     OutOfSync(String),
     /// This robot's clock report is out of range (round trip or offset).
     Clock(String),
+    /// This NAO fell.
+    Fell(String),
+    /// This NAO's agent has lost NAOqi (the robot is away or its bridge down).
+    NaoqiLost(String),
+    /// A joint of this NAO is too hot (which joint, °C).
+    Hot(String, String),
+    /// This NAO's battery is low.
+    LowBattery(String),
 }
 
 impl Alarm {
@@ -65,6 +79,10 @@ impl Alarm {
             Self::Lost(n) => format!("{n} lost"),
             Self::OutOfSync(n) => format!("{n} out of sync"),
             Self::Clock(n) => format!("{n}'s clock out of range"),
+            Self::Fell(n) => format!("{n} fell"),
+            Self::NaoqiLost(n) => format!("{n} has lost NAOqi"),
+            Self::Hot(n, j) => format!("{n} is hot ({j})"),
+            Self::LowBattery(n) => format!("{n}'s battery is low"),
         }
     }
 }
@@ -82,6 +100,8 @@ pub struct Seen<'a> {
     pub error_ms: f64,
     /// Its reported clock: (offset s, shortest round trip s).
     pub clock: Option<(f64, f64)>,
+    /// What it said of its body (a real robot's telemetry).
+    pub body: Option<&'a crate::protocol::Telemetry>,
 }
 
 /// What happened, for the log.
@@ -182,6 +202,22 @@ impl Watchdog {
                     want.insert(Alarm::Clock(name.clone()));
                 }
             }
+            if let Some(b) = s.body.filter(|_| s.fresh) {
+                if b.posture == crate::protocol::Posture::Fallen {
+                    want.insert(Alarm::Fell(name.clone()));
+                }
+                if !b.link_up {
+                    want.insert(Alarm::NaoqiLost(name.clone()));
+                }
+                if let Some((c, joint)) = &b.hottest {
+                    if *c >= l.hot_c {
+                        want.insert(Alarm::Hot(name.clone(), format!("{joint} {c:.0} °C")));
+                    }
+                }
+                if b.battery.is_some_and(|v| v < l.low_battery) {
+                    want.insert(Alarm::LowBattery(name.clone()));
+                }
+            }
             if s.leader {
                 continue;
             }
@@ -232,6 +268,7 @@ mod tests {
             fresh,
             error_ms,
             clock: None,
+            body: None,
         }
     }
 
@@ -294,6 +331,7 @@ mod tests {
             fresh,
             error_ms: 0.0,
             clock: None,
+            body: None,
         };
         w.update(0.0, &[music(true), robot("a", true, 0.0)], ShowState::InSync, false);
         // a goes silent (listed, stale): lost; it comes back: cleared and joined.
@@ -326,6 +364,41 @@ mod tests {
         };
         let e = w.update(7.0, &[far], ShowState::InSync, false);
         assert!(raised(&e).contains(&Alarm::Clock("d".into())), "{e:?}");
+        // A NAO's body: fallen, hot, low, NAOqi lost.
+        let body = crate::protocol::Telemetry {
+            battery: Some(0.12),
+            hottest: Some((74.0, "RKneePitch".into())),
+            stiffness: Some(1.0),
+            posture: crate::protocol::Posture::Fallen,
+            link_up: false,
+        };
+        let nao = Seen {
+            body: Some(&body),
+            ..robot("n", true, 0.0)
+        };
+        let e = w.update(7.5, &[nao], ShowState::InSync, false);
+        let r = raised(&e);
+        for a in [
+            Alarm::Fell("n".into()),
+            Alarm::NaoqiLost("n".into()),
+            Alarm::Hot("n".into(), "RKneePitch 74 °C".into()),
+            Alarm::LowBattery("n".into()),
+        ] {
+            assert!(r.contains(&a), "{a:?} not raised: {e:?}");
+        }
+        let well = crate::protocol::Telemetry {
+            battery: Some(0.8),
+            hottest: Some((45.0, "RKneePitch".into())),
+            stiffness: Some(1.0),
+            posture: crate::protocol::Posture::Standing,
+            link_up: true,
+        };
+        let nao = Seen {
+            body: Some(&well),
+            ..robot("n", true, 0.0)
+        };
+        let e = w.update(7.8, &[nao], ShowState::InSync, false);
+        assert_eq!(e.iter().filter(|e| matches!(e, Event::Cleared(_))).count(), 4, "{e:?}");
         // Halted: the stop stands, the robots it stopped are not "lost".
         let e = w.update(8.0, &[robot("d", false, 0.0)], ShowState::Gathering, true);
         assert_eq!(raised(&e), vec![Alarm::Halted]);

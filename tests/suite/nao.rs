@@ -456,3 +456,66 @@ fn an_emergency_stop_rests_the_nao_and_holds_until_released() {
     assert!(status.success(), "{out}");
     assert!(!out.contains("emergency stop"), "{out}");
 }
+
+/// A dancing NAO's agent reports its body (battery, the hottest joint,
+/// stiffness, posture, the NAOqi link) through the server to a watcher,
+/// and blinks its eyes when the operator asks it to show itself
+/// (`chorus identify`).
+#[test]
+fn a_nao_reports_its_body_and_blinks_when_asked() {
+    use chorus::protocol::Posture;
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let server = EmbeddedServer::start(ServerConfig {
+        operator_token: Some("s3cret".into()),
+        ..ServerConfig::default()
+    })
+    .expect("server");
+    let addr = server.addr.to_string();
+    let (calls_file, osc) = (temp("body.json"), temp("osc6.csv"));
+    let (nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on(&server, &url, 30.0, &osc);
+    let watcher = chorus::live::Watcher::start(server.addr, "test", None).expect("watcher");
+    let start = Instant::now();
+    let body = loop {
+        let s = watcher.snapshot();
+        let id = s.peers.iter().find(|p| p.name == "nao1").map(|p| p.id);
+        if let Some(t) = s.telemetry.iter().find(|(i, _)| Some(*i) == id).map(|(_, t)| t.clone()) {
+            if t.stiffness.is_some_and(|v| v > 0.5) {
+                break t;
+            }
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "no telemetry from nao1: {:?}",
+            s.telemetry
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(body.battery, Some(0.64));
+    assert_eq!(body.hottest, Some((72.0, "LKneePitch".to_string())));
+    assert_eq!(body.stiffness, Some(1.0));
+    assert_eq!(body.posture, Posture::Standing);
+    assert!(body.link_up);
+    let asked = chorus::clock::unix_now();
+    let (status, out) = chorus_within(
+        &["identify", "nao1", "--server", &addr, "--operator-token", "s3cret"],
+        Duration::from_secs(5),
+    );
+    assert!(status.success() && out.contains("ok: identify"), "{out}");
+    std::thread::sleep(Duration::from_millis(1_500));
+    let _ = Command::new("kill").args(["-INT", &robot.id().to_string()]).status();
+    assert!(robot.wait().expect("robot").success());
+    let calls = calls_of(nao, &calls_file);
+    let blinks: Vec<&Value> = calls
+        .iter()
+        .filter(|c| method(c) == "fadeRGB" && c[2].as_str() == Some("FaceLeds"))
+        .collect();
+    assert!(blinks.len() >= 6, "{} eye fades", blinks.len());
+    let first = blinks[0][0].as_f64().expect("time") - asked;
+    eprintln!("identify to the first eye fade: {:.0} ms", first * 1e3);
+    assert!(first < 2.0, "the eyes blinked {first:.2} s after the request");
+    assert!(
+        calls.iter().any(|c| method(c) == "resetLeds"),
+        "the eyes back to their colour"
+    );
+}

@@ -40,7 +40,7 @@ fn every_example_in_the_protocol_doc() {
             let (text, code) = line.split_once(" → ").expect("`MESSAGE → code`");
             let err = Message::parse(text.as_bytes()).expect_err(text);
             assert_eq!(err.code().as_str(), code, "`{text}`: {err}");
-            let secret = ["kappa:", "stop:", "estop:", "release:", "cue:", "auth:"]
+            let secret = ["kappa:", "stop:", "estop:", "release:", "cue:", "identify:", "auth:"]
                 .iter()
                 .any(|w| text.starts_with(w));
             if secret {

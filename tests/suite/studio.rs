@@ -72,10 +72,7 @@ fn fixed_snapshot() -> Snapshot {
         received_at: T0,
         interval_s: Some(0.02),
         connected: true,
-        refused: Vec::new(),
-        clock: None,
-        halt: None,
-        show: None,
+        ..Snapshot::default()
     }
 }
 
@@ -1061,4 +1058,56 @@ fn the_show_is_armed_counted_down_started_and_ended_from_the_panel() {
     assert!(
         logged(h.state(), "show armed at") && logged(h.state(), "show starts at") && logged(h.state(), "show ended at")
     );
+}
+
+/// Identify through the server: the button asks for the chosen robot, the
+/// server tells everyone to blink it (a NAO's eyes; the view flashes it).
+#[test]
+fn identify_asks_the_server_to_blink_the_chosen_robot() {
+    let config = StudioConfig {
+        robots: 2,
+        ..live_config()
+    };
+    let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    step_until(&mut h, Duration::from_secs(10), "both robots joined", |s| {
+        logged(s, "sim1 joined") && logged(s, "sim2 joined")
+    });
+    h.run_steps(1);
+    h.get_by_label("Identify").click();
+    step_until(&mut h, Duration::from_secs(10), "the server's blink", |s| {
+        s.snapshot()
+            .blink
+            .is_some_and(|(n, until)| n == "sim1" && until > chorus::clock::unix_now())
+    });
+    step_until(&mut h, Duration::from_secs(5), "the reply", |s| {
+        logged(s, "identify sim1 sent")
+    });
+}
+
+/// A NAO that says it fell, is hot and low on battery raises those alarms,
+/// and its row says so.
+#[test]
+fn a_fallen_hot_nao_raises_its_alarms() {
+    let mut snap = fixed_snapshot();
+    let id = snap.peers.iter().find(|p| p.name == "r3").map(|p| p.id).expect("r3");
+    snap.telemetry = vec![(
+        id,
+        chorus::protocol::Telemetry {
+            battery: Some(0.15),
+            hottest: Some((76.0, "LKneePitch".into())),
+            stiffness: Some(1.0),
+            posture: chorus::protocol::Posture::Fallen,
+            link_up: true,
+        },
+    )];
+    let mut h = studio_harness([1280.0, 720.0], move |rs| {
+        Studio::fixed(snap, dance(), Box::new(|| T0)).with_gpu(Some(rs))
+    });
+    h.run_steps(2);
+    h.get_by_label("ALARM r3 fell");
+    h.get_by_label("ALARM r3 is hot (LKneePitch 76 °C)");
+    h.get_by_label("ALARM r3's battery is low");
+    h.get_by_label("15% 76°C FALLEN");
+    assert!(logged(h.state(), "r3 fell"));
 }

@@ -1055,9 +1055,10 @@ fn the_show_is_armed_counted_down_started_and_ended_from_the_panel() {
     step_until(&mut h, Duration::from_secs(10), "ended", |s| {
         matches!(s.snapshot().show, Some(chorus::protocol::ShowCue::Ended(_)))
     });
-    assert!(
-        logged(h.state(), "show armed at") && logged(h.state(), "show starts at") && logged(h.state(), "show ended at")
-    );
+    // Logged by the frame after the watcher saw it.
+    step_until(&mut h, Duration::from_secs(5), "the cues in the log", |s| {
+        logged(s, "show armed at") && logged(s, "show starts at") && logged(s, "show ended at")
+    });
 }
 
 /// Identify through the server: the button asks for the chosen robot, the

@@ -46,6 +46,7 @@ fn frames(c: &mut Criterion) {
                             pose,
                             place: i,
                             dim: false,
+                            fall: 0.0,
                         }
                     })
                     .collect();

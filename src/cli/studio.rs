@@ -224,6 +224,7 @@ pub fn render(a: RenderArgs) -> anyhow::Result<()> {
             pose,
             place,
             dim: false,
+            fall: 0.0,
         })
         .collect();
     let gpu = render::Headless::new()?;

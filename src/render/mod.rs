@@ -22,6 +22,8 @@ pub struct RobotView {
     pub place: usize,
     /// Grey (stale, or not heard from).
     pub dim: bool,
+    /// How far it has fallen onto its back: 0 standing, 1 lying.
+    pub fall: f32,
 }
 
 /// The capsules of a formation of `places` places (at least as many as
@@ -30,12 +32,24 @@ pub fn formation_capsules(robots: &[RobotView], places: usize) -> Vec<Capsule> {
     let places = robots.iter().map(|r| r.place + 1).fold(places, usize::max);
     let mut out = Vec::with_capacity(robots.len() * scene::CAPSULES_PER_ROBOT);
     for r in robots {
-        push_robot(
-            &mut out,
-            &r.pose,
-            formation_position(r.place, places),
-            robot_color(r.place, r.dim),
-        );
+        let origin = formation_position(r.place, places);
+        let from = out.len();
+        push_robot(&mut out, &r.pose, origin, robot_color(r.place, r.dim));
+        if r.fall > 0.0 {
+            // Onto its back: turned about the line through its feet (across
+            // it), lifted by a limb's thickness as it comes to lie.
+            let angle = r.fall.clamp(0.0, 1.0) * std::f32::consts::FRAC_PI_2;
+            let turn = glam::Quat::from_rotation_y(-angle);
+            let lift = glam::Vec3::new(0.0, 0.0, 0.06 * r.fall.clamp(0.0, 1.0));
+            let moved = |p: [f32; 3]| {
+                let v = origin + turn * (glam::Vec3::from(p) - origin) + lift;
+                [v.x, v.y, v.z]
+            };
+            for c in &mut out[from..] {
+                c.a = moved(c.a);
+                c.b = moved(c.b);
+            }
+        }
     }
     out
 }

@@ -63,6 +63,20 @@ impl OrbitCamera {
         }
     }
 
+    /// Frames a formation of `places` in a view of `aspect` (width over
+    /// height): the same direction, the target on the formation's middle,
+    /// and the distance at which the sphere round every robot (head to
+    /// feet, with a margin) fits the narrower field of view.
+    pub fn frame_all(&mut self, places: usize, aspect: f32) {
+        let (w, d) = formation_extent(places);
+        let centre = Vec3::new(front_row_x(places) - d / 2.0, 0.0, 0.29);
+        let radius = ((d / 2.0 + 0.3).powi(2) + (w / 2.0 + 0.3).powi(2) + 0.32f32.powi(2)).sqrt();
+        let fov_x = 2.0 * ((self.fov_y / 2.0).tan() * aspect.max(0.1)).atan();
+        let fov = self.fov_y.min(fov_x);
+        self.target = Vec3::new(centre.x, centre.y, 0.25);
+        self.distance = (radius / (fov / 2.0).sin()).clamp(0.3, 60.0);
+    }
+
     /// The eye position.
     pub fn eye(&self) -> Vec3 {
         let (sy, cy) = self.yaw.sin_cos();
@@ -295,6 +309,29 @@ mod tests {
             (ps[0].x - ps[4].x - SPACING).abs() < 1e-6,
             "second row behind the first"
         );
+    }
+
+    #[test]
+    fn frame_all_keeps_every_robot_in_view_at_any_aspect() {
+        for places in [1usize, 2, 8, 12, 16, 24, 100] {
+            for aspect in [0.5f32, 1.0, 16.0 / 9.0, 3.0] {
+                let mut cam = OrbitCamera::framing(8);
+                cam.yaw = 0.9;
+                cam.frame_all(places, aspect);
+                let vp = cam.view_proj(aspect);
+                for i in 0..places {
+                    for z in [0.0, 0.58] {
+                        let p = formation_position(i, places) + Vec3::new(0.0, 0.0, z);
+                        let c = vp * p.extend(1.0);
+                        let (x, y) = (c.x / c.w, c.y / c.w);
+                        assert!(
+                            c.w > 0.0 && x.abs() <= 1.0 && y.abs() <= 1.0,
+                            "{places} places at aspect {aspect}: place {i} at ({x:.2}, {y:.2})"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -153,6 +153,11 @@ pub struct Studio {
     seen_show: Option<crate::protocol::ShowCue>,
     /// The robot the Identify button asks for.
     identify: String,
+    /// Simulated robots knocked down, and when (local clock): the view
+    /// shows them fall and get up.
+    knocked: BTreeMap<String, f64>,
+    /// Frame every robot at the next frame (the first, F, the button).
+    frame_pending: bool,
 }
 
 /// A show clock's reading: `m:ss.s`.
@@ -322,6 +327,8 @@ impl Studio {
             music_started_for: None,
             seen_show: None,
             identify: String::new(),
+            knocked: BTreeMap::new(),
+            frame_pending: true,
         }
     }
 
@@ -573,10 +580,48 @@ impl Studio {
         (list, reference, mean)
     }
 
+    /// How far the robot named `name` lies in the 3D view at local time
+    /// `now` (0 standing, 1 lying; `None`: not in the formation).
+    pub fn fall(&mut self, name: &str, now: f64) -> Option<f32> {
+        let (list, ..) = self.participants(now);
+        list.iter()
+            .find(|p| p.name == name && p.role == Role::Robot)
+            .map(|p| self.fall_of(p, now))
+    }
+
+    /// The 3D view's camera (framed on every robot at the first frame).
+    pub fn camera(&self) -> OrbitCamera {
+        self.camera
+    }
+
     /// The show file of this formation (roles and places) at `show_path`,
     /// with its main dance at `dance_path`.
     pub fn show_file(&self, show_path: &std::path::Path, dance_path: &std::path::Path) -> crate::choreo::show::Show {
         self.roles.to_show(show_path, dance_path)
+    }
+
+    /// How far robot `p` lies in the view at local time `now`: a NAO that
+    /// says it fell, lying; a simulated robot knocked down, falling (0.4 s),
+    /// lying (1.2 s) and getting up (1 s).
+    fn fall_of(&self, p: &phase::Participant, now: f64) -> f32 {
+        if p.body
+            .as_ref()
+            .is_some_and(|b| b.posture == crate::protocol::Posture::Fallen)
+        {
+            return 1.0;
+        }
+        let Some(&at) = self.knocked.get(&p.name) else {
+            return 0.0;
+        };
+        let t = now - at;
+        let f = if t < 0.4 {
+            t / 0.4
+        } else if t < 1.6 {
+            1.0
+        } else {
+            1.0 - (t - 1.6) / 1.0
+        };
+        f.clamp(0.0, 1.0) as f32
     }
 
     /// The formation's size in places: every place taken (so that nobody
@@ -589,10 +634,12 @@ impl Studio {
         std::f64::consts::TAU / self.dance.period_s()
     }
 
-    /// One robot view per follower, in name order, posed by its own phase.
+    /// One robot view per follower, at its place, posed by its own phase;
+    /// local time `now` reads on the server's clock as `server_now`.
     fn robot_views(
         &self,
         list: &[phase::Participant],
+        now: f64,
         server_now: f64,
         blink: Option<&(String, f64)>,
     ) -> Vec<RobotView> {
@@ -616,6 +663,7 @@ impl Studio {
                     pose: finite_pose(sampler.pose_at_phase(cycle, p.phase)),
                     place: i,
                     dim: p.stale || flashing(&p.name),
+                    fall: self.fall_of(p, now),
                 }
             })
             .collect()
@@ -960,6 +1008,7 @@ impl Studio {
                         match SimRobot::start(link.addr, &name, period, false, None, show_key.clone()) {
                             Ok(r) => {
                                 robots.insert(*knock, r);
+                                self.knocked.insert(name.clone(), now);
                                 self.status = format!("{name} fell and is getting up");
                             }
                             Err(e) => self.status = format!("{name} could not get up: {e}"),
@@ -1405,6 +1454,14 @@ impl Studio {
             let solo = self.mode == Mode::Author && self.author.solo;
             // The formation's places: the same layout in both modes.
             let shown = if solo { 1 } else { self.formation_places() };
+            // Frame every robot: at the start, on F, and with the button.
+            let aspect = rect.width() / rect.height().max(1.0);
+            let frame_key = ui.input(|i| i.key_pressed(egui::Key::F) && i.modifiers.is_none())
+                && !ui.ctx().egui_wants_keyboard_input();
+            if self.frame_pending || frame_key {
+                self.camera.frame_all(shown, aspect);
+                self.frame_pending = false;
+            }
             let view_proj = self.camera.view_proj(rect.width() / rect.height().max(1.0));
             let screen = (rect.width(), rect.height());
             let grips = if posing {
@@ -1439,7 +1496,8 @@ impl Studio {
             if response.hovered() {
                 let scroll = ui.input(|i| i.smooth_scroll_delta.y);
                 if scroll != 0.0 {
-                    self.camera.zoom((scroll * 0.003).exp());
+                    // Gentle: about 6 % a wheel notch (40 points).
+                    self.camera.zoom((scroll * 0.0015).exp());
                 }
             }
             if self.gpu {
@@ -1458,10 +1516,11 @@ impl Studio {
                             },
                             place: i,
                             dim: false,
+                            fall: 0.0,
                         })
                         .collect()
                 } else {
-                    self.robot_views(&list, snapshot.server_time(now), snapshot.blink.as_ref())
+                    self.robot_views(&list, now, snapshot.server_time(now), snapshot.blink.as_ref())
                 };
                 let robots: Vec<RobotView> = if solo {
                     robots.into_iter().take(1).collect()
@@ -1521,6 +1580,16 @@ impl Studio {
                     egui::FontId::proportional(16.0),
                     egui::Color32::GRAY,
                 );
+            }
+            // Over the view (drawn after it): takes effect at the next frame.
+            let frame_button = ui
+                .put(
+                    egui::Rect::from_min_size(rect.left_top() + egui::vec2(8.0, 8.0), egui::vec2(96.0, 20.0)),
+                    egui::Button::new("Frame all (F)").small(),
+                )
+                .on_hover_text("Frame every robot of the formation in the view");
+            if frame_button.clicked() {
+                self.frame_pending = true;
             }
         });
         if matches!(self.feed, Feed::Live { .. }) || self.author.playing {

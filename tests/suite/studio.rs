@@ -662,13 +662,13 @@ fn author_window_snapshot() {
 fn ctrl_drag_in_the_3d_view_poses_the_robot() {
     use chorus::choreo::edit::Document;
     use chorus::choreo::Joint;
-    use chorus::render::{formation_position, pose_drag, OrbitCamera};
+    use chorus::render::{formation_position, pose_drag};
     let mut h = author_harness(Document::new(dance(), None), None);
     h.run();
     let view = h.get_by_label("3D view").rect();
     let before = h.state_mut().author().pose();
     // Where the studio draws robot 1's left elbow: the same camera and formation.
-    let camera = OrbitCamera::framing(8);
+    let camera = h.state().camera();
     let vp = camera.view_proj(view.width() / view.height());
     let grips = pose_drag::grips(&before, formation_position(0, 8));
     let elbow = grips.iter().find(|g| g.name == "left elbow").expect("elbow");
@@ -1111,4 +1111,88 @@ fn a_fallen_hot_nao_raises_its_alarms() {
     h.get_by_label("ALARM r3's battery is low");
     h.get_by_label("15% 76°C FALLEN");
     assert!(logged(h.state(), "r3 fell"));
+}
+
+/// The Show camera frames the whole formation at the start and on F, and a
+/// wheel notch zooms gently.
+#[test]
+fn the_camera_frames_every_robot_and_zooms_gently() {
+    use chorus::render::formation_position;
+    // A narrow view: the side panels leave it less than half the window.
+    let mut h = studio_harness([900.0, 640.0], fixed_studio);
+    h.run();
+    let view = h.get_by_label("3D view").rect();
+    let inside = |cam: chorus::render::OrbitCamera| {
+        let vp = cam.view_proj(view.width() / view.height());
+        (0..8).all(|i| {
+            [0.0f32, 0.58].iter().all(|&z| {
+                let p = formation_position(i, 8) + glam::Vec3::new(0.0, 0.0, z);
+                chorus::render::pose_drag::project(vp, p, (view.width(), view.height()))
+                    .is_some_and(|(x, y)| (0.0..=view.width()).contains(&x) && (0.0..=view.height()).contains(&y))
+            })
+        })
+    };
+    assert!(inside(h.state().camera()), "a robot is cut off at the start");
+    let d0 = h.state().camera().distance;
+    h.hover_at(view.center());
+    h.event(egui::Event::MouseWheel {
+        unit: egui::MouseWheelUnit::Point,
+        delta: egui::vec2(0.0, 40.0),
+        phase: egui::TouchPhase::Move,
+        source: egui::MouseWheelSource::Wheel,
+        modifiers: egui::Modifiers::NONE,
+    });
+    for _ in 0..20 {
+        h.run();
+    }
+    let d1 = h.state().camera().distance;
+    let step = d0 / d1;
+    assert!((1.02..1.12).contains(&step), "one notch zoomed ×{step:.3}");
+    // Far in, then F: every robot in view again.
+    for _ in 0..10 {
+        h.event(egui::Event::MouseWheel {
+            unit: egui::MouseWheelUnit::Point,
+            delta: egui::vec2(0.0, 400.0),
+            phase: egui::TouchPhase::Move,
+            source: egui::MouseWheelSource::Wheel,
+            modifiers: egui::Modifiers::NONE,
+        });
+        h.run();
+    }
+    assert!(!inside(h.state().camera()), "zoomed in, some robot is out of view");
+    h.key_press(egui::Key::F);
+    h.run();
+    assert!(inside(h.state().camera()), "F did not frame every robot");
+}
+
+/// Knocked down, a simulated robot falls in the 3D view, lies, and gets up.
+#[test]
+fn a_knocked_down_robot_falls_and_gets_up_in_the_view() {
+    let config = StudioConfig {
+        robots: 2,
+        ..live_config()
+    };
+    let studio = Studio::live(config, Box::new(chorus::clock::unix_now)).expect("live studio");
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    step_until(&mut h, Duration::from_secs(10), "both robots joined", |s| {
+        logged(s, "sim1 joined") && logged(s, "sim2 joined")
+    });
+    assert_eq!(h.state_mut().fall("sim1", chorus::clock::unix_now()), Some(0.0));
+    h.get_by_label("Knock down").click();
+    h.run_steps(1);
+    let knocked = chorus::clock::unix_now();
+    std::thread::sleep(Duration::from_millis(800));
+    let lying = h.state_mut().fall("sim1", chorus::clock::unix_now());
+    assert_eq!(lying, Some(1.0), "0.8 s after the knock");
+    assert_eq!(
+        h.state_mut().fall("sim2", chorus::clock::unix_now()),
+        Some(0.0),
+        "only sim1 fell"
+    );
+    std::thread::sleep(Duration::from_secs_f64(
+        (knocked + 3.0 - chorus::clock::unix_now()).max(0.0),
+    ));
+    step_until(&mut h, Duration::from_secs(5), "sim1 up again", |s| {
+        s.fall("sim1", chorus::clock::unix_now()) == Some(0.0)
+    });
 }

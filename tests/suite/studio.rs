@@ -1196,3 +1196,66 @@ fn a_knocked_down_robot_falls_and_gets_up_in_the_view() {
         s.fall("sim1", chorus::clock::unix_now()) == Some(0.0)
     });
 }
+
+/// The operator's window on a healthy show (eight robots within a
+/// millisecond of the music, a NAO reporting a good body) or on a degraded
+/// one (split in two, a NAO fallen, hot and low): the README's screenshots.
+fn operator_screenshot(degraded: bool) {
+    let omega = std::f64::consts::PI;
+    let mut snap = Snapshot {
+        peers: vec![peer(1, "music", Role::Leader, Drives::None, 1.0, 0.01)],
+        ..fixed_snapshot()
+    };
+    for i in 0..8u64 {
+        let drives = if i == 2 { Drives::Nao } else { Drives::Sim };
+        let name = format!("nao{}", i + 1);
+        snap.peers.push(peer(i + 2, &name, Role::Robot, drives, 1.0 - 0.0002 * i as f64, 0.01));
+    }
+    if degraded {
+        for p in snap.peers.iter_mut().filter(|p| ["nao5", "nao6", "nao7", "nao8"].contains(&p.name.as_str())) {
+            let (x, y) = (p.state.x, p.state.y);
+            p.state.x = -x;
+            p.state.y = -y;
+            p.state.dx = y * omega;
+            p.state.dy = -x * omega;
+        }
+    }
+    snap.telemetry = vec![(
+        4,
+        chorus::protocol::Telemetry {
+            battery: Some(if degraded { 0.18 } else { 0.86 }),
+            hottest: Some((if degraded { 74.0 } else { 48.0 }, "LKneePitch".into())),
+            stiffness: Some(1.0),
+            posture: if degraded {
+                chorus::protocol::Posture::Fallen
+            } else {
+                chorus::protocol::Posture::Standing
+            },
+            link_up: true,
+        },
+    )];
+    let mut h = studio_harness([1280.0, 720.0], move |rs| {
+        Studio::fixed(snap, dance(), Box::new(|| T0))
+            .with_music(paused_music())
+            .with_gpu(Some(rs))
+    });
+    h.run();
+    if degraded {
+        h.get_by_label("SPLIT");
+        h.get_by_label("ALARM nao3 fell");
+        h.snapshot_options("operator_degraded", &snapshot_options());
+    } else {
+        h.get_by_label("IN SYNC");
+        h.snapshot_options("operator_healthy", &snapshot_options());
+    }
+}
+
+#[test]
+fn operator_screenshot_of_a_healthy_show() {
+    operator_screenshot(false);
+}
+
+#[test]
+fn operator_screenshot_of_a_degraded_show() {
+    operator_screenshot(true);
+}

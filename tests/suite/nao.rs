@@ -18,7 +18,7 @@ use chorus::robot::trace::read_trace;
 use serde_json::Value;
 
 /// These tests time a dance on 2 cores: one at a time.
-static ONE: Mutex<()> = Mutex::new(());
+pub(crate) static ONE: Mutex<()> = Mutex::new(());
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -37,14 +37,14 @@ fn python() -> String {
     "python3".into()
 }
 
-fn temp(name: &str) -> PathBuf {
+pub(crate) fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("chorus-nao-{}", std::process::id()));
     std::fs::create_dir_all(&d).expect("temp dir");
     d.join(name)
 }
 
 /// A virtual NAO on `port` (0: any); its URL.
-fn virtual_nao(calls: &Path, port: u16) -> (Child, String) {
+pub(crate) fn virtual_nao(calls: &Path, port: u16) -> (Child, String) {
     let mut child = Command::new(python())
         .arg(root().join("tests/virtual_nao.py"))
         .arg(calls)
@@ -73,7 +73,7 @@ fn virtual_nao(calls: &Path, port: u16) -> (Child, String) {
 }
 
 /// Stops a virtual NAO and returns what its ALMotion was asked.
-fn calls_of(mut nao: Child, calls: &Path) -> Vec<Value> {
+pub(crate) fn calls_of(mut nao: Child, calls: &Path) -> Vec<Value> {
     drop(nao.stdin.take());
     let start = Instant::now();
     while nao.try_wait().expect("wait").is_none() && start.elapsed() < Duration::from_secs(10) {
@@ -87,10 +87,15 @@ fn calls_of(mut nao: Child, calls: &Path) -> Vec<Value> {
 /// `chorus robot` dancing on the NAO at `url`; its log goes to
 /// `osc_trace` with `.log` added.
 fn dance_on(server: &EmbeddedServer, url: &str, seconds: f64, osc_trace: &Path) -> Child {
+    dance_on_at(server.addr, url, seconds, osc_trace)
+}
+
+/// As [`dance_on`], against the server at `server`.
+pub(crate) fn dance_on_at(server: std::net::SocketAddr, url: &str, seconds: f64, osc_trace: &Path) -> Child {
     let log = std::fs::File::create(osc_trace.with_extension("log")).expect("log file");
     Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "nao1", "--no-join", "--server"])
-        .arg(server.addr.to_string())
+        .arg(server.to_string())
         .arg("--choreography")
         .arg(root().join("choreographies/demo.ron"))
         .args(["--sink", "naoqi", "--nao", url, "--duration"])
@@ -104,7 +109,7 @@ fn dance_on(server: &EmbeddedServer, url: &str, seconds: f64, osc_trace: &Path) 
         .expect("chorus robot")
 }
 
-fn method(c: &Value) -> &str {
+pub(crate) fn method(c: &Value) -> &str {
     c[1].as_str().unwrap_or("")
 }
 
@@ -121,7 +126,7 @@ fn numbers(v: &Value) -> Vec<f64> {
 }
 
 /// The 150 ms moves: (time received, names, angles).
-fn moves(calls: &[Value]) -> Vec<(f64, Vec<String>, Vec<f64>)> {
+pub(crate) fn moves(calls: &[Value]) -> Vec<(f64, Vec<String>, Vec<f64>)> {
     calls
         .iter()
         .filter(|c| method(c) == "angleInterpolation" && (c[4].as_f64().unwrap_or(0.0) - 0.15).abs() < 1e-9)

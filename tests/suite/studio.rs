@@ -853,7 +853,12 @@ fn the_embedded_server_listens_where_it_is_told_and_says_where() {
 
 /// Steps the harness (a frame every 50 ms) until `done` holds, for at most
 /// `limit`; says `what` did not happen.
-fn step_until(h: &mut Harness<'static, Studio>, limit: Duration, what: &str, done: impl Fn(&mut Studio) -> bool) {
+fn step_until(
+    h: &mut Harness<'static, Studio>,
+    limit: Duration,
+    what: &str,
+    mut done: impl FnMut(&mut Studio) -> bool,
+) {
     let deadline = Instant::now() + limit;
     loop {
         h.run_steps(1);
@@ -1209,10 +1214,15 @@ fn operator_screenshot(degraded: bool) {
     for i in 0..8u64 {
         let drives = if i == 2 { Drives::Nao } else { Drives::Sim };
         let name = format!("nao{}", i + 1);
-        snap.peers.push(peer(i + 2, &name, Role::Robot, drives, 1.0 - 0.0002 * i as f64, 0.01));
+        snap.peers
+            .push(peer(i + 2, &name, Role::Robot, drives, 1.0 - 0.0002 * i as f64, 0.01));
     }
     if degraded {
-        for p in snap.peers.iter_mut().filter(|p| ["nao5", "nao6", "nao7", "nao8"].contains(&p.name.as_str())) {
+        for p in snap
+            .peers
+            .iter_mut()
+            .filter(|p| ["nao5", "nao6", "nao7", "nao8"].contains(&p.name.as_str()))
+        {
             let (x, y) = (p.state.x, p.state.y);
             p.state.x = -x;
             p.state.y = -y;
@@ -1258,4 +1268,35 @@ fn operator_screenshot_of_a_healthy_show() {
 #[test]
 fn operator_screenshot_of_a_degraded_show() {
     operator_screenshot(true);
+}
+
+/// The studio's emergency stop reaches a real agent dancing on a virtual
+/// NAO: the NAO is put to rest, stiffness off.
+#[test]
+fn the_studio_s_emergency_stop_rests_a_virtual_nao() {
+    use crate::nao::{calls_of, dance_on_at, method, moves, temp, virtual_nao, ONE};
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
+    let addr = studio.server().expect("embedded server");
+    let (calls_file, osc) = (temp("studio-estop.json"), temp("osc-studio.csv"));
+    let (nao, url) = virtual_nao(&calls_file, 0);
+    let mut robot = dance_on_at(addr, &url, 60.0, &osc);
+    let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
+    // Dancing: the slow move to the first pose is 2 s.
+    step_until(&mut h, Duration::from_secs(10), "nao1 dancing", |s| {
+        logged(s, "nao1 joined")
+    });
+    std::thread::sleep(Duration::from_millis(2_500));
+    h.get_by_label("EMERGENCY STOP").click();
+    let clicked = chorus::clock::unix_now();
+    step_until(&mut h, Duration::from_secs(10), "the agent stopped", |_| {
+        robot.try_wait().ok().flatten().is_some()
+    });
+    let calls = calls_of(nao, &calls_file);
+    assert!(moves(&calls).len() > 20, "it had danced");
+    let rest = calls.iter().position(|c| method(c) == "rest").expect("the rest");
+    let after = calls[rest][0].as_f64().expect("time") - clicked;
+    eprintln!("studio button to ALMotion.rest: {:.0} ms", after * 1e3);
+    assert!(after < 2.0, "the rest came {after:.2} s after the click");
+    assert_eq!(calls[calls.len() - 1][3].as_f64(), Some(0.0), "stiffness off");
 }

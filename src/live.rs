@@ -252,6 +252,9 @@ pub struct Snapshot {
     pub telemetry: Vec<(u64, crate::protocol::Telemetry)>,
     /// The robot asked to show itself, and until when (server time).
     pub blink: Option<(String, f64)>,
+    /// The latest operator command the server honoured: when (server
+    /// time), by whom, what (`kappa=2.5`, `estop`, `cue-start`, …).
+    pub last_command: Option<(f64, String, String)>,
 }
 
 impl Snapshot {
@@ -384,6 +387,7 @@ impl Watch<'_> {
             let mut halt = None;
             let mut show = None;
             let mut blink = None;
+            let mut command = None;
             framer.push(&buf[..n], |f| match f {
                 Frame::Message(Message::Halt { time, by }) => halt = Some((time, by)),
                 Frame::Message(Message::Show(c)) => show = Some(c),
@@ -391,6 +395,7 @@ impl Watch<'_> {
                 Frame::Message(Message::Refused(r)) => refused.push(r),
                 Frame::Message(Message::Telemetry { id: Some(id), body }) => bodies.push((id, *body)),
                 Frame::Message(Message::Blink { name, until }) => blink = Some((name, until)),
+                Frame::Message(Message::Commanded { time, by, what }) => command = Some((time, by, what)),
                 Frame::Message(Message::Mean(m)) => {
                     means.push((
                         m,
@@ -421,6 +426,9 @@ impl Watch<'_> {
             }
             if blink.is_some() {
                 s.blink = blink;
+            }
+            if command.is_some() {
+                s.last_command = command;
             }
             // The stop rides with every broadcast while it holds: broadcasts
             // without it for a tenth of a second (five of them; one read may

@@ -493,6 +493,18 @@ pub enum Message {
         /// Until when (server time).
         until: f64,
     },
+    /// `commanded:TIME:NAME:WHAT;` — the server to watchers with the peers:
+    /// the latest operator command it honoured, at server time TIME, by the
+    /// operator NAME (its hello's): `kappa=K`, `estop`, `release`,
+    /// `cue-arm`, `cue-start`, `cue-end`, `identify=ROBOT`.
+    Commanded {
+        /// Server time.
+        time: f64,
+        /// The operator's name.
+        by: String,
+        /// What it did.
+        what: String,
+    },
     /// `watch;` — subscribe to the peer stream.
     Watch,
     /// `peer:ID:NAME:ROLE:DRIVES:AGE:time:x:ẋ:y:ẏ;` — one participant, sent
@@ -986,6 +998,24 @@ impl Message {
                     name: fields[2].into(),
                 })
             }
+            "commanded" => {
+                expect_fields(&fields, 4, "4 (commanded:TIME:NAME:WHAT)", text)?;
+                if !valid_name(fields[2]) {
+                    return Err(invalid("name must be 1 to 32 of [A-Za-z0-9_.-]"));
+                }
+                let what = fields[3];
+                if what.is_empty()
+                    || what.len() > 64
+                    || !what.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.=+-".contains(&b))
+                {
+                    return Err(invalid("what must be 1 to 64 of [A-Za-z0-9_.=+-]"));
+                }
+                Ok(Self::Commanded {
+                    time: number(&fields, 1, text)?,
+                    by: fields[2].into(),
+                    what: what.into(),
+                })
+            }
             "blink" => {
                 expect_fields(&fields, 3, "3 (blink:NAME:UNTIL)", text)?;
                 if !valid_name(fields[1]) {
@@ -1160,7 +1190,7 @@ impl Message {
 /// as the same `f64`, in plain decimal (`0.8`, `0.004`, `1765670400.125`)
 /// unless that runs past 24 characters and the exponent form is shorter
 /// (`1e-300` rather than 300 zeros).
-struct Num(f64);
+pub(crate) struct Num(pub(crate) f64);
 
 impl fmt::Display for Num {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -1229,6 +1259,7 @@ impl fmt::Display for Message {
             }
             Self::Identify { token, name } => write!(f, "identify:{token}:{name};"),
             Self::Blink { name, until } => write!(f, "blink:{name}:{};", Num(*until)),
+            Self::Commanded { time, by, what } => write!(f, "commanded:{}:{by}:{what};", Num(*time)),
             Self::Cue { token, cue } => match cue {
                 Cue::Arm => write!(f, "cue:{token}:arm;"),
                 Cue::Start(t) => write!(f, "cue:{token}:start:{};", Num(*t)),

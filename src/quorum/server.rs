@@ -207,11 +207,15 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         let now = unix_now();
         let (mean, peers, refusals, cycle, halt, show, blink, telemetry) = {
             let table = shared.table();
-            let (peers, refusals, telemetry) = if table.has_watchers() {
+            let (peers, refusals, mut telemetry) = if table.has_watchers() {
                 (table.peers(now), table.refusals(), table.telemetry())
             } else {
                 (Vec::new(), Vec::new(), Vec::new())
             };
+            // Who last steered the show, for the watchers' logs.
+            if table.has_watchers() {
+                telemetry.extend(table.last_command());
+            }
             (
                 table.mean(now),
                 peers,

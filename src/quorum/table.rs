@@ -99,6 +99,8 @@ pub struct QuorumTable {
     show: Option<crate::protocol::ShowCue>,
     /// The robot asked to show itself, until when (server time).
     blink: Option<(String, f64)>,
+    /// The latest operator command honoured: when, by whom, what.
+    last_command: Option<(f64, String, String)>,
 }
 
 /// How long a robot asked to identify itself blinks, s.
@@ -158,7 +160,18 @@ impl QuorumTable {
             halt: None,
             show: None,
             blink: None,
+            last_command: None,
         }
+    }
+
+    /// The latest operator command honoured, for watchers
+    /// (`commanded:TIME:NAME:WHAT;`): who set κ, stopped or cued the show.
+    pub fn last_command(&self) -> Option<Message> {
+        self.last_command.as_ref().map(|(time, by, what)| Message::Commanded {
+            time: *time,
+            by: by.clone(),
+            what: what.clone(),
+        })
     }
 
     /// The robot asked to show itself, while it should (`blink:NAME:UNTIL;`
@@ -498,6 +511,7 @@ impl QuorumTable {
                 Action::None
             }
             Message::SetKappa { token, kappa } => {
+                let by = p.name.clone();
                 if !self.authorized(&token) {
                     return self.unauthorized("kappa");
                 }
@@ -507,6 +521,7 @@ impl QuorumTable {
                     return refuse(&e.to_string());
                 }
                 self.kappa = kappa;
+                self.last_command = Some((now, by, format!("kappa={}", crate::protocol::message::Num(kappa))));
                 Action::Reply(Message::Ok { what: "kappa".into() })
             }
             Message::Stop { token } => {
@@ -524,6 +539,7 @@ impl QuorumTable {
                 // and operator.
                 if self.halt.is_none() {
                     tracing::warn!(%by, "emergency stop: every robot to its safe rest");
+                    self.last_command = Some((now, by.clone(), "estop".into()));
                     self.halt = Some((now, by));
                 }
                 Action::Reply(Message::Ok { what: "estop".into() })
@@ -535,6 +551,7 @@ impl QuorumTable {
                 }
                 if self.halt.take().is_some() {
                     tracing::warn!(%by, "emergency stop released");
+                    self.last_command = Some((now, by, "release".into()));
                 }
                 Action::Reply(Message::Ok { what: "release".into() })
             }
@@ -553,6 +570,12 @@ impl QuorumTable {
                     Cue::End => ShowCue::Ended(now),
                 };
                 tracing::info!(%by, ?show, "cued");
+                let what = match show {
+                    ShowCue::Armed(_) => "cue-arm",
+                    ShowCue::Start { .. } => "cue-start",
+                    ShowCue::Ended(_) => "cue-end",
+                };
+                self.last_command = Some((now, by, what.into()));
                 self.show = Some(show);
                 Action::Reply(Message::Ok { what: "cue".into() })
             }
@@ -582,9 +605,11 @@ impl QuorumTable {
                 Action::None
             }
             Message::Identify { token, name } => {
+                let by = p.name.clone();
                 if !self.authorized(&token) {
                     return self.unauthorized("identify");
                 }
+                self.last_command = Some((now, by, format!("identify={name}")));
                 self.blink = Some((name, now + BLINK_S));
                 Action::Reply(Message::Ok {
                     what: "identify".into(),
@@ -598,6 +623,7 @@ impl QuorumTable {
             | Message::Halt { .. }
             | Message::Show(_)
             | Message::Blink { .. }
+            | Message::Commanded { .. }
             | Message::Telemetry { id: Some(_), .. }
             | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
@@ -1337,6 +1363,15 @@ mod tests {
             by: "console".into(),
         });
         assert_eq!(q.halt(), latched);
+        // Watchers are told who did it.
+        assert_eq!(
+            q.last_command(),
+            Some(Message::Commanded {
+                time: 2.0,
+                by: "console".into(),
+                what: "estop".into(),
+            })
+        );
         // A second stop keeps the first one's time; a wrong release holds it.
         q.handle(7, estop("secret"), 5.0);
         assert_eq!(code(&q.handle(8, release("guess"), 6.0)), Some(ErrorCode::Unauthorized));

@@ -136,10 +136,11 @@ pub struct Studio {
     watchdog: crate::sync::alarms::Watchdog,
     /// The show's event log (and its file).
     pub events: events::EventLog,
-    /// The status line last written to the log, the κ and the emergency
-    /// stop last seen on the server: what changed goes to the log.
+    /// The status line last written to the log, the operator command and
+    /// the emergency stop last seen on the server: what changed goes to the
+    /// log.
     logged_status: String,
-    seen_kappa: Option<f64>,
+    seen_command: Option<(f64, String, String)>,
     seen_halt: Option<(f64, String)>,
     /// The event log's file was given ([`Studio::with_event_log`]).
     explicit_log: bool,
@@ -319,7 +320,7 @@ impl Studio {
             watchdog: crate::sync::alarms::Watchdog::default(),
             events: events::EventLog::default(),
             logged_status: String::new(),
-            seen_kappa: None,
+            seen_command: None,
             seen_halt: None,
             explicit_log: false,
             untitled_log: None,
@@ -380,12 +381,29 @@ impl Studio {
             self.logged_status = self.status.clone();
             self.events.push(at, Kind::Studio, self.status.clone());
         }
-        if let Some(m) = snapshot.mean {
-            if self.seen_kappa.is_some_and(|k| k != m.kappa) {
-                self.events
-                    .push(at, Kind::Operator, format!("κ = {} on the server", m.kappa));
+        // Who steered the show, as the server tells it (κ, stops, cues,
+        // identify), whichever console sent it.
+        if snapshot.last_command.is_some() && snapshot.last_command != self.seen_command {
+            if let Some((t, by, what)) = &snapshot.last_command {
+                let what = match what.split_once('=') {
+                    Some(("kappa", k)) => format!("set κ = {k}"),
+                    Some(("identify", n)) => format!("asked {n} to show itself"),
+                    _ => match what.as_str() {
+                        "estop" => "stopped the show (emergency stop)".to_string(),
+                        "release" => "released the emergency stop".to_string(),
+                        "cue-arm" => "armed the show".to_string(),
+                        "cue-start" => "started the show".to_string(),
+                        "cue-end" => "ended the show".to_string(),
+                        other => other.to_string(),
+                    },
+                };
+                self.events.push(
+                    at,
+                    Kind::Operator,
+                    format!("{by} {what} (server {})", &events::utc(*t)[11..23]),
+                );
             }
-            self.seen_kappa = Some(m.kappa);
+            self.seen_command = snapshot.last_command.clone();
         }
         if snapshot.halt != self.seen_halt {
             match &snapshot.halt {

@@ -246,6 +246,29 @@ fn moving_the_kappa_slider_reaches_the_server() {
     }
     h.get_by_label("server κ = 2.5");
     h.get_by_label("κ = 2.50 sent");
+    // The log says who set it, as the server tells it; another console
+    // (a terminal) too.
+    step_until(&mut h, Duration::from_secs(5), "the studio's κ in the log", |s| {
+        logged(s, "studio-operator set κ = 2.5")
+    });
+    let addr = h.state().server().expect("server").to_string();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args([
+            "kappa",
+            "3",
+            "--server",
+            &addr,
+            "--operator-token",
+            "test-token",
+            "--name",
+            "console",
+        ])
+        .output()
+        .expect("chorus kappa");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    step_until(&mut h, Duration::from_secs(5), "the terminal's κ in the log", |s| {
+        logged(s, "console set κ = 3")
+    });
 }
 
 #[test]

@@ -447,6 +447,23 @@ impl MusicClock for Transport {
     }
 }
 
+/// The alarm's sample rate.
+pub const ALARM_RATE: u32 = 48_000;
+
+/// The operator's alarm, mono at `rate`: 880 Hz then 660 Hz, 150 ms each
+/// with 10 ms fades (no click), at a quarter of full scale.
+pub fn alarm_tone(rate: u32) -> Vec<f32> {
+    let tone = |freq: f64| {
+        let n = (0.15 * f64::from(rate)) as usize;
+        let fade = (0.01 * f64::from(rate)) as usize;
+        (0..n).map(move |i| {
+            let envelope = (i.min(n - 1 - i) as f64 / fade as f64).min(1.0);
+            (0.25 * envelope * (std::f64::consts::TAU * freq * i as f64 / f64::from(rate)).sin()) as f32
+        })
+    };
+    tone(880.0).chain(tone(660.0)).collect()
+}
+
 /// The transport as a rodio source: the mixer of a sound device pulls it.
 #[cfg(feature = "audio")]
 struct TransportSource {
@@ -562,6 +579,25 @@ impl Playback {
         &self.transport
     }
 
+    /// Sounds the operator's alarm over the music (two short tones, at a
+    /// level under the music's): true where there is a sound device, false
+    /// on a silent output (nothing to hear).
+    pub fn chime(&self) -> bool {
+        match &self.output {
+            #[cfg(feature = "audio")]
+            Output::Device(sink) => {
+                let rate = ALARM_RATE;
+                let tone = alarm_tone(rate);
+                let (one, r) = (std::num::NonZero::<u16>::MIN, std::num::NonZero::new(rate));
+                if let Some(r) = r {
+                    sink.mixer().add(rodio::buffer::SamplesBuffer::new(one, r, tone));
+                }
+                true
+            }
+            Output::Silent { .. } => false,
+        }
+    }
+
     /// `None` with a sound device; else why there is none.
     pub fn no_device_reason(&self) -> Option<&str> {
         match &self.output {
@@ -675,6 +711,30 @@ fn silent_output(transport: &Arc<Transport>, reason: String) -> Output {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_alarm_is_two_short_tones_under_full_scale_and_silent_without_a_device() {
+        let t = alarm_tone(48_000);
+        assert_eq!(t.len(), 2 * 7_200, "300 ms");
+        let peak = t.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert!((0.2..=0.25).contains(&peak), "peak {peak}");
+        // Faded in and out: no click at the ends or between the tones.
+        assert!(t[0].abs() < 1e-6 && t[t.len() - 1].abs() < 0.01 && t[7_199].abs() < 0.01);
+        // The first tone crosses zero about 2 × 880 times a second.
+        let crossings = t[..7_200].windows(2).filter(|w| w[0] <= 0.0 && w[1] > 0.0).count();
+        assert!(
+            (130..=134).contains(&crossings),
+            "{crossings} rising crossings in 150 ms"
+        );
+        let silent = Playback::open(
+            Pcm::silence(1.0),
+            &PlaybackOptions {
+                silent: true,
+                ..PlaybackOptions::default()
+            },
+        );
+        assert!(!silent.chime(), "a silent output has nothing to sound");
+    }
 
     fn ramp(frames: usize, rate: u32) -> Pcm {
         // Stereo: the left channel is the frame index, the right its negative.

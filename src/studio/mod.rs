@@ -159,6 +159,8 @@ pub struct Studio {
     knocked: BTreeMap<String, f64>,
     /// Frame every robot at the next frame (the first, F, the button).
     frame_pending: bool,
+    /// When the alarm last sounded (studio clock).
+    chimed_at: f64,
 }
 
 /// A show clock's reading: `m:ss.s`.
@@ -330,6 +332,7 @@ impl Studio {
             identify: String::new(),
             knocked: BTreeMap::new(),
             frame_pending: true,
+            chimed_at: f64::NEG_INFINITY,
         }
     }
 
@@ -429,6 +432,13 @@ impl Studio {
                 self.events.push(at, Kind::Operator, text);
             }
             self.seen_show = snapshot.show;
+        }
+        // A raised alarm sounds where there is a device, at most every 2 s.
+        if alarms.iter().any(|e| matches!(e, Event::Raised(_))) && at - self.chimed_at >= 2.0 {
+            self.chimed_at = at;
+            if let Some(m) = &self.music {
+                m.chime();
+            }
         }
         for e in alarms {
             let kind = match e {

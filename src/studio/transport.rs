@@ -197,6 +197,11 @@ impl Music {
         self.playback.transport()
     }
 
+    /// Sounds the operator's alarm where there is a sound device (true).
+    pub fn chime(&self) -> bool {
+        self.playback.chime()
+    }
+
     /// The beat grid (after the analysis, when one ran).
     pub fn beats(&mut self) -> &Beats {
         if let Some(rx) = &self.finding {

@@ -156,7 +156,8 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         leader_key: super::load_show_key(a.leader_key.as_deref())?,
         ..RobotConfig::default()
     };
-    let summary = robot::run_music_leader_on(config, stop, transport, music_leader)?;
+    // Away from the studio, the music follows the operator's cues itself.
+    let summary = robot::run_music_leader_following_cues(config, stop, transport, music_leader)?;
     tracing::info!(?summary, "leader stopped");
     Ok(())
 }

@@ -149,6 +149,47 @@ impl MusicLeader {
     }
 }
 
+/// How a music leader's playback follows the operator's cues (a leader
+/// away from the studio, `chorus leader`): armed, the music goes back to
+/// its start and waits; at the start's server time it plays; ended, it
+/// stops. Before any cue it plays as it was started.
+pub struct CueFollower {
+    transport: std::sync::Arc<super::playback::Transport>,
+    /// The cue last acted on (each acts once: the operator may still seek
+    /// or play by hand in between).
+    done: Option<crate::protocol::ShowCue>,
+}
+
+impl CueFollower {
+    /// Follows the cues on `transport`.
+    pub fn new(transport: std::sync::Arc<super::playback::Transport>) -> Self {
+        Self { transport, done: None }
+    }
+
+    /// The cue `cue` as of server time `server_now`.
+    pub fn follow(&mut self, cue: Option<crate::protocol::ShowCue>, server_now: f64) {
+        use crate::protocol::ShowCue;
+        let Some(c) = cue else { return };
+        if self.done == Some(c) {
+            return;
+        }
+        match c {
+            ShowCue::Armed(_) => {
+                self.transport.pause();
+                self.transport.seek(0.0);
+            }
+            ShowCue::Start { time, .. } => {
+                if server_now < time {
+                    return;
+                }
+                self.transport.play();
+            }
+            ShowCue::Ended(_) => self.transport.pause(),
+        }
+        self.done = Some(c);
+    }
+}
+
 /// The period of one cycle of [`BEATS_PER_CYCLE`] beats at `bpm`.
 pub fn period_from_tempo(bpm: f64) -> Option<f64> {
     (bpm.is_finite() && bpm > 0.0).then(|| BEATS_PER_CYCLE * 60.0 / bpm)
@@ -157,6 +198,40 @@ pub fn period_from_tempo(bpm: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_music_waits_when_armed_plays_at_the_start_and_stops_at_the_end() {
+        use crate::protocol::ShowCue;
+        use std::sync::Arc;
+        let t = Arc::new(crate::music::playback::Transport::new(
+            crate::music::playback::Pcm::silence(10.0),
+            false,
+            0.0,
+        ));
+        t.play();
+        t.seek(3.0);
+        let mut f = CueFollower::new(t.clone());
+        f.follow(None, 0.0);
+        assert!(t.is_playing(), "no cue: as it was started");
+        f.follow(Some(ShowCue::Armed(1.0)), 1.0);
+        assert!(!t.is_playing());
+        assert!(
+            crate::music::playback::MusicClock::reading(t.as_ref()).position_s.abs() < 1e-9,
+            "back at its start"
+        );
+        let start = ShowCue::Start { time: 5.0, cycle: 0 };
+        f.follow(Some(start), 4.99);
+        assert!(!t.is_playing(), "before the start");
+        f.follow(Some(start), 5.0);
+        assert!(t.is_playing(), "at the start");
+        // Once: paused by hand after the start, it stays paused.
+        t.pause();
+        f.follow(Some(start), 6.0);
+        assert!(!t.is_playing());
+        t.play();
+        f.follow(Some(ShowCue::Ended(7.0)), 7.0);
+        assert!(!t.is_playing(), "ended");
+    }
 
     fn reading(position_s: f64, playing: bool) -> ClockReading {
         ClockReading { position_s, playing }

@@ -243,7 +243,7 @@ impl Admission {
 
 /// Runs the agent until `stop` is set or the duration is over.
 pub fn run(config: RobotConfig, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
-    run_with(config, stop, None, None)
+    run_with(config, stop, None, None, None)
 }
 
 /// A dance and where its joint commands go: only a dance that validates
@@ -286,7 +286,7 @@ impl Dancer {
 /// first pose) and finished after the last, whatever ended the run (the
 /// duration, Ctrl-C, a fatal error): the robot goes to a safe rest.
 pub fn run_dancing(config: RobotConfig, stop: Arc<AtomicBool>, dancer: Dancer) -> anyhow::Result<RunSummary> {
-    run_with(config, stop, None, Some(dancer))
+    run_with(config, stop, None, Some(dancer), None)
 }
 
 /// Runs the music's leader: the same agent and network thread, but the state
@@ -313,7 +313,23 @@ pub fn run_music_leader_on(
     config.leader = true;
     config.join = false;
     config.period_s = leader.period_s();
-    run_with(config, stop, Some((clock, leader)), None)
+    run_with(config, stop, Some((clock, leader)), None, None)
+}
+
+/// Runs the music's leader on `transport`, which also follows the
+/// operator's cues ([`crate::music::leader::CueFollower`]): armed, the music
+/// goes back to its start; at the start it plays; ended, it stops.
+pub fn run_music_leader_following_cues(
+    mut config: RobotConfig,
+    stop: Arc<AtomicBool>,
+    transport: Arc<crate::music::playback::Transport>,
+    leader: MusicLeader,
+) -> anyhow::Result<RunSummary> {
+    config.leader = true;
+    config.join = false;
+    config.period_s = leader.period_s();
+    let cues = crate::music::leader::CueFollower::new(transport.clone());
+    run_with(config, stop, Some((transport, leader)), None, Some(cues))
 }
 
 fn run_with(
@@ -321,6 +337,7 @@ fn run_with(
     stop: Arc<AtomicBool>,
     music: Option<(Arc<dyn MusicClock>, MusicLeader)>,
     mut dancer: Option<Dancer>,
+    mut cues: Option<crate::music::leader::CueFollower>,
 ) -> anyhow::Result<RunSummary> {
     config.validate()?;
     let mut trace = match &config.trace {
@@ -348,6 +365,7 @@ fn run_with(
         trace.as_mut(),
         music.as_ref().map(|(c, l)| (c.as_ref(), l)),
         dancer.as_mut(),
+        cues.as_mut(),
     );
     // The safe rest, whatever ended the loop; a rest the robot did not
     // confirm fails the run (after the rest of the clean-up), so that no
@@ -390,6 +408,7 @@ fn oscillator_loop(
     mut trace: Option<&mut TraceWriter>,
     music: Option<(&dyn MusicClock, &MusicLeader)>,
     mut dancer: Option<&mut Dancer>,
+    mut cues: Option<&mut crate::music::leader::CueFollower>,
 ) -> anyhow::Result<RunSummary> {
     // The server's clock first: a burst of pings answers within a few
     // round trips; a version-1 server never answers, and after a second the
@@ -480,6 +499,10 @@ fn oscillator_loop(
         core.stale_s = stale_limit(config.stale_s, round_trip);
         let (out, music_cycle, shared_omega) = match music {
             Some((clock, leader)) => {
+                if let Some(c) = cues.as_deref_mut() {
+                    let cue = shared.link().show;
+                    c.follow(cue, now);
+                }
                 // The reading and its time stamp, taken back to back.
                 let reading = clock.reading();
                 let l = leader.at(reading, shared.server_now());

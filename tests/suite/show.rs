@@ -195,3 +195,64 @@ fn armed_robots_hold_the_first_pose_and_all_start_the_dance_together() {
     }
     let _ = std::fs::remove_dir_all(temp("x").parent().expect("dir"));
 }
+
+/// `chorus leader` away from the studio follows the cues itself: armed,
+/// its music goes back to the start and stands; it plays from the start;
+/// ended, it stands.
+#[test]
+fn the_music_leader_follows_the_cues() {
+    let _machine = crate::procs::beside_others();
+    let server = EmbeddedServer::start(ServerConfig {
+        operator_token: Some("tok".into()),
+        ..ServerConfig::default()
+    })
+    .expect("server");
+    let mut leader = Command::new(env!("CARGO_BIN_EXE_chorus"))
+        .args(["leader", "--music"])
+        .arg(root().join("tests/data/tone.wav"))
+        .args([
+            "--silent",
+            "--period",
+            "0.5",
+            "--duration",
+            "20",
+            "--server",
+            &server.addr.to_string(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chorus leader");
+    let watcher = chorus::live::Watcher::start(server.addr, "test", None).expect("watcher");
+    let moving = |w: &chorus::live::Watcher| {
+        w.snapshot()
+            .peers
+            .iter()
+            .find(|p| p.role == chorus::protocol::Role::Leader)
+            .map(|p| p.state.dx.hypot(p.state.dy) > 1e-9)
+    };
+    let wait = |want: bool, what: &str| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        while moving(&watcher) != Some(want) {
+            assert!(std::time::Instant::now() < deadline, "the leader never {what}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        chorus::clock::unix_now()
+    };
+    wait(true, "played");
+    cue(&server, &["arm"]);
+    wait(false, "stood when armed");
+    let asked = chorus::clock::unix_now();
+    cue(&server, &["start", "--in", "1.5"]);
+    let played = wait(true, "played at the start");
+    // Paused music at its start: the start is when asked (the server's
+    // clock is this one), and the leader plays within a few loops of it.
+    let late = played - (asked + 1.5);
+    eprintln!("the leader played {:.0} ms after the start", late * 1e3);
+    assert!(late > -0.05, "it played {:.0} ms before the start", -late * 1e3);
+    assert!(late < 0.5, "it played {late:.2} s after the start");
+    cue(&server, &["end"]);
+    wait(false, "stood when ended");
+    let _ = leader.kill();
+    let _ = leader.wait();
+}

@@ -39,10 +39,15 @@ TELEMETRY_S = 1.0
 TEMPERATURE_KEY = "Device/SubDeviceList/%s/Temperature/Sensor/Value"
 
 
+EMIT_LOCK = threading.Lock()
+
+
 def emit(event, **fields):
     fields["event"] = event
-    sys.stdout.write(json.dumps(fields) + "\n")
-    sys.stdout.flush()
+    line = json.dumps(fields) + "\n"
+    with EMIT_LOCK:
+        sys.stdout.write(line)
+        sys.stdout.flush()
 
 
 class Inbox:
@@ -87,11 +92,12 @@ def connect(url):
 
 
 def telemetry(session, motion, joints):
-    """What the NAO says of its body; a service it lacks is left out."""
+    """What the NAO says of its body; a service it lacks, or a reading it
+    cannot give, is left out."""
     out = {}
     try:
         out["battery"] = float(session.service("ALBattery").getBatteryCharge()) / 100.0
-    except RuntimeError:
+    except Exception:  # a missing service, or a value that is no number
         pass
     if joints:
         try:
@@ -100,20 +106,47 @@ def telemetry(session, motion, joints):
             if pairs:
                 c, j = max(pairs)
                 out["hottest_c"], out["hottest"] = c, j
-        except (RuntimeError, TypeError, ValueError):
+        except Exception:
             pass
     try:
         s = [float(v) for v in motion.getStiffnesses("Body")]
         if s:
             out["stiffness"] = sum(s) / len(s)
-    except (RuntimeError, TypeError, ValueError):
+    except Exception:
         pass
     try:
         family = session.service("ALRobotPosture").getPostureFamily()
         out["fallen"] = str(family).startswith("Lying")
-    except RuntimeError:
+    except Exception:
         pass
     return out
+
+
+class Telemetry:
+    """Reads the body once a second on a thread of its own, so that no
+    remote call of it ever delays a move or the rest."""
+
+    def __init__(self):
+        self.joints = []
+        self.session = self.motion = None
+        self.lock = threading.Lock()
+        threading.Thread(target=self.run, daemon=True).start()
+
+    def connected(self, session, motion):
+        with self.lock:
+            self.session, self.motion = session, motion
+
+    def run(self):
+        while True:
+            time.sleep(TELEMETRY_S)
+            with self.lock:
+                session, motion, joints = self.session, self.motion, list(self.joints)
+            if session is None:
+                continue
+            try:
+                emit("telemetry", **telemetry(session, motion, joints))
+            except Exception as e:  # never the end of the bridge
+                emit("error", text="telemetry: %s" % e)
 
 
 def blink(session):
@@ -144,7 +177,7 @@ def main():
     newest = None
     pending = None  # the async call in flight
     retry = RETRY_FIRST_S
-    next_telemetry = time.monotonic()
+    body = Telemetry()
     while True:
         if motion is None:
             try:
@@ -179,10 +212,9 @@ def main():
                         # The pose to go back to once the NAO is there.
                         newest = msg
                 continue
-        if time.monotonic() >= next_telemetry:
-            next_telemetry = time.monotonic() + TELEMETRY_S
-            joints = (started or {}).get("names", [])
-            emit("telemetry", **telemetry(session, motion, joints))
+        body.connected(session, motion)
+        if started is not None:
+            body.joints = started.get("names", [])
         msg = inbox.take(0.1)
         if msg is None:
             continue
@@ -222,6 +254,7 @@ def main():
             except RuntimeError:
                 pass
             session = motion = pending = None
+            body.connected(None, None)
             if msg.get("op") == "rest":
                 emit("rested", reached=False)
                 return

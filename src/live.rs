@@ -362,7 +362,15 @@ impl Watch<'_> {
         let mut refused = Vec::new();
         let mut bodies = Vec::new();
         let (mut pings, mut last_ping) = (0usize, f64::NEG_INFINITY);
-        let mut halt_seen = f64::NEG_INFINITY;
+        // The halt rides after the mean of every broadcast while it holds:
+        // a broadcast without one (seen at the next mean, so that a read
+        // that ends between a mean and its halt counts for nothing) is the
+        // release.
+        let (mut halt_in_frame, mut means_seen) = (false, 0u64);
+        // What each robot last said of its body (sent about once a second),
+        // and when it came.
+        let mut known_bodies: std::collections::BTreeMap<u64, (crate::protocol::Telemetry, f64)> =
+            std::collections::BTreeMap::new();
         while !stop.load(Ordering::Relaxed) {
             let local = now();
             let interval = if pings < PING_BURST {
@@ -384,12 +392,15 @@ impl Watch<'_> {
             let received = now();
             let mut means = Vec::new();
             let mut challenge = None;
-            let mut halt = None;
+            let mut halt: Option<Option<(f64, String)>> = None;
             let mut show = None;
             let mut blink = None;
             let mut command = None;
             framer.push(&buf[..n], |f| match f {
-                Frame::Message(Message::Halt { time, by }) => halt = Some((time, by)),
+                Frame::Message(Message::Halt { time, by }) => {
+                    halt_in_frame = true;
+                    halt = Some(Some((time, by)));
+                }
                 Frame::Message(Message::Show(c)) => show = Some(c),
                 Frame::Message(Message::Peer(p)) => peers.push(*p),
                 Frame::Message(Message::Refused(r)) => refused.push(r),
@@ -397,6 +408,11 @@ impl Watch<'_> {
                 Frame::Message(Message::Blink { name, until }) => blink = Some((name, until)),
                 Frame::Message(Message::Commanded { time, by, what }) => command = Some((time, by, what)),
                 Frame::Message(Message::Mean(m)) => {
+                    if means_seen > 0 && !halt_in_frame {
+                        halt = Some(None);
+                    }
+                    halt_in_frame = false;
+                    means_seen += 1;
                     means.push((
                         m,
                         std::mem::take(&mut peers),
@@ -430,20 +446,21 @@ impl Watch<'_> {
             if command.is_some() {
                 s.last_command = command;
             }
-            // The stop rides with every broadcast while it holds: broadcasts
-            // without it for a tenth of a second (five of them; one read may
-            // end between a mean and its halt line) mean it was released.
-            if halt.is_some() {
-                s.halt = halt;
-                halt_seen = received;
-            } else if !means.is_empty() && received - halt_seen > 0.1 {
-                s.halt = None;
+            if let Some(h) = halt {
+                s.halt = h;
             }
-            if let Some((mean, ps, rs, bs)) = means.pop() {
+            for (_, _, _, bs) in &means {
+                for (id, b) in bs {
+                    known_bodies.insert(*id, (b.clone(), received));
+                }
+            }
+            if let Some((mean, ps, rs, _)) = means.pop() {
                 s.interval_s = (s.received_at > 0.0).then(|| received - s.received_at);
+                // A body said within 3 s, of a robot still listed.
+                known_bodies.retain(|id, (_, at)| received - *at <= 3.0 && ps.iter().any(|p| p.id == *id));
+                s.telemetry = known_bodies.iter().map(|(id, (b, _))| (*id, b.clone())).collect();
                 s.peers = ps;
                 s.refused = rs;
-                s.telemetry = bs;
                 s.mean = Some(mean);
                 s.received_at = received;
             }
@@ -475,9 +492,8 @@ pub fn operator_command(
 }
 
 /// As [`operator_command`], with the command made from the server's time
-/// as the first mean tells it (`None` where the command goes with the
-/// proof, before any mean: a keyed show): a start "in 5 s" on the
-/// server's clock.
+/// as the first mean tells it (on a keyed show, the first after the
+/// proof): a start "in 5 s" on the server's clock.
 pub fn operator_command_with(
     server: SocketAddr,
     name: &str,
@@ -512,17 +528,15 @@ pub fn operator_command_with(
         let mut answer = None;
         let mut out = String::new();
         framer.push(&buf[..n], |f| match f {
-            Frame::Message(Message::Challenge { nonce }) if !sent => {
-                match key {
-                    Some(k) => Message::Auth {
-                        proof: k.prove(&nonce, name, Role::Operator),
-                    }
-                    .write_to(&mut out),
-                    None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
+            // A keyed show: the proof first; the command goes with the first
+            // mean, which an admitted connection is sent.
+            Frame::Message(Message::Challenge { nonce }) if !sent => match key {
+                Some(k) => Message::Auth {
+                    proof: k.prove(&nonce, name, Role::Operator),
                 }
-                command(None).write_to(&mut out);
-                sent = true;
-            }
+                .write_to(&mut out),
+                None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
+            },
             Frame::Message(Message::Mean(m)) if !sent => {
                 command(Some(m.time)).write_to(&mut out);
                 sent = true;

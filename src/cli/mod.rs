@@ -694,8 +694,8 @@ fn cue(a: &CueArgs) -> anyhow::Result<()> {
         token: token.clone(),
         cue: match word {
             CueWord::Arm => Cue::Arm,
-            // The server's time from its broadcast; on a keyed show the
-            // command goes before any broadcast, on this machine's clock.
+            // The server's time from its first broadcast (this machine's
+            // clock only if none came, which operator_command_with never does).
             CueWord::Start => Cue::Start(server_now.unwrap_or_else(chorus::clock::unix_now) + in_s),
             CueWord::End => Cue::End,
         },

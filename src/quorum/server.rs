@@ -205,17 +205,19 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, refusals, cycle, halt, show, blink, telemetry) = {
-            let table = shared.table();
-            let (peers, refusals, mut telemetry) = if table.has_watchers() {
-                (table.peers(now), table.refusals(), table.telemetry())
+        let (mean, peers, refusals, cycle, halt, show, blink, telemetry, command) = {
+            let mut table = shared.table();
+            let (peers, refusals, telemetry, command) = if table.has_watchers() {
+                // Who last steered the show, for the watchers' logs.
+                (
+                    table.peers(now),
+                    table.refusals(),
+                    table.take_telemetry(),
+                    table.last_command(),
+                )
             } else {
-                (Vec::new(), Vec::new(), Vec::new())
+                (Vec::new(), Vec::new(), String::new(), None)
             };
-            // Who last steered the show, for the watchers' logs.
-            if table.has_watchers() {
-                telemetry.extend(table.last_command());
-            }
             (
                 table.mean(now),
                 peers,
@@ -225,6 +227,7 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
                 table.show(),
                 table.blink(now),
                 telemetry,
+                command,
             )
         };
         let mut b = Broadcast::default();
@@ -249,8 +252,9 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         for r in refusals {
             Message::Refused(r).write_to(&mut b.peers);
         }
-        for t in telemetry {
-            t.write_to(&mut b.peers);
+        b.peers.push_str(&telemetry);
+        if let Some(c) = command {
+            c.write_to(&mut b.peers);
         }
         tx.send_replace(Arc::new(b));
     }

@@ -37,6 +37,9 @@ pub struct Participant {
     pub clock: Option<ClockReport>,
     /// What it last said of its body (a real robot's telemetry).
     pub telemetry: Option<crate::protocol::Telemetry>,
+    /// That, as watchers are sent it (`telemetry:ID:…;`), written once when
+    /// it comes, and whether they have been sent it yet.
+    telemetry_line: Option<(String, bool)>,
     /// States refused on this connection: implausible, or sent without
     /// admission.
     pub refused_states: u64,
@@ -102,6 +105,9 @@ pub struct QuorumTable {
     /// The latest operator command honoured: when, by whom, what.
     last_command: Option<(f64, String, String)>,
 }
+
+/// The longest countdown a start may ask for, s.
+pub const MAX_COUNTDOWN_S: f64 = 3600.0;
 
 /// How long a robot asked to identify itself blinks, s.
 pub const BLINK_S: f64 = 3.0;
@@ -186,17 +192,20 @@ impl QuorumTable {
             })
     }
 
-    /// Each robot's latest telemetry, for watchers (`telemetry:ID:…;`).
-    pub fn telemetry(&self) -> Vec<Message> {
-        self.participants
-            .iter()
-            .filter_map(|(&id, p)| {
-                p.telemetry.clone().map(|t| Message::Telemetry {
-                    id: Some(id),
-                    body: Box::new(t),
-                })
-            })
-            .collect()
+    /// The telemetry watchers have not been sent yet, as its lines
+    /// (`telemetry:ID:…;`), each once: a robot says it about once a second,
+    /// so a watcher has every robot's within a second of joining.
+    pub fn take_telemetry(&mut self) -> String {
+        let mut out = String::new();
+        for p in self.participants.values_mut() {
+            if let Some((line, sent)) = &mut p.telemetry_line {
+                if !*sent {
+                    out.push_str(line);
+                    *sent = true;
+                }
+            }
+        }
+        out
     }
 
     /// Where the show stands, as everyone who said hello is told with each
@@ -234,7 +243,15 @@ impl QuorumTable {
         let Some(c) = self.group_cycle(now) else {
             return (requested, 0);
         };
-        match c.omega.or_else(|| self.group_speed(now)) {
+        // The leader's own state first: a paused leader stands, whatever
+        // speed its beat map reports.
+        let speed = self.group_speed(now);
+        let w = if speed.is_some_and(|w| w.abs() <= 1e-3) {
+            None
+        } else {
+            c.omega.or(speed)
+        };
+        match w {
             Some(w) if w > 1e-3 => {
                 let turns = |t: f64| c.cycle as f64 + c.phase / tau + (t - c.time) * w / tau;
                 let k = turns(requested).ceil();
@@ -288,6 +305,7 @@ impl QuorumTable {
                 since: f64::INFINITY,
                 clock: None,
                 telemetry: None,
+                telemetry_line: None,
                 refused_states: 0,
                 nonce: None,
                 // Until it says hello it is a version-1 robot.
@@ -564,6 +582,9 @@ impl QuorumTable {
                 let show = match cue {
                     Cue::Arm => ShowCue::Armed(now),
                     Cue::Start(at) => {
+                        // Not in the past (the dance would begin mid-way),
+                        // not past an hour on.
+                        let at = at.clamp(now, now + MAX_COUNTDOWN_S);
                         let (time, cycle) = self.start_on_a_cycle(now, at);
                         ShowCue::Start { time, cycle }
                     }
@@ -601,6 +622,12 @@ impl QuorumTable {
                 if p.role != Role::Robot {
                     return refuse("only a robot reports its body");
                 }
+                let line = Message::Telemetry {
+                    id: Some(id),
+                    body: body.clone(),
+                }
+                .to_wire();
+                p.telemetry_line = Some((line, false));
                 p.telemetry = Some(*body);
                 Action::None
             }
@@ -1335,6 +1362,26 @@ mod tests {
             10.0,
         );
         assert_eq!(q.start_on_a_cycle(10.0, 15.0), (15.0, 0));
+        // So does one on a beat map, which reports its music's speed while
+        // paused.
+        q.handle(
+            9,
+            Message::Cycle(CycleMsg {
+                time: 10.0,
+                cycle: 0,
+                phase: 0.0,
+                omega: Some(PI),
+            }),
+            10.0,
+        );
+        assert_eq!(q.start_on_a_cycle(10.0, 15.0), (15.0, 0));
+        // A start asked for in the past begins now (not mid-way).
+        let past = Message::Cue {
+            token: "secret".into(),
+            cue: Cue::Start(-1e300),
+        };
+        q.handle(7, past, 10.0);
+        assert_eq!(q.show(), Some(Message::Show(ShowCue::Start { time: 10.0, cycle: 0 })));
         // Nobody but the server says where the show stands.
         assert_eq!(
             code(&q.handle(8, Message::Show(ShowCue::Armed(0.0)), 10.0)),

@@ -482,7 +482,11 @@ fn oscillator_loop(
             .command_in_show(shared.server_now(), phase, cycles.cycle(), show);
         // The start is a slow move to the first pose; the limits run from it.
         speed.limit(&mut first);
-        d.sink.start(&first).context("starting the robot")?;
+        // Stopped already (an emergency stop held when it joined, or
+        // Ctrl-C): the robot is not stiffened or moved at all, only rested.
+        if !shared.stop.load(Ordering::Relaxed) {
+            d.sink.start(&first).context("starting the robot")?;
+        }
     }
 
     report_clock(shared);

@@ -158,7 +158,7 @@ impl Choreographer {
         let omega = TAU / self.period_s;
         let ahead = phase.rem_euclid(TAU) + omega * self.horizon_s;
         let wraps = (ahead / TAU).floor();
-        let k = (cycle + wraps as i64).max(0) as u64;
+        let k = cycle.saturating_add(wraps as i64).max(0) as u64;
         let pose = self.sampler.pose_at_phase(k, ahead - wraps * TAU);
         self.command_for(time, &pose)
     }
@@ -184,11 +184,11 @@ impl Choreographer {
             }) => {
                 let ahead = phase.rem_euclid(TAU) + TAU / self.period_s * self.horizon_s;
                 let wraps = (ahead / TAU).floor();
-                let k = cycle + wraps as i64;
+                let k = cycle.saturating_add(wraps as i64);
                 if time + self.horizon_s < start || k < first {
                     self.hold_first_pose(time)
                 } else {
-                    self.command(time, phase, cycle - first)
+                    self.command(time, phase, cycle.saturating_sub(first))
                 }
             }
         }

@@ -148,8 +148,8 @@ pub struct Studio {
     untitled_log: Option<std::path::PathBuf>,
     /// The show's countdown, s.
     countdown_s: f64,
-    /// The start the music was started for.
-    music_started_for: Option<f64>,
+    /// The studio's music following the show's cues.
+    cues: Option<crate::music::leader::CueFollower>,
     /// The cue last logged.
     seen_show: Option<crate::protocol::ShowCue>,
     /// The robot the Identify button asks for.
@@ -161,6 +161,12 @@ pub struct Studio {
     frame_pending: bool,
     /// When the alarm last sounded (studio clock).
     chimed_at: f64,
+}
+
+/// The name the server gives a robot that said no hello.
+fn is_anonymous(name: &str) -> bool {
+    name.strip_prefix("anon-")
+        .is_some_and(|id| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
 }
 
 /// A show clock's reading: `m:ss.s`.
@@ -327,7 +333,7 @@ impl Studio {
             explicit_log: false,
             untitled_log: None,
             countdown_s: 5.0,
-            music_started_for: None,
+            cues: None,
             seen_show: None,
             identify: String::new(),
             knocked: BTreeMap::new(),
@@ -446,7 +452,8 @@ impl Studio {
                 Event::Raised(_) => Kind::Alarm,
                 Event::Cleared(_) => Kind::Cleared,
             };
-            self.events.push(at, kind, e.text());
+            let text = self.watchdog.describe_event(&e);
+            self.events.push(at, kind, text);
         }
     }
 
@@ -591,8 +598,22 @@ impl Studio {
         let (mut list, reference, mean) = phase::participants(&sightings, now, server_now, self.omega());
         // Every robot at its place (by name, in the order people count for
         // those new to the show): a robot that joins never moves the others.
-        for p in list.iter_mut().filter(|p| p.role == Role::Robot) {
+        for p in list
+            .iter_mut()
+            .filter(|p| p.role == Role::Robot && !is_anonymous(&p.name))
+        {
             p.place = Some(self.roles.place_of(&p.name));
+        }
+        // A version-1 robot has no name of its own (`anon-ID`, a new one at
+        // each connection): it stands after the named places and keeps
+        // none, so that its reconnections do not fill the show's places.
+        let named = self.roles.places().len();
+        for (k, p) in list
+            .iter_mut()
+            .filter(|p| p.role == Role::Robot && is_anonymous(&p.name))
+            .enumerate()
+        {
+            p.place = Some(named + k);
         }
         // What each real robot said of its body, by its connection.
         for p in list.iter_mut() {
@@ -615,6 +636,11 @@ impl Studio {
         list.iter()
             .find(|p| p.name == name && p.role == Role::Robot)
             .map(|p| self.fall_of(p, now))
+    }
+
+    /// When the robot named `name` was last knocked down (studio clock).
+    pub fn knocked_at(&self, name: &str) -> Option<f64> {
+        self.knocked.get(name).copied()
     }
 
     /// The 3D view's camera (framed on every robot at the first frame).
@@ -846,22 +872,15 @@ impl Studio {
         ui.add(egui::Slider::new(&mut self.countdown_s, 1.0..=30.0).text("countdown s"));
     }
 
-    /// The studio's music follows the cue: it plays from the start when
-    /// the show starts (on the server's clock).
+    /// The studio's music follows the cues, from this console or any
+    /// other: armed, back to its start and waiting; at the start (on the
+    /// server's clock) it plays; ended, it stops.
     fn follow_cue(&mut self, snapshot: &Snapshot, now: f64) {
-        let Some(crate::protocol::ShowCue::Start { time, .. }) = snapshot.show else {
-            return;
-        };
-        if self.music_started_for == Some(time) || snapshot.server_time(now) < time {
-            return;
-        }
-        self.music_started_for = Some(time);
-        if let Some(m) = &self.music {
-            if !m.transport().is_playing() {
-                m.transport().play();
-                self.status = "the show starts: music".into();
-            }
-        }
+        let Some(music) = &self.music else { return };
+        let follower = self
+            .cues
+            .get_or_insert_with(|| crate::music::leader::CueFollower::new(music.transport().clone()));
+        follower.follow(snapshot.show, snapshot.server_time(now));
     }
 
     /// The emergency stop, always at the top of the operator panel: one
@@ -922,7 +941,7 @@ impl Studio {
         show_health(ui, health, &self.health.thresholds);
         let red = egui::Color32::from_rgb(235, 85, 75);
         for a in self.watchdog.active() {
-            ui.colored_label(red, format!("ALARM {}", a.text()));
+            ui.colored_label(red, format!("ALARM {}", self.watchdog.describe(a)));
         }
         self.identify_ui(ui);
         let live = matches!(self.feed, Feed::Live { .. });

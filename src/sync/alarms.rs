@@ -63,8 +63,8 @@ pub enum Alarm {
     Fell(String),
     /// This NAO's agent has lost NAOqi (the robot is away or its bridge down).
     NaoqiLost(String),
-    /// A joint of this NAO is too hot (which joint, °C).
-    Hot(String, String),
+    /// A joint of this NAO is too hot.
+    Hot(String),
     /// This NAO's battery is low.
     LowBattery(String),
 }
@@ -81,7 +81,7 @@ impl Alarm {
             Self::Clock(n) => format!("{n}'s clock out of range"),
             Self::Fell(n) => format!("{n} fell"),
             Self::NaoqiLost(n) => format!("{n} has lost NAOqi"),
-            Self::Hot(n, j) => format!("{n} is hot ({j})"),
+            Self::Hot(n) => format!("{n} is hot"),
             Self::LowBattery(n) => format!("{n}'s battery is low"),
         }
     }
@@ -139,6 +139,10 @@ pub struct Watchdog {
     split_since: Option<f64>,
     leader_seen: bool,
     active: BTreeSet<Alarm>,
+    /// What an alarm had to add when it was last raised (the hot joint and
+    /// its temperature), kept for its clearing's text too (one per alarm
+    /// ever raised: a name and a kind).
+    details: BTreeMap<Alarm, String>,
 }
 
 impl Watchdog {
@@ -153,6 +157,23 @@ impl Watchdog {
     /// The alarms that stand, most serious first.
     pub fn active(&self) -> impl Iterator<Item = &Alarm> {
         self.active.iter()
+    }
+
+    /// What the console says of alarm `a`: its text, with what it has to
+    /// add while it stands (`nao3 is hot (LKneePitch 74 °C)`).
+    pub fn describe(&self, a: &Alarm) -> String {
+        match self.details.get(a) {
+            Some(d) => format!("{} ({d})", a.text()),
+            None => a.text(),
+        }
+    }
+
+    /// The log's text of event `e`, with the alarm's details.
+    pub fn describe_event(&self, e: &Event) -> String {
+        match e {
+            Event::Raised(a) | Event::Cleared(a) => self.describe(a),
+            Event::Joined(_) => e.text(),
+        }
     }
 
     /// Takes in the picture at `now`: every participant listed (a robot
@@ -209,13 +230,29 @@ impl Watchdog {
                 if !b.link_up {
                     want.insert(Alarm::NaoqiLost(name.clone()));
                 }
+                // Raised at the limit, held until 3 °C under it (or 3 points
+                // over the battery's): a reading that hovers at a limit
+                // does not raise and clear it every second.
                 if let Some((c, joint)) = &b.hottest {
-                    if *c >= l.hot_c {
-                        want.insert(Alarm::Hot(name.clone(), format!("{joint} {c:.0} °C")));
+                    let hot = Alarm::Hot(name.clone());
+                    let limit = if self.active.contains(&hot) {
+                        l.hot_c - 3.0
+                    } else {
+                        l.hot_c
+                    };
+                    if *c >= limit {
+                        self.details.insert(hot.clone(), format!("{joint} {c:.0} °C"));
+                        want.insert(hot);
                     }
                 }
-                if b.battery.is_some_and(|v| v < l.low_battery) {
-                    want.insert(Alarm::LowBattery(name.clone()));
+                let low = Alarm::LowBattery(name.clone());
+                let limit = if self.active.contains(&low) {
+                    l.low_battery + 0.03
+                } else {
+                    l.low_battery
+                };
+                if b.battery.is_some_and(|v| v < limit) {
+                    want.insert(low);
                 }
             }
             if s.leader {
@@ -249,6 +286,7 @@ impl Watchdog {
         for a in self.active.difference(&want) {
             events.push(Event::Cleared(a.clone()));
         }
+
         for a in want.difference(&self.active) {
             events.push(Event::Raised(a.clone()));
         }
@@ -381,7 +419,7 @@ mod tests {
         for a in [
             Alarm::Fell("n".into()),
             Alarm::NaoqiLost("n".into()),
-            Alarm::Hot("n".into(), "RKneePitch 74 °C".into()),
+            Alarm::Hot("n".into()),
             Alarm::LowBattery("n".into()),
         ] {
             assert!(r.contains(&a), "{a:?} not raised: {e:?}");
@@ -393,6 +431,24 @@ mod tests {
             posture: crate::protocol::Posture::Standing,
             link_up: true,
         };
+        assert_eq!(w.describe(&Alarm::Hot("n".into())), "n is hot (RKneePitch 74 °C)");
+        // Cooling to 68 °C, battery at 21 %: held (3 under the limit, 3
+        // points over); a degree more does not raise it again.
+        let cooling = crate::protocol::Telemetry {
+            battery: Some(0.21),
+            hottest: Some((68.0, "RKneePitch".into())),
+            ..body.clone()
+        };
+        let nao = Seen {
+            body: Some(&cooling),
+            ..robot("n", true, 0.0)
+        };
+        let e = w.update(7.6, &[nao], ShowState::InSync, false);
+        assert!(
+            !e.iter()
+                .any(|e| matches!(e, Event::Cleared(Alarm::Hot(_)) | Event::Cleared(Alarm::LowBattery(_)))),
+            "{e:?}"
+        );
         let nao = Seen {
             body: Some(&well),
             ..robot("n", true, 0.0)

@@ -429,21 +429,26 @@ fn an_emergency_stop_rests_the_nao_and_holds_until_released() {
         &calls[rest..]
     );
     assert_eq!(calls[calls.len() - 1][3].as_f64(), Some(0.0), "stiffness off");
-    // A robot that joins while the stop holds is stopped at its first
-    // broadcast, long before its 30 s.
-    let late = [
-        "robot",
-        "--name",
-        "late",
-        "--no-join",
-        "--server",
-        &addr,
-        "--duration",
-        "30",
-    ];
-    let (status, out) = chorus_within(&late, Duration::from_secs(10));
-    assert!(status.success(), "{out}");
-    assert!(out.contains("emergency stop by console"), "{out}");
+    // A NAO whose agent starts while the stop holds is stopped at its
+    // first broadcast, long before its 30 s, and never stiffened or moved.
+    let (late_calls, late_osc) = (temp("estop-late.json"), temp("osc5-late.csv"));
+    let (late_nao, late_url) = virtual_nao(&late_calls, 0);
+    let mut late = dance_on(&server, &late_url, 30.0, &late_osc);
+    let start = Instant::now();
+    while late.try_wait().expect("wait").is_none() {
+        assert!(start.elapsed() < Duration::from_secs(10), "the late robot did not stop");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log = std::fs::read_to_string(late_osc.with_extension("log")).expect("late robot log");
+    assert!(log.contains("emergency stop by console"), "{log}");
+    let calls = calls_of(late_nao, &late_calls);
+    assert!(
+        !calls
+            .iter()
+            .any(|c| matches!(method(c), "angleInterpolation" | "setAngles")
+                || (method(c) == "setStiffnesses" && c[3].as_f64() == Some(1.0))),
+        "the late NAO was stiffened or moved during the stop: {calls:?}"
+    );
     // Released: a robot runs its whole (short) dance again.
     let (status, out) = chorus_within(&[&["release"][..], &operator].concat(), Duration::from_secs(5));
     assert!(status.success() && out.contains("ok: release"), "{out}");

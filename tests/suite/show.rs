@@ -108,7 +108,7 @@ fn armed_robots_hold_the_first_pose_and_all_start_the_dance_together() {
     let mut robots: Vec<Child> = files
         .iter()
         .enumerate()
-        .map(|(i, f)| robot(&server, &format!("nao{}", i + 1), 14.0, f))
+        .map(|(i, f)| robot(&server, &format!("nao{}", i + 1), 16.0, f))
         .collect();
     // They gather and synchronize; then armed, then a start 2 s on (put
     // by the server on the group's next cycle start: 2 to 4 s on).
@@ -242,14 +242,18 @@ fn the_music_leader_follows_the_cues() {
     wait(true, "played");
     cue(&server, &["arm"]);
     wait(false, "stood when armed");
-    let asked = chorus::clock::unix_now();
     cue(&server, &["start", "--in", "1.5"]);
     let played = wait(true, "played at the start");
-    // Paused music at its start: the start is when asked (the server's
-    // clock is this one), and the leader plays within a few loops of it.
-    let late = played - (asked + 1.5);
+    // The music paused at its start: the start is when asked; the leader
+    // plays within a few of its loops after it (the server's clock is this
+    // machine's).
+    let start = match watcher.snapshot().show {
+        Some(chorus::protocol::ShowCue::Start { time, .. }) => time,
+        other => panic!("no start seen: {other:?}"),
+    };
+    let late = played - start;
     eprintln!("the leader played {:.0} ms after the start", late * 1e3);
-    assert!(late > -0.05, "it played {:.0} ms before the start", -late * 1e3);
+    assert!(late > -0.02, "it played {:.0} ms before the start", -late * 1e3);
     assert!(late < 0.5, "it played {late:.2} s after the start");
     cue(&server, &["end"]);
     wait(false, "stood when ended");

@@ -999,8 +999,11 @@ fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
         assert!(Instant::now() < deadline, "the simulated robots never appeared");
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert_eq!(place(&mut studio, "sim1"), Some((Some(0), false)));
-    assert_eq!(place(&mut studio, "sim2"), Some((Some(1), false)));
+    // Two places, whichever came first.
+    let (p1, p2) = (place(&mut studio, "sim1"), place(&mut studio, "sim2"));
+    let mut first_two = [p1.and_then(|p| p.0), p2.and_then(|p| p.0)];
+    first_two.sort();
+    assert_eq!(first_two, [Some(0), Some(1)], "{p1:?} {p2:?}");
     // "aaa" sorts before "sim1" and still stands behind them.
     let mut robot = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "aaa", "--no-join", "--server", &addr.to_string()])
@@ -1014,7 +1017,11 @@ fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
         std::thread::sleep(Duration::from_millis(20));
     }
     assert_eq!(place(&mut studio, "aaa"), Some((Some(2), false)));
-    assert_eq!(place(&mut studio, "sim1").and_then(|p| p.0), Some(0), "sim1 moved");
+    assert_eq!(
+        place(&mut studio, "sim1").and_then(|p| p.0),
+        p1.and_then(|p| p.0),
+        "sim1 moved"
+    );
     let _ = robot.kill();
     let _ = robot.wait();
     let deadline = Instant::now() + Duration::from_secs(10);
@@ -1029,7 +1036,8 @@ fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
         std::path::Path::new("/tmp/s.show.ron"),
         std::path::Path::new("/tmp/d.ron"),
     );
-    assert_eq!(show.places, vec!["sim1", "sim2", "aaa"]);
+    assert_eq!(show.places.len(), 3);
+    assert_eq!(show.places[2], "aaa");
 }
 
 /// The operator panel cues the show through the server: Arm (the music
@@ -1208,21 +1216,17 @@ fn a_knocked_down_robot_falls_and_gets_up_in_the_view() {
     assert_eq!(h.state_mut().fall("sim1", chorus::clock::unix_now()), Some(0.0));
     h.get_by_label("Knock down").click();
     h.run_steps(1);
-    let knocked = chorus::clock::unix_now();
-    std::thread::sleep(Duration::from_millis(800));
-    let lying = h.state_mut().fall("sim1", chorus::clock::unix_now());
-    assert_eq!(lying, Some(1.0), "0.8 s after the knock");
-    assert_eq!(
-        h.state_mut().fall("sim2", chorus::clock::unix_now()),
-        Some(0.0),
-        "only sim1 fell"
-    );
-    std::thread::sleep(Duration::from_secs_f64(
-        (knocked + 3.0 - chorus::clock::unix_now()).max(0.0),
-    ));
-    step_until(&mut h, Duration::from_secs(5), "sim1 up again", |s| {
-        s.fall("sim1", chorus::clock::unix_now()) == Some(0.0)
-    });
+    // Read at times after the knock (the studio's clock at the click), so
+    // that a slow frame changes nothing.
+    let knocked = h.state().knocked_at("sim1").expect("sim1 knocked down");
+    let fall = |h: &mut Harness<'static, Studio>, dt: f64| h.state_mut().fall("sim1", knocked + dt);
+    let falling = fall(&mut h, 0.2).expect("sim1");
+    assert!((falling - 0.5).abs() < 1e-3, "halfway down at 0.2 s: {falling}");
+    assert_eq!(fall(&mut h, 0.8), Some(1.0), "lying at 0.8 s");
+    let rising = fall(&mut h, 2.1).expect("sim1");
+    assert!((rising - 0.5).abs() < 1e-3, "halfway up at 2.1 s: {rising}");
+    assert_eq!(fall(&mut h, 2.7), Some(0.0), "up at 2.7 s");
+    assert_eq!(h.state_mut().fall("sim2", knocked + 0.8), Some(0.0), "only sim1 fell");
 }
 
 /// The operator's window on a healthy show (eight robots within a

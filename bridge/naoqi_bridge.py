@@ -208,13 +208,12 @@ def main():
                         return
                     if msg is not None and msg.get("op") == "start":
                         started = msg
+                        body.joints = msg.get("names", [])
                     elif msg is not None and msg.get("op") == "move":
                         # The pose to go back to once the NAO is there.
                         newest = msg
                 continue
         body.connected(session, motion)
-        if started is not None:
-            body.joints = started.get("names", [])
         msg = inbox.take(0.1)
         if msg is None:
             continue
@@ -224,6 +223,8 @@ def main():
                 threading.Thread(target=blink, args=(session,), daemon=True).start()
                 continue
             if op == "start":
+                # The joints to read the temperatures of: the dance's.
+                body.joints = msg.get("names", [])
                 motion.setStiffnesses("Body", 1.0)
                 motion.angleInterpolation(msg["names"], msg["angles"], SLOW_MOVE_S, True)
                 started = msg

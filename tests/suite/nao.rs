@@ -490,7 +490,8 @@ fn a_nao_reports_its_body_and_blinks_when_asked() {
         let s = watcher.snapshot();
         let id = s.peers.iter().find(|p| p.name == "nao1").map(|p| p.id);
         if let Some(t) = s.telemetry.iter().find(|(i, _)| Some(*i) == id).map(|(_, t)| t.clone()) {
-            if t.stiffness.is_some_and(|v| v > 0.5) {
+            // Once stiff (its start), every reading is there.
+            if t.stiffness.is_some_and(|v| v > 0.5) && t.hottest.is_some() {
                 break t;
             }
         }

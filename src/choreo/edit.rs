@@ -313,11 +313,15 @@ impl Document {
             .copied()
             .filter(|j| part.is_none_or(|p| j.spec().part == p) && pose[j.index()].is_finite())
             .collect();
+        // Every value within its joint's limits (HeadPitch within the range
+        // its HeadYaw allows): a slider's rounding or a dragged pose never
+        // stores a key the validator refuses.
+        let within = pose_within_limits(pose);
         self.apply(|d| {
             let mut sel = Vec::new();
             for j in &joints {
                 let ti = track_index(d, *j);
-                d.tracks[ti].keys.push(Key::auto(t, pose[j.index()]));
+                d.tracks[ti].keys.push(Key::auto(t, within[j.index()]));
                 sel.push((ti, t));
             }
             (sel, format!("{} keys stored at {t:.2} s", joints.len()))
@@ -555,6 +559,25 @@ impl Document {
     }
 }
 
+/// `pose` with every finite value clamped into its joint's limits, and
+/// HeadPitch into the range the (clamped) HeadYaw allows.
+pub fn pose_within_limits(pose: &Pose) -> Pose {
+    let mut out = *pose;
+    for j in ALL {
+        let v = &mut out[j.index()];
+        if v.is_finite() {
+            *v = v.clamp(j.spec().min, j.spec().max);
+        }
+    }
+    let (yaw, pitch) = (Joint::HeadYaw.index(), Joint::HeadPitch.index());
+    if out[pitch].is_finite() {
+        let yaw = if out[yaw].is_finite() { out[yaw] } else { 0.0 };
+        let (lo, hi) = super::nao::head_pitch_range(yaw);
+        out[pitch] = out[pitch].clamp(lo, hi);
+    }
+    out
+}
+
 /// The user's folder for untitled documents' recovery files:
 /// `$XDG_STATE_HOME/chorus/recovery`, else `~/.local/state/chorus/recovery`,
 /// else `chorus-recovery` in the temporary folder.
@@ -667,6 +690,37 @@ fn normalize(keys: &mut Vec<Key>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stored_pose_is_within_every_limit_and_validates() {
+        let mut doc = Document::empty("t", 8.0, 4);
+        // What a two-decimal slider leaves: ElbowRoll at ∓0.03, past its
+        // ∓0.0349 limit; a shoulder past its end; HeadPitch past what its
+        // HeadYaw allows.
+        let mut pose = [f64::NAN; crate::choreo::JOINT_COUNT];
+        pose[Joint::LElbowRoll.index()] = -0.03;
+        pose[Joint::RElbowRoll.index()] = 0.03;
+        pose[Joint::LShoulderPitch.index()] = 9.0;
+        pose[Joint::HeadYaw.index()] = 2.0;
+        pose[Joint::HeadPitch.index()] = 0.5;
+        doc.store_pose(0.0, &pose, None);
+        doc.store_pose(4.0, &pose, None);
+        let errors: Vec<String> = validate(doc.dance())
+            .iter()
+            .filter(|f| f.severity == crate::choreo::Severity::Error)
+            .map(ToString::to_string)
+            .collect();
+        assert!(errors.is_empty(), "{errors:?}");
+        let key = |j: Joint| doc.dance().tracks[doc.track_of(j).expect("track")].keys[0].v;
+        assert_eq!(key(Joint::LElbowRoll), Joint::LElbowRoll.spec().max);
+        assert_eq!(key(Joint::RElbowRoll), Joint::RElbowRoll.spec().min);
+        assert_eq!(key(Joint::LShoulderPitch), Joint::LShoulderPitch.spec().max);
+        assert_eq!(key(Joint::HeadPitch), crate::choreo::nao::head_pitch_range(2.0).1);
+        assert!(
+            doc.track_of(Joint::LKneePitch).is_none(),
+            "a joint not in the pose is not stored"
+        );
+    }
 
     fn doc() -> Document {
         let mut d = Document::empty("test", 8.0, 4);

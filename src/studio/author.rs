@@ -35,6 +35,9 @@ enum Dialog {
     Unsaved { then: Pending },
     /// A recovery file newer than the document.
     Recover { recovery: PathBuf },
+    /// The dance has errors: save it all the same (to `to`, or its own
+    /// file)? The robot agent refuses such a dance.
+    Broken { errors: usize, to: Option<PathBuf> },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,7 +201,36 @@ impl Author {
             });
             return "save as…".into();
         }
-        match self.doc.save() {
+        self.save_checked(None)
+    }
+
+    /// The validator's errors now.
+    fn errors(&self) -> usize {
+        self.doc
+            .findings()
+            .iter()
+            .filter(|f| f.severity == Severity::Error)
+            .count()
+    }
+
+    /// Saves (to `to`, else the dance's own file), asking first when the
+    /// dance has errors: a choreographer never writes a dance the robots
+    /// will refuse without a word.
+    fn save_checked(&mut self, to: Option<PathBuf>) -> String {
+        let errors = self.errors();
+        if errors > 0 {
+            self.dialog = Some(Dialog::Broken { errors, to });
+            return format!("{errors} errors: save anyway?");
+        }
+        self.write(to)
+    }
+
+    fn write(&mut self, to: Option<PathBuf>) -> String {
+        let saved = match &to {
+            Some(p) => self.doc.save_as(p),
+            None => self.doc.save(),
+        };
+        match saved {
             Ok(s) => s,
             Err(e) => format!("not saved: {e}"),
         }
@@ -268,12 +300,14 @@ impl Author {
                 i.consume_shortcut(&paste),
             )
         });
-        let (space, del, left, right) = ctx.input(|i| {
+        let (space, del, left, right, home, end) = ctx.input(|i| {
             (
                 i.key_pressed(Key::Space),
                 i.key_pressed(Key::Delete) || i.key_pressed(Key::Backspace),
                 i.key_pressed(Key::ArrowLeft),
                 i.key_pressed(Key::ArrowRight),
+                i.key_pressed(Key::Home),
+                i.key_pressed(Key::End),
             )
         });
         let duration = self.doc.dance().duration_s;
@@ -303,6 +337,11 @@ impl Author {
         }
         if del && !self.doc.selection().is_empty() {
             return Some(self.doc.delete_selected());
+        }
+        if home || end {
+            self.playhead = if home { 0.0 } else { duration };
+            self.pose_override = None;
+            return None;
         }
         if left || right {
             let step = if left { -FRAME_S } else { FRAME_S };
@@ -459,11 +498,13 @@ impl Author {
                     let v = &mut pose[j.index()];
                     *v = v.clamp(lo, hi);
                     if ui
-                        .add(egui::Slider::new(v, lo..=hi).text(j.name()).fixed_decimals(2))
+                        .add(egui::Slider::new(v, lo..=hi).text(j.name()).fixed_decimals(3))
                         .changed()
                     {
                         changed = true;
                     }
+                    // The slider's rounding never crosses a limit.
+                    *v = v.clamp(lo, hi);
                 }
             });
         if changed {
@@ -489,7 +530,9 @@ impl Author {
                     Severity::Warning => egui::Color32::from_rgb(235, 170, 40),
                 };
                 let text = egui::RichText::new(f.to_string()).color(color).size(11.0);
-                if ui.add(egui::Label::new(text).sense(egui::Sense::click())).clicked() {
+                // Wrapped to the panel, whole: never cut off.
+                let label = egui::Label::new(text).wrap().sense(egui::Sense::click());
+                if ui.add(label).on_hover_text(f.to_string()).clicked() {
                     if let Some(t) = f.time_s {
                         self.playhead = t;
                         let zoom = f64::from(self.timeline.zoom);
@@ -554,10 +597,7 @@ impl Author {
                             status = match purpose {
                                 PathPurpose::Open => self.guarded(Pending::Open(path)),
                                 PathPurpose::Import => self.guarded(Pending::Import(path)),
-                                PathPurpose::SaveAs => Some(match self.doc.save_as(&path) {
-                                    Ok(s) => s,
-                                    Err(e) => format!("not saved: {e}"),
-                                }),
+                                PathPurpose::SaveAs => Some(self.save_checked(Some(path))),
                             };
                             close = true;
                         }
@@ -590,6 +630,25 @@ impl Author {
                         }
                     });
                 });
+            }
+            Dialog::Broken { errors, to } => {
+                egui::Window::new("The dance has errors")
+                    .collapsible(false)
+                    .show(ctx, |ui| {
+                        ui.label(format!(
+                        "{errors} errors (see Validation): the robot agent refuses this dance until they are fixed."
+                    ));
+                        ui.horizontal(|ui| {
+                            if ui.button("Save anyway").clicked() {
+                                status = Some(self.write(to.clone()));
+                                close = true;
+                            }
+                            if ui.button("Cancel").clicked() {
+                                status = Some("not saved".into());
+                                close = true;
+                            }
+                        });
+                    });
             }
             Dialog::Recover { recovery } => {
                 egui::Window::new("Recover unsaved work?")

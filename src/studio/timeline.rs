@@ -27,6 +27,14 @@ pub const RULER_H: f32 = 20.0;
 pub const NAME_W: f32 = 112.0;
 /// A key or a handle is hit within this many points.
 const HIT: f32 = 5.0;
+/// A time on the ruler, on the frame grid from 0 (Choregraphe's 25 a
+/// second) and within the dance: a click at the left edge is 0, not a
+/// fraction of a frame.
+pub fn on_frame(t: f64, duration: f64) -> f64 {
+    let f = super::author::FRAME_S;
+    ((t / f).round() * f).clamp(0.0, duration)
+}
+
 /// A dragged key snaps to a beat within this many points.
 const SNAP: f32 = 8.0;
 
@@ -184,6 +192,9 @@ pub fn dope_sheet(
         0.0,
         egui::Color32::from_gray(30),
     );
+    // What is drawn on the time line stays right of the names: a key
+    // scrolled off the left is cut at the axis, never drawn over a name.
+    let inside = painter.with_clip_rect(track_area);
     let lo = beats.partition_point(|b| *b < visible.0);
     let hi = beats.partition_point(|b| *b <= visible.1);
     let dense = (hi - lo) as f32 > track_area.width() / 4.0;
@@ -193,7 +204,7 @@ pub fn dope_sheet(
         }
         let x = axis.x(b);
         let strong = (lo + i) % 4 == 0;
-        painter.line_segment(
+        inside.line_segment(
             [egui::pos2(x, rect.top() + RULER_H * 0.5), egui::pos2(x, rect.bottom())],
             egui::Stroke::new(1.0, egui::Color32::from_gray(if strong { 56 } else { 40 })),
         );
@@ -204,11 +215,11 @@ pub fn dope_sheet(
         if last - first < 2_000 {
             for k in first..=last {
                 let x = axis.x(k as f64 * period_s);
-                painter.line_segment(
+                inside.line_segment(
                     [egui::pos2(x, rect.top()), egui::pos2(x, rect.bottom())],
                     egui::Stroke::new(1.0, egui::Color32::from_rgb(60, 100, 140)),
                 );
-                painter.text(
+                inside.text(
                     egui::pos2(x + 2.0, rect.top() + 1.0),
                     egui::Align2::LEFT_TOP,
                     format!("{k}"),
@@ -274,7 +285,7 @@ pub fn dope_sheet(
                             egui::Color32::from_gray(200)
                         };
                         diamond(
-                            &painter,
+                            &inside,
                             egui::pos2(axis.x(t), y + h / 2.0),
                             4.5,
                             fill,
@@ -290,7 +301,7 @@ pub fn dope_sheet(
                             Severity::Warning => egui::Color32::from_rgb(235, 170, 40),
                         };
                         let x = axis.x(t);
-                        painter.add(egui::Shape::convex_polygon(
+                        inside.add(egui::Shape::convex_polygon(
                             vec![
                                 egui::pos2(x - 4.0, y + h),
                                 egui::pos2(x + 4.0, y + h),
@@ -351,7 +362,7 @@ pub fn dope_sheet(
     }
     if let (Some(drag), Some(p)) = (state.drag, response.interact_pointer_pos()) {
         match drag {
-            Drag::Playhead => *playhead = axis.t(p.x).clamp(0.0, duration),
+            Drag::Playhead => *playhead = on_frame(axis.t(p.x), duration),
             Drag::Keys { grab_t, .. } => {
                 let mut to = axis.t(p.x).clamp(0.0, duration);
                 if state.snap && !modifiers.alt {
@@ -399,7 +410,7 @@ pub fn dope_sheet(
     if response.clicked() && clicked_part.is_none() {
         if let Some(p) = response.interact_pointer_pos() {
             if in_ruler(p) {
-                *playhead = axis.t(p.x).clamp(0.0, duration);
+                *playhead = on_frame(axis.t(p.x), duration);
             } else if let Some(k) = key_at(doc, p) {
                 if modifiers.shift || modifiers.command {
                     doc.toggle([k]);

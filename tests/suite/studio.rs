@@ -1327,3 +1327,97 @@ fn the_studio_s_emergency_stop_rests_a_virtual_nao() {
     assert!(after < 2.0, "the rest came {after:.2} s after the click");
     assert_eq!(calls[calls.len() - 1][3].as_f64(), Some(0.0), "stiffness off");
 }
+
+/// No surprise values (issue 19): a slider moved to its end and Store all
+/// on a new dance give a dance with no error; a click on the ruler lands on
+/// the frame grid from 0; Home and End go to the ends.
+#[test]
+fn the_editor_stores_only_valid_values_and_the_playhead_keeps_to_frames() {
+    use chorus::choreo::edit::Document;
+    use chorus::studio::timeline::{NAME_W, RULER_H};
+    let mut h = author_harness(Document::empty("new dance", 8.0, 4), None);
+    h.run();
+    // LElbowRoll's slider pushed past its upper end (-0.0349), as a drag
+    // would: the value kept is the limit, never the two-decimal -0.03.
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "LElbowRoll")
+        .set_value_accesskit(-0.03);
+    h.run();
+    h.get_by_label("Store all").click();
+    h.run();
+    let doc = &h.state_mut().author().doc;
+    let errors: Vec<String> = chorus::choreo::validate(doc.dance())
+        .iter()
+        .filter(|f| f.severity == chorus::choreo::Severity::Error)
+        .map(ToString::to_string)
+        .collect();
+    assert!(errors.is_empty(), "Store all on a new dance: {errors:?}");
+    let t = doc.track_of(chorus::choreo::Joint::LElbowRoll).expect("track");
+    assert!(doc.dance().tracks[t].keys[0].v <= chorus::choreo::Joint::LElbowRoll.spec().max);
+    // A click on the ruler just right of the names: 0, not 0.0167 s.
+    let sheet = h.get_by_label("dope sheet").rect();
+    let near_zero = egui::pos2(sheet.left() + NAME_W + 1.0, sheet.top() + RULER_H / 2.0);
+    h.drag_at(near_zero);
+    h.run();
+    h.drop_at(near_zero);
+    h.run();
+    assert_eq!(h.state_mut().author().playhead, 0.0);
+    // Further on: a whole frame (1/25 s).
+    let further = egui::pos2(sheet.left() + NAME_W + 137.0, sheet.top() + RULER_H / 2.0);
+    h.drag_at(further);
+    h.run();
+    h.drop_at(further);
+    h.run();
+    let p = h.state_mut().author().playhead;
+    let frames = p / chorus::studio::author::FRAME_S;
+    assert!(
+        p > 0.0 && (frames - frames.round()).abs() < 1e-9,
+        "playhead {p} is not on a frame"
+    );
+    h.key_press(egui::Key::End);
+    h.run();
+    assert_eq!(h.state_mut().author().playhead, 8.0);
+    h.key_press(egui::Key::Home);
+    h.run();
+    assert_eq!(h.state_mut().author().playhead, 0.0);
+}
+
+/// A dance with errors is not saved without a word (issue 19): Ctrl+S asks,
+/// Cancel leaves the file as it was, Save anyway writes it.
+#[test]
+fn saving_a_dance_with_errors_asks_first() {
+    use chorus::choreo::edit::Document;
+    let dir = temp_dir("broken");
+    let path = dir.join("dance.ron");
+    Document::empty("d", 8.0, 4).save_as(&path).expect("save");
+    let before = std::fs::read_to_string(&path).expect("file");
+    let mut doc = Document::open(&path).expect("open");
+    let mut broken = doc.dance().clone();
+    broken.tracks.push(chorus::choreo::Track {
+        joint: "LShoulderPitch".into(),
+        mute: false,
+        keys: vec![chorus::choreo::Key::auto(0.0, 9.0)],
+    });
+    doc.replace_dance(broken);
+    let mut h = author_harness(doc, None);
+    h.run();
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.run();
+    h.get_by_label("The dance has errors");
+    h.get_by_label("Cancel").click();
+    h.run();
+    assert_eq!(
+        std::fs::read_to_string(&path).expect("file"),
+        before,
+        "cancelled, yet written"
+    );
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.run();
+    h.get_by_label("Save anyway").click();
+    h.run();
+    let after = chorus::choreo::load(&path);
+    assert!(
+        std::fs::read_to_string(&path).expect("file").contains("LShoulderPitch"),
+        "not written: {after:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -995,7 +995,7 @@ fn a_joining_robot_never_moves_the_others_and_places_are_saved_with_the_show() {
         list.into_iter().find(|p| p.name == name).map(|p| (p.place, p.stale))
     };
     let deadline = Instant::now() + Duration::from_secs(10);
-    while place(&mut studio, "sim2").is_none() {
+    while place(&mut studio, "sim1").is_none() || place(&mut studio, "sim2").is_none() {
         assert!(Instant::now() < deadline, "the simulated robots never appeared");
         std::thread::sleep(Duration::from_millis(20));
     }

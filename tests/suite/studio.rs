@@ -244,6 +244,12 @@ fn moving_the_kappa_slider_reaches_the_server() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    // The frame after the watcher saw it shows it (the loop read the
+    // snapshot after its frame was drawn), and the reply comes on its own.
+    step_until(&mut h, Duration::from_secs(5), "the reply", |s| {
+        logged(s, "κ = 2.50 sent")
+    });
+    h.run_steps(1);
     h.get_by_label("server κ = 2.5");
     h.get_by_label("κ = 2.50 sent");
     // The log says who set it, as the server tells it; another console

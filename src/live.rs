@@ -497,7 +497,7 @@ pub fn operator_command(
 pub fn operator_command_with(
     server: SocketAddr,
     name: &str,
-    command: &dyn Fn(Option<f64>) -> Message,
+    command: &dyn Fn(f64) -> Message,
     key: Option<&ShowKey>,
 ) -> Result<String, String> {
     let mut stream = TcpStream::connect_timeout(&server, Duration::from_secs(1)).map_err(|e| e.to_string())?;
@@ -538,7 +538,7 @@ pub fn operator_command_with(
                 None => answer = Some(Err("the server needs the show key (--show-key)".to_string())),
             },
             Frame::Message(Message::Mean(m)) if !sent => {
-                command(Some(m.time)).write_to(&mut out);
+                command(m.time).write_to(&mut out);
                 sent = true;
             }
             Frame::Message(Message::Ok { what }) if what != "auth" => answer = Some(Ok(what)),

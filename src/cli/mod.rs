@@ -659,6 +659,12 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
 }
 
 fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
+    operator_with(a, &|_| message.clone())
+}
+
+/// Sends the operator command made from the server's time (as its first
+/// broadcast tells it) and prints the server's `ok`, or fails with its error.
+fn operator_with(a: &OperatorArgs, make: &dyn Fn(f64) -> Message) -> anyhow::Result<()> {
     use std::net::ToSocketAddrs as _;
     let server = a
         .server
@@ -667,7 +673,7 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
         .next()
         .with_context(|| format!("{} names no address", a.server))?;
     let key = load_show_key(a.show_key.as_deref())?;
-    match chorus::live::operator_command(server, &a.name, &message, key.as_ref()) {
+    match chorus::live::operator_command_with(server, &a.name, make, key.as_ref()) {
         Ok(what) => {
             outln!("ok: {what}");
             Ok(())
@@ -678,35 +684,16 @@ fn operator(a: &OperatorArgs, message: Message) -> anyhow::Result<()> {
 
 fn cue(a: &CueArgs) -> anyhow::Result<()> {
     use chorus::protocol::Cue;
-    use std::net::ToSocketAddrs as _;
     let in_s = chorus::bounds::check("--in", a.in_s, 0.0..=3600.0, "s")?;
-    let o = &a.operator;
-    let server = o
-        .server
-        .to_socket_addrs()
-        .with_context(|| format!("resolving {}", o.server))?
-        .next()
-        .with_context(|| format!("{} names no address", o.server))?;
-    let key = load_show_key(o.show_key.as_deref())?;
-    let word = a.cue;
-    let token = o.operator_token.clone();
-    let make = move |server_now: Option<f64>| Message::Cue {
+    let (word, token) = (a.cue, a.operator.operator_token.clone());
+    operator_with(&a.operator, &move |server_now| Message::Cue {
         token: token.clone(),
         cue: match word {
             CueWord::Arm => Cue::Arm,
-            // The server's time from its first broadcast (this machine's
-            // clock only if none came, which operator_command_with never does).
-            CueWord::Start => Cue::Start(server_now.unwrap_or_else(chorus::clock::unix_now) + in_s),
+            CueWord::Start => Cue::Start(server_now + in_s),
             CueWord::End => Cue::End,
         },
-    };
-    match chorus::live::operator_command_with(server, &o.name, &make, key.as_ref()) {
-        Ok(what) => {
-            outln!("ok: {what}");
-            Ok(())
-        }
-        Err(why) => bail!("{}: {why}", o.server),
-    }
+    })
 }
 
 /// A robot dances only what validates: a key that is not finite, a curve

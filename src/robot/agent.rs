@@ -584,13 +584,15 @@ fn oscillator_loop(
                 let body = d.sink.telemetry();
                 shared.link().telemetry = body;
             }
-            let blink = shared.link().blink_until;
+            let (show, blink) = {
+                let link = shared.link();
+                (link.show, link.blink_until)
+            };
             if blink.is_some() && blink != last_blink {
                 tracing::info!("the operator asks this robot to show itself: blinking");
                 d.sink.identify();
             }
             last_blink = blink;
-            let show = shared.link().show;
             if show != last_show {
                 tracing::info!(?show, "the show's cue");
                 last_show = show;

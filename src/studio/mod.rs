@@ -1118,65 +1118,42 @@ fn operator_thread(
                     {
                         continue;
                     }
-                    let (message, what) = match command {
-                        Command::Kappa(kappa) => (
-                            crate::protocol::Message::SetKappa {
-                                token: token.clone(),
-                                kappa,
-                            },
-                            format!("κ = {kappa:.2}"),
-                        ),
-                        Command::EStop => (
-                            crate::protocol::Message::EStop { token: token.clone() },
-                            "emergency stop".to_string(),
-                        ),
-                        Command::Release => (
-                            crate::protocol::Message::Release { token: token.clone() },
-                            "release".to_string(),
-                        ),
-                        Command::Cue(cue) => (
-                            crate::protocol::Message::Cue {
-                                token: token.clone(),
-                                cue,
-                            },
-                            match cue {
-                                crate::protocol::Cue::Arm => "arm".to_string(),
-                                crate::protocol::Cue::Start(_) => "start".to_string(),
-                                crate::protocol::Cue::End => "end".to_string(),
-                            },
-                        ),
-                        Command::Identify(name) => (
-                            crate::protocol::Message::Identify {
-                                token: token.clone(),
-                                name: name.clone(),
-                            },
-                            format!("identify {name}"),
-                        ),
-                        Command::StartIn(in_s) => {
-                            // On the server's clock, as its first mean tells it.
-                            let token = token.clone();
-                            let make = move |server_now: Option<f64>| crate::protocol::Message::Cue {
-                                token: token.clone(),
-                                cue: crate::protocol::Cue::Start(
-                                    server_now.unwrap_or_else(crate::clock::unix_now) + in_s,
-                                ),
-                            };
-                            let text = match crate::live::operator_command_with(
-                                server,
-                                "studio-operator",
-                                &make,
-                                key.as_ref(),
-                            ) {
-                                Ok(_) => format!("start in {in_s:.0} s sent"),
-                                Err(e) => format!("start refused: {e}"),
-                            };
-                            if replies.send(text).is_err() {
-                                return;
-                            }
-                            continue;
-                        }
+                    use crate::protocol::{Cue, Message};
+                    let what = match &command {
+                        Command::Kappa(kappa) => format!("κ = {kappa:.2}"),
+                        Command::EStop => "emergency stop".to_string(),
+                        Command::Release => "release".to_string(),
+                        Command::Cue(Cue::Arm) => "arm".to_string(),
+                        Command::Cue(Cue::Start(_)) => "start".to_string(),
+                        Command::Cue(Cue::End) => "end".to_string(),
+                        Command::StartIn(in_s) => format!("start in {in_s:.0} s"),
+                        Command::Identify(name) => format!("identify {name}"),
                     };
-                    let text = match crate::live::operator_command(server, "studio-operator", &message, key.as_ref()) {
+                    // Made at the server's time, as its first mean tells it
+                    // (what a start "in 5 s" is counted from).
+                    let token = token.clone();
+                    let make = move |server_now: f64| match &command {
+                        Command::Kappa(kappa) => Message::SetKappa {
+                            token: token.clone(),
+                            kappa: *kappa,
+                        },
+                        Command::EStop => Message::EStop { token: token.clone() },
+                        Command::Release => Message::Release { token: token.clone() },
+                        Command::Cue(cue) => Message::Cue {
+                            token: token.clone(),
+                            cue: *cue,
+                        },
+                        Command::StartIn(in_s) => Message::Cue {
+                            token: token.clone(),
+                            cue: Cue::Start(server_now + in_s),
+                        },
+                        Command::Identify(name) => Message::Identify {
+                            token: token.clone(),
+                            name: name.clone(),
+                        },
+                    };
+                    let text = match crate::live::operator_command_with(server, "studio-operator", &make, key.as_ref())
+                    {
                         Ok(_) => format!("{what} sent"),
                         Err(e) => format!("{what} refused: {e}"),
                     };

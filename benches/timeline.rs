@@ -9,7 +9,8 @@ use std::path::PathBuf;
 
 use chorus::choreo::edit::Document;
 use chorus::choreo::{choregraphe, Joint, Sampler};
-use chorus::studio::timeline::{curve_view, dope_sheet, TimelineState};
+use chorus::music::wave::Outline;
+use chorus::studio::timeline::{curve_view, dope_sheet, Backdrop, TimelineState};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn vangelis() -> Document {
@@ -32,7 +33,21 @@ fn frame(c: &mut Criterion) {
         .collect();
     doc.select(doc.keys_in(&tracks, 0.0, 200.0));
     let sampler = Sampler::new(doc.dance());
+    // A beat every 0.5 s, bars of four, and a 149 s outline of noise under
+    // the keys: the whole backdrop the studio draws.
     let beats: Vec<f64> = (0..600).map(|i| i as f64 * 0.5).collect();
+    let downbeats: Vec<f64> = beats.iter().copied().step_by(4).collect();
+    let marks = chorus::music::tempo::marks(&beats, &downbeats);
+    let rate = 22_050;
+    let noise: Vec<f32> = (0..rate * 150)
+        .map(|i| ((i * 7_919 % 1_000) as f32 / 1_000.0 - 0.5) * 0.6)
+        .collect();
+    let outline = Outline::new(&noise, rate as u32, 1);
+    let backdrop = Backdrop {
+        marks: &marks,
+        period_s: 4.0,
+        music: Some((&outline, 0.0)),
+    };
     let ctx = egui::Context::default();
     let input = || egui::RawInput {
         screen_rect: Some(egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1600.0, 900.0))),
@@ -46,7 +61,7 @@ fn frame(c: &mut Criterion) {
         group.bench_function(label, |b| {
             b.iter(|| {
                 let out = ctx.run_ui(input(), |ui| {
-                    dope_sheet(ui, &mut doc, &mut state, &mut playhead, &beats, 4.0);
+                    dope_sheet(ui, &mut doc, &mut state, &mut playhead, &backdrop);
                     curve_view(ui, &mut doc, &mut state, &sampler, playhead, 300.0);
                 });
                 ctx.tessellate(out.shapes, out.pixels_per_point)

@@ -81,6 +81,30 @@ pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, Impo
     }
 }
 
+/// Every timeline of a `.xar` or a `.crg` file, in document order (what
+/// `chorus import --list` prints and the studio's import offers); a
+/// Python export has none to choose from (empty).
+pub fn list_file(path: &Path) -> Result<Vec<TimelineSummary>, ImportError> {
+    let bytes = std::fs::read(path).map_err(|source| ImportError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let origin = path.display().to_string();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    if name.ends_with(".crg") {
+        let xar = crg_behavior(&bytes, &origin)?;
+        list_xar(&xar, &format!("{origin}:behavior.xar"))
+    } else if name.ends_with(".xar") {
+        let text = String::from_utf8(bytes).map_err(|_| invalid(&origin, "not UTF-8 text"))?;
+        list_xar(&text, &origin)
+    } else {
+        Ok(Vec::new())
+    }
+}
+
 /// The earliest time an export writes, s: ALMotion takes only positive
 /// times, and a millisecond moves the first key by less than a frame.
 pub const FIRST_TIME_S: f64 = 0.001;

@@ -29,6 +29,9 @@ pub const UNDO_LIMIT: usize = 200;
 /// another replaces it.
 pub const MIN_KEY_GAP_S: f64 = 1e-4;
 
+/// The shortest a Bézier handle reaches along time, s (a frame's tenth).
+pub const MIN_HANDLE_S: f64 = 0.004;
+
 /// A key: the track's index in the dance and the key's in the track.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct KeyRef {
@@ -483,15 +486,20 @@ impl Document {
     }
 
     /// Sets one side's Bézier handle of key `r` (a drag in the curve view).
+    /// A handle always reaches at least [`MIN_HANDLE_S`] along time, on its
+    /// own side: never zero-length, never vertical.
     pub fn set_handle(&mut self, r: KeyRef, right: bool, dt: f64, dv: f64) -> String {
+        if !(dt.is_finite() && dv.is_finite()) {
+            return "handle not moved: not a number".into();
+        }
         self.apply(|d| {
             let Some(k) = d.tracks.get_mut(r.track).and_then(|t| t.keys.get_mut(r.key)) else {
                 return (Vec::new(), "no such key".into());
             };
             let h = if right {
-                Tangent::Bezier(dt.max(0.0), dv)
+                Tangent::Bezier(dt.max(MIN_HANDLE_S), dv)
             } else {
-                Tangent::Bezier(dt.min(0.0), dv)
+                Tangent::Bezier(dt.min(-MIN_HANDLE_S), dv)
             };
             if right {
                 k.right = h;
@@ -500,6 +508,55 @@ impl Document {
             }
             (vec![(r.track, k.t)], "handle moved".into())
         })
+    }
+
+    /// Sets key `r` exactly, as typed in the inspector: its time (kept in
+    /// the dance), its value (kept in its joint's range) and how the curve
+    /// reaches and leaves it, each when given. One undo step; the key stays
+    /// selected where it went.
+    pub fn set_key(
+        &mut self,
+        r: KeyRef,
+        t: Option<f64>,
+        v: Option<f64>,
+        tangents: Option<(Tangent, Tangent)>,
+    ) -> String {
+        if t.is_some_and(|t| !t.is_finite()) || v.is_some_and(|v| !v.is_finite()) {
+            return "key not changed: not a number".into();
+        }
+        let selection: Vec<KeyRef> = self.selection.iter().copied().filter(|s| *s != r).collect();
+        let keep: Vec<(usize, f64)> = selection
+            .iter()
+            .filter_map(|s| self.key(*s).map(|k| (s.track, k.t)))
+            .collect();
+        let line = self.apply(|d| {
+            let duration = d.duration_s;
+            let Some(tr) = d.tracks.get_mut(r.track) else {
+                return (Vec::new(), "no such key".into());
+            };
+            let range = Joint::from_name(&tr.joint).map(|j| (j.spec().min, j.spec().max));
+            let name = tr.joint.clone();
+            let Some(k) = tr.keys.get_mut(r.key) else {
+                return (Vec::new(), "no such key".into());
+            };
+            if let Some(t) = t {
+                k.t = t.clamp(0.0, duration);
+            }
+            if let Some(v) = v {
+                k.v = match range {
+                    Some((lo, hi)) => v.clamp(lo, hi),
+                    None => v,
+                };
+            }
+            if let Some((left, right)) = tangents {
+                k.left = left;
+                k.right = right;
+            }
+            let mut sel = keep.clone();
+            sel.push((r.track, k.t));
+            (sel, format!("{name} key set: {:.3} s, {:.4}", k.t, k.v))
+        });
+        line
     }
 
     // ----- files -----
@@ -766,6 +823,55 @@ mod tests {
             1,
             "moved onto the other key: it replaced it"
         );
+    }
+
+    /// The inspector's exact edit: a key typed past the other keeps the
+    /// track in order, stays selected with the others, and is one undo.
+    #[test]
+    fn a_key_set_exactly_moves_in_order_stays_selected_and_undoes() {
+        let mut d = doc();
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        let head = d.track_of(Joint::HeadYaw).expect("track");
+        let first = KeyRef { track: tr, key: 0 };
+        d.select([first, KeyRef { track: head, key: 0 }]);
+        d.set_key(
+            first,
+            Some(3.25),
+            Some(0.75),
+            Some((Tangent::Linear, Tangent::Constant)),
+        );
+        let keys = &d.dance().tracks[tr].keys;
+        assert_eq!(keys.iter().map(|k| k.t).collect::<Vec<_>>(), vec![2.0, 3.25]);
+        assert_eq!(keys[1].v, 0.75);
+        assert_eq!((keys[1].left, keys[1].right), (Tangent::Linear, Tangent::Constant));
+        let sel: Vec<KeyRef> = d.selection().iter().copied().collect();
+        assert_eq!(sel.len(), 2, "{sel:?}");
+        assert!(
+            sel.contains(&KeyRef { track: tr, key: 1 }),
+            "the key where it went: {sel:?}"
+        );
+        // Past the limit and the end: kept in; a NaN changes nothing.
+        d.set_key(KeyRef { track: tr, key: 1 }, Some(99.0), Some(9.0), None);
+        let k = d.dance().tracks[tr].keys[1];
+        assert_eq!((k.t, k.v), (8.0, Joint::LShoulderRoll.spec().max));
+        let before = d.dance().clone();
+        d.set_key(KeyRef { track: tr, key: 1 }, Some(f64::NAN), None, None);
+        assert_eq!(d.dance(), &before);
+        d.undo();
+        d.undo();
+        assert_eq!(d.dance().tracks[tr].keys[0].t, 1.0);
+    }
+
+    /// A handle dragged onto its key keeps a length along time.
+    #[test]
+    fn a_handle_is_never_zero_length() {
+        let mut d = doc();
+        let tr = d.track_of(Joint::LShoulderRoll).expect("track");
+        d.set_handle(KeyRef { track: tr, key: 0 }, true, 0.0, 0.0);
+        d.set_handle(KeyRef { track: tr, key: 1 }, false, 0.3, 0.0);
+        let keys = &d.dance().tracks[tr].keys;
+        assert_eq!(keys[0].right, Tangent::Bezier(MIN_HANDLE_S, 0.0));
+        assert_eq!(keys[1].left, Tangent::Bezier(-MIN_HANDLE_S, 0.0));
     }
 
     #[test]

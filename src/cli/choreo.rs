@@ -152,14 +152,8 @@ pub fn import(a: ImportArgs) -> anyhow::Result<()> {
 
 /// `chorus import --list`: the timeline tree of a XAR or .crg.
 fn list_timelines(path: &std::path::Path) -> anyhow::Result<()> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let origin = path.display().to_string();
-    let text = if path.extension().is_some_and(|e| e == "crg") {
-        choregraphe::crg_behavior(&bytes, &origin)?
-    } else {
-        String::from_utf8(bytes).map_err(|_| anyhow::anyhow!("{origin}: not UTF-8 text"))?
-    };
-    let list = choregraphe::list_xar(&text, &origin)?;
+    let list = choregraphe::list_file(path)?;
     if list.is_empty() {
         outln!("{origin}: no timeline");
     }

@@ -152,6 +152,8 @@ pub fn studio(a: StudioArgs) -> anyhow::Result<()> {
     };
     let mut studio = Studio::live(config, Box::new(chorus::clock::unix_now)).context("starting the quorum")?;
     studio.author().offer_untitled_recovery();
+    // The recent files and the units chosen, from the last run.
+    studio.author().remember_in(chorus::studio::files::Remembered::user());
     eframe::run_native(
         "Chorus studio",
         options,

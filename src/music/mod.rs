@@ -12,6 +12,7 @@
 //!   (play, pause, seek, loop) and its clock, rodio's device output or a
 //!   silent one. The only part with I/O.
 //! * [`leader`]: the leader's state read off the clock (pure).
+//! * [`wave`]: a recording's outline for drawing under a time line (pure).
 
 pub mod grid;
 pub mod leader;
@@ -20,3 +21,4 @@ pub mod spectrum;
 pub mod synth;
 pub mod tempo;
 pub mod wav;
+pub mod wave;

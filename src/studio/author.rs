@@ -5,10 +5,16 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use super::timeline::{self, TimelineState};
-use crate::choreo::edit::{newer_recovery, orphaned_untitled_recoveries, untitled_recovery_dir, Clipboard, Document};
+use super::files::{self, Remembered};
+use super::timeline::{self, Backdrop, TimelineState, Units};
+use crate::choreo::edit::{
+    newer_recovery, orphaned_untitled_recoveries, untitled_recovery_dir, Clipboard, Document, KeyRef,
+};
+use crate::choreo::model::resolved_handles;
 use crate::choreo::nao::{head_pitch_range, Joint, Part, Pose, ALL};
 use crate::choreo::{Sampler, Severity, Tangent};
+use crate::music::tempo::Mark;
+use crate::music::wave::Outline;
 
 /// Unsaved work goes to the recovery file this often.
 pub const AUTOSAVE_EVERY: Duration = Duration::from_secs(5);
@@ -26,6 +32,24 @@ pub enum Preview {
     Phase,
 }
 
+/// The music, as the preview by time plays it.
+#[derive(Clone, Copy)]
+pub struct MusicLink<'a> {
+    /// Its transport.
+    pub transport: &'a crate::music::playback::Transport,
+    /// The music time of the dance's time 0, s.
+    pub offset_s: f64,
+}
+
+/// What drives the by-time preview's playhead.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PreviewClock {
+    /// The music, playing from the playhead.
+    Music,
+    /// The studio's clock: the playhead was `from` at `at`.
+    Wall { at: f64, from: f64 },
+}
+
 /// A question the user must answer.
 #[derive(Debug, Clone, PartialEq)]
 enum Dialog {
@@ -40,10 +64,14 @@ enum Dialog {
     Broken { errors: usize, to: Option<PathBuf> },
 }
 
+/// What a path is asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum PathPurpose {
+pub enum PathPurpose {
+    /// A dance to open.
     Open,
+    /// Where to save the dance.
     SaveAs,
+    /// A Choregraphe file to import.
     Import,
 }
 
@@ -52,7 +80,9 @@ enum PathPurpose {
 enum Pending {
     New,
     Open(PathBuf),
-    Import(PathBuf),
+    /// A Choregraphe file, and the timeline wanted (`#N`; None: the one
+    /// with the most keys).
+    Import(PathBuf, Option<String>),
     Close,
 }
 
@@ -77,6 +107,25 @@ pub struct Author {
     revision: u64,
     last_autosave: Instant,
     dialog: Option<Dialog>,
+    /// The inspector's field being dragged or typed: the key and its time
+    /// and value so far (one edit when it is let go).
+    inspecting: Option<(KeyRef, f64, f64)>,
+    /// The document's revision the last frame saw.
+    seen_revision: u64,
+    /// The by-time preview's clock, while it plays.
+    preview_clock: Option<PreviewClock>,
+    /// The recent files and the units, kept between runs.
+    remembered: Remembered,
+    /// The path dialog's folder listing, and the folder it lists.
+    listing: Option<(PathBuf, Result<Vec<files::Entry>, String>)>,
+    /// The timelines of the file to import, the file, and the one picked.
+    import_timelines: Option<(
+        PathBuf,
+        Result<Vec<crate::choreo::choregraphe::TimelineSummary>, String>,
+    )>,
+    import_pick: Option<usize>,
+    /// The playhead as that clock last set it.
+    clock_playhead: f64,
     /// The window may close (asked and answered).
     pub close_confirmed: bool,
 }
@@ -104,6 +153,14 @@ impl Author {
             sampler,
             last_autosave: Instant::now(),
             dialog,
+            inspecting: None,
+            seen_revision: 0,
+            preview_clock: None,
+            remembered: Remembered::default(),
+            listing: None,
+            import_timelines: None,
+            import_pick: None,
+            clock_playhead: 0.0,
             close_confirmed: false,
         }
     }
@@ -148,6 +205,55 @@ impl Author {
         p
     }
 
+    /// Remembers the recent files and the units in `remembered` (the
+    /// user's, for the studio one starts; tests keep theirs in memory).
+    pub fn remember_in(&mut self, remembered: Remembered) {
+        self.timeline.units = remembered.units();
+        self.remembered = remembered;
+    }
+
+    /// The recent files, newest first.
+    pub fn recent(&self) -> &[PathBuf] {
+        self.remembered.recent()
+    }
+
+    /// Asks for a path for `purpose`, the field filled with `text` (as
+    /// the buttons do with the dance's folder or file).
+    pub fn ask_path(&mut self, purpose: PathPurpose, text: &str) {
+        self.dialog = Some(Dialog::Path {
+            purpose,
+            text: text.to_string(),
+        });
+    }
+
+    fn path_dialog(&mut self, purpose: PathPurpose) {
+        let text = match (purpose, self.doc.path()) {
+            (PathPurpose::SaveAs, Some(p)) => p.display().to_string(),
+            (_, Some(p)) => p.parent().map(|d| format!("{}/", d.display())).unwrap_or_default(),
+            (PathPurpose::SaveAs, None) => std::env::current_dir()
+                .map(|d| d.join("dance.ron").display().to_string())
+                .unwrap_or_else(|_| "dance.ron".into()),
+            (_, None) => std::env::current_dir()
+                .map(|d| format!("{}/", d.display()))
+                .unwrap_or_default(),
+        };
+        self.dialog = Some(Dialog::Path { purpose, text });
+    }
+
+    /// The dance's file name ("untitled" before it has one), with " •"
+    /// while it has unsaved changes.
+    pub fn title(&self) -> String {
+        let name = match self.doc.path() {
+            Some(p) => p.file_name().map_or("?".into(), |n| n.to_string_lossy().into_owned()),
+            None => "untitled".into(),
+        };
+        if self.doc.is_dirty() {
+            format!("{name} •")
+        } else {
+            name
+        }
+    }
+
     /// Whether the window may close now; asks first when there are unsaved changes.
     pub fn may_close(&mut self) -> bool {
         if self.close_confirmed || !self.doc.is_dirty() {
@@ -157,23 +263,121 @@ impl Author {
         false
     }
 
-    /// Moves the playhead by the preview, once a frame; `music` is the
-    /// music's (position, playing) for the phase preview.
-    pub fn advance(&mut self, dt: f64, music: Option<(f64, bool)>) {
+    /// Moves the playhead by the preview, once a frame. `now` is the
+    /// studio's clock (s): by time, the playhead is where that clock (or
+    /// the music's, when the music covers the playhead) says, however long
+    /// a frame took; a slow renderer skips frames, it never slows the
+    /// dance. By time, the music plays along from the playhead; by phase,
+    /// the playhead is where the music's leader puts the dance.
+    pub fn advance(&mut self, now: f64, music: Option<MusicLink<'_>>) {
+        // An edit of the dance shows the dance again, not the sliders' pose.
+        if self.doc.revision() != self.seen_revision {
+            self.seen_revision = self.doc.revision();
+            self.pose_override = None;
+        }
         let d = self.doc.dance();
         let (duration, period, cycles) = (d.duration_s, d.period_s(), d.cycles.max(1));
         match self.preview {
             Preview::Time if self.playing && duration > 0.0 => {
-                self.playhead = (self.playhead + dt).rem_euclid(duration);
+                // The playhead moved by hand (a click, Home, an arrow): the
+                // clock starts again from there.
+                if self.preview_clock.is_some() && self.playhead != self.clock_playhead {
+                    self.preview_clock = None;
+                }
+                self.advance_by_time(now, music.as_ref(), duration);
+                self.clock_playhead = self.playhead;
             }
             Preview::Phase => {
-                if let Some((pos, _)) = music {
+                self.stop_preview_clock(music.as_ref());
+                if let Some(m) = &music {
+                    use crate::music::playback::MusicClock as _;
+                    let pos = m.transport.reading().position_s;
                     let turns = pos / period;
                     let k = turns.floor().rem_euclid(f64::from(cycles));
                     self.playhead = (k + turns.fract()) * period;
                 }
             }
-            Preview::Time => {}
+            Preview::Time => self.stop_preview_clock(music.as_ref()),
+        }
+    }
+
+    /// One frame of the by-time preview: the music drives the playhead
+    /// where it covers it, else the studio's clock.
+    fn advance_by_time(&mut self, now: f64, music: Option<&MusicLink<'_>>, duration: f64) {
+        let music_time = |p: f64, m: &MusicLink<'_>| {
+            let t = p + m.offset_s;
+            (t >= 0.0 && t < m.transport.duration_s() - 0.05).then_some(t)
+        };
+        match (music, self.preview_clock) {
+            // Starting: the music from the playhead, where it has some.
+            (Some(m), None) => {
+                if let Some(t) = music_time(self.playhead, m) {
+                    m.transport.seek(t);
+                    m.transport.play();
+                    self.preview_clock = Some(PreviewClock::Music);
+                } else {
+                    self.preview_clock = Some(PreviewClock::Wall {
+                        at: now,
+                        from: self.playhead,
+                    });
+                }
+            }
+            (None, None) => {
+                self.preview_clock = Some(PreviewClock::Wall {
+                    at: now,
+                    from: self.playhead,
+                })
+            }
+            (Some(m), Some(PreviewClock::Music)) => {
+                use crate::music::playback::MusicClock as _;
+                let r = m.transport.reading();
+                if !r.playing {
+                    // Paused from the transport: the preview stops there.
+                    self.playing = false;
+                } else {
+                    let p = r.position_s - m.offset_s;
+                    if p >= duration || music_time(p, m).is_none() {
+                        // The dance's (or the music's) end: from the top.
+                        self.playhead = 0.0;
+                        self.preview_clock = None;
+                        m.transport.pause();
+                    } else {
+                        self.playhead = p.max(0.0);
+                    }
+                }
+            }
+            (_, Some(PreviewClock::Wall { at, from })) => {
+                let p = from + (now - at).max(0.0);
+                if p >= duration {
+                    self.playhead = p.rem_euclid(duration);
+                    // A new lap: the music joins in again where it can.
+                    self.preview_clock = if music.is_some() {
+                        None
+                    } else {
+                        Some(PreviewClock::Wall {
+                            at: now,
+                            from: self.playhead,
+                        })
+                    };
+                } else {
+                    self.playhead = p;
+                }
+            }
+            (None, Some(PreviewClock::Music)) => {
+                self.preview_clock = Some(PreviewClock::Wall {
+                    at: now,
+                    from: self.playhead,
+                });
+            }
+        }
+    }
+
+    /// The by-time preview stopped: the music it played stops with it.
+    fn stop_preview_clock(&mut self, music: Option<&MusicLink<'_>>) {
+        if let Some(clock) = self.preview_clock.take() {
+            if let (PreviewClock::Music, Some(m)) = (clock, music) {
+                m.transport.pause();
+            }
         }
     }
 
@@ -195,10 +399,7 @@ impl Author {
 
     fn save(&mut self) -> String {
         if self.doc.path().is_none() {
-            self.dialog = Some(Dialog::Path {
-                purpose: PathPurpose::SaveAs,
-                text: "dance.ron".into(),
-            });
+            self.path_dialog(PathPurpose::SaveAs);
             return "save as…".into();
         }
         self.save_checked(None)
@@ -231,7 +432,12 @@ impl Author {
             None => self.doc.save(),
         };
         match saved {
-            Ok(s) => s,
+            Ok(s) => {
+                if let Some(p) = self.doc.path().map(Path::to_path_buf) {
+                    self.remembered.push(&p);
+                }
+                s
+            }
             Err(e) => format!("not saved: {e}"),
         }
     }
@@ -245,14 +451,19 @@ impl Author {
                 "new dance".into()
             }
             Pending::Open(path) => self.open(&path),
-            Pending::Import(path) => match crate::choreo::choregraphe::import_file(&path, None) {
-                Ok(imp) => {
-                    let keys: usize = imp.choreography.tracks.iter().map(|t| t.keys.len()).sum();
-                    self.doc = Document::new(imp.choreography, None);
-                    format!("imported {} ({keys} keys)", path.display())
+            Pending::Import(path, timeline) => {
+                match crate::choreo::choregraphe::import_file(&path, timeline.as_deref()) {
+                    Ok(imp) => {
+                        let keys: usize = imp.choreography.tracks.iter().map(|t| t.keys.len()).sum();
+                        let name = imp.choreography.name.clone();
+                        self.doc = Document::new(imp.choreography, None);
+                        self.playhead = 0.0;
+                        self.remembered.push(&path);
+                        format!("imported {name} from {} ({keys} keys)", path.display())
+                    }
+                    Err(e) => format!("not imported: {e}"),
                 }
-                Err(e) => format!("not imported: {e}"),
-            },
+            }
             Pending::Close => {
                 self.close_confirmed = true;
                 "closing".into()
@@ -264,7 +475,10 @@ impl Author {
     pub fn open(&mut self, path: &Path) -> String {
         match Document::open(path) {
             Ok(doc) => {
+                let remembered = std::mem::take(&mut self.remembered);
                 *self = Self::new(doc);
+                self.remember_in(remembered);
+                self.remembered.push(path);
                 format!("opened {}", path.display())
             }
             Err(e) => format!("not opened: {e}"),
@@ -310,6 +524,31 @@ impl Author {
                 i.key_pressed(Key::End),
             )
         });
+        // The time line's zoom: + and - about the playhead, Z the whole
+        // dance, Shift+Z the selection (Ctrl with + or - zooms the whole
+        // window, as everywhere in egui).
+        let (zoom_in, zoom_out, fit, frame) = ctx.input(|i| {
+            let plain = !i.modifiers.command && !i.modifiers.alt;
+            let z = plain && i.key_pressed(Key::Z);
+            (
+                plain && (i.key_pressed(Key::Plus) || i.key_pressed(Key::Equals)),
+                plain && i.key_pressed(Key::Minus),
+                z && !i.modifiers.shift,
+                z && i.modifiers.shift,
+            )
+        });
+        if zoom_in || zoom_out {
+            self.timeline.zoom_by(if zoom_in { 1.5 } else { 1.0 / 1.5 });
+            return None;
+        }
+        if fit {
+            self.timeline.fit();
+            return Some("the whole dance".into());
+        }
+        if frame {
+            self.timeline.frame_selection();
+            return Some(format!("{} keys framed", self.doc.selection().len()));
+        }
         let duration = self.doc.dance().duration_s;
         if r {
             return Some(self.doc.redo());
@@ -355,44 +594,29 @@ impl Author {
     pub fn toolbar(&mut self, ui: &mut egui::Ui) -> Option<String> {
         let mut status = None;
         ui.horizontal_wrapped(|ui| {
-            let title = match self.doc.path() {
-                Some(p) => p.file_name().map_or("?".into(), |n| n.to_string_lossy().into_owned()),
-                None => "untitled".into(),
-            };
-            ui.strong(if self.doc.is_dirty() {
-                format!("{title} •")
-            } else {
-                title
-            })
-            .on_hover_text("• : unsaved changes");
+            ui.strong(self.title()).on_hover_text(match self.doc.path() {
+                Some(p) => format!("{} (• : unsaved changes)", p.display()),
+                None => "not saved yet (• : unsaved changes)".into(),
+            });
             ui.separator();
             if ui.button("New").on_hover_text("A new, empty dance").clicked() {
                 status = self.guarded(Pending::New);
             }
             if ui.button("Open…").clicked() {
-                self.dialog = Some(Dialog::Path {
-                    purpose: PathPurpose::Open,
-                    text: String::new(),
-                });
+                self.path_dialog(PathPurpose::Open);
             }
             if ui.button("Save").on_hover_text("Ctrl+S").clicked() {
                 status = Some(self.save());
             }
             if ui.button("Save as…").clicked() {
-                self.dialog = Some(Dialog::Path {
-                    purpose: PathPurpose::SaveAs,
-                    text: self.doc.path().map(|p| p.display().to_string()).unwrap_or_default(),
-                });
+                self.path_dialog(PathPurpose::SaveAs);
             }
             if ui
                 .button("Import…")
                 .on_hover_text("A Choregraphe file: behavior.xar, .crg or a Python export")
                 .clicked()
             {
-                self.dialog = Some(Dialog::Path {
-                    purpose: PathPurpose::Import,
-                    text: String::new(),
-                });
+                self.path_dialog(PathPurpose::Import);
             }
             ui.separator();
             if ui
@@ -424,14 +648,18 @@ impl Author {
             {
                 status = Some(self.doc.mirror_selected());
             }
+            // The selected keys' interpolation shows as the pressed button
+            // (none when they differ).
+            let current = self.selected_interpolation();
             for (label, tangent) in [
                 ("Auto", Tangent::Auto),
                 ("Linear", Tangent::Linear),
                 ("Constant", Tangent::Constant),
             ] {
+                let on = current == Some(tangent);
                 if ui
-                    .add_enabled(any, egui::Button::new(label))
-                    .on_hover_text("Interpolation of the selected keys")
+                    .add_enabled(any, egui::Button::selectable(on, label))
+                    .on_hover_text(format!("Interpolation of the selected keys. {}", timeline::KEY_MARKS))
                     .clicked()
                 {
                     status = Some(self.doc.set_interpolation(tangent));
@@ -464,6 +692,22 @@ impl Author {
                 }
             }
             ui.separator();
+            if ui
+                .button("Fit")
+                .on_hover_text("The whole dance in the time line (Z)")
+                .clicked()
+            {
+                self.timeline.fit();
+            }
+            if ui
+                .add_enabled(any, egui::Button::new("Frame keys"))
+                .on_hover_text("The selected keys across the time line (Shift+Z)")
+                .clicked()
+            {
+                self.timeline.frame_selection();
+            }
+            ui.checkbox(&mut self.timeline.follow, "Follow")
+                .on_hover_text("Keep the playhead in view while the preview runs. Zoom: Ctrl+wheel, + and -");
             ui.checkbox(&mut self.timeline.snap, "Snap")
                 .on_hover_text("Dragged keys snap to beats (hold Alt not to)");
             ui.checkbox(&mut self.solo, "One robot")
@@ -481,32 +725,272 @@ impl Author {
         status
     }
 
-    /// The sliders: one per joint within its limits (HeadPitch within the
-    /// range at the current HeadYaw); moving one poses the robot by hand.
+    /// The selected keys' interpolation, when they all share one (both sides).
+    fn selected_interpolation(&self) -> Option<Tangent> {
+        let mut modes = self
+            .doc
+            .selection()
+            .iter()
+            .filter_map(|r| self.doc.key(*r))
+            .map(|k| (kind(k.left), kind(k.right)));
+        let (l, r) = modes.next()?;
+        (l == r && modes.all(|m| m == (l, r))).then_some(l)
+    }
+
+    /// The inspector: each selected key's joint, time and value, typed or
+    /// dragged exactly (values in degrees or radians, the user's choice),
+    /// and its interpolation. A drag or a typed value is one edit.
+    pub fn inspector(&mut self, ui: &mut egui::Ui) -> Option<String> {
+        let mut status = None;
+        ui.horizontal(|ui| {
+            ui.label("Values in");
+            ui.radio_value(&mut self.timeline.units, Units::Degrees, "degrees");
+            ui.radio_value(&mut self.timeline.units, Units::Radians, "radians");
+        });
+        self.remembered.set_units(self.timeline.units);
+        let selection: Vec<KeyRef> = self.doc.selection().iter().copied().collect();
+        if selection.is_empty() {
+            ui.weak("no key selected: click or box-select keys in the time line");
+            return None;
+        }
+        let units = self.timeline.units;
+        let duration = self.doc.dance().duration_s;
+        const SHOWN: usize = 8;
+        let mut commit: Option<(KeyRef, f64, f64)> = None;
+        let mut interpolation: Option<(KeyRef, (Tangent, Tangent))> = None;
+        egui::Grid::new("inspector")
+            .num_columns(4)
+            .striped(true)
+            .show(ui, |ui| {
+                ui.strong("joint");
+                let time_head = ui.strong("time").id;
+                let value_head = ui.strong("value").id;
+                let interp_head = ui.strong("interpolation").id;
+                ui.end_row();
+                for &r in selection.iter().take(SHOWN) {
+                    let Some(key) = self.doc.key(r).copied() else {
+                        continue;
+                    };
+                    let track = &self.doc.dance().tracks[r.track];
+                    let Some(joint) = Joint::from_name(&track.joint) else {
+                        continue;
+                    };
+                    ui.label(joint.name());
+                    let (mut t, mut v) = match self.inspecting {
+                        Some((k, t, v)) if k == r => (t, v),
+                        _ => (key.t, key.v),
+                    };
+                    let tr = ui
+                        .add(
+                            egui::DragValue::new(&mut t)
+                                .speed(FRAME_S)
+                                .range(0.0..=duration)
+                                .max_decimals(3)
+                                .suffix(" s"),
+                        )
+                        .labelled_by(time_head)
+                        .on_hover_text("The key's time, s: drag, or click and type");
+                    let (lo, hi) = (joint.spec().min, joint.spec().max);
+                    let mut shown = units.shown(joint, v);
+                    let (slo, shi) = (units.shown(joint, lo), units.shown(joint, hi));
+                    let vr = ui
+                        .add(
+                            egui::DragValue::new(&mut shown)
+                                .speed((shi - slo) / 400.0)
+                                .range(slo..=shi)
+                                .max_decimals(if units == Units::Degrees { 2 } else { 4 })
+                                .suffix(units.suffix(joint)),
+                        )
+                        .labelled_by(value_head)
+                        .on_hover_text(format!(
+                            "The key's value, within the joint's limits {slo:.2} to {shi:.2}{}",
+                            units.suffix(joint)
+                        ));
+                    if vr.changed() {
+                        v = units.stored(joint, shown).clamp(lo, hi);
+                    }
+                    for resp in [&tr, &vr] {
+                        if resp.changed() {
+                            self.inspecting = Some((r, t, v));
+                        }
+                        // A typed value lands when typed, a drag when let go.
+                        if (resp.changed() && !resp.dragged()) || resp.drag_stopped() {
+                            commit = self.inspecting.take().filter(|(k, _, _)| *k == r).or(Some((r, t, v)));
+                        }
+                    }
+                    let current = (kind(key.left), kind(key.right));
+                    let text = if current.0 == current.1 {
+                        tangent_name(current.0).to_string()
+                    } else {
+                        format!("{} in, {} out", tangent_name(current.0), tangent_name(current.1))
+                    };
+                    let combo = egui::ComboBox::from_id_salt(("interpolation", r.track, r.key))
+                        .selected_text(text)
+                        .show_ui(ui, |ui| {
+                            for choice in [
+                                Tangent::Auto,
+                                Tangent::Linear,
+                                Tangent::Constant,
+                                Tangent::Bezier(0.0, 0.0),
+                            ] {
+                                let on = current == (choice, choice) || (current.0 == choice && current.1 == choice);
+                                if ui.selectable_label(on, tangent_name(choice)).clicked() {
+                                    interpolation = Some((r, self.tangents_for(r, choice)));
+                                }
+                            }
+                        });
+                    combo.response.labelled_by(interp_head);
+                    ui.end_row();
+                }
+            });
+        if selection.len() > SHOWN {
+            ui.weak(format!("and {} more keys", selection.len() - SHOWN));
+        }
+        if let Some((r, t, v)) = commit {
+            let key = self.doc.key(r).copied();
+            let changed_t = key.is_some_and(|k| (k.t - t).abs() > 1e-12);
+            let changed_v = key.is_some_and(|k| (k.v - v).abs() > 1e-12);
+            if changed_t || changed_v {
+                status = Some(
+                    self.doc
+                        .set_key(r, changed_t.then_some(t), changed_v.then_some(v), None),
+                );
+                self.pose_override = None;
+            }
+        }
+        if let Some((r, tangents)) = interpolation {
+            status = Some(self.doc.set_key(r, None, None, Some(tangents)));
+        }
+        status
+    }
+
+    /// The import dialog's choice among a XAR's (or a .crg's) timelines:
+    /// the importer's own list (`chorus import --list`), with the one it
+    /// takes by default named.
+    fn timeline_picker(&mut self, ui: &mut egui::Ui, text: &str) {
+        let path = PathBuf::from(text.trim());
+        let name = path.to_string_lossy();
+        if !(path.is_file() && (name.ends_with(".xar") || name.ends_with(".crg"))) {
+            return;
+        }
+        if self.import_timelines.as_ref().is_none_or(|(p, _)| *p != path) {
+            let list = crate::choreo::choregraphe::list_file(&path).map_err(|e| e.to_string());
+            self.import_timelines = Some((path.clone(), list));
+            self.import_pick = None;
+        }
+        let Some((_, list)) = &self.import_timelines else {
+            return;
+        };
+        match list {
+            Ok(list) => {
+                let with_keys: Vec<_> = list.iter().filter(|t| t.keys > 0).collect();
+                if with_keys.len() < 2 {
+                    return;
+                }
+                let describe = |t: &crate::choreo::choregraphe::TimelineSummary| {
+                    format!("#{} {} ({:.1} s, {} keys)", t.index, t.path, t.duration_s, t.keys)
+                };
+                let selected = match self.import_pick.and_then(|i| list.iter().find(|t| t.index == i)) {
+                    Some(t) => describe(t),
+                    None => "the one with the most keys".into(),
+                };
+                let mut pick = self.import_pick;
+                ui.horizontal(|ui| {
+                    let label = ui.label("Timeline:");
+                    egui::ComboBox::from_id_salt("import-timeline")
+                        .selected_text(selected)
+                        .width(380.0)
+                        .show_ui(ui, |ui| {
+                            ui.selectable_value(&mut pick, None, "the one with the most keys");
+                            for t in &with_keys {
+                                ui.selectable_value(&mut pick, Some(t.index), describe(t));
+                            }
+                        })
+                        .response
+                        .labelled_by(label.id);
+                });
+                self.import_pick = pick;
+            }
+            Err(e) => {
+                ui.colored_label(egui::Color32::from_rgb(230, 80, 70), e);
+            }
+        }
+    }
+
+    /// Both sides of key `r` set to `choice`; a Bézier choice starts from
+    /// the handles the curve has now, so the curve does not jump.
+    fn tangents_for(&self, r: KeyRef, choice: Tangent) -> (Tangent, Tangent) {
+        if !matches!(choice, Tangent::Bezier(..)) {
+            return (choice, choice);
+        }
+        let keys = &self.doc.dance().tracks[r.track].keys;
+        let key = keys.get(r.key);
+        let handles = resolved_handles(keys);
+        let explicit = |t: Option<Tangent>, h: Option<(f64, f64)>, right: bool| match t {
+            Some(Tangent::Bezier(a, b)) => Tangent::Bezier(a, b),
+            _ => {
+                let (dt, dv) = h.unwrap_or((0.0, 0.0));
+                let min = crate::choreo::edit::MIN_HANDLE_S;
+                let dt = if right { dt.max(min) } else { dt.min(-min) };
+                Tangent::Bezier(dt, dv)
+            }
+        };
+        let h = handles.get(r.key);
+        (
+            explicit(key.map(|k| k.left), h.map(|h| h.0), false),
+            explicit(key.map(|k| k.right), h.map(|h| h.1), true),
+        )
+    }
+
+    /// The sliders, grouped by body part (each part folds): one per joint
+    /// within its limits (HeadPitch within the range at the current
+    /// HeadYaw); moving one poses the robot by hand.
     pub fn sliders(&mut self, ui: &mut egui::Ui) {
         let mut pose = self.pose();
         let mut changed = false;
-        egui::ScrollArea::vertical()
-            .id_salt("joint-sliders")
-            .max_height(ui.available_height() * 0.6)
-            .show(ui, |ui| {
-                for j in ALL {
-                    let (mut lo, mut hi) = (j.spec().min, j.spec().max);
-                    if j == Joint::HeadPitch {
-                        (lo, hi) = head_pitch_range(pose[Joint::HeadYaw.index()]);
+        let units = self.timeline.units;
+        // The legs start folded: a dance moves them least (the robot
+        // stands on them).
+        for (part, label, open) in [
+            (Part::Head, "Head", true),
+            (Part::LArm, "Left arm", true),
+            (Part::RArm, "Right arm", true),
+            (Part::LLeg, "Left leg", false),
+            (Part::RLeg, "Right leg", false),
+        ] {
+            egui::CollapsingHeader::new(label)
+                .id_salt(("pose-part", label))
+                .default_open(open)
+                .show(ui, |ui| {
+                    for j in ALL.iter().copied().filter(|j| j.spec().part == part) {
+                        let (mut lo, mut hi) = (j.spec().min, j.spec().max);
+                        if j == Joint::HeadPitch {
+                            (lo, hi) = head_pitch_range(pose[Joint::HeadYaw.index()]);
+                        }
+                        let v = &mut pose[j.index()];
+                        let mut shown = units.shown(j, v.clamp(lo, hi));
+                        let (slo, shi) = (units.shown(j, lo), units.shown(j, hi));
+                        let decimals = if units == Units::Degrees && j != Joint::LHand && j != Joint::RHand {
+                            1
+                        } else {
+                            3
+                        };
+                        if ui
+                            .add(
+                                egui::Slider::new(&mut shown, slo..=shi)
+                                    .text(j.name())
+                                    .fixed_decimals(decimals)
+                                    .suffix(units.suffix(j)),
+                            )
+                            .changed()
+                        {
+                            // The slider's rounding never crosses a limit.
+                            *v = units.stored(j, shown).clamp(lo, hi);
+                            changed = true;
+                        }
                     }
-                    let v = &mut pose[j.index()];
-                    *v = v.clamp(lo, hi);
-                    if ui
-                        .add(egui::Slider::new(v, lo..=hi).text(j.name()).fixed_decimals(3))
-                        .changed()
-                    {
-                        changed = true;
-                    }
-                    // The slider's rounding never crosses a limit.
-                    *v = v.clamp(lo, hi);
-                }
-            });
+                });
+        }
         if changed {
             self.pose_override = Some(pose);
         }
@@ -549,9 +1033,15 @@ impl Author {
         });
     }
 
-    /// The timeline and curve view, with the beats in dance time.
-    pub fn timelines(&mut self, ui: &mut egui::Ui, beats: &[f64]) -> Option<String> {
-        let period = self.doc.dance().period_s();
+    /// The timeline and curve view, with the music's beats (`marks`) and
+    /// outline (and the music time of the dance's 0) in dance time.
+    pub fn timelines(&mut self, ui: &mut egui::Ui, marks: &[Mark], music: Option<(&Outline, f64)>) -> Option<String> {
+        let backdrop = Backdrop {
+            marks,
+            period_s: self.doc.dance().period_s(),
+            music,
+        };
+        self.timeline.running = self.playing || self.preview == Preview::Phase;
         let mut status = None;
         egui::ScrollArea::vertical()
             .id_salt("dope-sheet")
@@ -559,7 +1049,7 @@ impl Author {
             .max_height(ui.available_height() * 0.62)
             .show(ui, |ui| {
                 let before = self.playhead;
-                status = timeline::dope_sheet(ui, &mut self.doc, &mut self.timeline, &mut self.playhead, beats, period);
+                status = timeline::dope_sheet(ui, &mut self.doc, &mut self.timeline, &mut self.playhead, &backdrop);
                 if self.playhead != before {
                     self.pose_override = None;
                 }
@@ -587,25 +1077,117 @@ impl Author {
                     PathPurpose::SaveAs => "Save as",
                     PathPurpose::Import => "Import a Choregraphe file",
                 };
-                egui::Window::new(title).collapsible(false).show(ctx, |ui| {
-                    ui.label("Path:");
-                    let edit = ui.text_edit_singleline(&mut text);
-                    let enter = edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
-                    ui.horizontal(|ui| {
-                        if ui.button("OK").clicked() || enter {
-                            let path = PathBuf::from(text.trim());
-                            status = match purpose {
-                                PathPurpose::Open => self.guarded(Pending::Open(path)),
-                                PathPurpose::Import => self.guarded(Pending::Import(path)),
-                                PathPurpose::SaveAs => Some(self.save_checked(Some(path))),
-                            };
-                            close = true;
+                let extensions: &[&str] = match purpose {
+                    PathPurpose::Open | PathPurpose::SaveAs => &[".ron"],
+                    PathPurpose::Import => &[".xar", ".crg", ".py"],
+                };
+                let mut accept = false;
+                egui::Window::new(title)
+                    .collapsible(false)
+                    .default_width(520.0)
+                    .show(ctx, |ui| {
+                        ui.horizontal(|ui| {
+                            let label = ui.label("Path:");
+                            let edit = ui
+                                .add(egui::TextEdit::singleline(&mut text).desired_width(440.0))
+                                .labelled_by(label.id);
+                            accept |= edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
+                        });
+                        // The folder the path is in: its folders and the files that fit.
+                        let folder = files::folder_of(&text);
+                        if self.listing.as_ref().is_none_or(|(f, _)| *f != folder) {
+                            self.listing = Some((folder.clone(), files::list_folder(&folder, extensions)));
                         }
-                        if ui.button("Cancel").clicked() {
-                            close = true;
+                        ui.horizontal(|ui| {
+                            if ui.small_button("Up").on_hover_text("The folder above").clicked() {
+                                if let Some(up) = folder.parent() {
+                                    text = format!("{}/", up.display());
+                                }
+                            }
+                            ui.monospace(folder.display().to_string());
+                        });
+                        egui::ScrollArea::vertical()
+                            .id_salt("path-browser")
+                            .max_height(170.0)
+                            .show(ui, |ui| match self.listing.as_ref().map(|(_, l)| l) {
+                                Some(Ok(entries)) if entries.is_empty() => {
+                                    ui.weak("nothing here that fits");
+                                }
+                                Some(Ok(entries)) => {
+                                    for e in entries {
+                                        let path = folder.join(&e.name);
+                                        let label = if e.folder {
+                                            format!("{}/", e.name)
+                                        } else {
+                                            e.name.clone()
+                                        };
+                                        let on = path == std::path::Path::new(text.trim());
+                                        let r = ui.selectable_label(on, label);
+                                        if r.clicked() {
+                                            text = if e.folder {
+                                                format!("{}/", path.display())
+                                            } else {
+                                                path.display().to_string()
+                                            };
+                                        }
+                                        if r.double_clicked() && !e.folder {
+                                            accept = true;
+                                        }
+                                    }
+                                }
+                                Some(Err(e)) => {
+                                    ui.colored_label(egui::Color32::from_rgb(230, 80, 70), e);
+                                }
+                                None => {}
+                            });
+                        let recent: Vec<PathBuf> = self
+                            .remembered
+                            .recent()
+                            .iter()
+                            .filter(|p| {
+                                let n = p.to_string_lossy();
+                                extensions.iter().any(|x| n.ends_with(x))
+                            })
+                            .cloned()
+                            .collect();
+                        if !recent.is_empty() {
+                            ui.separator();
+                            ui.label("Recent:");
+                            for p in recent {
+                                if ui.selectable_label(false, p.display().to_string()).clicked() {
+                                    text = p.display().to_string();
+                                }
+                            }
                         }
+                        if purpose == PathPurpose::Import {
+                            self.timeline_picker(ui, &text);
+                        }
+                        ui.horizontal(|ui| {
+                            if ui.button("OK").clicked() {
+                                accept = true;
+                            }
+                            if ui.button("Cancel").clicked() {
+                                close = true;
+                            }
+                        });
                     });
-                });
+                if accept {
+                    let path = PathBuf::from(text.trim());
+                    status = match purpose {
+                        PathPurpose::Open => self.guarded(Pending::Open(path)),
+                        PathPurpose::Import => {
+                            let timeline = self.import_pick.map(|i| format!("#{i}"));
+                            self.guarded(Pending::Import(path, timeline))
+                        }
+                        PathPurpose::SaveAs => Some(self.save_checked(Some(path))),
+                    };
+                    close = true;
+                }
+                if close {
+                    self.listing = None;
+                    self.import_timelines = None;
+                    self.import_pick = None;
+                }
                 keep = Dialog::Path { purpose, text };
             }
             Dialog::Unsaved { then } => {
@@ -701,5 +1283,22 @@ impl Author {
             self.dialog = Some(keep);
         }
         status
+    }
+}
+
+/// A tangent's kind (a Bézier's handle forgotten), to compare modes.
+fn kind(t: Tangent) -> Tangent {
+    match t {
+        Tangent::Bezier(..) => Tangent::Bezier(0.0, 0.0),
+        other => other,
+    }
+}
+
+fn tangent_name(t: Tangent) -> &'static str {
+    match t {
+        Tangent::Auto => "Auto",
+        Tangent::Linear => "Linear",
+        Tangent::Constant => "Constant",
+        Tangent::Bezier(..) => "Bézier",
     }
 }

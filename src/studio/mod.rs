@@ -7,6 +7,7 @@
 
 pub mod author;
 pub mod events;
+pub mod files;
 pub mod offscreen;
 pub mod phase;
 pub mod roles;
@@ -159,6 +160,10 @@ pub struct Studio {
     knocked: BTreeMap<String, f64>,
     /// Frame every robot at the next frame (the first, F, the button).
     frame_pending: bool,
+    /// Whether the last framing was of one robot.
+    framed_solo: bool,
+    /// The window's title as last sent.
+    window_title: String,
     /// When the alarm last sounded (studio clock).
     chimed_at: f64,
 }
@@ -338,6 +343,8 @@ impl Studio {
             identify: String::new(),
             knocked: BTreeMap::new(),
             frame_pending: true,
+            framed_solo: false,
+            window_title: String::new(),
             chimed_at: f64::NEG_INFINITY,
         }
     }
@@ -528,16 +535,25 @@ impl Studio {
         }
     }
 
-    /// The beats of the music, in dance time.
-    fn dance_beats(&mut self) -> Vec<f64> {
-        let offset = self.dance.music.as_ref().map_or(0.0, |m| m.offset_s);
+    /// The beats of the music with their bars and counts, in dance time.
+    fn dance_marks(&mut self) -> Vec<crate::music::tempo::Mark> {
+        let offset = self.music_offset();
         match &mut self.music {
             Some(m) => {
                 let duration = m.transport().duration_s();
-                m.beats().times(duration).into_iter().map(|b| b - offset).collect()
+                let mut marks = m.beats().marks(duration);
+                for mark in &mut marks {
+                    mark.t -= offset;
+                }
+                marks
             }
             None => Vec::new(),
         }
+    }
+
+    /// The music time of the dance's time 0, s.
+    fn music_offset(&self) -> f64 {
+        self.dance.music.as_ref().map_or(0.0, |m| m.offset_s)
     }
 
     /// Gives a studio (a fixed one, for tests) its music.
@@ -641,6 +657,12 @@ impl Studio {
     /// When the robot named `name` was last knocked down (studio clock).
     pub fn knocked_at(&self, name: &str) -> Option<f64> {
         self.knocked.get(name).copied()
+    }
+
+    /// The window's title: the dance's file name, and a mark when it has
+    /// unsaved changes.
+    pub fn window_title(&self) -> &str {
+        &self.window_title
     }
 
     /// The 3D view's camera (framed on every robot at the first frame).
@@ -1263,6 +1285,12 @@ impl Studio {
         if self.author.close_confirmed {
             ctx.send_viewport_cmd(egui::ViewportCommand::Close);
         }
+        // The window's title follows the dance's file (and its unsaved mark).
+        let title = format!("{} — Chorus studio", self.author.title());
+        if title != self.window_title {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Title(title.clone()));
+            self.window_title = title;
+        }
         // Unsaved work goes to the recovery file in either mode.
         if let Some(line) = self.author.autosave_if_due() {
             self.status = line;
@@ -1277,12 +1305,11 @@ impl Studio {
             if let Some(line) = self.author.shortcuts(&ctx, &mut toggle) {
                 self.status = line;
             }
-            let music = transport.as_ref().map(|t| {
-                let r = crate::music::playback::MusicClock::reading(t.as_ref());
-                (r.position_s, r.playing)
-            });
-            let dt = f64::from(ctx.input(|i| i.stable_dt)).min(0.1);
-            self.author.advance(dt, music);
+            let offset_s = self.music_offset();
+            let music = transport
+                .as_deref()
+                .map(|transport| author::MusicLink { transport, offset_s });
+            self.author.advance(now, music);
             if let Some(line) = self.author.dialogs(&ctx) {
                 self.status = line;
             }
@@ -1417,40 +1444,54 @@ impl Studio {
                     self.status = line;
                 }
             });
-            let beats = self.dance_beats();
+            let marks = self.dance_marks();
+            let offset = self.music_offset();
+            let outline = self.music.as_ref().map(|m| (m.outline(), offset));
             egui::Panel::bottom("chorus-timeline")
                 .resizable(true)
                 .default_size(360.0)
                 .show(ui, |ui| {
-                    if let Some(line) = self.author.timelines(ui, &beats) {
+                    if let Some(line) = self.author.timelines(ui, &marks, outline) {
                         self.status = line;
                     }
                 });
             egui::Panel::left("chorus-pose").default_size(300.0).show(ui, |ui| {
                 egui::ScrollArea::vertical().id_salt("author-left").show(ui, |ui| {
+                    ui.heading("Selected keys");
+                    if let Some(line) = self.author.inspector(ui) {
+                        self.status = line;
+                    }
+                    ui.separator();
                     ui.heading("Pose");
                     self.author.sliders(ui);
-                    ui.separator();
-                    egui::CollapsingHeader::new("Roles").default_open(false).show(ui, |ui| {
-                        let robots = list
-                            .iter()
-                            .filter(|p| p.role == Role::Robot)
-                            .count()
-                            .max(self.roles.places().len())
-                            .max(1);
-                        let (line, open) = self.roles.ui(ui, &self.dance, self.author.doc.path(), robots);
-                        if let Some(l) = line {
-                            self.status = l;
-                        }
-                        if let Some(p) = open {
-                            self.status = self.open_show(&p);
-                        }
-                    });
-                    ui.separator();
-                    ui.heading("Validation");
-                    self.author.findings(ui);
                 });
             });
+            // The validator and the roles beside the 3D view, always in sight.
+            egui::Panel::right("chorus-author-checks")
+                .default_size(280.0)
+                .resizable(true)
+                .show(ui, |ui| {
+                    ui.vertical(|ui| {
+                        egui::CollapsingHeader::new("Roles").default_open(false).show(ui, |ui| {
+                            let robots = list
+                                .iter()
+                                .filter(|p| p.role == Role::Robot)
+                                .count()
+                                .max(self.roles.places().len())
+                                .max(1);
+                            let (line, open) = self.roles.ui(ui, &self.dance, self.author.doc.path(), robots);
+                            if let Some(l) = line {
+                                self.status = l;
+                            }
+                            if let Some(p) = open {
+                                self.status = self.open_show(&p);
+                            }
+                        });
+                        ui.separator();
+                        ui.heading("Validation");
+                        self.author.findings(ui);
+                    });
+                });
             self.sync_dance();
         } else {
             egui::Panel::bottom("chorus-events")
@@ -1482,9 +1523,11 @@ impl Studio {
             let aspect = rect.width() / rect.height().max(1.0);
             let frame_key = ui.input(|i| i.key_pressed(egui::Key::F) && i.modifiers.is_none())
                 && !ui.ctx().egui_wants_keyboard_input();
-            if self.frame_pending || frame_key {
+            // "One robot" on or off frames what is shown then.
+            if self.frame_pending || frame_key || solo != self.framed_solo {
                 self.camera.frame_all(shown, aspect);
                 self.frame_pending = false;
+                self.framed_solo = solo;
             }
             let view_proj = self.camera.view_proj(rect.width() / rect.height().max(1.0));
             let screen = (rect.width(), rect.height());

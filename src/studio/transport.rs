@@ -7,6 +7,7 @@ use crate::choreo::{self, BeatGrid};
 use crate::music::grid;
 use crate::music::playback::{MusicClock as _, Pcm, Playback, PlaybackOptions, Transport};
 use crate::music::tempo::{self, Analysis};
+use crate::music::wave::Outline;
 
 /// Where the beat grid comes from.
 #[derive(Debug, Clone, PartialEq)]
@@ -115,8 +116,8 @@ pub struct Music {
     pub label: String,
     beats: Beats,
     finding: Option<mpsc::Receiver<Option<Analysis>>>,
-    /// The peak level of every step of the music, and the step, s.
-    waveform: (Vec<f32>, f64),
+    /// The music's outline (its peak levels).
+    outline: Outline,
     /// The grid before a hand correction (to go back to).
     uncorrected: Option<Beats>,
     /// Music times of the taps so far (a new run after a pause of 3 s).
@@ -133,22 +134,6 @@ pub enum GridEdit {
     Set(BeatGrid, String),
     /// Back to the analysis.
     Clear,
-}
-
-/// The waveform's resolution, s.
-const WAVEFORM_STEP_S: f64 = 0.01;
-
-/// The peak of each step of about [`WAVEFORM_STEP_S`] of `pcm`, all
-/// channels, and the step's exact length, s.
-fn waveform(pcm: &Pcm) -> (Vec<f32>, f64) {
-    let frame = usize::from(pcm.channels()).max(1);
-    let frames = ((f64::from(pcm.rate()) * WAVEFORM_STEP_S) as usize).max(1);
-    let peaks = pcm
-        .samples()
-        .chunks(frames * frame)
-        .map(|c| c.iter().fold(0.0f32, |m, v| m.max(v.abs())))
-        .collect();
-    (peaks, frames as f64 / f64::from(pcm.rate().max(1)))
 }
 
 impl Music {
@@ -173,7 +158,7 @@ impl Music {
                 }
             }
         };
-        let waveform = waveform(&pcm);
+        let outline = Outline::new(pcm.samples(), pcm.rate(), pcm.channels());
         // A grid corrected by hand shows; what it corrects (the dance's
         // tempo, or the analysis when it comes) is kept for a reset.
         let (beats, uncorrected) = match corrected {
@@ -185,11 +170,16 @@ impl Music {
             label,
             beats,
             finding,
-            waveform,
+            outline,
             uncorrected,
             taps: Vec::new(),
             held: None,
         }
+    }
+
+    /// The music's outline, for the time line.
+    pub fn outline(&self) -> &Outline {
+        &self.outline
     }
 
     /// The transport.
@@ -376,7 +366,7 @@ impl Music {
         };
         let marks = self.beats().marks(duration);
         let held = if edit_grid { Some(&mut self.held) } else { None };
-        match strip(ui, &marks, &self.waveform, duration, period_s, reading.position_s, held) {
+        match strip(ui, &marks, &self.outline, duration, period_s, reading.position_s, held) {
             Some(StripAction::Seek(to)) => {
                 transport.seek(to);
                 status = Some(format!("seek to {to:.2} s"));
@@ -409,7 +399,7 @@ enum StripAction {
 fn strip(
     ui: &mut egui::Ui,
     marks: &[tempo::Mark],
-    (waveform, step_s): &(Vec<f32>, f64),
+    outline: &Outline,
     duration: f64,
     period_s: f64,
     position: f64,
@@ -424,20 +414,15 @@ fn strip(
     }
     let x = |t: f64| rect.left() + (t / duration).clamp(0.0, 1.0) as f32 * rect.width();
     // The waveform: the peak of each pixel column, mirrored about the middle.
-    if !waveform.is_empty() {
-        let mid = rect.center().y;
-        let columns = rect.width().max(1.0) as usize;
-        for c in 0..columns {
-            let (t0, t1) = (
-                c as f64 / columns as f64 * duration,
-                (c + 1) as f64 / columns as f64 * duration,
-            );
-            let (a, b) = (
-                ((t0 / step_s) as usize).min(waveform.len() - 1),
-                ((t1 / step_s) as usize).clamp(0, waveform.len()),
-            );
-            let peak = waveform[a..b.max(a + 1)].iter().fold(0.0f32, |m, v| m.max(*v)).min(1.0);
-            let h = peak * (rect.height() * 0.45);
+    let mid = rect.center().y;
+    let columns = rect.width().max(1.0) as usize;
+    for c in 0..columns {
+        let (t0, t1) = (
+            c as f64 / columns as f64 * duration,
+            (c + 1) as f64 / columns as f64 * duration,
+        );
+        let h = outline.peak(t0, t1).min(1.0) * (rect.height() * 0.45);
+        if h > 0.0 {
             let xx = rect.left() + c as f32 + 0.5;
             painter.line_segment(
                 [egui::pos2(xx, mid - h), egui::pos2(xx, mid + h)],

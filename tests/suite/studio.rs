@@ -515,7 +515,7 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 #[test]
 fn author_stores_moves_undoes_redoes_and_saves() {
     use chorus::choreo::edit::Document;
-    use chorus::studio::timeline::{HEADER_H, NAME_W, ROW_H, RULER_H};
+    use chorus::studio::timeline::{HEADER_H, NAME_W, ROW_H, TRACKS_TOP};
     let dir = temp_dir("edit");
     let path = dir.join("dance.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
@@ -531,7 +531,7 @@ fn author_stores_moves_undoes_redoes_and_saves() {
     // Drag HeadYaw's key (the first row under the Head header) 60 points
     // right: one second at the default zoom.
     let sheet = h.get_by_label("dope sheet").rect();
-    let y = sheet.top() + RULER_H + HEADER_H + ROW_H / 2.0;
+    let y = sheet.top() + TRACKS_TOP + HEADER_H + ROW_H / 2.0;
     let x0 = sheet.left() + NAME_W;
     let from = egui::pos2(x0, y);
     // The stored keys are all selected: a click selects HeadYaw's alone.
@@ -592,7 +592,7 @@ fn author_stores_moves_undoes_redoes_and_saves() {
 #[test]
 fn timeline_and_curve_view_snapshot() {
     use chorus::choreo::edit::Document;
-    use chorus::studio::timeline::{curve_view, dope_sheet, TimelineState};
+    use chorus::studio::timeline::{curve_view, dope_sheet, Backdrop, TimelineState};
     let fixtures = std::env::var_os("CHORUS_FIXTURES")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/choregraphe"));
@@ -615,11 +615,18 @@ fn timeline_and_curve_view_snapshot() {
     state.folded = [false, true, false, true, true];
     let mut playhead = 6.5;
     let beats: Vec<f64> = (0..300).map(|i| i as f64 * 0.5).collect();
+    let downbeats: Vec<f64> = beats.iter().copied().step_by(4).collect();
+    let marks = chorus::music::tempo::marks(&beats, &downbeats);
     let mut h = Harness::builder()
         .with_size([1100.0, 620.0])
         .wgpu()
         .build_ui(move |ui| {
-            dope_sheet(ui, &mut doc, &mut state, &mut playhead, &beats, 4.0);
+            let backdrop = Backdrop {
+                marks: &marks,
+                period_s: 4.0,
+                music: None,
+            };
+            dope_sheet(ui, &mut doc, &mut state, &mut playhead, &backdrop);
             curve_view(ui, &mut doc, &mut state, &sampler, playhead, 220.0);
         });
     h.run();
@@ -1343,10 +1350,10 @@ fn the_editor_stores_only_valid_values_and_the_playhead_keeps_to_frames() {
     use chorus::studio::timeline::{NAME_W, RULER_H};
     let mut h = author_harness(Document::empty("new dance", 8.0, 4), None);
     h.run();
-    // LElbowRoll's slider pushed past its upper end (-0.0349), as a drag
-    // would: the value kept is the limit, never the two-decimal -0.03.
+    // LElbowRoll's slider pushed past its upper end (-0.0349 rad, -2.0°),
+    // as a drag would: the value kept is the limit, never -0.03 rad.
     h.get_by_role_and_label(egui::accesskit::Role::Slider, "LElbowRoll")
-        .set_value_accesskit(-0.03);
+        .set_value_accesskit(-0.03_f64.to_degrees());
     h.run();
     h.get_by_label("Store all").click();
     h.run();
@@ -1426,4 +1433,390 @@ fn saving_a_dance_with_errors_asks_first() {
         "not written: {after:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+// ----- the editor's second pass (issue 19) -----
+
+/// The Choregraphe fixtures (`$CHORUS_FIXTURES`, else the shared folder).
+fn fixtures() -> std::path::PathBuf {
+    let dir = std::env::var_os("CHORUS_FIXTURES")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/choregraphe"));
+    if dir.exists() {
+        dir
+    } else {
+        std::path::PathBuf::from("/work/shared/fixtures/choregraphe")
+    }
+}
+
+/// An author harness on a clock the test moves (s, unix).
+fn author_harness_on(
+    doc: chorus::choreo::edit::Document,
+    music: Option<Music>,
+    clock: std::sync::Arc<std::sync::atomic::AtomicU64>,
+) -> Harness<'static, Studio> {
+    studio_harness([1280.0, 900.0], move |rs| {
+        let c = clock.clone();
+        let mut s = Studio::fixed(
+            fixed_snapshot(),
+            dance(),
+            Box::new(move || f64::from_bits(c.load(std::sync::atomic::Ordering::SeqCst))),
+        );
+        if let Some(m) = music {
+            s = s.with_music(m);
+        }
+        let mut s = s.with_document(doc).with_gpu(Some(rs));
+        s.mode = chorus::studio::Mode::Author;
+        s
+    })
+}
+
+fn set_clock(clock: &std::sync::atomic::AtomicU64, t: f64) {
+    clock.store(t.to_bits(), std::sync::atomic::Ordering::SeqCst);
+}
+
+/// A 60 s dance with a key on HeadYaw at 1 s and one at 40 s.
+fn long_doc() -> chorus::choreo::edit::Document {
+    let mut doc = chorus::choreo::edit::Document::empty("long", 60.0, 30);
+    doc.add_key(chorus::choreo::Joint::HeadYaw, 1.0, 0.1);
+    doc.add_key(chorus::choreo::Joint::HeadYaw, 40.0, -0.2);
+    doc
+}
+
+/// Ctrl+wheel zooms about the pointer (egui makes it a zoom, not a
+/// scroll: it did nothing before); + and - zoom; Z shows the whole dance,
+/// Shift+Z the selected keys.
+#[test]
+fn the_time_line_zooms_by_ctrl_wheel_and_keys_and_fits() {
+    use chorus::studio::timeline::NAME_W;
+    let mut h = author_harness(long_doc(), None);
+    h.run();
+    let zoom = |h: &mut Harness<'static, Studio>| h.state_mut().author().timeline.zoom;
+    let before = zoom(&mut h);
+    let sheet = h.get_by_label("dope sheet").rect();
+    let at = egui::pos2(sheet.left() + NAME_W + 300.0, sheet.top() + 120.0);
+    let (scroll, z) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let t_under = scroll + f64::from(300.0 / z);
+    h.hover_at(at);
+    h.run();
+    h.event(egui::Event::MouseWheel {
+        unit: egui::MouseWheelUnit::Line,
+        delta: egui::vec2(0.0, 3.0),
+        modifiers: egui::Modifiers::COMMAND,
+        phase: egui::TouchPhase::Move,
+        source: egui::MouseWheelSource::Unknown,
+    });
+    h.run();
+    let after = zoom(&mut h);
+    assert!(after > before * 1.2, "Ctrl+wheel: zoom {before} → {after}");
+    let (scroll, z) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let t_now = scroll + f64::from(300.0 / z);
+    assert!(
+        (t_now - t_under).abs() < 0.05,
+        "the time under the pointer stays: {t_under} → {t_now}"
+    );
+
+    h.key_press(egui::Key::Minus);
+    h.run();
+    assert!((zoom(&mut h) - after / 1.5).abs() < 1e-3, "- zooms out by 1.5");
+    h.key_press(egui::Key::Plus);
+    h.run();
+    assert!((zoom(&mut h) - after).abs() < 1e-3, "+ zooms in by 1.5");
+
+    h.key_press(egui::Key::Z);
+    h.run();
+    let width = h.get_by_label("dope sheet").rect().width() - NAME_W;
+    let (scroll, z) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let end = scroll + f64::from(width / z);
+    assert!(
+        scroll <= 0.0 && end >= 60.0,
+        "Z: the whole dance, {scroll:.2}..{end:.2} s"
+    );
+    assert!(end - scroll < 65.0, "and not much more: {scroll:.2}..{end:.2} s");
+
+    // Shift+Z: the selected key at 40 s, framed (half a second around it).
+    {
+        let doc = &mut h.state_mut().author().doc;
+        let t = doc.track_of(chorus::choreo::Joint::HeadYaw).expect("track");
+        let keys = doc.keys_in(&[t], 39.0, 41.0);
+        doc.select(keys);
+    }
+    h.key_press_modifiers(egui::Modifiers::SHIFT, egui::Key::Z);
+    h.run();
+    let (scroll, z) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let end = scroll + f64::from(width / z);
+    assert!(
+        scroll < 40.0 && end > 40.0 && end - scroll < 1.0,
+        "Shift+Z: {scroll:.2}..{end:.2} s"
+    );
+}
+
+/// The preview by time keeps the studio's clock, however long a frame
+/// takes (it ran at 0.35× on software rendering: each frame's step was cut
+/// to 0.1 s), and the time line follows the playhead.
+#[test]
+fn the_preview_keeps_real_time_and_the_time_line_follows_it() {
+    use std::sync::{atomic::AtomicU64, Arc};
+    let clock = Arc::new(AtomicU64::new(T0.to_bits()));
+    let mut h = author_harness_on(long_doc(), None, clock.clone());
+    h.run();
+    h.get_by_label("Preview").click();
+    // It repaints while it plays: frames one by one.
+    h.run_steps(2);
+    // One frame that took 0.7 s, then one of 25 s.
+    set_clock(&clock, T0 + 0.7);
+    h.step();
+    let p = h.state_mut().author().playhead;
+    // (To the clock's resolution at today's unix time, a fraction of a µs.)
+    assert!((p - 0.7).abs() < 1e-6, "after a 0.7 s frame the playhead is at {p}");
+    set_clock(&clock, T0 + 25.7);
+    h.step();
+    h.step();
+    let p = h.state_mut().author().playhead;
+    assert!((p - 25.7).abs() < 1e-6, "after 25.7 s: {p}");
+    let (scroll, zoom) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let width = h.get_by_label("dope sheet").rect().width() - chorus::studio::timeline::NAME_W;
+    assert!(
+        scroll <= p && p <= scroll + f64::from(width / zoom),
+        "the playhead {p} in view {scroll:.1}..{:.1}",
+        scroll + f64::from(width / zoom)
+    );
+    // Past the end: the dance loops, on the same clock.
+    set_clock(&clock, T0 + 61.0);
+    h.step();
+    let p = h.state_mut().author().playhead;
+    assert!((p - 1.0).abs() < 1e-6, "looped to {p}");
+    // A click on Stop holds it there.
+    h.get_by_label("Stop").click();
+    h.run();
+    set_clock(&clock, T0 + 70.0);
+    h.run();
+    assert!((h.state_mut().author().playhead - 1.0).abs() < 1e-6);
+}
+
+/// The preview by time plays the music from the playhead, and the
+/// playhead is where the music is (read before and after the frame: no
+/// timing assumed); Stop pauses it.
+#[test]
+fn the_preview_by_time_plays_the_music_with_it() {
+    use chorus::music::playback::MusicClock as _;
+    use std::sync::{atomic::AtomicU64, Arc};
+    let pcm = chorus::music::playback::Pcm::silence(90.0);
+    let music = Music::open(pcm, "silence".into(), None, &silent());
+    let clock = Arc::new(AtomicU64::new(T0.to_bits()));
+    let mut h = author_harness_on(long_doc(), Some(music), clock);
+    h.run();
+    h.state_mut().author().playhead = 12.0;
+    h.get_by_label("Preview").click();
+    // It repaints while it plays: frames one by one.
+    h.run_steps(2);
+    let transport = h.state_mut().music().expect("music").transport().clone();
+    assert!(transport.is_playing(), "the music plays with the preview");
+    let before = transport.reading().position_s;
+    h.step();
+    let p = h.state_mut().author().playhead;
+    let after = transport.reading().position_s;
+    assert!(before >= 12.0 - 1e-6, "from the playhead: the music at {before}");
+    assert!(
+        before - 1e-6 <= p && p <= after + 1e-6,
+        "playhead {p} between {before} and {after}"
+    );
+    h.get_by_label("Stop").click();
+    h.run();
+    assert!(!transport.is_playing(), "Stop pauses the music");
+}
+
+/// The inspector: the selected key's time and value typed exactly (in
+/// degrees, then radians, remembered for the next run), its interpolation
+/// set in its own list; the time line's key mark follows.
+#[test]
+fn the_inspector_sets_a_key_exactly() {
+    use chorus::choreo::{Joint, Tangent};
+    use chorus::studio::files::Remembered;
+    use chorus::studio::timeline::Units;
+    let dir = temp_dir("inspector");
+    let kept = dir.join("studio.ron");
+    let _ = std::fs::remove_file(&kept);
+    let mut doc = long_doc();
+    let t = doc.track_of(Joint::HeadYaw).expect("track");
+    let first = doc.keys_in(&[t], 0.5, 1.5);
+    doc.select(first);
+    let mut h = author_harness(doc, None);
+    h.state_mut().author().remember_in(Remembered::load(kept.clone()));
+    h.run();
+    let key = |h: &mut Harness<'static, Studio>| {
+        let doc = &h.state_mut().author().doc;
+        doc.dance().tracks[t].keys[0]
+    };
+    h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "time")
+        .set_value_accesskit(1.52);
+    h.run();
+    assert_eq!(key(&mut h).t, 1.52);
+    h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "value")
+        .set_value_accesskit(20.0);
+    h.run();
+    assert!(
+        (key(&mut h).v - 20f64.to_radians()).abs() < 1e-12,
+        "20° typed: {}",
+        key(&mut h).v
+    );
+    h.get_by_label("radians").click();
+    h.run();
+    h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "value")
+        .set_value_accesskit(-0.5);
+    h.run();
+    assert_eq!(key(&mut h).v, -0.5);
+    assert_eq!(Remembered::load(kept.clone()).units(), Units::Radians, "remembered");
+    // Interpolation: the key's own list.
+    h.get_by_role_and_label(egui::accesskit::Role::ComboBox, "interpolation")
+        .click();
+    h.run();
+    let lowest = h
+        .get_all_by_label("Constant")
+        .max_by(|a, b| a.rect().top().total_cmp(&b.rect().top()))
+        .expect("Constant in the list");
+    lowest.click();
+    h.run();
+    let k = key(&mut h);
+    assert_eq!((k.left, k.right), (Tangent::Constant, Tangent::Constant));
+    // Four edits, four undos.
+    let doc = &mut h.state_mut().author().doc;
+    for _ in 0..3 {
+        doc.undo();
+    }
+    let k = doc.dance().tracks[t].keys[0];
+    assert_eq!((k.t, k.v), (1.52, 0.1), "one undo step per typed value");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A click and drag on a Linear key in the curve view moves its value; it
+/// never grabs the key's zero-length handle (it did), nor makes it Bézier.
+#[test]
+fn a_drag_on_a_linear_key_moves_its_value_not_a_handle() {
+    use chorus::choreo::{Joint, Tangent};
+    let mut doc = long_doc();
+    let t = doc.track_of(Joint::HeadYaw).expect("track");
+    doc.select(doc.keys_in(&[t], 0.0, 60.0));
+    doc.set_interpolation(Tangent::Linear);
+    doc.select(doc.keys_in(&[t], 0.5, 1.5));
+    let mut h = author_harness(doc, None);
+    h.run();
+    let (scroll, zoom) = {
+        let a = &mut h.state_mut().author().timeline;
+        (a.scroll_s, a.zoom)
+    };
+    let view = h.get_by_label("curve view").rect();
+    let x = view.left() + chorus::studio::timeline::NAME_W + ((1.0 - scroll) as f32) * zoom;
+    // HeadYaw's range fills the view (with 8 % margins and a 12 point time lane).
+    let (lo, hi) = (Joint::HeadYaw.spec().min, Joint::HeadYaw.spec().max);
+    let m = (hi - lo) * 0.08;
+    let (top, bottom) = (view.top() + 6.0, view.bottom() - 12.0);
+    let y = bottom - (((0.1 - (lo - m)) / (hi - lo + 2.0 * m)) as f32) * (bottom - top);
+    let from = egui::pos2(x, y);
+    h.drag_at(from);
+    h.run();
+    for dy in [-5.0, -15.0, -30.0] {
+        h.hover_at(egui::pos2(x, y + dy));
+        h.run();
+    }
+    h.drop_at(egui::pos2(x, y - 30.0));
+    h.run();
+    let k = h.state_mut().author().doc.dance().tracks[t].keys[0];
+    assert!(k.v > 0.2, "the value went up: {}", k.v);
+    assert_eq!(
+        (k.left, k.right),
+        (Tangent::Linear, Tangent::Linear),
+        "no handle grabbed"
+    );
+}
+
+/// Save as through the browser: the folder's dance listed, picked with a
+/// click; the window's title follows the file, and it is a recent file.
+#[test]
+fn save_as_browses_and_the_title_follows_the_file() {
+    use chorus::choreo::edit::Document;
+    let dir = temp_dir("browse");
+    let path = dir.join("dance.ron");
+    let other = dir.join("other.ron");
+    Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
+    Document::empty("other", 8.0, 4).save_as(&other).expect("save");
+    let mut h = author_harness(Document::open(&path).expect("open"), None);
+    h.run();
+    assert_eq!(h.state_mut().window_title(), "dance.ron — Chorus studio");
+    h.get_by_label("Save as…").click();
+    h.run();
+    h.get_by_label("other.ron").click();
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    assert_eq!(h.state_mut().author().doc.path(), Some(other.as_path()));
+    h.run();
+    assert_eq!(h.state_mut().window_title(), "other.ron — Chorus studio");
+    assert_eq!(h.state_mut().author().recent().first(), Some(&other));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Import offers a XAR's timelines (the importer's list) and imports the
+/// one picked, not only the one with the most keys.
+#[test]
+fn import_picks_a_timeline_of_a_xar() {
+    use chorus::studio::author::PathPurpose;
+    let xar = fixtures().join("nao_christmas_song.behavior.xar");
+    let mut h = author_harness(chorus::choreo::edit::Document::empty("new", 8.0, 4), None);
+    h.run();
+    h.state_mut()
+        .author()
+        .ask_path(PathPurpose::Import, &xar.display().to_string());
+    h.run();
+    h.get_by_role_and_label(egui::accesskit::Role::ComboBox, "Timeline:")
+        .click();
+    h.run();
+    h.get_by_label("#0 root/Hello (4.6 s, 75 keys)").click();
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    let d = h.state_mut().author().doc.dance().clone();
+    assert_eq!((d.tracks.len(), d.key_count()), (14, 75), "Hello, not Wipe Forehead");
+}
+
+/// The pose sliders fold by body part, every joint reachable.
+#[test]
+fn the_pose_sliders_are_grouped_by_body_part() {
+    let mut h = author_harness(long_doc(), None);
+    h.run();
+    // ("Head" is also the toolbar's button that stores the head.)
+    for part in ["Left arm", "Right arm", "Left leg", "Right leg"] {
+        h.get_by_label(part);
+    }
+    h.get_by_role_and_label(egui::accesskit::Role::Slider, "RElbowYaw");
+    let ankle = |h: &Harness<'static, Studio>| {
+        h.query_by_role_and_label(egui::accesskit::Role::Slider, "LAnkleRoll")
+            .is_some()
+    };
+    assert!(!ankle(&h), "the legs start folded");
+    // The arms folded make room for the leg in the panel's view.
+    h.get_by_label("Left arm").click();
+    h.get_by_label("Right arm").click();
+    h.run();
+    h.get_by_label("Left leg").click();
+    h.run();
+    assert!(ankle(&h), "unfolded");
+    h.get_by_label("Left leg").click();
+    h.run();
+    assert!(!ankle(&h), "folded again");
 }

@@ -83,7 +83,8 @@ pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, Impo
 
 /// Every timeline of a `.xar` or a `.crg` file, in document order (what
 /// `chorus import --list` prints and the studio's import offers); a
-/// Python export has none to choose from (empty).
+/// Python export has none to choose from (empty). A file by another name
+/// is read as XAR.
 pub fn list_file(path: &Path) -> Result<Vec<TimelineSummary>, ImportError> {
     let bytes = std::fs::read(path).map_err(|source| ImportError::Read {
         path: path.to_path_buf(),
@@ -97,11 +98,12 @@ pub fn list_file(path: &Path) -> Result<Vec<TimelineSummary>, ImportError> {
     if name.ends_with(".crg") {
         let xar = crg_behavior(&bytes, &origin)?;
         list_xar(&xar, &format!("{origin}:behavior.xar"))
-    } else if name.ends_with(".xar") {
+    } else if name.ends_with(".py") {
+        Ok(Vec::new())
+    } else {
+        // A .xar, or a behavior file by another name: read as XAR.
         let text = String::from_utf8(bytes).map_err(|_| invalid(&origin, "not UTF-8 text"))?;
         list_xar(&text, &origin)
-    } else {
-        Ok(Vec::new())
     }
 }
 

@@ -32,6 +32,94 @@ pub const MIN_KEY_GAP_S: f64 = 1e-4;
 /// The shortest a Bézier handle reaches along time, s (a frame's tenth).
 pub const MIN_HANDLE_S: f64 = 0.004;
 
+/// The longest dance, s (an hour).
+pub const MAX_DURATION_S: f64 = 3_600.0;
+
+/// A dance's frame, as the dance dialog edits it: everything but its keys.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Its name.
+    pub name: String,
+    /// Its length, s.
+    pub duration_s: f64,
+    /// The oscillator cycles it spans.
+    pub cycles: u32,
+    /// Its tempo, when it gives one (else the music's beat map is used).
+    pub bpm: Option<f64>,
+    /// Its music file, relative to the dance's file (empty: none).
+    pub music_file: String,
+    /// Where the dance's time 0 is in the music, s.
+    pub offset_s: f64,
+}
+
+impl Frame {
+    /// The frame of `d`.
+    pub fn of(d: &Choreography) -> Self {
+        Self {
+            name: d.name.clone(),
+            duration_s: d.duration_s,
+            cycles: d.cycles,
+            bpm: d.music.as_ref().and_then(|m| m.bpm),
+            music_file: d.music.as_ref().map(|m| m.file.clone()).unwrap_or_default(),
+            offset_s: d.music.as_ref().map_or(0.0, |m| m.offset_s),
+        }
+    }
+
+    /// The music section it gives (with `grid`, a corrected beat grid).
+    pub fn music(&self, grid: Option<BeatGrid>) -> Option<Music> {
+        (!self.music_file.trim().is_empty() || self.bpm.is_some() || self.offset_s != 0.0).then(|| Music {
+            file: self.music_file.trim().to_string(),
+            bpm: self.bpm,
+            offset_s: self.offset_s,
+            grid,
+        })
+    }
+
+    /// A new, empty dance in this frame.
+    pub fn new_dance(&self) -> Choreography {
+        Choreography {
+            format: 1,
+            name: self.name.trim().to_string(),
+            robot: super::model::NAO_H25.to_string(),
+            duration_s: self.duration_s,
+            cycles: self.cycles,
+            music: self.music(None),
+            tracks: Vec::new(),
+        }
+    }
+
+    /// What is wrong with it, field by field (nothing: it can be set).
+    pub fn problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.name.trim().is_empty() {
+            out.push("name: empty".to_string());
+        }
+        if !(self.duration_s > 0.0 && self.duration_s <= MAX_DURATION_S) {
+            out.push(format!(
+                "length: {} s is not within 0 to {MAX_DURATION_S} s",
+                self.duration_s
+            ));
+        }
+        if self.cycles == 0 || self.cycles > 100_000 {
+            out.push(format!("cycles: {} is not within 1 to 100000", self.cycles));
+        } else if self.duration_s > 0.0 {
+            let period = self.duration_s / f64::from(self.cycles);
+            if !(0.2..=60.0).contains(&period) {
+                out.push(format!("cycles: a cycle of {period:.3} s (keep it within 0.2 to 60 s)"));
+            }
+        }
+        if let Some(bpm) = self.bpm {
+            if !(20.0..=400.0).contains(&bpm) {
+                out.push(format!("tempo: {bpm} BPM is not within 20 to 400"));
+            }
+        }
+        if !self.offset_s.is_finite() || self.offset_s.abs() > MAX_DURATION_S {
+            out.push(format!("music offset: {} s", self.offset_s));
+        }
+        out
+    }
+}
+
 /// A key: the track's index in the dance and the key's in the track.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct KeyRef {
@@ -552,11 +640,60 @@ impl Document {
                 k.left = left;
                 k.right = right;
             }
+            // Written last, so that onto another key's time the key typed
+            // is the one that stays.
+            let k = tr.keys.remove(r.key);
+            tr.keys.push(k);
             let mut sel = keep.clone();
             sel.push((r.track, k.t));
             (sel, format!("{name} key set: {:.3} s, {:.4}", k.t, k.v))
         });
         line
+    }
+
+    /// Sets the dance's frame, as the dance dialog does: its name, length,
+    /// cycles and music (file, tempo, offset). Keys past a shorter end are
+    /// removed (an undo brings them back); a corrected beat grid stays
+    /// while the music file does. One undo step.
+    pub fn set_frame(&mut self, frame: &Frame) -> String {
+        if let Some(problem) = frame.problems().into_iter().next() {
+            return format!("dance not changed: {problem}");
+        }
+        let f = frame.clone();
+        self.apply(move |d| {
+            let dropped: usize = d
+                .tracks
+                .iter()
+                .map(|t| t.keys.iter().filter(|k| k.t > f.duration_s + 1e-9).count())
+                .sum();
+            for t in &mut d.tracks {
+                t.keys.retain(|k| k.t <= f.duration_s + 1e-9);
+            }
+            d.tracks.retain(|t| !t.keys.is_empty());
+            d.name = f.name.trim().to_string();
+            d.duration_s = f.duration_s;
+            d.cycles = f.cycles;
+            let grid = d
+                .music
+                .as_ref()
+                .filter(|m| m.file == f.music_file.trim())
+                .and_then(|m| m.grid.clone());
+            d.music = f.music(grid);
+            let mut line = format!(
+                "dance: {}, {:.2} s, {} cycles of {:.3} s",
+                d.name,
+                d.duration_s,
+                d.cycles,
+                d.period_s()
+            );
+            if dropped > 0 {
+                let keys = if dropped == 1 { "key" } else { "keys" };
+                line.push_str(&format!(
+                    "; {dropped} {keys} past the end removed (undo brings them back)"
+                ));
+            }
+            (Vec::new(), line)
+        })
     }
 
     // ----- files -----
@@ -854,12 +991,72 @@ mod tests {
         d.set_key(KeyRef { track: tr, key: 1 }, Some(99.0), Some(9.0), None);
         let k = d.dance().tracks[tr].keys[1];
         assert_eq!((k.t, k.v), (8.0, Joint::LShoulderRoll.spec().max));
+        // Onto the other key's time: the one typed stays.
+        d.set_key(KeyRef { track: tr, key: 1 }, Some(2.0), Some(0.3), None);
+        let keys = &d.dance().tracks[tr].keys;
+        assert_eq!(keys.len(), 1);
+        assert_eq!((keys[0].t, keys[0].v), (2.0, 0.3));
+        d.undo();
         let before = d.dance().clone();
         d.set_key(KeyRef { track: tr, key: 1 }, Some(f64::NAN), None, None);
         assert_eq!(d.dance(), &before);
         d.undo();
         d.undo();
         assert_eq!(d.dance().tracks[tr].keys[0].t, 1.0);
+    }
+
+    /// The dance dialog's edit: a shorter dance loses the keys past its
+    /// end (one undo brings them back), a bad frame changes nothing.
+    #[test]
+    fn a_frame_sets_length_cycles_and_music_in_one_step() {
+        let mut d = doc();
+        let mut f = Frame::of(d.dance());
+        assert!(f.problems().is_empty());
+        f.name = "shorter".into();
+        f.duration_s = 1.5;
+        f.cycles = 3;
+        f.bpm = Some(96.0);
+        f.music_file = "song.ogg".into();
+        let line = d.set_frame(&f);
+        assert!(line.contains("1 key past the end removed"), "{line}");
+        let dance = d.dance();
+        assert_eq!(
+            (dance.name.as_str(), dance.duration_s, dance.cycles),
+            ("shorter", 1.5, 3)
+        );
+        assert_eq!(dance.key_count(), 2);
+        let m = dance.music.clone().expect("music");
+        assert_eq!((m.file.as_str(), m.bpm), ("song.ogg", Some(96.0)));
+        d.undo();
+        assert_eq!((d.dance().duration_s, d.dance().key_count()), (8.0, 3));
+        let before = d.dance().clone();
+        for bad in [
+            Frame {
+                duration_s: 0.0,
+                ..f.clone()
+            },
+            Frame { cycles: 0, ..f.clone() },
+            Frame {
+                cycles: 100,
+                ..f.clone()
+            },
+            Frame {
+                bpm: Some(1.0),
+                ..f.clone()
+            },
+            Frame {
+                name: " ".into(),
+                ..f.clone()
+            },
+            Frame {
+                duration_s: f64::NAN,
+                ..f.clone()
+            },
+        ] {
+            assert!(!bad.problems().is_empty(), "{bad:?}");
+            assert!(d.set_frame(&bad).starts_with("dance not changed"));
+            assert_eq!(d.dance(), &before);
+        }
     }
 
     /// A handle dragged onto its key keeps a length along time.

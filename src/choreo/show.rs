@@ -12,6 +12,7 @@
 //!     (dance: Some("solo.ron"), mirror: false),
 //!   ],
 //!   places: ["nao3", "nao1", "nao2"],
+//!   floor: [(0.0, -0.6), (0.0, 0.6), (-0.9, 0.0)],
 //! )
 //! ```
 
@@ -22,6 +23,9 @@ use serde::{Deserialize, Serialize};
 use super::file::{self, FileError};
 use super::model::{Choreography, Tangent, Track};
 use super::nao::Joint;
+
+/// How far from the stage's centre a place may stand, m.
+pub const MAX_FLOOR_M: f64 = 50.0;
 
 /// One robot's part.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -53,6 +57,11 @@ pub struct Show {
     /// first place after them.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub places: Vec<String>,
+    /// Where each place stands on the floor, place by place from the
+    /// first, as (x, y) in metres: x towards the audience, y to the
+    /// robots' left. Places past the list stand on the studio's grid.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub floor: Vec<(f64, f64)>,
 }
 
 impl Show {
@@ -62,7 +71,21 @@ impl Show {
             path: path.to_path_buf(),
             source,
         })?;
-        Ok(crate::fsutil::parse_ron::<Show>(&text, &path.display().to_string())?)
+        let show = crate::fsutil::parse_ron::<Show>(&text, &path.display().to_string())?;
+        // A well-formed lie: a place a kilometre off, or not a number,
+        // would throw the 3D view's framing away.
+        if let Some((i, (x, y))) = show
+            .floor
+            .iter()
+            .enumerate()
+            .find(|(_, (x, y))| !(x.abs() <= MAX_FLOOR_M && y.abs() <= MAX_FLOOR_M))
+        {
+            return Err(FileError::Format(format!(
+                "{}: floor[{i}]: ({x}, {y}) is off the stage (each within ±{MAX_FLOOR_M} m)",
+                path.display()
+            )));
+        }
+        Ok(show)
     }
 
     /// Saves it atomically.
@@ -188,10 +211,21 @@ mod tests {
                 },
             ],
             places: vec!["nao3".into(), "nao1".into()],
+            floor: vec![(0.5, -0.25), (0.0, 1.0)],
         };
         let path = dir.join("show.ron");
         show.save(&path).expect("save");
         let back = Show::load(&path).expect("load");
+        assert_eq!(back.floor, show.floor);
+        // A place off the stage is refused, with where it is.
+        let far = Show {
+            floor: vec![(0.0, 0.0), (2.0e3, 0.0)],
+            ..show.clone()
+        };
+        let far_path = dir.join("far.ron");
+        far.save(&far_path).expect("save");
+        let e = Show::load(&far_path).expect_err("off the stage").to_string();
+        assert!(e.contains("floor[1]") && e.contains("2000"), "{e}");
         assert_eq!(back, show);
         let (main, roles) = back.dances(&path).expect("dances");
         assert_eq!(roles.len(), 2);

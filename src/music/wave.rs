@@ -3,7 +3,7 @@
 //! the peak over any span is read from two or three numbers, however far
 //! the view is zoomed out. Pure.
 
-/// The finest bin, s.
+/// The finest bin, s (to the nearest whole frame at the recording's rate).
 pub const BIN_S: f64 = 0.005;
 
 /// The peak |sample| of every [`BIN_S`] of a recording, and its mipmap.
@@ -11,6 +11,8 @@ pub const BIN_S: f64 = 0.005;
 pub struct Outline {
     /// `levels[0]`: one peak per bin; `levels[l]`: per 2^l bins.
     levels: Vec<Vec<f32>>,
+    /// One finest bin, s: whole frames, so exactly what the bins hold.
+    bin_s: f64,
     duration_s: f64,
 }
 
@@ -20,7 +22,8 @@ impl Outline {
     pub fn new(samples: &[f32], rate: u32, channels: u16) -> Self {
         let rate = rate.max(1);
         let channels = usize::from(channels.max(1));
-        let per_bin = ((f64::from(rate) * BIN_S).round() as usize).max(1) * channels;
+        let frames_per_bin = ((f64::from(rate) * BIN_S).round() as usize).max(1);
+        let per_bin = frames_per_bin * channels;
         let finest: Vec<f32> = samples
             .chunks(per_bin)
             .map(|c| {
@@ -38,6 +41,7 @@ impl Outline {
         }
         Self {
             levels,
+            bin_s: frames_per_bin as f64 / f64::from(rate),
             duration_s: (samples.len() / channels) as f64 / f64::from(rate),
         }
     }
@@ -56,8 +60,8 @@ impl Outline {
             return 0.0;
         }
         let n = self.levels[0].len();
-        let mut a = ((t0 / BIN_S).floor() as usize).min(n);
-        let mut b = ((t1 / BIN_S).ceil() as usize).min(n);
+        let mut a = ((t0 / self.bin_s).floor() as usize).min(n);
+        let mut b = ((t1 / self.bin_s).ceil() as usize).min(n);
         let mut peak = 0.0_f32;
         for level in &self.levels {
             if a >= b {
@@ -99,6 +103,20 @@ mod tests {
         assert_eq!(o.peak(0.0, 4.0), 0.8);
         assert_eq!(o.peak(5.0, 6.0), 0.0, "past the end");
         assert_eq!(o.peak(2.0, 1.0), 0.0, "an empty span");
+    }
+
+    /// At 44.1 kHz a bin is 221 frames (5.011 ms), not 5 ms: a click
+    /// 100 s in is read at 100 s, not a third of a second off.
+    #[test]
+    fn a_click_late_in_a_song_stays_on_its_time() {
+        let rate = 44_100;
+        let mut s = vec![0.0_f32; rate as usize * 120];
+        s[rate as usize * 100] = 0.9;
+        let o = Outline::new(&s, rate, 1);
+        assert_eq!(o.peak(99.99, 100.01), 0.9);
+        assert_eq!(o.peak(99.7, 99.98), 0.0);
+        assert_eq!(o.peak(100.02, 100.4), 0.0);
+        assert_eq!(o.peak(119.0, 120.0), 0.0, "the end is there");
     }
 
     /// A sine's peak is its amplitude, read from any span of a few periods.

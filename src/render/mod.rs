@@ -8,7 +8,7 @@ pub mod pose_drag;
 pub mod scene;
 
 pub use gpu::{adapters, GpuError, Headless, SceneRenderer, Target};
-pub use scene::{formation_position, push_robot, robot_color, Capsule, OrbitCamera};
+pub use scene::{formation_position, push_robot, robot_color, Capsule, Formation, OrbitCamera};
 
 use crate::choreo::Pose;
 
@@ -27,12 +27,22 @@ pub struct RobotView {
 }
 
 /// The capsules of a formation of `places` places (at least as many as
-/// the robots' places need), each robot at its place, in its colour.
+/// the robots' places need) on the grid, each robot at its place, in its
+/// colour.
 pub fn formation_capsules(robots: &[RobotView], places: usize) -> Vec<Capsule> {
-    let places = robots.iter().map(|r| r.place + 1).fold(places, usize::max);
+    formation_capsules_on(robots, &Formation::grid(places))
+}
+
+/// The capsules of the robots standing where `formation` puts their places.
+pub fn formation_capsules_on(robots: &[RobotView], formation: &Formation) -> Vec<Capsule> {
+    let places = robots.iter().map(|r| r.place + 1).fold(formation.places, usize::max);
+    let formation = Formation {
+        places,
+        floor: formation.floor.clone(),
+    };
     let mut out = Vec::with_capacity(robots.len() * scene::CAPSULES_PER_ROBOT);
     for r in robots {
-        let origin = formation_position(r.place, places);
+        let origin = formation.position(r.place);
         let from = out.len();
         push_robot(&mut out, &r.pose, origin, robot_color(r.place, r.dim));
         if r.fall > 0.0 {

@@ -68,8 +68,15 @@ impl OrbitCamera {
     /// and the distance at which the sphere round every robot (head to
     /// feet, with a margin) fits the narrower field of view.
     pub fn frame_all(&mut self, places: usize, aspect: f32) {
-        let (w, d) = formation_extent(places);
-        let centre = Vec3::new(front_row_x(places) - d / 2.0, 0.0, 0.29);
+        self.frame(&Formation::grid(places), aspect);
+    }
+
+    /// Frames every place of `formation`, as [`Self::frame_all`] does the
+    /// grid.
+    pub fn frame(&mut self, formation: &Formation, aspect: f32) {
+        let (lo, hi) = formation.bounds();
+        let (d, w) = (hi.x - lo.x, hi.y - lo.y);
+        let centre = (lo + hi) / 2.0;
         let radius = ((d / 2.0 + 0.3).powi(2) + (w / 2.0 + 0.3).powi(2) + 0.32f32.powi(2)).sqrt();
         let fov_x = 2.0 * ((self.fov_y / 2.0).tan() * aspect.max(0.1)).atan();
         let fov = self.fov_y.min(fov_x);
@@ -152,6 +159,45 @@ pub fn formation_position(i: usize, robots: usize) -> Vec3 {
         col as f32 * SPACING - w / 2.0,
         0.0,
     )
+}
+
+/// Where each place of a formation stands: where the show set it on the
+/// floor, else on the grid of [`formation_position`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Formation {
+    /// The places (at least).
+    pub places: usize,
+    /// The show's floor positions, place by place from the first: x
+    /// towards the audience, y to the robots' left, m.
+    pub floor: Vec<[f32; 2]>,
+}
+
+impl Formation {
+    /// `places` places on the grid.
+    pub fn grid(places: usize) -> Self {
+        Self {
+            places,
+            floor: Vec::new(),
+        }
+    }
+
+    /// Where place `i` stands (its torso's ground point).
+    pub fn position(&self, i: usize) -> Vec3 {
+        match self.floor.get(i) {
+            Some([x, y]) if x.is_finite() && y.is_finite() => Vec3::new(*x, *y, 0.0),
+            _ => formation_position(i, self.places.max(i + 1)),
+        }
+    }
+
+    /// The corners of the ground every place stands on.
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        (0..self.places.max(1).max(self.floor.len()))
+            .map(|i| self.position(i))
+            .fold(
+                (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+                |(lo, hi), p| (lo.min(p), hi.max(p)),
+            )
+    }
 }
 
 fn formation_columns(robots: usize) -> usize {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use super::files::{self, Remembered};
 use super::timeline::{self, Backdrop, TimelineState, Units};
 use crate::choreo::edit::{
-    newer_recovery, orphaned_untitled_recoveries, untitled_recovery_dir, Clipboard, Document, KeyRef,
+    newer_recovery, orphaned_untitled_recoveries, untitled_recovery_dir, Clipboard, Document, Frame, KeyRef,
 };
 use crate::choreo::model::resolved_handles;
 use crate::choreo::nao::{head_pitch_range, Joint, Part, Pose, ALL};
@@ -44,8 +44,8 @@ pub struct MusicLink<'a> {
 /// What drives the by-time preview's playhead.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum PreviewClock {
-    /// The music, playing from the playhead.
-    Music,
+    /// The music, playing from the playhead; its position last read, s.
+    Music { last: f64 },
     /// The studio's clock: the playhead was `from` at `at`.
     Wall { at: f64, from: f64 },
 }
@@ -59,6 +59,10 @@ enum Dialog {
     Unsaved { then: Pending },
     /// A recovery file newer than the document.
     Recover { recovery: PathBuf },
+    /// The dance's frame: for a new dance, or the one open.
+    Dance { new: bool, frame: Frame },
+    /// Another file is there: write over it?
+    Overwrite { to: PathBuf },
     /// The dance has errors: save it all the same (to `to`, or its own
     /// file)? The robot agent refuses such a dance.
     Broken { errors: usize, to: Option<PathBuf> },
@@ -78,7 +82,8 @@ pub enum PathPurpose {
 /// What waits on the unsaved-changes question.
 #[derive(Debug, Clone, PartialEq)]
 enum Pending {
-    New,
+    /// A new dance in this frame.
+    New(Frame),
     Open(PathBuf),
     /// A Choregraphe file, and the timeline wanted (`#N`; None: the one
     /// with the most keys).
@@ -109,7 +114,8 @@ pub struct Author {
     dialog: Option<Dialog>,
     /// The inspector's field being dragged or typed: the key and its time
     /// and value so far (one edit when it is let go).
-    inspecting: Option<(KeyRef, f64, f64)>,
+    /// (And the document's revision then: an edit meanwhile drops it.)
+    inspecting: Option<(KeyRef, f64, f64, u64)>,
     /// The document's revision the last frame saw.
     seen_revision: u64,
     /// The by-time preview's clock, while it plays.
@@ -126,6 +132,8 @@ pub struct Author {
     import_pick: Option<usize>,
     /// The playhead as that clock last set it.
     clock_playhead: f64,
+    /// By phase, the music plays (the playhead moves).
+    phase_moving: bool,
     /// The window may close (asked and answered).
     pub close_confirmed: bool,
 }
@@ -161,6 +169,7 @@ impl Author {
             import_timelines: None,
             import_pick: None,
             clock_playhead: 0.0,
+            phase_moving: false,
             close_confirmed: false,
         }
     }
@@ -282,16 +291,19 @@ impl Author {
                 // The playhead moved by hand (a click, Home, an arrow): the
                 // clock starts again from there.
                 if self.preview_clock.is_some() && self.playhead != self.clock_playhead {
-                    self.preview_clock = None;
+                    self.stop_preview_clock(music.as_ref());
                 }
                 self.advance_by_time(now, music.as_ref(), duration);
                 self.clock_playhead = self.playhead;
             }
             Preview::Phase => {
                 self.stop_preview_clock(music.as_ref());
+                self.phase_moving = false;
                 if let Some(m) = &music {
                     use crate::music::playback::MusicClock as _;
-                    let pos = m.transport.reading().position_s;
+                    let r = m.transport.reading();
+                    self.phase_moving = r.playing;
+                    let pos = r.position_s;
                     let turns = pos / period;
                     let k = turns.floor().rem_euclid(f64::from(cycles));
                     self.playhead = (k + turns.fract()) * period;
@@ -304,78 +316,69 @@ impl Author {
     /// One frame of the by-time preview: the music drives the playhead
     /// where it covers it, else the studio's clock.
     fn advance_by_time(&mut self, now: f64, music: Option<&MusicLink<'_>>, duration: f64) {
-        let music_time = |p: f64, m: &MusicLink<'_>| {
+        use crate::music::playback::MusicClock as _;
+        // The music covers dance time p (with a margin before its end).
+        let covers = |p: f64, m: &MusicLink<'_>| {
             let t = p + m.offset_s;
-            (t >= 0.0 && t < m.transport.duration_s() - 0.05).then_some(t)
+            t >= 0.0 && t < m.transport.duration_s() - 0.05
         };
-        match (music, self.preview_clock) {
-            // Starting: the music from the playhead, where it has some.
-            (Some(m), None) => {
-                if let Some(t) = music_time(self.playhead, m) {
-                    m.transport.seek(t);
-                    m.transport.play();
-                    self.preview_clock = Some(PreviewClock::Music);
-                } else {
-                    self.preview_clock = Some(PreviewClock::Wall {
-                        at: now,
-                        from: self.playhead,
-                    });
-                }
-            }
-            (None, None) => {
-                self.preview_clock = Some(PreviewClock::Wall {
-                    at: now,
-                    from: self.playhead,
-                })
-            }
-            (Some(m), Some(PreviewClock::Music)) => {
-                use crate::music::playback::MusicClock as _;
+        // Where the clock that drives the playhead puts it now.
+        let mut p = match (self.preview_clock, music) {
+            (None, _) | (Some(PreviewClock::Music { .. }), None) => self.playhead,
+            (Some(PreviewClock::Wall { at, from }), _) => from + (now - at).max(0.0),
+            (Some(PreviewClock::Music { last }), Some(m)) => {
                 let r = m.transport.reading();
                 if !r.playing {
                     // Paused from the transport: the preview stops there.
                     self.playing = false;
+                    self.preview_clock = None;
+                    return;
+                }
+                if r.position_s + 1e-3 < last {
+                    // The music went round (it loops): it ended, and the
+                    // dance goes on from the music's end on the studio's clock.
+                    m.transport.duration_s() - m.offset_s
                 } else {
-                    let p = r.position_s - m.offset_s;
-                    if p >= duration || music_time(p, m).is_none() {
-                        // The dance's (or the music's) end: from the top.
-                        self.playhead = 0.0;
-                        self.preview_clock = None;
-                        m.transport.pause();
-                    } else {
-                        self.playhead = p.max(0.0);
-                    }
+                    r.position_s - m.offset_s
                 }
             }
-            (_, Some(PreviewClock::Wall { at, from })) => {
-                let p = from + (now - at).max(0.0);
-                if p >= duration {
-                    self.playhead = p.rem_euclid(duration);
-                    // A new lap: the music joins in again where it can.
-                    self.preview_clock = if music.is_some() {
-                        None
-                    } else {
-                        Some(PreviewClock::Wall {
-                            at: now,
-                            from: self.playhead,
-                        })
-                    };
-                } else {
-                    self.playhead = p;
+        };
+        if p >= duration {
+            // A new lap, from the top.
+            p = p.rem_euclid(duration);
+            self.stop_preview_clock(music);
+        }
+        self.playhead = p.max(0.0);
+        // Which clock drives it from here: the music where it covers the
+        // playhead, else the studio's.
+        match music.filter(|m| covers(p, m)) {
+            Some(m) => {
+                if !matches!(self.preview_clock, Some(PreviewClock::Music { .. })) {
+                    m.transport.seek(p + m.offset_s);
+                    m.transport.play();
                 }
+                self.preview_clock = Some(PreviewClock::Music { last: p + m.offset_s });
             }
-            (None, Some(PreviewClock::Music)) => {
-                self.preview_clock = Some(PreviewClock::Wall {
-                    at: now,
-                    from: self.playhead,
-                });
+            None => {
+                if !matches!(self.preview_clock, Some(PreviewClock::Wall { .. })) {
+                    self.stop_preview_clock(music);
+                    self.preview_clock = Some(PreviewClock::Wall { at: now, from: p });
+                }
             }
         }
+    }
+
+    /// Stops the preview by time (leaving the editor): the music it played
+    /// stops with it.
+    pub fn stop_preview(&mut self, music: Option<MusicLink<'_>>) {
+        self.playing = false;
+        self.stop_preview_clock(music.as_ref());
     }
 
     /// The by-time preview stopped: the music it played stops with it.
     fn stop_preview_clock(&mut self, music: Option<&MusicLink<'_>>) {
         if let Some(clock) = self.preview_clock.take() {
-            if let (PreviewClock::Music, Some(m)) = (clock, music) {
+            if let (PreviewClock::Music { .. }, Some(m)) = (clock, music) {
                 m.transport.pause();
             }
         }
@@ -444,11 +447,10 @@ impl Author {
 
     fn run(&mut self, p: Pending) -> String {
         match p {
-            Pending::New => {
-                let d = self.doc.dance();
-                self.doc = Document::empty("untitled", d.duration_s, d.cycles);
+            Pending::New(frame) => {
+                self.doc = Document::new(frame.new_dance(), None);
                 self.playhead = 0.0;
-                "new dance".into()
+                format!("new dance: {}", frame.name.trim())
             }
             Pending::Open(path) => self.open(&path),
             Pending::Import(path, timeline) => {
@@ -599,8 +601,24 @@ impl Author {
                 None => "not saved yet (• : unsaved changes)".into(),
             });
             ui.separator();
-            if ui.button("New").on_hover_text("A new, empty dance").clicked() {
-                status = self.guarded(Pending::New);
+            if ui
+                .button("New…")
+                .on_hover_text("A new, empty dance: its name, length, cycles and music")
+                .clicked()
+            {
+                let mut frame = Frame::of(self.doc.dance());
+                frame.name = "untitled".into();
+                self.dialog = Some(Dialog::Dance { new: true, frame });
+            }
+            if ui
+                .button("Dance…")
+                .on_hover_text("This dance's name, length, cycles and music")
+                .clicked()
+            {
+                self.dialog = Some(Dialog::Dance {
+                    new: false,
+                    frame: Frame::of(self.doc.dance()),
+                });
             }
             if ui.button("Open…").clicked() {
                 self.path_dialog(PathPurpose::Open);
@@ -749,6 +767,10 @@ impl Author {
         });
         self.remembered.set_units(self.timeline.units);
         let selection: Vec<KeyRef> = self.doc.selection().iter().copied().collect();
+        // A field left mid-edit on a key no longer selected is forgotten.
+        if self.inspecting.is_some_and(|(k, ..)| !selection.contains(&k)) {
+            self.inspecting = None;
+        }
         if selection.is_empty() {
             ui.weak("no key selected: click or box-select keys in the time line");
             return None;
@@ -777,7 +799,7 @@ impl Author {
                     };
                     ui.label(joint.name());
                     let (mut t, mut v) = match self.inspecting {
-                        Some((k, t, v)) if k == r => (t, v),
+                        Some((k, t, v, rev)) if k == r && rev == self.doc.revision() => (t, v),
                         _ => (key.t, key.v),
                     };
                     let tr = ui
@@ -785,6 +807,11 @@ impl Author {
                             egui::DragValue::new(&mut t)
                                 .speed(FRAME_S)
                                 .range(0.0..=duration)
+                                // A typed value lands on Enter (or leaving the
+                                // field), not at every keystroke; a key drawn
+                                // past the range is shown as it is, not edited.
+                                .update_while_editing(false)
+                                .clamp_existing_to_range(false)
                                 .max_decimals(3)
                                 .suffix(" s"),
                         )
@@ -798,6 +825,8 @@ impl Author {
                             egui::DragValue::new(&mut shown)
                                 .speed((shi - slo) / 400.0)
                                 .range(slo..=shi)
+                                .update_while_editing(false)
+                                .clamp_existing_to_range(false)
                                 .max_decimals(if units == Units::Degrees { 2 } else { 4 })
                                 .suffix(units.suffix(joint)),
                         )
@@ -811,11 +840,17 @@ impl Author {
                     }
                     for resp in [&tr, &vr] {
                         if resp.changed() {
-                            self.inspecting = Some((r, t, v));
+                            self.inspecting = Some((r, t, v, self.doc.revision()));
                         }
                         // A typed value lands when typed, a drag when let go.
                         if (resp.changed() && !resp.dragged()) || resp.drag_stopped() {
-                            commit = self.inspecting.take().filter(|(k, _, _)| *k == r).or(Some((r, t, v)));
+                            let revision = self.doc.revision();
+                            commit = self
+                                .inspecting
+                                .take()
+                                .filter(|(k, _, _, rev)| *k == r && *rev == revision)
+                                .map(|(k, t, v, _)| (k, t, v))
+                                .or(Some((r, t, v)));
                         }
                     }
                     let current = (kind(key.left), kind(key.right));
@@ -1041,7 +1076,12 @@ impl Author {
             period_s: self.doc.dance().period_s(),
             music,
         };
-        self.timeline.running = self.playing || self.preview == Preview::Phase;
+        // Follow only while the preview moves the playhead: a paused music
+        // leaves the view where the user puts it.
+        self.timeline.running = match self.preview {
+            Preview::Time => self.playing,
+            Preview::Phase => self.phase_moving,
+        };
         let mut status = None;
         egui::ScrollArea::vertical()
             .id_salt("dope-sheet")
@@ -1179,7 +1219,15 @@ impl Author {
                             let timeline = self.import_pick.map(|i| format!("#{i}"));
                             self.guarded(Pending::Import(path, timeline))
                         }
-                        PathPurpose::SaveAs => Some(self.save_checked(Some(path))),
+                        PathPurpose::SaveAs => {
+                            let other = path.exists() && self.doc.path() != Some(path.as_path());
+                            if other {
+                                self.dialog = Some(Dialog::Overwrite { to: path });
+                                Some("that file exists: write over it?".into())
+                            } else {
+                                Some(self.save_checked(Some(path)))
+                            }
+                        }
                     };
                     close = true;
                 }
@@ -1189,6 +1237,134 @@ impl Author {
                     self.import_pick = None;
                 }
                 keep = Dialog::Path { purpose, text };
+            }
+            Dialog::Dance { new, mut frame } => {
+                let mut accept = false;
+                egui::Window::new(if new { "New dance" } else { "Dance" })
+                    .collapsible(false)
+                    .show(ctx, |ui| {
+                        egui::Grid::new("dance-frame").num_columns(2).show(ui, |ui| {
+                            let l = ui.label("Name");
+                            ui.text_edit_singleline(&mut frame.name).labelled_by(l.id);
+                            ui.end_row();
+                            let l = ui.label("Length");
+                            ui.add(
+                                egui::DragValue::new(&mut frame.duration_s)
+                                    .speed(FRAME_S)
+                                    .range(FRAME_S..=crate::choreo::edit::MAX_DURATION_S)
+                                    .max_decimals(2)
+                                    .suffix(" s"),
+                            )
+                            .labelled_by(l.id);
+                            ui.end_row();
+                            let l = ui.label("Cycles");
+                            ui.horizontal(|ui| {
+                                ui.add(egui::DragValue::new(&mut frame.cycles).range(1..=100_000))
+                                    .labelled_by(l.id);
+                                ui.weak(format!(
+                                    "a cycle of {:.3} s",
+                                    frame.duration_s / f64::from(frame.cycles.max(1))
+                                ));
+                            });
+                            ui.end_row();
+                            let l = ui.label("Tempo");
+                            ui.horizontal(|ui| {
+                                let mut own = frame.bpm.is_some();
+                                ui.checkbox(&mut own, "the dance's own")
+                                    .on_hover_text("Off: the beat map found in the music (or corrected by hand)");
+                                if own {
+                                    let mut bpm = frame.bpm.unwrap_or(120.0);
+                                    ui.add(
+                                        egui::DragValue::new(&mut bpm)
+                                            .range(20.0..=400.0)
+                                            .max_decimals(2)
+                                            .suffix(" BPM"),
+                                    )
+                                    .labelled_by(l.id);
+                                    frame.bpm = Some(bpm);
+                                } else {
+                                    frame.bpm = None;
+                                    ui.weak("from the music's beat map");
+                                }
+                            });
+                            ui.end_row();
+                            let l = ui.label("Music file");
+                            ui.text_edit_singleline(&mut frame.music_file)
+                                .labelled_by(l.id)
+                                .on_hover_text("WAV, OGG, MP3 or FLAC, relative to the dance's file (empty: none)");
+                            ui.end_row();
+                            let l = ui.label("Music offset");
+                            ui.add(
+                                egui::DragValue::new(&mut frame.offset_s)
+                                    .speed(0.01)
+                                    .max_decimals(3)
+                                    .suffix(" s"),
+                            )
+                            .labelled_by(l.id)
+                            .on_hover_text("Where the dance's time 0 is in the music");
+                            ui.end_row();
+                        });
+                        let problems = frame.problems();
+                        for p in &problems {
+                            ui.colored_label(egui::Color32::from_rgb(230, 80, 70), p);
+                        }
+                        if !new {
+                            let past: usize = self
+                                .doc
+                                .dance()
+                                .tracks
+                                .iter()
+                                .map(|t| t.keys.iter().filter(|k| k.t > frame.duration_s + 1e-9).count())
+                                .sum();
+                            if past > 0 {
+                                ui.colored_label(
+                                    egui::Color32::from_rgb(235, 170, 40),
+                                    if past == 1 {
+                                        "1 key lies past the new end: it goes (undo brings it back)".to_string()
+                                    } else {
+                                        format!("{past} keys lie past the new end: they go (undo brings them back)")
+                                    },
+                                );
+                            }
+                        }
+                        ui.horizontal(|ui| {
+                            if ui.add_enabled(problems.is_empty(), egui::Button::new("OK")).clicked() {
+                                accept = true;
+                            }
+                            if ui.button("Cancel").clicked() {
+                                close = true;
+                            }
+                        });
+                    });
+                if accept {
+                    status = if new {
+                        self.guarded(Pending::New(frame.clone()))
+                    } else {
+                        Some(self.doc.set_frame(&frame))
+                    };
+                    close = true;
+                }
+                keep = Dialog::Dance { new, frame };
+            }
+            Dialog::Overwrite { to } => {
+                egui::Window::new("Write over the file?")
+                    .collapsible(false)
+                    .show(ctx, |ui| {
+                        ui.label(format!(
+                            "{} exists. Its dance is lost if it is written over.",
+                            to.display()
+                        ));
+                        ui.horizontal(|ui| {
+                            if ui.button("Write over it").clicked() {
+                                status = Some(self.save_checked(Some(to.clone())));
+                                close = true;
+                            }
+                            if ui.button("Cancel").clicked() {
+                                status = Some("not saved".into());
+                                close = true;
+                            }
+                        });
+                    });
             }
             Dialog::Unsaved { then } => {
                 egui::Window::new("Unsaved changes").collapsible(false).show(ctx, |ui| {

@@ -123,7 +123,8 @@ pub fn list_folder(dir: &Path, extensions: &[&str]) -> Result<Vec<Entry>, String
             if name.starts_with('.') {
                 return None;
             }
-            let folder = e.file_type().is_ok_and(|t| t.is_dir());
+            // Through a link to a folder too.
+            let folder = std::fs::metadata(e.path()).is_ok_and(|m| m.is_dir());
             (folder || extensions.iter().any(|x| name.ends_with(x))).then_some(Entry { folder, name })
         })
         .collect();

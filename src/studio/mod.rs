@@ -25,7 +25,7 @@ use crate::music::playback::{Pcm, PlaybackOptions};
 use crate::protocol::auth::ShowKey;
 use crate::protocol::Role;
 use crate::quorum::ServerConfig;
-use crate::render::{formation_capsules, OrbitCamera, RobotView};
+use crate::render::{formation_capsules_on, OrbitCamera, RobotView};
 
 pub use transport::{Beats, Music};
 pub use view::{ViewCallback, ViewResources};
@@ -123,6 +123,8 @@ pub struct Studio {
     seen: BTreeMap<String, phase::Sighting>,
     gpu: bool,
     music: Option<Music>,
+    /// How the music plays (a new music file opens the same way).
+    audio: PlaybackOptions,
     /// Show (the live swarm) or Author (the dance's editor).
     pub mode: Mode,
     author: author::Author,
@@ -290,6 +292,7 @@ impl Studio {
         s.kappa = config.kappa;
         s.token = config.token;
         s.music = Some(music);
+        s.audio = config.audio.clone();
         let doc = crate::choreo::edit::Document::new(s.dance.clone(), config.dance_path);
         s = s.with_document(doc);
         s.operator = operator;
@@ -324,6 +327,10 @@ impl Studio {
             seen: BTreeMap::new(),
             gpu: false,
             music: None,
+            audio: PlaybackOptions {
+                silent: true,
+                ..PlaybackOptions::default()
+            },
             mode: Mode::Show,
             author: author::Author::new(crate::choreo::edit::Document::new(dance_for_author, None)),
             roles: roles::Roles::default(),
@@ -511,6 +518,13 @@ impl Studio {
 
     /// Edits `path` (or the studio's dance when None) in the Author mode.
     pub fn with_document(mut self, doc: crate::choreo::edit::Document) -> Self {
+        // A fixed studio (tests, snapshots) keeps an untitled dance's
+        // recovery file in a folder of its own, never in the user's.
+        let doc = if matches!(self.feed, Feed::Fixed(_)) {
+            doc.with_recovery_dir(&std::env::temp_dir().join(format!("chorus-fixed-recovery-{}", std::process::id())))
+        } else {
+            doc
+        };
         self.author = author::Author::new(doc);
         self.sync_dance();
         self
@@ -526,13 +540,61 @@ impl Studio {
         let revision = self.author.doc.revision();
         if revision != self.synced_revision {
             self.synced_revision = revision;
+            let file_of = |d: &Choreography| d.music.as_ref().map(|m| m.file.clone()).unwrap_or_default();
+            let before = file_of(&self.dance);
             self.dance = self.author.doc.dance().clone();
+            let file = file_of(&self.dance);
+            // A new music file (the dance dialog): the editor plays it,
+            // shows its outline and finds its beats.
+            if file != before && !file.is_empty() {
+                self.status = self.open_music(&file);
+            }
             self.sampler = Sampler::new(&self.dance);
             self.roles.main_changed(&self.dance);
             if let Some(m) = &mut self.music {
                 m.follow(self.dance.music.as_ref());
             }
         }
+    }
+
+    /// Opens the music `file` (relative to the dance's file) in place of
+    /// the music playing; a file that will not decode leaves the music as
+    /// it was and says why. The music's leader, when the studio runs it,
+    /// starts again on the new music.
+    fn open_music(&mut self, file: &str) -> String {
+        let dir = self
+            .author
+            .doc
+            .path()
+            .and_then(std::path::Path::parent)
+            .map(std::path::Path::to_path_buf)
+            .unwrap_or_default();
+        let path = dir.join(file);
+        let pcm = match crate::music::playback::decode_file(&path) {
+            Ok(pcm) => pcm,
+            Err(e) => return format!("music not opened: {e}"),
+        };
+        let seconds = pcm.duration_s();
+        let music = Music::open(pcm, path.display().to_string(), self.dance.music.as_ref(), &self.audio);
+        self.music = Some(music);
+        let period = self.dance.period_s();
+        if let Feed::Live {
+            server,
+            leader,
+            runs_leader: true,
+            leader_key,
+            ..
+        } = &mut self.feed
+        {
+            if let Some(music) = &self.music {
+                *leader = None;
+                match start_leader(*server, period, music, leader_key.clone()) {
+                    Ok(l) => *leader = Some(l),
+                    Err(e) => return format!("music opened, but its leader did not start: {e}"),
+                }
+            }
+        }
+        format!("music: {} ({seconds:.1} s)", path.display())
     }
 
     /// The beats of the music with their bars and counts, in dance time.
@@ -1295,6 +1357,15 @@ impl Studio {
         if let Some(line) = self.author.autosave_if_due() {
             self.status = line;
         }
+        if self.mode != Mode::Author && self.author.playing {
+            // Leaving the editor stops its preview (and the music it played).
+            let offset_s = self.music_offset();
+            let music = self.music.as_ref().map(|m| author::MusicLink {
+                transport: m.transport().as_ref(),
+                offset_s,
+            });
+            self.author.stop_preview(music);
+        }
         if self.mode == Mode::Author {
             let transport = self.music.as_ref().map(|m| m.transport().clone());
             let mut toggle = || {
@@ -1447,9 +1518,12 @@ impl Studio {
             let marks = self.dance_marks();
             let offset = self.music_offset();
             let outline = self.music.as_ref().map(|m| (m.outline(), offset));
+            // The time line takes at most 40 % of the height at first, so
+            // that the 3D view keeps room on a 720-line screen.
+            let timeline_h = (ui.available_height() * 0.4).clamp(200.0, 360.0);
             egui::Panel::bottom("chorus-timeline")
                 .resizable(true)
-                .default_size(360.0)
+                .default_size(timeline_h)
                 .show(ui, |ui| {
                     if let Some(line) = self.author.timelines(ui, &marks, outline) {
                         self.status = line;
@@ -1487,6 +1561,15 @@ impl Studio {
                                 self.status = self.open_show(&p);
                             }
                         });
+                        egui::CollapsingHeader::new("Formation")
+                            .default_open(false)
+                            .show(ui, |ui| {
+                                let places = self.formation_places();
+                                if let Some(l) = self.roles.formation_ui(ui, places) {
+                                    self.status = l;
+                                }
+                                ui.weak("Saved with the show (Roles, Save show).");
+                            });
                         ui.separator();
                         ui.heading("Validation");
                         self.author.findings(ui);
@@ -1519,20 +1602,27 @@ impl Studio {
             let solo = self.mode == Mode::Author && self.author.solo;
             // The formation's places: the same layout in both modes.
             let shown = if solo { 1 } else { self.formation_places() };
+            // Where they stand: the show's floor, else the grid (one robot
+            // alone stands in the middle).
+            let formation = if solo {
+                crate::render::Formation::grid(1)
+            } else {
+                self.roles.formation(shown)
+            };
             // Frame every robot: at the start, on F, and with the button.
             let aspect = rect.width() / rect.height().max(1.0);
             let frame_key = ui.input(|i| i.key_pressed(egui::Key::F) && i.modifiers.is_none())
                 && !ui.ctx().egui_wants_keyboard_input();
             // "One robot" on or off frames what is shown then.
             if self.frame_pending || frame_key || solo != self.framed_solo {
-                self.camera.frame_all(shown, aspect);
+                self.camera.frame(&formation, aspect);
                 self.frame_pending = false;
                 self.framed_solo = solo;
             }
             let view_proj = self.camera.view_proj(rect.width() / rect.height().max(1.0));
             let screen = (rect.width(), rect.height());
             let grips = if posing {
-                crate::render::pose_drag::grips(&self.author.pose(), crate::render::formation_position(0, shown))
+                crate::render::pose_drag::grips(&self.author.pose(), formation.position(0))
             } else {
                 Vec::new()
             };
@@ -1594,7 +1684,7 @@ impl Studio {
                 } else {
                     robots
                 };
-                let capsules = Arc::new(formation_capsules(&robots, shown));
+                let capsules = Arc::new(formation_capsules_on(&robots, &formation));
                 let size_px = (
                     (rect.width() * ppp).round() as u32,
                     (rect.height() * ppp).round() as u32,
@@ -1613,8 +1703,7 @@ impl Studio {
                     let Some(name) = self.roles.places().get(r.place) else {
                         continue;
                     };
-                    let head = crate::render::formation_position(r.place, shown.max(r.place + 1))
-                        + glam::Vec3::new(0.0, 0.0, 0.65);
+                    let head = formation.position(r.place) + glam::Vec3::new(0.0, 0.0, 0.65);
                     if let Some((x, y)) = crate::render::pose_drag::project(view_proj, head, screen) {
                         let at = egui::pos2(rect.left() + x, rect.top() + y);
                         if rect.contains(at) {

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use crate::choreo::show::{mirrored, Role, Show};
 use crate::choreo::{Choreography, Sampler};
+use crate::render::Formation;
 
 /// One robot's role and the sampler of what it dances.
 #[derive(Debug, Clone)]
@@ -23,6 +24,11 @@ pub struct Roles {
     /// The robots' names in formation order (a place, once taken, is that
     /// name's for the show: saved with it, kept when the robot leaves).
     places: Vec<String>,
+    /// Where the places stand on the floor (the first ones; the others on
+    /// the grid), as the show saves it.
+    floor: Vec<[f32; 2]>,
+    /// The place being dragged in the top view.
+    dragging: Option<usize>,
     /// The path fields of the panel.
     own_path: String,
     show_path: String,
@@ -83,6 +89,150 @@ impl Roles {
         self.places.len() - 1
     }
 
+    /// Where the places of a formation of `places` stand.
+    pub fn formation(&self, places: usize) -> Formation {
+        Formation {
+            places,
+            floor: self.floor.clone(),
+        }
+    }
+
+    /// Place `i` stands at `at` (x, y on the floor, m); the places before
+    /// it that had none keep where the grid of `places` put them.
+    pub fn set_position(&mut self, i: usize, at: [f32; 2], places: usize) {
+        let grid = self.formation(places.max(i + 1));
+        while self.floor.len() <= i {
+            let p = grid.position(self.floor.len());
+            self.floor.push([p.x, p.y]);
+        }
+        let m = crate::choreo::show::MAX_FLOOR_M as f32;
+        self.floor[i] = [at[0].clamp(-m, m), at[1].clamp(-m, m)];
+    }
+
+    /// The formation editor: the floor from above, the audience at the
+    /// bottom, each place a dot in its colour with its robot's name; drag a
+    /// dot to move the place (on a 5 cm grid). Returns a status line when a
+    /// place was moved or the grid restored.
+    pub fn formation_ui(&mut self, ui: &mut egui::Ui, places: usize) -> Option<String> {
+        let formation = self.formation(places);
+        let size = egui::vec2(ui.available_width().clamp(160.0, 420.0), 200.0);
+        let (rect, response) = ui.allocate_exact_size(size, egui::Sense::click_and_drag());
+        response.widget_info(|| egui::WidgetInfo::labeled(egui::Role::Canvas, true, "formation"));
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 2.0, egui::Color32::from_gray(24));
+        // A fixed scale while dragging, so the floor does not slide away
+        // under the pointer; else the places with a metre around them.
+        let (lo, hi) = formation.bounds();
+        let half = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0 + 1.0).max(2.0);
+        let scale = if self.dragging.is_some() {
+            ui.data(|d| d.get_temp::<f32>(response.id))
+                .unwrap_or(rect.height() / (2.0 * half))
+        } else {
+            (rect.height() - 24.0).min(rect.width() - 8.0) / (2.0 * half)
+        };
+        ui.data_mut(|d| d.insert_temp(response.id, scale));
+        let centre = if self.dragging.is_some() {
+            ui.data(|d| d.get_temp::<[f32; 2]>(response.id.with("centre")))
+                .unwrap_or([(lo.x + hi.x) / 2.0, (lo.y + hi.y) / 2.0])
+        } else {
+            [(lo.x + hi.x) / 2.0, (lo.y + hi.y) / 2.0]
+        };
+        ui.data_mut(|d| d.insert_temp(response.id.with("centre"), centre));
+        let mid = rect.center() - egui::vec2(0.0, 8.0);
+        // Seen from above, the robots facing the audience (down): their
+        // left (+y) is the screen's right.
+        let to_screen = |x: f32, y: f32| egui::pos2(mid.x + (y - centre[1]) * scale, mid.y + (x - centre[0]) * scale);
+        let to_floor = |p: egui::Pos2| [centre[0] + (p.y - mid.y) / scale, centre[1] + (p.x - mid.x) / scale];
+        // A line a metre.
+        let (f0, f1) = (to_floor(rect.left_top()), to_floor(rect.right_bottom()));
+        for m in (f0[0].floor() as i32)..=(f1[0].ceil() as i32) {
+            let y = to_screen(m as f32, 0.0).y;
+            painter.line_segment(
+                [egui::pos2(rect.left(), y), egui::pos2(rect.right(), y)],
+                egui::Stroke::new(0.5, egui::Color32::from_gray(if m == 0 { 70 } else { 40 })),
+            );
+        }
+        for m in (f0[1].floor() as i32)..=(f1[1].ceil() as i32) {
+            let x = to_screen(0.0, m as f32).x;
+            painter.line_segment(
+                [egui::pos2(x, rect.top()), egui::pos2(x, rect.bottom())],
+                egui::Stroke::new(0.5, egui::Color32::from_gray(if m == 0 { 70 } else { 40 })),
+            );
+        }
+        painter.text(
+            egui::pos2(rect.center().x, rect.bottom() - 2.0),
+            egui::Align2::CENTER_BOTTOM,
+            "audience (a line a metre)",
+            egui::FontId::proportional(10.0),
+            egui::Color32::from_gray(140),
+        );
+        let dots: Vec<egui::Pos2> = (0..places)
+            .map(|i| {
+                let p = formation.position(i);
+                to_screen(p.x, p.y)
+            })
+            .collect();
+        let mut status = None;
+        if response.drag_started() {
+            let origin = ui
+                .input(|i| i.pointer.press_origin())
+                .or(response.interact_pointer_pos());
+            self.dragging = origin.and_then(|o| {
+                dots.iter()
+                    .enumerate()
+                    .filter(|(_, d)| d.distance(o) <= 9.0)
+                    .min_by(|a, b| a.1.distance(o).total_cmp(&b.1.distance(o)))
+                    .map(|(i, _)| i)
+            });
+        }
+        let held = self.dragging;
+        let at = response.interact_pointer_pos().map(|p| {
+            let f = to_floor(p);
+            [(f[0] / 0.05).round() * 0.05, (f[1] / 0.05).round() * 0.05]
+        });
+        for (i, d) in dots.iter().enumerate() {
+            let d = match (held, at) {
+                (Some(h), Some(a)) if h == i => to_screen(a[0], a[1]),
+                _ => *d,
+            };
+            painter.circle(
+                d,
+                6.0,
+                place_colour(i, false),
+                egui::Stroke::new(1.0, egui::Color32::from_gray(10)),
+            );
+            let name = self.places.get(i).cloned().unwrap_or_else(|| format!("{}", i + 1));
+            painter.text(
+                d + egui::vec2(8.0, -6.0),
+                egui::Align2::LEFT_BOTTOM,
+                name,
+                egui::FontId::proportional(10.0),
+                egui::Color32::from_gray(210),
+            );
+        }
+        if response.drag_stopped() {
+            if let (Some(i), Some(a)) = (self.dragging.take(), at) {
+                self.set_position(i, a, places);
+                let who = self
+                    .places
+                    .get(i)
+                    .cloned()
+                    .unwrap_or_else(|| format!("place {}", i + 1));
+                status = Some(format!("{who} stands at x {:.2} m, y {:.2} m", a[0], a[1]));
+            }
+        }
+        if !self.floor.is_empty()
+            && ui
+                .small_button("Back to the grid")
+                .on_hover_text("Every place where the studio puts it")
+                .clicked()
+        {
+            self.floor.clear();
+            status = Some("every place on the grid".into());
+        }
+        status
+    }
+
     /// The names in formation order.
     pub fn places(&self) -> &[String] {
         &self.places
@@ -102,6 +252,7 @@ impl Roles {
                 })
                 .collect(),
             places: self.places.clone(),
+            floor: self.floor.iter().map(|[x, y]| (f64::from(*x), f64::from(*y))).collect(),
         }
     }
 
@@ -116,6 +267,7 @@ impl Roles {
             roles.set(main, i, r.clone(), own);
         }
         roles.places = show.places.clone();
+        roles.floor = show.floor.iter().map(|(x, y)| [*x as f32, *y as f32]).collect();
         Ok(roles)
     }
 

@@ -432,12 +432,9 @@ fn ruler(
             .into_iter()
             .find(|n| *n as f32 * px >= 26.0)
             .unwrap_or(1_024);
-        let first = (t0.max(0.0) / p).floor() as i64;
+        let first = ((t0.max(0.0) / p).floor() as i64).div_euclid(every) * every;
         let last = (t1.min(duration) / p).floor() as i64;
-        for k in first..=last.min(first + 2_000) {
-            if k % every != 0 {
-                continue;
-            }
+        for k in (first..=last).step_by(every as usize).take(2_000) {
             let x = axis.x(k as f64 * p);
             inside.line_segment(
                 [egui::pos2(x, lane(1.0)), egui::pos2(x, lane(2.0))],
@@ -807,7 +804,11 @@ pub fn dope_sheet(
     }
     if let (Some(drag), Some(p)) = (state.drag, response.interact_pointer_pos()) {
         match drag {
-            Drag::Playhead => *playhead = on_frame(axis.t(p.x), duration),
+            // Only when the pointer moves: a still pointer leaves a running
+            // preview (and its music) alone.
+            Drag::Playhead if response.drag_delta().x != 0.0 || response.drag_started() => {
+                *playhead = on_frame(axis.t(p.x), duration);
+            }
             Drag::Keys { grab_t, .. } => {
                 let mut to = axis.t(p.x).clamp(0.0, duration);
                 if state.snap && !modifiers.alt {
@@ -1074,12 +1075,24 @@ pub fn curve_view(
             let c = egui::pos2(axis.x(k.t), vy(v));
             if selected {
                 grips.push((c, Grip::Key));
-                for (right, h) in [(false, hl), (true, hr)] {
-                    let hp = egui::pos2(axis.x(k.t + h.0), vy(v + h.1));
-                    // A handle shorter than a grip (a Linear or Constant
-                    // side, an end key) is not drawn and cannot be grabbed.
-                    if hp.distance(c) < HIT + 1.0 {
-                        continue;
+                for (right, h, side) in [(false, hl, k.left), (true, hr, k.right)] {
+                    let mut hp = egui::pos2(axis.x(k.t + h.0), vy(v + h.1));
+                    let explicit = matches!(side, Tangent::Bezier(..));
+                    // A side with no handle (Linear, Constant, an end key's
+                    // outer side) shows none; an explicit handle shorter
+                    // than a grip is drawn a grip long, so it can always be
+                    // grabbed again, never over its key.
+                    let len = hp.distance(c);
+                    if len < HIT + 2.0 {
+                        if !explicit {
+                            continue;
+                        }
+                        let dir = if len > 1e-3 {
+                            (hp - c) / len
+                        } else {
+                            egui::vec2(if right { 1.0 } else { -1.0 }, 0.0)
+                        };
+                        hp = c + dir * (HIT + 2.0);
                     }
                     inside.line_segment([c, hp], egui::Stroke::new(1.0, egui::Color32::from_gray(150)));
                     inside.circle_filled(hp, 3.0, egui::Color32::from_gray(230));

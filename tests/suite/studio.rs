@@ -1632,8 +1632,10 @@ fn the_preview_by_time_plays_the_music_with_it() {
     let p = h.state_mut().author().playhead;
     let after = transport.reading().position_s;
     assert!(before >= 12.0 - 1e-6, "from the playhead: the music at {before}");
+    // The silent output's clock steps by its pulls: a reading can lag the
+    // one before by a pull's gap, never by a tenth of a second.
     assert!(
-        before - 1e-6 <= p && p <= after + 1e-6,
+        before - 0.1 <= p && p <= after + 0.1,
         "playhead {p} between {before} and {after}"
     );
     h.get_by_label("Stop").click();
@@ -1764,6 +1766,10 @@ fn save_as_browses_and_the_title_follows_the_file() {
     h.run();
     h.get_by_label("OK").click();
     h.run();
+    // It is another dance's file: asked first.
+    assert_eq!(h.state_mut().author().doc.path(), Some(path.as_path()));
+    h.get_by_label("Write over it").click();
+    h.run();
     assert_eq!(h.state_mut().author().doc.path(), Some(other.as_path()));
     h.run();
     assert_eq!(h.state_mut().window_title(), "other.ron — Chorus studio");
@@ -1819,4 +1825,203 @@ fn the_pose_sliders_are_grouped_by_body_part() {
     h.get_by_label("Left leg").click();
     h.run();
     assert!(!ankle(&h), "folded again");
+}
+
+/// The dance dialog: the open dance's length and cycles set exactly (a
+/// key past the new end goes, one undo brings it back); New asks for the
+/// name and frame of the new dance; a music file set there is opened: the
+/// editor plays it and draws it.
+#[test]
+fn the_dance_dialog_sets_the_frame_and_the_music() {
+    use chorus::choreo::edit::Document;
+    let dir = temp_dir("dance-dialog");
+    let path = dir.join("dance.ron");
+    long_doc().save_as(&path).expect("save");
+    // Four seconds of a click track beside it.
+    let rate = 22_050;
+    let clicks: Vec<f32> = (0..rate * 4)
+        .map(|i| if i % (rate / 2) < 40 { 0.8 } else { 0.0 })
+        .collect();
+    std::fs::write(dir.join("clicks.wav"), chorus::music::wav::encode(&clicks, rate as u32)).expect("wav");
+    let mut h = author_harness(Document::open(&path).expect("open"), None);
+    h.run();
+    h.get_by_label("Dance…").click();
+    h.run();
+    h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "Length")
+        .set_value_accesskit(30.0);
+    h.run();
+    h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "Cycles")
+        .set_value_accesskit(15.0);
+    h.run();
+    h.get_by_label("1 key lies past the new end: it goes (undo brings it back)");
+    let music = h.get_by_role_and_label(egui::accesskit::Role::TextInput, "Music file");
+    music.focus();
+    music.type_text("clicks.wav");
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    {
+        let d = h.state_mut().author().doc.dance().clone();
+        assert_eq!((d.duration_s, d.cycles, d.key_count()), (30.0, 15, 1));
+        assert_eq!(d.music.map(|m| m.file), Some("clicks.wav".to_string()));
+    }
+    let seconds = h.state_mut().music().expect("the music").transport().duration_s();
+    assert!((seconds - 4.0).abs() < 0.01, "clicks.wav opened: {seconds} s");
+    h.state_mut().author().doc.undo();
+    assert_eq!(h.state_mut().author().doc.dance().key_count(), 2, "undo");
+
+    // New: a dance of its own name and frame (the changes are discarded).
+    h.get_by_label("New…").click();
+    h.run();
+    let name = h.get_by_role_and_label(egui::accesskit::Role::TextInput, "Name");
+    name.focus();
+    name.type_text(" two");
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    h.get_by_label("Discard").click();
+    h.run();
+    let d = h.state_mut().author().doc.dance().clone();
+    assert_eq!((d.name.as_str(), d.key_count()), ("untitled two", 0));
+    assert_eq!(h.state_mut().author().doc.path(), None);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The formation editor: a place dragged in the top view stands there
+/// (on the 5 cm grid), in the show saved and in the 3D view's framing.
+#[test]
+fn a_place_dragged_in_the_formation_stands_there() {
+    let mut h = author_harness(long_doc(), None);
+    h.run();
+    h.get_by_label("Formation").click();
+    h.run();
+    let places = 8;
+    let canvas = h.get_by_label("formation").rect();
+    // The studio's grid of eight: two rows of four, 0.6 m apart.
+    let grid = chorus::render::Formation::grid(places);
+    let (lo, hi) = grid.bounds();
+    let half = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0 + 1.0).max(2.0);
+    let scale = (canvas.height() - 24.0).min(canvas.width() - 8.0) / (2.0 * half);
+    let centre = [(lo.x + hi.x) / 2.0, (lo.y + hi.y) / 2.0];
+    let mid = canvas.center() - egui::vec2(0.0, 8.0);
+    let screen = |x: f32, y: f32| egui::pos2(mid.x + (y - centre[1]) * scale, mid.y + (x - centre[0]) * scale);
+    let p0 = grid.position(0);
+    let from = screen(p0.x, p0.y);
+    let to = screen(1.2, 0.0);
+    h.drag_at(from);
+    h.run();
+    for k in 1..=4 {
+        h.hover_at(from + (to - from) * (k as f32 / 4.0));
+        h.run();
+    }
+    h.drop_at(to);
+    h.run();
+    let show = h.state_mut().show_file(
+        std::path::Path::new("/tmp/show.ron"),
+        std::path::Path::new("/tmp/dance.ron"),
+    );
+    let (x, y) = show.floor[0];
+    assert!((x - 1.2).abs() < 0.051 && y.abs() < 0.051, "place 1 at ({x}, {y})");
+    assert!(((x / 0.05) - (x / 0.05).round()).abs() < 1e-3, "on the 5 cm grid: {x}");
+    // The others stay where they stood.
+    let p1 = grid.position(1);
+    assert!((show.floor.get(1).map_or((f64::from(p1.x), f64::from(p1.y)), |p| *p).1 - f64::from(p1.y)).abs() < 1e-6);
+    // "Back to the grid" puts it back.
+    h.get_by_label("Back to the grid").click();
+    h.run();
+    let show = h.state_mut().show_file(
+        std::path::Path::new("/tmp/show.ron"),
+        std::path::Path::new("/tmp/dance.ron"),
+    );
+    assert!(show.floor.is_empty());
+}
+
+/// "One robot" frames that robot: the camera comes close (it showed a
+/// tiny distant figure), and back out with the formation.
+#[test]
+fn one_robot_is_framed_close() {
+    let mut h = author_harness(long_doc(), None);
+    h.run();
+    let all = h.state_mut().camera().distance;
+    h.get_by_label("One robot").click();
+    h.run();
+    let one = h.state_mut().camera().distance;
+    assert!(one < all * 0.6, "one robot at {one} m, the formation at {all} m");
+    h.get_by_label("One robot").click();
+    h.run();
+    assert!((h.state_mut().camera().distance - all).abs() < 1e-3);
+}
+
+/// The editor at 1280×720, the smallest size it is made for: every panel
+/// in view (a snapshot to look at).
+#[test]
+fn author_window_at_1280_by_720() {
+    use chorus::choreo::edit::Document;
+    let mut doc = Document::new(dance(), None);
+    let t = doc.track_of(chorus::choreo::Joint::LShoulderPitch).expect("track");
+    doc.select(doc.keys_in(&[t], 1.0, 2.0));
+    let mut h = studio_harness([1280.0, 720.0], move |rs| {
+        let mut s = Studio::fixed(fixed_snapshot(), dance(), Box::new(|| T0))
+            .with_music(paused_music())
+            .with_document(doc)
+            .with_gpu(Some(rs));
+        s.mode = chorus::studio::Mode::Author;
+        s
+    });
+    h.run();
+    for visible in [
+        "dope sheet",
+        "curve view",
+        "3D view",
+        "Store all",
+        "Validation",
+        "Selected keys",
+    ] {
+        let r = h.get_by_label(visible).rect();
+        // Its top left in the window (the time line scrolls below it).
+        assert!(
+            r.width() > 0.0 && r.min.x < 1240.0 && r.min.y < 700.0 && r.max.x <= 1280.0,
+            "{visible}: {r:?}"
+        );
+    }
+    h.snapshot_options("studio_author_720", &snapshot_options());
+}
+
+/// Typing a time into the inspector (as a choreographer does: click, type,
+/// Enter) lands once, on Enter: one undo step, and no key passed on the
+/// way is replaced (it was, at every keystroke).
+#[test]
+fn a_time_typed_in_the_inspector_is_one_edit() {
+    use chorus::choreo::Joint;
+    let mut doc = chorus::choreo::edit::Document::empty("typed", 8.0, 4);
+    for t in [1.0, 2.0, 3.0] {
+        doc.add_key(Joint::HeadYaw, t, 0.1 * t);
+    }
+    let tr = doc.track_of(Joint::HeadYaw).expect("track");
+    doc.select(doc.keys_in(&[tr], 2.9, 3.1));
+    let mut h = author_harness(doc, None);
+    h.run();
+    let field = h.get_by_role_and_label(egui::accesskit::Role::SpinButton, "time");
+    field.click();
+    h.run();
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::A);
+    h.run();
+    // Keystroke by keystroke, into the field being edited.
+    for c in ["2", ".", "5"] {
+        h.event(egui::Event::Text(c.into()));
+        h.run();
+    }
+    let times = |h: &mut Harness<'static, Studio>| {
+        h.state_mut().author().doc.dance().tracks[tr]
+            .keys
+            .iter()
+            .map(|k| k.t)
+            .collect::<Vec<f64>>()
+    };
+    assert_eq!(times(&mut h), vec![1.0, 2.0, 3.0], "nothing lands while typing");
+    h.key_press(egui::Key::Enter);
+    h.run();
+    assert_eq!(times(&mut h), vec![1.0, 2.0, 2.5], "on Enter");
+    h.state_mut().author().doc.undo();
+    assert_eq!(times(&mut h), vec![1.0, 2.0, 3.0], "one undo step");
 }

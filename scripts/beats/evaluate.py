@@ -3,7 +3,12 @@
 `chorus tempo --json` and, where the Python running this has librosa,
 librosa's `beat_track`, on the same files in one run.
 
-    scripts/beats/evaluate.py SET_DIR --chorus BIN [--json OUT]
+    scripts/beats/evaluate.py SET_DIR --chorus BIN [--json OUT] [--live]
+
+With --live it scores the causal tracker instead (`chorus tempo --live`:
+each song heard from its start as if live, every beat announced before it
+falls), over the whole song and after its first 8 s (the time a listener
+needs to find the beat), with how long before its beat each was announced.
 
 Per song: the beat F-measure (MIREX: ±70 ms, each reference beat matched
 once) against the notated beats, and allowing the beat at double or half
@@ -94,8 +99,9 @@ def tempo_right(ref, est):
     return False
 
 
-def chorus(binary, wav):
-    out = subprocess.run([binary, "tempo", wav, "--json"], capture_output=True, text=True)
+def chorus(binary, wav, live=False):
+    args = [binary, "tempo", wav, "--json"] + (["--live"] if live else [])
+    out = subprocess.run(args, capture_output=True, text=True)
     if out.returncode != 0:
         return {"beats": [], "downbeats": []}
     return json.loads(out.stdout)
@@ -142,7 +148,10 @@ def main():
     p.add_argument("--chorus", required=True)
     p.add_argument("--json")
     p.add_argument("--no-librosa", action="store_true")
+    p.add_argument("--live", action="store_true", help="score the causal tracker")
     a = p.parse_args()
+    if a.live:
+        return live(a)
     try:
         if a.no_librosa:
             raise ImportError
@@ -169,6 +178,50 @@ def main():
         print(t, json.dumps(out[t]["summary"]))
     if a.json:
         json.dump(out, open(a.json, "w"), indent=1)
+
+
+WARM_UP_S = 8.0
+
+
+def live(a):
+    """The causal tracker: F over the whole song and after WARM_UP_S, the
+    tempo right after WARM_UP_S, and how far ahead beats are announced."""
+    rows = []
+    for wav in sorted(glob.glob(os.path.join(a.set_dir, "*.wav"))):
+        name = os.path.basename(wav)[:-4]
+        meta = json.load(open(wav[:-4] + ".json"))
+        found = chorus(a.chorus, wav, live=True)
+        est = found.get("beats") or []
+        ahead = [b - n for b, n in zip(est, found.get("announced") or [])]
+        ref = meta["beats"]
+        ref_late = [t for t in ref if t >= WARM_UP_S]
+        est_late = [t for t in est if t >= WARM_UP_S - WINDOW]
+        row = {
+            "song": name,
+            "f": f_measure(ref, est),
+            "f_after_warm_up": f_measure(ref_late, est_late),
+            "f_octave_after_warm_up": max(f_measure([t for t in lv if t >= WARM_UP_S], est_late) for lv in levels(ref)),
+            "tempo_right_after_warm_up": tempo_right(ref_late, est_late),
+            "ahead_ms": 1e3 * sorted(ahead)[len(ahead) // 2] if ahead else None,
+        }
+        rows.append(row)
+        print("%-26s %-5s %-6s live F %.2f, after %.0f s %.2f (oct %.2f) tempo %s, announced %s ms ahead" % (
+            name, meta["meter"], meta["tempo"], row["f"], WARM_UP_S, row["f_after_warm_up"], row["f_octave_after_warm_up"],
+            "ok" if row["tempo_right_after_warm_up"] else "NO",
+            "-" if row["ahead_ms"] is None else "%.0f" % row["ahead_ms"]), flush=True)
+    n = len(rows)
+    s = {
+        "songs": n,
+        "mean_f": sum(r["f"] for r in rows) / n,
+        "mean_f_after_warm_up": sum(r["f_after_warm_up"] for r in rows) / n,
+        "mean_f_octave_after_warm_up": sum(r["f_octave_after_warm_up"] for r in rows) / n,
+        "f_after_warm_up_at_least_0_9": sum(1 for r in rows if r["f_after_warm_up"] >= 0.9),
+        "tempo_right_after_warm_up": sum(1 for r in rows if r["tempo_right_after_warm_up"]),
+        "median_ahead_ms": sorted(r["ahead_ms"] for r in rows if r["ahead_ms"] is not None)[n // 2] if n else None,
+    }
+    print("chorus live", json.dumps(s))
+    if a.json:
+        json.dump({"live": {"songs": rows, "summary": s}}, open(a.json, "w"), indent=1)
 
 
 if __name__ == "__main__":

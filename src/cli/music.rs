@@ -15,8 +15,20 @@ use chorus::robot::{self, RobotConfig};
 #[derive(Args, Debug)]
 pub struct LeaderArgs {
     /// The music: WAV, OGG Vorbis, MP3 or FLAC.
-    #[arg(long)]
-    music: PathBuf,
+    #[arg(long, required_unless_present_any = ["live_input", "live_file"])]
+    music: Option<PathBuf>,
+    /// Lead with a live band instead: the default audio input (line-in or
+    /// a microphone), its beats found as they are heard
+    /// (`chorus::music::live`), a cycle every `--beats-per-cycle` beats.
+    #[arg(long, conflicts_with_all = ["music", "live_file"])]
+    live_input: bool,
+    /// The same, hearing this file as if it were live (fed at the pace of
+    /// the clock, played nowhere): a rehearsal with no band, or a test.
+    #[arg(long, value_name = "FILE", conflicts_with = "music")]
+    live_file: Option<PathBuf>,
+    /// Beats in one cycle when leading live.
+    #[arg(long, default_value_t = 4)]
+    beats_per_cycle: usize,
     /// The quorum server.
     #[arg(long, default_value = "127.0.0.1:7400")]
     server: String,
@@ -85,7 +97,10 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
         format!(
             "{}: too short or too quiet for a beat map (it needs about 4 s of beats); give --period",
-            a.music.display()
+            a.music
+                .as_deref()
+                .unwrap_or(std::path::Path::new("the music"))
+                .display()
         )
     })?;
     let (per_cycle, from) = match (&a.choreography, &dance) {
@@ -118,7 +133,11 @@ fn leader_timing(a: &LeaderArgs, pcm: &Pcm) -> anyhow::Result<(MusicLeader, Stri
 
 pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     chorus::bounds::check("--latency-ms", a.latency_ms, chorus::bounds::AUDIO_LATENCY_MS, " ms")?;
-    let pcm = decode_file(&a.music)?;
+    if a.live_input || a.live_file.is_some() {
+        return live_leader(a, stop);
+    }
+    let music = a.music.clone().context("--music (or --live-input, --live-file)")?;
+    let pcm = decode_file(&music)?;
     let (music_leader, from) = leader_timing(&a, &pcm)?;
     let period_s = music_leader.period_s();
     let duration_s = pcm.duration_s();
@@ -131,11 +150,8 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         },
     );
     match playback.no_device_reason() {
-        None => outln!("playing {} on the sound device", a.music.display()),
-        Some(why) => outln!(
-            "playing {} on a silent clock (no audio device: {why})",
-            a.music.display()
-        ),
+        None => outln!("playing {} on the sound device", music.display()),
+        Some(why) => outln!("playing {} on a silent clock (no audio device: {why})", music.display()),
     }
     outln!(
         "{duration_s:.1} s of music, period {period_s:.3} s from {from}: {:.1} cycles; leading {}",
@@ -162,6 +178,37 @@ pub fn leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `chorus leader --live-input` / `--live-file`: the leader on a band's
+/// beats, as they are heard.
+fn live_leader(a: LeaderArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    if !(1..=64).contains(&a.beats_per_cycle) {
+        anyhow::bail!("--beats-per-cycle: {} is not within 1 to 64", a.beats_per_cycle);
+    }
+    let input = match &a.live_file {
+        Some(f) => chorus::music::live_input::open_file(f, a.beats_per_cycle, stop.clone())?,
+        None => chorus::music::live_input::open_default(a.beats_per_cycle)?,
+    };
+    outln!(
+        "listening to {}: leading {} once two beats are heard, a cycle every {} beats",
+        input.description,
+        a.server,
+        a.beats_per_cycle
+    );
+    let config = RobotConfig {
+        server: a.server,
+        name: a.name,
+        // Until a tempo is heard: 120 BPM.
+        period_s: a.beats_per_cycle as f64 * 0.5,
+        duration_s: a.duration.map(|d| super::positive("--duration", d)).transpose()?,
+        loop_rate_hz: a.loop_rate,
+        leader_key: super::load_show_key(a.leader_key.as_deref())?,
+        ..RobotConfig::default()
+    };
+    let summary = robot::run_music_leader_live(config, stop, input.beats.clone())?;
+    tracing::info!(?summary, bpm = ?input.beats.bpm(), beats = input.beats.beats().len(), "live leader stopped");
+    Ok(())
+}
+
 #[derive(Args, Debug)]
 pub struct TempoArgs {
     /// A music file: WAV, OGG Vorbis, MP3 or FLAC.
@@ -170,10 +217,44 @@ pub struct TempoArgs {
     /// "downbeats": [..], "meter": beats a bar, "tempo": [{"t", "bpm"}, ..]}.
     #[arg(long)]
     json: bool,
+    /// Track the beats as a live band's would be: the file heard from
+    /// its start, 512 samples at a time, by the causal tracker
+    /// (`chorus::music::live`), each beat announced before it falls. With
+    /// --json: {"bpm": the last tempo, "beats": [..], "announced": [..]}.
+    #[arg(long)]
+    live: bool,
 }
 
 pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
     let pcm = decode_file(&a.file)?;
+    if a.live {
+        let beats = chorus::music::live::track(&pcm.to_mono(), pcm.rate(), 512);
+        let bpm = beats.last().map(|b| 60.0 / b.period_s);
+        if a.json {
+            let v = serde_json::json!({
+                "bpm": bpm,
+                "beats": beats.iter().map(|b| b.t).collect::<Vec<f64>>(),
+                "announced": beats.iter().map(|b| b.announced_s).collect::<Vec<f64>>(),
+            });
+            outln!("{}", serde_json::to_string_pretty(&v)?);
+        } else {
+            let ahead: Vec<f64> = beats.iter().map(|b| b.t - b.announced_s).collect();
+            let mean_ahead = ahead.iter().sum::<f64>() / ahead.len().max(1) as f64;
+            outln!(
+                "{} beats heard live, the last at {}, each announced {:.0} ms before it falls (mean)",
+                beats.len(),
+                bpm.map_or("no tempo".into(), |b| format!("{b:.2} BPM")),
+                mean_ahead * 1e3
+            );
+            let times = beats
+                .iter()
+                .map(|b| format!("{:.3}", b.t))
+                .collect::<Vec<String>>()
+                .join(" ");
+            outln!("beats (s): {times}");
+        }
+        return Ok(());
+    }
     let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
         format!(
             "{}: too short or too quiet for a beat map (it needs about 4 s of beats)",

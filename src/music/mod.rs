@@ -12,10 +12,14 @@
 //!   (play, pause, seek, loop) and its clock, rodio's device output or a
 //!   silent one. The only part with I/O.
 //! * [`leader`]: the leader's state read off the clock (pure).
+//! * [`live`]: a causal beat tracker for music heard live (pure).
+//! * [`live_input`]: the audio input it hears (cpal), or a file as if live.
 //! * [`wave`]: a recording's outline for drawing under a time line (pure).
 
 pub mod grid;
 pub mod leader;
+pub mod live;
+pub mod live_input;
 pub mod playback;
 pub mod spectrum;
 pub mod synth;

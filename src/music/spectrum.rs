@@ -18,7 +18,7 @@ pub fn hop(sample_rate: u32) -> (usize, f64) {
 
 /// Bands of the onset envelope: log-spaced from [`LOWEST_HZ`] to
 /// [`HIGHEST_HZ`] (or the Nyquist frequency).
-const BANDS: usize = 36;
+pub const BANDS: usize = 36;
 const LOWEST_HZ: f64 = 40.0;
 const HIGHEST_HZ: f64 = 8000.0;
 /// The kick and the bass: bands below this.
@@ -46,100 +46,171 @@ pub struct Features {
     pub chroma: Vec<[f64; 12]>,
 }
 
+/// One frame's analysis, shared by the whole-file features and the live
+/// tracker: a Hann-windowed FFT of [`WINDOW_S`] of audio, reduced to band
+/// powers (log-spaced) and pitch-class powers.
+pub struct Analyzer {
+    /// The window's length, samples.
+    pub n: usize,
+    /// The hop, samples.
+    pub hop: usize,
+    /// Frames per second (exact).
+    pub rate: f64,
+    window: Vec<f64>,
+    band_of: Vec<Option<usize>>,
+    class_of: Vec<Option<usize>>,
+    low_bands: usize,
+    lag: usize,
+    fft: std::sync::Arc<dyn rustfft::Fft<f64>>,
+    buf: Vec<Complex<f64>>,
+}
+
+/// A frame's band powers (before compression).
+pub type Bands = [f64; BANDS];
+
+impl Analyzer {
+    /// The analysis at `sample_rate`.
+    pub fn new(sample_rate: u32) -> Self {
+        let (hop, rate) = hop(sample_rate);
+        let sr = f64::from(sample_rate);
+        // The same window in time at every rate (rustfft takes any length).
+        let n = (sr * WINDOW_S).round().max(64.0) as usize;
+        let window: Vec<f64> = (0..n)
+            .map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos())
+            .collect();
+        let bin_hz = sr / n as f64;
+        let nyquist_bin = n / 2;
+        // Each bin's band (None: outside every band) and pitch class.
+        let top = HIGHEST_HZ.min(sr / 2.0 * 0.95);
+        let band_of: Vec<Option<usize>> = (0..=nyquist_bin)
+            .map(|b| {
+                let f = b as f64 * bin_hz;
+                (f >= LOWEST_HZ && f < top).then(|| {
+                    let x = (f / LOWEST_HZ).ln() / (top / LOWEST_HZ).ln();
+                    ((x * BANDS as f64) as usize).min(BANDS - 1)
+                })
+            })
+            .collect();
+        let low_bands = band_of
+            .iter()
+            .enumerate()
+            .filter(|(b, band)| band.is_some() && (*b as f64) * bin_hz < LOW_HZ)
+            .filter_map(|(_, band)| *band)
+            .max()
+            .map_or(0, |b| b + 1);
+        let class_of: Vec<Option<usize>> = (0..=nyquist_bin)
+            .map(|b| {
+                let f = b as f64 * bin_hz;
+                (f >= CHROMA_HZ.0 && f <= CHROMA_HZ.1).then(|| {
+                    let midi = 69.0 + 12.0 * (f / 440.0).log2();
+                    (midi.round() as i64).rem_euclid(12) as usize
+                })
+            })
+            .collect();
+        Self {
+            n,
+            hop,
+            rate,
+            window,
+            band_of,
+            class_of,
+            low_bands,
+            lag: (FLUX_LAG_S * rate).round().max(1.0) as usize,
+            fft: FftPlanner::<f64>::new().plan_fft_forward(n),
+            buf: vec![Complex::new(0.0, 0.0); n],
+        }
+    }
+
+    /// The time of a frame's centre after its first sample, s.
+    pub fn centre_s(&self) -> f64 {
+        self.n as f64 / 2.0 / (self.hop as f64 * self.rate)
+    }
+
+    /// Frames between the two a frame's flux compares.
+    pub fn lag(&self) -> usize {
+        self.lag
+    }
+
+    /// The band and pitch-class powers of the `n` samples of `input`.
+    pub fn frame(&mut self, input: &[f32]) -> (Bands, [f64; 12]) {
+        for (i, c) in self.buf.iter_mut().enumerate() {
+            let x = input.get(i).copied().unwrap_or(0.0);
+            *c = Complex::new(f64::from(x) * self.window[i], 0.0);
+        }
+        self.fft.process(&mut self.buf);
+        let mut bands = [0.0f64; BANDS];
+        let mut chroma = [0.0f64; 12];
+        for (b, v) in self.buf.iter().take(self.n / 2 + 1).enumerate() {
+            let p = v.norm_sqr();
+            if let Some(band) = self.band_of[b] {
+                bands[band] += p;
+            }
+            if let Some(class) = self.class_of[b] {
+                chroma[class] += p;
+            }
+        }
+        (bands, chroma)
+    }
+
+    /// The flux from `before` to `now` (log-compressed band powers): the
+    /// new energy over every band, and below 200 Hz. Against the loudest
+    /// neighbouring band a moment before: a vibrato or a glide is not a
+    /// new note.
+    pub fn flux(&self, now: &Bands, before: &Bands) -> (f64, f64) {
+        let (mut all, mut low) = (0.0, 0.0);
+        for b in 0..BANDS {
+            let prev = before[b.saturating_sub(1)..(b + 2).min(BANDS)]
+                .iter()
+                .fold(f64::NEG_INFINITY, |m, v| m.max(*v));
+            let rise = (now[b] - prev).max(0.0);
+            all += rise;
+            if b < self.low_bands {
+                low += rise;
+            }
+        }
+        (all, low)
+    }
+}
+
+/// Log compression of band powers against a `reference` level.
+pub fn compress(bands: &mut Bands, reference: f64) {
+    for v in bands.iter_mut() {
+        *v = (1.0 + *v / reference).ln();
+    }
+}
+
 /// The features of `samples` (mono) at `sample_rate`.
 pub fn features(samples: &[f32], sample_rate: u32) -> Features {
-    let (hop, rate) = hop(sample_rate);
-    let sr = f64::from(sample_rate);
-    // The same window in time at every rate (rustfft takes any length).
-    let n = (sr * WINDOW_S).round().max(64.0) as usize;
+    let mut a = Analyzer::new(sample_rate);
+    let (n, hop, rate) = (a.n, a.hop, a.rate);
     let frames = if samples.len() >= n {
         (samples.len() - n) / hop + 1
     } else {
         0
     };
-    let window: Vec<f64> = (0..n)
-        .map(|i| 0.5 - 0.5 * (std::f64::consts::TAU * i as f64 / n as f64).cos())
-        .collect();
-    let bin_hz = sr / n as f64;
-    let nyquist_bin = n / 2;
-    // Each bin's band (None: outside every band) and pitch class.
-    let top = HIGHEST_HZ.min(sr / 2.0 * 0.95);
-    let band_of: Vec<Option<usize>> = (0..=nyquist_bin)
-        .map(|b| {
-            let f = b as f64 * bin_hz;
-            (f >= LOWEST_HZ && f < top).then(|| {
-                let x = (f / LOWEST_HZ).ln() / (top / LOWEST_HZ).ln();
-                ((x * BANDS as f64) as usize).min(BANDS - 1)
-            })
-        })
-        .collect();
-    let low_bands = band_of
-        .iter()
-        .enumerate()
-        .filter(|(b, band)| band.is_some() && (*b as f64) * bin_hz < LOW_HZ)
-        .filter_map(|(_, band)| *band)
-        .max()
-        .map_or(0, |b| b + 1);
-    let class_of: Vec<Option<usize>> = (0..=nyquist_bin)
-        .map(|b| {
-            let f = b as f64 * bin_hz;
-            (f >= CHROMA_HZ.0 && f <= CHROMA_HZ.1).then(|| {
-                let midi = 69.0 + 12.0 * (f / 440.0).log2();
-                (midi.round() as i64).rem_euclid(12) as usize
-            })
-        })
-        .collect();
-
-    let fft = FftPlanner::<f64>::new().plan_fft_forward(n);
-    let mut buf = vec![Complex::new(0.0, 0.0); n];
-    let mut bands = vec![[0.0f64; BANDS]; frames];
-    let mut chroma = vec![[0.0f64; 12]; frames];
+    let mut bands = Vec::with_capacity(frames);
+    let mut chroma = Vec::with_capacity(frames);
     for k in 0..frames {
-        let start = k * hop;
-        for (i, c) in buf.iter_mut().enumerate() {
-            *c = Complex::new(f64::from(samples[start + i]) * window[i], 0.0);
-        }
-        fft.process(&mut buf);
-        for b in 0..=nyquist_bin {
-            let p = buf[b].norm_sqr();
-            if let Some(band) = band_of[b] {
-                bands[k][band] += p;
-            }
-            if let Some(class) = class_of[b] {
-                chroma[k][class] += p;
-            }
-        }
+        let (b, c) = a.frame(&samples[k * hop..k * hop + n]);
+        bands.push(b);
+        chroma.push(c);
     }
     // Log compression against the recording's own level, so that the
     // envelope does not depend on the gain.
     let mean: f64 = bands.iter().flat_map(|b| b.iter()).sum::<f64>() / (frames * BANDS).max(1) as f64;
     let reference = (mean * 1e-3).max(1e-20);
     for b in bands.iter_mut() {
-        for v in b.iter_mut() {
-            *v = (1.0 + *v / reference).ln();
-        }
+        compress(b, reference);
     }
-    let lag = (FLUX_LAG_S * rate).round().max(1.0) as usize;
+    let lag = a.lag();
     let mut onset = vec![0.0; frames];
     let mut low = vec![0.0; frames];
     for k in lag..frames {
-        let (now, before) = (&bands[k], &bands[k - lag]);
-        for b in 0..BANDS {
-            // Against the loudest neighbouring band a moment before: a
-            // vibrato or a glide is not a new note.
-            let prev = before[b.saturating_sub(1)..(b + 2).min(BANDS)]
-                .iter()
-                .fold(f64::NEG_INFINITY, |m, v| m.max(*v));
-            let rise = (now[b] - prev).max(0.0);
-            onset[k] += rise;
-            if b < low_bands {
-                low[k] += rise;
-            }
-        }
+        (onset[k], low[k]) = a.flux(&bands[k], &bands[k - lag]);
     }
     Features {
         rate,
-        offset_s: n as f64 / 2.0 / sr,
+        offset_s: n as f64 / 2.0 / f64::from(sample_rate),
         onset: normalized(&onset, rate),
         low: normalized(&low, rate),
         chroma,

@@ -313,7 +313,40 @@ pub fn run_music_leader_on(
     config.leader = true;
     config.join = false;
     config.period_s = leader.period_s();
-    run_with(config, stop, Some((clock, leader)), None, None)
+    run_with(config, stop, Some((clock, LeaderTiming::Fixed(leader))), None, None)
+}
+
+/// Runs the music's leader on a live band: the beats `live` hears (a
+/// cycle every so many of them, the next one predicted), on the input's
+/// clock. Until two beats are heard it holds still.
+pub fn run_music_leader_live(
+    mut config: RobotConfig,
+    stop: Arc<AtomicBool>,
+    live: Arc<crate::music::live::LiveBeats>,
+) -> anyhow::Result<RunSummary> {
+    config.leader = true;
+    config.join = false;
+    let clock: Arc<dyn MusicClock> = live.clone();
+    run_with(config, stop, Some((clock, LeaderTiming::Live(live))), None, None)
+}
+
+/// Where the music leader's timing comes from.
+enum LeaderTiming {
+    /// A period or a beat map, known before the show.
+    Fixed(MusicLeader),
+    /// The beats of a band, as they are heard.
+    Live(Arc<crate::music::live::LiveBeats>),
+}
+
+impl LeaderTiming {
+    /// The leader now (a live one before its first beats: the period
+    /// `period_s`, with the clock still).
+    fn current(&self, period_s: f64) -> Option<MusicLeader> {
+        match self {
+            Self::Fixed(l) => Some(l.clone()),
+            Self::Live(live) => live.leader().or_else(|| MusicLeader::new(period_s)),
+        }
+    }
 }
 
 /// Runs the music's leader on `transport`, which also follows the
@@ -329,13 +362,19 @@ pub fn run_music_leader_following_cues(
     config.join = false;
     config.period_s = leader.period_s();
     let cues = crate::music::leader::CueFollower::new(transport.clone());
-    run_with(config, stop, Some((transport, leader)), None, Some(cues))
+    run_with(
+        config,
+        stop,
+        Some((transport, LeaderTiming::Fixed(leader))),
+        None,
+        Some(cues),
+    )
 }
 
 fn run_with(
     config: RobotConfig,
     stop: Arc<AtomicBool>,
-    music: Option<(Arc<dyn MusicClock>, MusicLeader)>,
+    music: Option<(Arc<dyn MusicClock>, LeaderTiming)>,
     mut dancer: Option<Dancer>,
     mut cues: Option<crate::music::leader::CueFollower>,
 ) -> anyhow::Result<RunSummary> {
@@ -406,7 +445,7 @@ fn oscillator_loop(
     config: &RobotConfig,
     shared: &Shared,
     mut trace: Option<&mut TraceWriter>,
-    music: Option<(&dyn MusicClock, &MusicLeader)>,
+    music: Option<(&dyn MusicClock, &LeaderTiming)>,
     mut dancer: Option<&mut Dancer>,
     mut cues: Option<&mut crate::music::leader::CueFollower>,
 ) -> anyhow::Result<RunSummary> {
@@ -451,8 +490,10 @@ fn oscillator_loop(
             None => tracing::warn!("no answer from the server in {} s: starting alone", config.join_wait_s),
         }
     }
-    if let Some((clock, leader)) = music {
-        start = (leader.at(clock.reading(), start.1).phase, start.1);
+    if let Some((clock, timing)) = music {
+        if let Some(leader) = timing.current(config.period_s) {
+            start = (leader.at(clock.reading(), start.1).phase, start.1);
+        }
     }
     let mut core = AgentCore::new(config.period_s, start.0, start.1);
     core.leader = config.leader;
@@ -502,11 +543,14 @@ fn oscillator_loop(
         let round_trip = shared.clock_estimate().map(|e| e.round_trip_s);
         core.stale_s = stale_limit(config.stale_s, round_trip);
         let (out, music_cycle, shared_omega) = match music {
-            Some((clock, leader)) => {
+            Some((clock, timing)) => {
                 if let Some(c) = cues.as_deref_mut() {
                     let cue = shared.link().show;
                     c.follow(cue, now);
                 }
+                let leader = timing
+                    .current(config.period_s)
+                    .context("the leader's period must be positive")?;
                 // The reading and its time stamp, taken back to back.
                 let reading = clock.reading();
                 let l = leader.at(reading, shared.server_now());

@@ -22,7 +22,7 @@ pub mod sink;
 pub mod trace;
 
 pub use agent::{
-    run, run_dancing, run_music_leader, run_music_leader_following_cues, run_music_leader_on, BrokenDance, Dancer,
-    RobotConfig, RunSummary,
+    run, run_dancing, run_music_leader, run_music_leader_following_cues, run_music_leader_live, run_music_leader_on,
+    BrokenDance, Dancer, RobotConfig, RunSummary,
 };
 pub use core::{join_target, AgentCore, Backoff, StepOutcome};

@@ -340,3 +340,81 @@ fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
         assert!(g.abs() <= 2.0, "a robot is {g:+.3} ms off the music: {gaps_ms:.3?}");
     }
 }
+
+/// A band heard live (`chorus leader --live-file`: clicks at 120 BPM fed
+/// at the pace of the clock, as a line-in would give them), two robots
+/// following: once the beat is found, the leader turns at the clicks'
+/// tempo (a cycle every four clicks, 2 s) and steadily, measured on the
+/// true clock at the states' arrival, and the robots dance with it.
+#[test]
+fn robots_follow_a_band_heard_live() {
+    let _one = procs::one_timing_test();
+    let dir = std::env::temp_dir().join(format!("chorus-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let rate = 22_050u32;
+    let seconds = 16.0;
+    let mut clicks = vec![0.0f32; (seconds * f64::from(rate)) as usize];
+    let mut t = 0.25;
+    while t < seconds {
+        let at = (t * f64::from(rate)) as usize;
+        for i in 0..300.min(clicks.len() - at) {
+            clicks[at + i] += (0.8 * (-(i as f64) / 60.0).exp() * (i as f64 * 0.7).sin()) as f32;
+        }
+        t += 0.5;
+    }
+    let wav = dir.join("clicks.wav");
+    std::fs::write(&wav, chorus::music::wav::encode(&clicks, rate)).expect("wav");
+    let (_server, addr) = server();
+    let t0 = unix_now();
+    let duration = 14.0;
+    let (proxy, leader_log) = observer(&addr);
+    let mut leader = bin();
+    leader
+        .args(["leader", "--server", &proxy, "--loop-rate", "1000", "--live-file"])
+        .arg(&wav)
+        .args(["--duration", &duration.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    let mut procs = vec![Proc(leader.spawn().expect("spawn the leader"))];
+    let mut logs = Vec::new();
+    for i in 0..2 {
+        let (proxy, log) = observer(&addr);
+        let mut c = bin();
+        c.args(["robot", "--server", &proxy, "--name", &format!("r{i}"), "--period", "2"])
+            .args(["--duration", &(duration - 0.5).to_string(), "--loop-rate", "1000"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        procs.push(Proc(c.spawn().expect("spawn a robot")));
+        logs.push(log);
+    }
+    wait_all(procs, duration + 10.0);
+    let (from, to) = (t0 + 9.0, t0 + duration - 1.0);
+    let window = steady_window(&leader_log, from, to, "the leader");
+    let music_place = place(&window, t0);
+    // At the clicks' tempo: against ω = 2π/2 s the leader's place holds.
+    let wobble_ms = window
+        .iter()
+        .map(|(t, phi)| wrap(phi - OMEGA * (t - t0) - music_place).abs() / OMEGA * 1000.0)
+        .fold(0.0, f64::max);
+    let gaps_ms: Vec<f64> = logs
+        .iter()
+        .enumerate()
+        .map(|(i, l)| wrap(place(&steady_window(l, from, to, &format!("r{i}")), t0) - music_place) / OMEGA * 1000.0)
+        .collect();
+    eprintln!(
+        "FIGURE live band: the leader within {wobble_ms:.1} ms of a steady 120 BPM; robots {gaps_ms:.2?} ms off it"
+    );
+    // An octave or a beat missed is hundreds of ms; the tracker's own
+    // jitter is a frame or two a beat (24 ms over the window, measured).
+    assert!(
+        wobble_ms < 40.0,
+        "the live leader wanders {wobble_ms:.1} ms off a steady tempo"
+    );
+    for g in &gaps_ms {
+        assert!(
+            g.abs() <= 5.0,
+            "a robot is {g:+.2} ms off the live leader: {gaps_ms:.2?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -129,6 +129,9 @@ def score(meta, found):
 
 def summary(rows):
     n = len(rows)
+    if n == 0:
+        print("no songs in", a.set_dir)
+        return
     s = {
         "songs": n,
         "mean_f": sum(r["f"] for r in rows) / n,
@@ -183,6 +186,11 @@ def main():
 WARM_UP_S = 8.0
 
 
+def median(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2] if xs else None
+
+
 def live(a):
     """The causal tracker: F over the whole song and after WARM_UP_S, the
     tempo right after WARM_UP_S, and how far ahead beats are announced."""
@@ -202,7 +210,7 @@ def live(a):
             "f_after_warm_up": f_measure(ref_late, est_late),
             "f_octave_after_warm_up": max(f_measure([t for t in lv if t >= WARM_UP_S], est_late) for lv in levels(ref)),
             "tempo_right_after_warm_up": tempo_right(ref_late, est_late),
-            "ahead_ms": 1e3 * sorted(ahead)[len(ahead) // 2] if ahead else None,
+            "ahead_ms": None if not ahead else 1e3 * median(ahead),
         }
         rows.append(row)
         print("%-26s %-5s %-6s live F %.2f, after %.0f s %.2f (oct %.2f) tempo %s, announced %s ms ahead" % (
@@ -210,6 +218,9 @@ def live(a):
             "ok" if row["tempo_right_after_warm_up"] else "NO",
             "-" if row["ahead_ms"] is None else "%.0f" % row["ahead_ms"]), flush=True)
     n = len(rows)
+    if n == 0:
+        print("no songs in", a.set_dir)
+        return
     s = {
         "songs": n,
         "mean_f": sum(r["f"] for r in rows) / n,
@@ -217,7 +228,7 @@ def live(a):
         "mean_f_octave_after_warm_up": sum(r["f_octave_after_warm_up"] for r in rows) / n,
         "f_after_warm_up_at_least_0_9": sum(1 for r in rows if r["f_after_warm_up"] >= 0.9),
         "tempo_right_after_warm_up": sum(1 for r in rows if r["tempo_right_after_warm_up"]),
-        "median_ahead_ms": sorted(r["ahead_ms"] for r in rows if r["ahead_ms"] is not None)[n // 2] if n else None,
+        "median_ahead_ms": median([r["ahead_ms"] for r in rows if r["ahead_ms"] is not None]),
     }
     print("chorus live", json.dumps(s))
     if a.json:

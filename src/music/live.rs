@@ -14,9 +14,10 @@
 //!   agree (a song is not expected to jump an octave).
 //! * **Phase:** a cumulative score (Stark, Davies and Plumbley's real-time
 //!   tracker): each frame's onset plus the best score one beat earlier,
-//!   weighted by how close that was to one period. Halfway to the next beat
-//!   the score's last beats (a comb over it) give the latest beat, and the
-//!   next one is announced then, a period after it: half a beat ahead.
+//!   weighted by how close that was to one period. As the input nears the
+//!   last beat announced, the score's last beats (a comb over it) give the
+//!   latest beat heard, and the beat after the announced one is announced:
+//!   the beats always reach past the input's clock.
 
 use std::collections::VecDeque;
 
@@ -35,6 +36,9 @@ const MEAN_S: f64 = 0.25;
 const ALPHA: f64 = 0.9;
 /// How sharply the score prefers one period between beats.
 const TIGHTNESS: f64 = 5.0;
+/// The next beat is announced when the input is this close to the last
+/// one announced, s.
+const LEAD_S: f64 = 0.1;
 /// A new tempo within this share of the one held is taken at once.
 const SAME_TEMPO: f64 = 0.12;
 
@@ -196,24 +200,28 @@ impl Tracker {
         let Some(p) = self.period else {
             return;
         };
-        // Halfway to the next beat: predict it, and announce it then.
+        // As the input nears the last beat announced, announce the one
+        // after it: the beats always reach past the input's clock, so the
+        // leader's segment holding the clock is known before the clock
+        // gets there, and a new beat never moves it (a wrong one shows as
+        // one beat's tempo, never as a step in phase).
+        let heard = self.heard_s();
         let due = match self.last {
-            Some(last) => now >= last + p / 2.0,
+            Some(last) => self.frame_time(last) <= heard + LEAD_S,
             None => self.score.len() as f64 >= 2.0 * p,
         };
         if due {
             let latest = self.latest_beat(p, now);
+            let floor = self.last.map_or(f64::NEG_INFINITY, |l| l + p / 2.0);
             let mut next = latest + p;
-            if let Some(last) = self.last {
-                // Never two beats closer than half a period.
-                next = next.max(last + p / 2.0);
-            }
-            while next < now {
+            // After the last (by half a period at least), and ahead of
+            // what has been heard.
+            while next <= floor || self.frame_time(next) <= heard {
                 next += p;
             }
             out.push(Beat {
                 t: self.frame_time(next),
-                announced_s: self.heard_s(),
+                announced_s: heard,
                 period_s: p / rate,
             });
             self.last = Some(next);
@@ -239,7 +247,9 @@ impl Tracker {
             a * (1.0 - f) + b * f
         };
         let steps = p.ceil() as usize;
+        // Ties go to the most recent phase (`max_by` keeps the last).
         let best = (0..steps)
+            .rev()
             .map(|d| d as f64)
             .max_by(|a, b| {
                 let s = |d: f64| (0..4).map(|k| at(d + k as f64 * p) * 0.8f64.powi(k)).sum::<f64>();
@@ -282,81 +292,112 @@ impl Tracker {
 }
 
 /// Beats heard live, shared by the thread that hears the audio and the
-/// leader's loop: the tracker, every beat announced so far, and the
-/// input's clock (the samples heard, and when the last of them came).
+/// leader's loop: the tracker (its own lock: the analysis never holds up
+/// the leader), and what it published: every beat announced so far, the
+/// leader on them, and the input's clock (the samples heard, and when the
+/// last of them came).
 pub struct LiveBeats {
-    inner: std::sync::Mutex<Heard>,
+    tracker: std::sync::Mutex<Tracker>,
+    published: std::sync::Mutex<Published>,
     per_cycle: usize,
 }
 
-struct Heard {
-    tracker: Tracker,
+struct Published {
     beats: Vec<f64>,
+    /// The leader on `beats`, made again only when a beat is added.
+    leader: Option<super::leader::MusicLeader>,
+    bpm: Option<f64>,
     rate: f64,
     samples: u64,
     at: std::time::Instant,
+    /// The last position read: the clock never goes back.
+    read: f64,
 }
 
 /// How far the input's clock runs on past the last samples heard before it
-/// waits for more (an input that stalls does not run the leader ahead).
+/// waits for more (an input that stalls does not run the leader ahead:
+/// the leader stops moving).
 const INPUT_GAP_S: f64 = 0.2;
+
+fn locked<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 impl LiveBeats {
     /// For mono input at `sample_rate`, a cycle every `per_cycle` beats.
     pub fn new(sample_rate: u32, per_cycle: usize) -> Self {
         Self {
-            inner: std::sync::Mutex::new(Heard {
-                tracker: Tracker::new(sample_rate),
+            tracker: std::sync::Mutex::new(Tracker::new(sample_rate)),
+            published: std::sync::Mutex::new(Published {
                 beats: Vec::new(),
+                leader: None,
+                bpm: None,
                 rate: f64::from(sample_rate.max(1)),
                 samples: 0,
                 at: std::time::Instant::now(),
+                read: 0.0,
             }),
             per_cycle: per_cycle.max(1),
         }
     }
 
-    fn heard(&self) -> std::sync::MutexGuard<'_, Heard> {
-        self.inner.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    /// Hears the next `samples` (mono), come now.
+    pub fn hear(&self, samples: &[f32]) {
+        self.hear_at(samples, std::time::Instant::now());
     }
 
-    /// Hears the next `samples` (mono).
-    pub fn hear(&self, samples: &[f32]) {
-        let mut h = self.heard();
-        let found = h.tracker.push(samples);
-        h.beats.extend(found.iter().map(|b| b.t));
-        h.samples += samples.len() as u64;
-        h.at = std::time::Instant::now();
+    /// Hears the next `samples` (mono), come at `at`.
+    pub fn hear_at(&self, samples: &[f32], at: std::time::Instant) {
+        let (found, bpm) = {
+            let mut t = locked(&self.tracker);
+            (t.push(samples), t.bpm())
+        };
+        let mut p = locked(&self.published);
+        if !found.is_empty() {
+            p.beats.extend(found.iter().map(|b| b.t));
+            p.leader = super::leader::MusicLeader::on_beats(&p.beats, self.per_cycle, 0);
+        }
+        p.bpm = bpm;
+        p.samples += samples.len() as u64;
+        p.at = at;
     }
 
     /// The beats announced so far, s on the input's time line.
     pub fn beats(&self) -> Vec<f64> {
-        self.heard().beats.clone()
+        locked(&self.published).beats.clone()
     }
 
     /// The tempo held, BPM.
     pub fn bpm(&self) -> Option<f64> {
-        self.heard().tracker.bpm()
+        locked(&self.published).bpm
     }
 
-    /// The leader on the beats announced so far (the next one among them):
-    /// cycle 0 starts on the first beat announced. None before two beats.
+    /// The leader on the beats announced so far (they reach past the
+    /// input's clock): cycle 0 starts on the first beat announced. None
+    /// before two beats.
     pub fn leader(&self) -> Option<super::leader::MusicLeader> {
-        // The beats announced hold the next one, half a beat ahead.
-        super::leader::MusicLeader::on_beats(&self.heard().beats, self.per_cycle, 0)
+        locked(&self.published).leader.clone()
     }
 }
 
 impl super::playback::MusicClock for LiveBeats {
     /// The input's time now: the samples heard, and the time since the
-    /// last of them came (at most [`INPUT_GAP_S`]); it moves once two beats
-    /// are known.
+    /// last of them came (at most [`INPUT_GAP_S`]), never going back. It
+    /// holds at 0 until two beats are known, and stops when the input does.
     fn reading(&self) -> super::playback::ClockReading {
-        let h = self.heard();
-        let since = h.at.elapsed().as_secs_f64().min(INPUT_GAP_S);
+        let mut p = locked(&self.published);
+        if p.leader.is_none() {
+            return super::playback::ClockReading {
+                position_s: 0.0,
+                playing: false,
+            };
+        }
+        let since = p.at.elapsed().as_secs_f64();
+        let position = (p.samples as f64 / p.rate + since.min(INPUT_GAP_S)).max(p.read);
+        p.read = position;
         super::playback::ClockReading {
-            position_s: h.samples as f64 / h.rate + since,
-            playing: h.beats.len() >= 2,
+            position_s: position,
+            playing: since < INPUT_GAP_S,
         }
     }
 }
@@ -453,6 +494,45 @@ mod tests {
                 "ω {omega}"
             );
         }
+    }
+
+    /// A beat announced never moves the leader where the input's clock is:
+    /// the beats reach past it, so the segment holding it is known before.
+    /// (Each beat used to be announced half a beat late, and the leader
+    /// jumped by up to half a beat when it came.)
+    #[test]
+    fn a_new_beat_never_moves_the_leader_at_the_clock() {
+        use crate::music::playback::ClockReading;
+        let sr = 22_050;
+        let (s, _) = clicks(100.0, 30.0, sr);
+        let live = LiveBeats::new(sr, 4);
+        let mut heard = 0usize;
+        let mut checked = 0;
+        for c in s.chunks(441) {
+            let before = live.leader();
+            live.hear(c);
+            heard += c.len();
+            let after = live.leader();
+            let now = heard as f64 / f64::from(sr);
+            if let (Some(b), Some(a)) = (before, after) {
+                let read = |l: &crate::music::leader::MusicLeader| {
+                    let r = l.at(
+                        ClockReading {
+                            position_s: now,
+                            playing: true,
+                        },
+                        now,
+                    );
+                    r.cycle as f64 * std::f64::consts::TAU + r.phase
+                };
+                let moved = (read(&a) - read(&b)).abs();
+                if now > 8.0 {
+                    assert!(moved < 1e-9, "at {now:.2} s a new beat moved the leader by {moved} rad");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1_000, "{checked} readings");
     }
 
     /// Silence and noise announce nothing wild: no beat in silence.

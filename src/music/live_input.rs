@@ -59,32 +59,46 @@ pub fn open_default(per_cycle: usize) -> Result<LiveInput, InputError> {
     let beats = Arc::new(LiveBeats::new(rate, per_cycle));
     let config = supported.config();
     let on_error = |e| tracing::warn!("audio input: {e}");
+    // The audio's thread only hands the samples on (with when they came);
+    // the analysis runs on a thread of its own.
+    let (tx, rx) = std::sync::mpsc::channel::<(Vec<f32>, Instant)>();
     let stream = match supported.sample_format() {
-        SampleFormat::F32 => {
-            let b = beats.clone();
-            device.build_input_stream::<f32, _, _>(config, move |data, _| b.hear(&mono(data, channels)), on_error, None)
-        }
-        SampleFormat::I16 => {
-            let b = beats.clone();
-            device.build_input_stream::<i16, _, _>(
-                config,
-                move |data, _| {
-                    let f: Vec<f32> = data.iter().map(|s| f32::from(*s) / 32_768.0).collect();
-                    b.hear(&mono(&f, channels));
-                },
-                on_error,
-                None,
-            )
-        }
+        SampleFormat::F32 => device.build_input_stream::<f32, _, _>(
+            config,
+            move |data, _| {
+                let _ = tx.send((mono(data, channels), Instant::now()));
+            },
+            on_error,
+            None,
+        ),
+        SampleFormat::I16 => device.build_input_stream::<i16, _, _>(
+            config,
+            move |data, _| {
+                let f: Vec<f32> = data.iter().map(|s| f32::from(*s) / 32_768.0).collect();
+                let _ = tx.send((mono(&f, channels), Instant::now()));
+            },
+            on_error,
+            None,
+        ),
         other => return Err(InputError::Stream(format!("sample format {other:?} is not read"))),
     }
     .map_err(|e| InputError::Stream(e.to_string()))?;
+    let b = beats.clone();
+    let worker = std::thread::Builder::new()
+        .name("chorus-live-beats".into())
+        .spawn(move || {
+            // Until the stream (and its sender) is dropped.
+            for (chunk, at) in rx {
+                b.hear_at(&chunk, at);
+            }
+        })
+        .map_err(|e| InputError::Stream(e.to_string()))?;
     stream.play().map_err(|e| InputError::Stream(e.to_string()))?;
     Ok(LiveInput {
         beats,
         description: format!("the default input device ({rate} Hz, {channels} channels)"),
         _stream: Some(stream),
-        _feeder: None,
+        _feeder: Some(worker),
     })
 }
 
@@ -111,12 +125,13 @@ pub fn open_file(path: &std::path::Path, per_cycle: usize, stop: Arc<AtomicBool>
                 if stop.load(Ordering::Relaxed) {
                     return;
                 }
-                // Each block once the clock has reached its end.
+                // Each block once the clock has reached its end, stamped
+                // with that moment (however late the thread woke).
                 let due = Duration::from_secs_f64(((i + 1) * block) as f64 / f64::from(rate));
                 if let Some(wait) = due.checked_sub(start.elapsed()) {
                     std::thread::sleep(wait);
                 }
-                b.hear(chunk);
+                b.hear_at(chunk, start + due);
             }
         })
         .map_err(|e| InputError::Stream(e.to_string()))?;

@@ -392,22 +392,26 @@ fn robots_follow_a_band_heard_live() {
     let window = steady_window(&leader_log, from, to, "the leader");
     let music_place = place(&window, t0);
     // At the clicks' tempo: against ω = 2π/2 s the leader's place holds.
-    let wobble_ms = window
+    let mut wobble: Vec<f64> = window
         .iter()
         .map(|(t, phi)| wrap(phi - OMEGA * (t - t0) - music_place).abs() / OMEGA * 1000.0)
-        .fold(0.0, f64::max);
+        .collect();
+    wobble.sort_by(f64::total_cmp);
+    // The 95th percentile: a moment's scheduling on a loaded machine is
+    // not the tracker's.
+    let wobble_ms = wobble[wobble.len() * 95 / 100];
     let gaps_ms: Vec<f64> = logs
         .iter()
         .enumerate()
         .map(|(i, l)| wrap(place(&steady_window(l, from, to, &format!("r{i}")), t0) - music_place) / OMEGA * 1000.0)
         .collect();
     eprintln!(
-        "FIGURE live band: the leader within {wobble_ms:.1} ms of a steady 120 BPM; robots {gaps_ms:.2?} ms off it"
+        "FIGURE live band: the leader within {wobble_ms:.1} ms (95 %) of a steady 120 BPM; robots {gaps_ms:.2?} ms off it"
     );
     // An octave or a beat missed is hundreds of ms; the tracker's own
-    // jitter is a frame or two a beat (24 ms over the window, measured).
+    // jitter is a frame or two a beat.
     assert!(
-        wobble_ms < 40.0,
+        wobble_ms < 15.0,
         "the live leader wanders {wobble_ms:.1} ms off a steady tempo"
     );
     for g in &gaps_ms {

@@ -58,28 +58,17 @@ pub fn open_default(per_cycle: usize) -> Result<LiveInput, InputError> {
     let rate = supported.sample_rate();
     let beats = Arc::new(LiveBeats::new(rate, per_cycle));
     let config = supported.config();
-    let on_error = |e| tracing::warn!("audio input: {e}");
     // The audio's thread only hands the samples on (with when they came);
     // the analysis runs on a thread of its own.
     let (tx, rx) = std::sync::mpsc::channel::<(Vec<f32>, Instant)>();
     let stream = match supported.sample_format() {
-        SampleFormat::F32 => device.build_input_stream::<f32, _, _>(
-            config,
-            move |data, _| {
-                let _ = tx.send((mono(data, channels), Instant::now()));
-            },
-            on_error,
-            None,
-        ),
-        SampleFormat::I16 => device.build_input_stream::<i16, _, _>(
-            config,
-            move |data, _| {
-                let f: Vec<f32> = data.iter().map(|s| f32::from(*s) / 32_768.0).collect();
-                let _ = tx.send((mono(&f, channels), Instant::now()));
-            },
-            on_error,
-            None,
-        ),
+        SampleFormat::F32 => input_stream::<f32>(&device, config, channels, tx),
+        SampleFormat::F64 => input_stream::<f64>(&device, config, channels, tx),
+        SampleFormat::I16 => input_stream::<i16>(&device, config, channels, tx),
+        SampleFormat::I32 => input_stream::<i32>(&device, config, channels, tx),
+        SampleFormat::U16 => input_stream::<u16>(&device, config, channels, tx),
+        SampleFormat::I8 => input_stream::<i8>(&device, config, channels, tx),
+        SampleFormat::U8 => input_stream::<u8>(&device, config, channels, tx),
         other => return Err(InputError::Stream(format!("sample format {other:?} is not read"))),
     }
     .map_err(|e| InputError::Stream(e.to_string()))?;
@@ -100,6 +89,30 @@ pub fn open_default(per_cycle: usize) -> Result<LiveInput, InputError> {
         _stream: Some(stream),
         _feeder: Some(worker),
     })
+}
+
+/// A stream of `T` samples, handed on as mono `f32` with when they came.
+#[cfg(feature = "audio")]
+fn input_stream<T>(
+    device: &rodio::cpal::Device,
+    config: rodio::cpal::StreamConfig,
+    channels: usize,
+    tx: std::sync::mpsc::Sender<(Vec<f32>, Instant)>,
+) -> Result<rodio::cpal::Stream, rodio::cpal::Error>
+where
+    T: rodio::cpal::SizedSample,
+    f32: rodio::cpal::FromSample<T>,
+{
+    use rodio::cpal::traits::DeviceTrait;
+    device.build_input_stream::<T, _, _>(
+        config,
+        move |data: &[T], _| {
+            let f: Vec<f32> = data.iter().map(|s| s.to_sample::<f32>()).collect();
+            let _ = tx.send((mono(&f, channels), Instant::now()));
+        },
+        |e| tracing::warn!("audio input: {e}"),
+        None,
+    )
 }
 
 /// Without the `audio` feature there is no device to listen to.

@@ -104,8 +104,11 @@ impl Frame {
             out.push(format!("cycles: {} is not within 1 to 100000", self.cycles));
         } else if self.duration_s > 0.0 {
             let period = self.duration_s / f64::from(self.cycles);
-            if !(0.2..=60.0).contains(&period) {
-                out.push(format!("cycles: a cycle of {period:.3} s (keep it within 0.2 to 60 s)"));
+            let (lo, hi) = (*crate::bounds::PERIOD_S.start(), *crate::bounds::PERIOD_S.end());
+            if !crate::bounds::PERIOD_S.contains(&period) {
+                out.push(format!(
+                    "cycles: a cycle of {period:.3} s (keep it within {lo} to {hi} s)"
+                ));
             }
         }
         if let Some(bpm) = self.bpm {
@@ -640,9 +643,10 @@ impl Document {
                 k.left = left;
                 k.right = right;
             }
-            // Written last, so that onto another key's time the key typed
-            // is the one that stays.
+            // Onto another key's time the key typed is the one that stays:
+            // the others within the gap go, and it is written last.
             let k = tr.keys.remove(r.key);
+            tr.keys.retain(|o| (o.t - k.t).abs() >= MIN_KEY_GAP_S);
             tr.keys.push(k);
             let mut sel = keep.clone();
             sel.push((r.track, k.t));
@@ -666,10 +670,13 @@ impl Document {
                 .iter()
                 .map(|t| t.keys.iter().filter(|k| k.t > f.duration_s + 1e-9).count())
                 .sum();
-            for t in &mut d.tracks {
+            // Only the tracks the shorter end empties go (an empty track
+            // the file had stays as it was).
+            d.tracks.retain_mut(|t| {
+                let had = !t.keys.is_empty();
                 t.keys.retain(|k| k.t <= f.duration_s + 1e-9);
-            }
-            d.tracks.retain(|t| !t.keys.is_empty());
+                !(had && t.keys.is_empty())
+            });
             d.name = f.name.trim().to_string();
             d.duration_s = f.duration_s;
             d.cycles = f.cycles;

@@ -24,8 +24,9 @@ use super::file::{self, FileError};
 use super::model::{Choreography, Tangent, Track};
 use super::nao::Joint;
 
-/// How far from the stage's centre a place may stand, m.
-pub const MAX_FLOOR_M: f64 = 50.0;
+/// How far from the stage's centre a place may stand, m, along either
+/// axis (the 3D view frames a formation up to about twice that across).
+pub const MAX_FLOOR_M: f64 = 15.0;
 
 /// One robot's part.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -219,13 +220,13 @@ mod tests {
         assert_eq!(back.floor, show.floor);
         // A place off the stage is refused, with where it is.
         let far = Show {
-            floor: vec![(0.0, 0.0), (2.0e3, 0.0)],
+            floor: vec![(0.0, 0.0), (20.0, 0.0)],
             ..show.clone()
         };
         let far_path = dir.join("far.ron");
         far.save(&far_path).expect("save");
         let e = Show::load(&far_path).expect_err("off the stage").to_string();
-        assert!(e.contains("floor[1]") && e.contains("2000"), "{e}");
+        assert!(e.contains("floor[1]") && e.contains("20"), "{e}");
         assert_eq!(back, show);
         let (main, roles) = back.dances(&path).expect("dances");
         assert_eq!(roles.len(), 2);

@@ -122,6 +122,9 @@ pub struct Author {
     preview_clock: Option<PreviewClock>,
     /// The recent files and the units, kept between runs.
     remembered: Remembered,
+    /// Where untitled dances made here keep their recovery files (None:
+    /// the user's folder).
+    pub recovery_dir: Option<PathBuf>,
     /// The path dialog's folder listing, and the folder it lists.
     listing: Option<(PathBuf, Result<Vec<files::Entry>, String>)>,
     /// The timelines of the file to import, the file, and the one picked.
@@ -165,6 +168,7 @@ impl Author {
             seen_revision: 0,
             preview_clock: None,
             remembered: Remembered::default(),
+            recovery_dir: None,
             listing: None,
             import_timelines: None,
             import_pick: None,
@@ -334,12 +338,14 @@ impl Author {
                     self.preview_clock = None;
                     return;
                 }
-                if r.position_s + 1e-3 < last {
+                if last - r.position_s > 0.5 * m.transport.duration_s() {
                     // The music went round (it loops): it ended, and the
                     // dance goes on from the music's end on the studio's clock.
                     m.transport.duration_s() - m.offset_s
                 } else {
-                    r.position_s - m.offset_s
+                    // (A reading steps back by an output buffer's lateness
+                    // now and then: the playhead never does.)
+                    r.position_s.max(last) - m.offset_s
                 }
             }
         };
@@ -448,7 +454,7 @@ impl Author {
     fn run(&mut self, p: Pending) -> String {
         match p {
             Pending::New(frame) => {
-                self.doc = Document::new(frame.new_dance(), None);
+                self.doc = self.untitled(frame.new_dance());
                 self.playhead = 0.0;
                 format!("new dance: {}", frame.name.trim())
             }
@@ -458,7 +464,7 @@ impl Author {
                     Ok(imp) => {
                         let keys: usize = imp.choreography.tracks.iter().map(|t| t.keys.len()).sum();
                         let name = imp.choreography.name.clone();
-                        self.doc = Document::new(imp.choreography, None);
+                        self.doc = self.untitled(imp.choreography);
                         self.playhead = 0.0;
                         self.remembered.push(&path);
                         format!("imported {name} from {} ({keys} keys)", path.display())
@@ -478,8 +484,10 @@ impl Author {
         match Document::open(path) {
             Ok(doc) => {
                 let remembered = std::mem::take(&mut self.remembered);
+                let recovery_dir = self.recovery_dir.take();
                 *self = Self::new(doc);
                 self.remember_in(remembered);
+                self.recovery_dir = recovery_dir;
                 self.remembered.push(path);
                 format!("opened {}", path.display())
             }
@@ -608,6 +616,9 @@ impl Author {
             {
                 let mut frame = Frame::of(self.doc.dance());
                 frame.name = "untitled".into();
+                // The new dance has no folder yet: its music by a path
+                // that does not depend on one.
+                frame.music_file = self.music_path_for_untitled(&frame.music_file);
                 self.dialog = Some(Dialog::Dance { new: true, frame });
             }
             if ui
@@ -952,6 +963,31 @@ impl Author {
         }
     }
 
+    /// An untitled document of `dance`, its recovery file where this
+    /// editor keeps them.
+    fn untitled(&self, dance: crate::choreo::Choreography) -> Document {
+        let doc = Document::new(dance, None);
+        match &self.recovery_dir {
+            Some(dir) => doc.with_recovery_dir(dir),
+            None => doc,
+        }
+    }
+
+    /// A music file named relative to this dance's folder (or, untitled,
+    /// to the working folder), as a whole path: an untitled dance has no
+    /// folder for it to be relative to.
+    fn music_path_for_untitled(&self, file: &str) -> String {
+        let f = Path::new(file.trim());
+        if file.trim().is_empty() || f.is_absolute() {
+            return file.trim().to_string();
+        }
+        let base = match self.doc.path().and_then(Path::parent) {
+            Some(dir) => dir.join(f),
+            None => f.to_path_buf(),
+        };
+        std::path::absolute(&base).unwrap_or(base).display().to_string()
+    }
+
     /// Both sides of key `r` set to `choice`; a Bézier choice starts from
     /// the handles the curve has now, so the curve does not jump.
     fn tangents_for(&self, r: KeyRef, choice: Tangent) -> (Tangent, Tangent) {
@@ -1250,6 +1286,7 @@ impl Author {
                             let l = ui.label("Length");
                             ui.add(
                                 egui::DragValue::new(&mut frame.duration_s)
+                                    .clamp_existing_to_range(false)
                                     .speed(FRAME_S)
                                     .range(FRAME_S..=crate::choreo::edit::MAX_DURATION_S)
                                     .max_decimals(2)
@@ -1259,8 +1296,12 @@ impl Author {
                             ui.end_row();
                             let l = ui.label("Cycles");
                             ui.horizontal(|ui| {
-                                ui.add(egui::DragValue::new(&mut frame.cycles).range(1..=100_000))
-                                    .labelled_by(l.id);
+                                ui.add(
+                                    egui::DragValue::new(&mut frame.cycles)
+                                        .clamp_existing_to_range(false)
+                                        .range(1..=100_000),
+                                )
+                                .labelled_by(l.id);
                                 ui.weak(format!(
                                     "a cycle of {:.3} s",
                                     frame.duration_s / f64::from(frame.cycles.max(1))
@@ -1276,6 +1317,7 @@ impl Author {
                                     let mut bpm = frame.bpm.unwrap_or(120.0);
                                     ui.add(
                                         egui::DragValue::new(&mut bpm)
+                                            .clamp_existing_to_range(false)
                                             .range(20.0..=400.0)
                                             .max_decimals(2)
                                             .suffix(" BPM"),
@@ -1337,6 +1379,9 @@ impl Author {
                         });
                     });
                 if accept {
+                    if new || self.doc.path().is_none() {
+                        frame.music_file = self.music_path_for_untitled(&frame.music_file);
+                    }
                     status = if new {
                         self.guarded(Pending::New(frame.clone()))
                     } else {

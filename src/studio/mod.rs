@@ -520,12 +520,17 @@ impl Studio {
     pub fn with_document(mut self, doc: crate::choreo::edit::Document) -> Self {
         // A fixed studio (tests, snapshots) keeps an untitled dance's
         // recovery file in a folder of its own, never in the user's.
-        let doc = if matches!(self.feed, Feed::Fixed(_)) {
-            doc.with_recovery_dir(&std::env::temp_dir().join(format!("chorus-fixed-recovery-{}", std::process::id())))
-        } else {
-            doc
+        let fixed = matches!(self.feed, Feed::Fixed(_))
+            .then(|| std::env::temp_dir().join(format!("chorus-fixed-recovery-{}", std::process::id())));
+        let doc = match &fixed {
+            Some(dir) => doc.with_recovery_dir(dir),
+            None => doc,
         };
+                // The music the studio was given stays: only what the document
+        // changes from here on opens another or finds its beats again.
+        self.dance = doc.dance().clone();
         self.author = author::Author::new(doc);
+        self.author.recovery_dir = fixed;
         self.sync_dance();
         self
     }
@@ -540,19 +545,72 @@ impl Studio {
         let revision = self.author.doc.revision();
         if revision != self.synced_revision {
             self.synced_revision = revision;
-            let file_of = |d: &Choreography| d.music.as_ref().map(|m| m.file.clone()).unwrap_or_default();
-            let before = file_of(&self.dance);
+            let music_of = |d: &Choreography| {
+                d.music
+                    .as_ref()
+                    .map(|m| (m.file.clone(), m.bpm, m.offset_s))
+                    .unwrap_or_default()
+            };
+            let before = music_of(&self.dance);
             self.dance = self.author.doc.dance().clone();
-            let file = file_of(&self.dance);
-            // A new music file (the dance dialog): the editor plays it,
-            // shows its outline and finds its beats.
-            if file != before && !file.is_empty() {
-                self.status = self.open_music(&file);
+            let now = music_of(&self.dance);
+            // A new music file (the dance dialog, an undo): the editor
+            // plays it, shows its outline and finds its beats; none: a
+            // silent clock. A new tempo or offset: the beats again.
+            if now.0 != before.0 {
+                self.status = if now.0.is_empty() {
+                    self.silence_music()
+                } else {
+                    self.open_music(&now.0)
+                };
+            } else if now != before {
+                if let Some(m) = &mut self.music {
+                    m.retempo(self.dance.music.as_ref());
+                }
             }
             self.sampler = Sampler::new(&self.dance);
             self.roles.main_changed(&self.dance);
             if let Some(m) = &mut self.music {
                 m.follow(self.dance.music.as_ref());
+            }
+        }
+    }
+
+    /// The music goes: a silent clock the dance's length keeps time.
+    fn silence_music(&mut self) -> String {
+        let pcm = Pcm::silence(self.dance.duration_s);
+        self.replace_music(pcm, "no music: a silent clock".into());
+        "no music: a silent clock".into()
+    }
+
+    /// `pcm` plays in place of the music, from where it was if it played;
+    /// the music's leader, when the studio runs it, starts again on it.
+    fn replace_music(&mut self, pcm: Pcm, label: String) {
+        let was = self.music.as_ref().map(|m| {
+            use crate::music::playback::MusicClock as _;
+            m.transport().reading()
+        });
+        let music = Music::open(pcm, label, self.dance.music.as_ref(), &self.audio);
+        if let Some(r) = was.filter(|r| r.playing) {
+            music.transport().seek(r.position_s.max(0.0));
+            music.transport().play();
+        }
+        self.music = Some(music);
+        let period = self.dance.period_s();
+        if let Feed::Live {
+            server,
+            leader,
+            runs_leader: true,
+            leader_key,
+            ..
+        } = &mut self.feed
+        {
+            if let Some(music) = &self.music {
+                *leader = None;
+                match start_leader(*server, period, music, leader_key.clone()) {
+                    Ok(l) => *leader = Some(l),
+                    Err(e) => self.status = format!("the music's leader did not start again: {e}"),
+                }
             }
         }
     }
@@ -575,25 +633,7 @@ impl Studio {
             Err(e) => return format!("music not opened: {e}"),
         };
         let seconds = pcm.duration_s();
-        let music = Music::open(pcm, path.display().to_string(), self.dance.music.as_ref(), &self.audio);
-        self.music = Some(music);
-        let period = self.dance.period_s();
-        if let Feed::Live {
-            server,
-            leader,
-            runs_leader: true,
-            leader_key,
-            ..
-        } = &mut self.feed
-        {
-            if let Some(music) = &self.music {
-                *leader = None;
-                match start_leader(*server, period, music, leader_key.clone()) {
-                    Ok(l) => *leader = Some(l),
-                    Err(e) => return format!("music opened, but its leader did not start: {e}"),
-                }
-            }
-        }
+        self.replace_music(pcm, path.display().to_string());
         format!("music: {} ({seconds:.1} s)", path.display())
     }
 

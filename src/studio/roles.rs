@@ -120,13 +120,17 @@ impl Roles {
         response.widget_info(|| egui::WidgetInfo::labeled(egui::Role::Canvas, true, "formation"));
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 2.0, egui::Color32::from_gray(24));
+        // A drag this widget no longer sees (folded, another mode) is over.
+        if self.dragging.is_some() && !response.dragged() && !response.drag_stopped() {
+            self.dragging = None;
+        }
         // A fixed scale while dragging, so the floor does not slide away
         // under the pointer; else the places with a metre around them.
         let (lo, hi) = formation.bounds();
         let half = ((hi.x - lo.x).max(hi.y - lo.y) / 2.0 + 1.0).max(2.0);
         let scale = if self.dragging.is_some() {
             ui.data(|d| d.get_temp::<f32>(response.id))
-                .unwrap_or(rect.height() / (2.0 * half))
+                .unwrap_or((rect.height() - 24.0).min(rect.width() - 8.0) / (2.0 * half))
         } else {
             (rect.height() - 24.0).min(rect.width() - 8.0) / (2.0 * half)
         };

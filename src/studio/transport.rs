@@ -136,28 +136,53 @@ pub enum GridEdit {
     Clear,
 }
 
+/// The beats of `pcm` for the dance's music section: its own tempo when it
+/// gives one, else found in the music (on a thread of its own: `Finding`
+/// with the answer to come).
+fn beats_of(pcm: &Pcm, dance: Option<&choreo::Music>) -> (Beats, Option<mpsc::Receiver<Option<Analysis>>>) {
+    match dance.and_then(|m| m.bpm.map(|bpm| (bpm, m.offset_s))) {
+        Some((bpm, offset_s)) if bpm.is_finite() && bpm > 0.0 => (Beats::Dance { bpm, offset_s }, None),
+        _ => {
+            let (tx, rx) = mpsc::channel();
+            let (mono, rate) = (pcm.to_mono(), pcm.rate());
+            let spawned = std::thread::Builder::new().name("chorus-tempo".into()).spawn(move || {
+                let _ = tx.send(tempo::analyze(&mono, rate));
+            });
+            match spawned {
+                Ok(_) => (Beats::Finding, Some(rx)),
+                Err(e) => {
+                    tracing::warn!("cannot start the tempo analysis: {e}");
+                    (Beats::Unknown, None)
+                }
+            }
+        }
+    }
+}
+
 impl Music {
+    /// The dance's tempo or offset changed (the dance dialog): the beats
+    /// from its tempo, or found in the music when it gives none; a grid
+    /// corrected by hand stays over them.
+    pub fn retempo(&mut self, dance: Option<&choreo::Music>) {
+        let (beats, finding) = beats_of(self.transport().pcm(), dance);
+        self.finding = finding;
+        match dance.and_then(|m| m.grid.clone()) {
+            Some(g) => {
+                self.beats = Beats::Corrected(g);
+                self.uncorrected = Some(beats);
+            }
+            None => {
+                self.beats = beats;
+                self.uncorrected = None;
+            }
+        }
+    }
+
     /// Opens `pcm` for playback. The beat grid comes from the dance's tempo
     /// when it has one, else from the music (found on a thread of its own).
     pub fn open(pcm: Pcm, label: String, dance: Option<&choreo::Music>, options: &PlaybackOptions) -> Self {
         let corrected = dance.and_then(|m| m.grid.clone());
-        let (beats, finding) = match dance.and_then(|m| m.bpm.map(|bpm| (bpm, m.offset_s))) {
-            Some((bpm, offset_s)) if bpm.is_finite() && bpm > 0.0 => (Beats::Dance { bpm, offset_s }, None),
-            _ => {
-                let (tx, rx) = mpsc::channel();
-                let (mono, rate) = (pcm.to_mono(), pcm.rate());
-                let spawned = std::thread::Builder::new().name("chorus-tempo".into()).spawn(move || {
-                    let _ = tx.send(tempo::analyze(&mono, rate));
-                });
-                match spawned {
-                    Ok(_) => (Beats::Finding, Some(rx)),
-                    Err(e) => {
-                        tracing::warn!("cannot start the tempo analysis: {e}");
-                        (Beats::Unknown, None)
-                    }
-                }
-            }
-        };
+        let (beats, finding) = beats_of(&pcm, dance);
         let outline = Outline::new(pcm.samples(), pcm.rate(), pcm.channels());
         // A grid corrected by hand shows; what it corrects (the dance's
         // tempo, or the analysis when it comes) is kept for a reset.
@@ -567,6 +592,42 @@ mod tests {
                 offset_s: 0.0
             }
         );
+    }
+
+    /// The dance dialog's new tempo and offset reach the beats; its own
+    /// tempo turned off, the music's beats are looked for.
+    #[test]
+    fn a_new_tempo_or_none_gives_new_beats() {
+        let options = PlaybackOptions {
+            silent: true,
+            ..PlaybackOptions::default()
+        };
+        let at = |bpm, offset_s| choreo::Music {
+            file: String::new(),
+            bpm,
+            offset_s,
+            grid: None,
+        };
+        let mut m = Music::open(Pcm::silence(4.0), "x".into(), Some(&at(Some(120.0), 0.0)), &options);
+        m.retempo(Some(&at(Some(96.0), 0.5)));
+        assert_eq!(
+            m.beats(),
+            &Beats::Dance {
+                bpm: 96.0,
+                offset_s: 0.5
+            }
+        );
+        m.retempo(Some(&at(None, 0.5)));
+        // Silence has no beats to find.
+        let mut found = m.beats().clone();
+        for _ in 0..200 {
+            if found != Beats::Finding {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            found = m.beats().clone();
+        }
+        assert_eq!(found, Beats::Unknown);
     }
 
     #[test]

@@ -1920,12 +1920,18 @@ fn a_place_dragged_in_the_formation_stands_there() {
         std::path::Path::new("/tmp/show.ron"),
         std::path::Path::new("/tmp/dance.ron"),
     );
+    assert_eq!(show.floor.len(), 1, "only the place moved is set: {:?}", show.floor);
     let (x, y) = show.floor[0];
     assert!((x - 1.2).abs() < 0.051 && y.abs() < 0.051, "place 1 at ({x}, {y})");
     assert!(((x / 0.05) - (x / 0.05).round()).abs() < 1e-3, "on the 5 cm grid: {x}");
-    // The others stay where they stood.
-    let p1 = grid.position(1);
-    assert!((show.floor.get(1).map_or((f64::from(p1.x), f64::from(p1.y)), |p| *p).1 - f64::from(p1.y)).abs() < 1e-6);
+    // The others stand where the grid put them.
+    let now = chorus::render::Formation {
+        places,
+        floor: show.floor.iter().map(|(x, y)| [*x as f32, *y as f32]).collect(),
+    };
+    for i in 1..places {
+        assert_eq!(now.position(i), grid.position(i), "place {}", i + 1);
+    }
     // "Back to the grid" puts it back.
     h.get_by_label("Back to the grid").click();
     h.run();

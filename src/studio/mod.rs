@@ -526,7 +526,7 @@ impl Studio {
             Some(dir) => doc.with_recovery_dir(dir),
             None => doc,
         };
-                // The music the studio was given stays: only what the document
+        // The music the studio was given stays: only what the document
         // changes from here on opens another or finds its beats again.
         self.dance = doc.dance().clone();
         self.author = author::Author::new(doc);

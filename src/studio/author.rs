@@ -973,19 +973,18 @@ impl Author {
         }
     }
 
-    /// A music file named relative to this dance's folder (or, untitled,
-    /// to the working folder), as a whole path: an untitled dance has no
-    /// folder for it to be relative to.
+    /// This dance's music file, for a new (untitled) dance made from it: by
+    /// its whole path when this dance's folder resolves it (an untitled
+    /// dance has no folder for it to be relative to); else as it is.
     fn music_path_for_untitled(&self, file: &str) -> String {
         let f = Path::new(file.trim());
-        if file.trim().is_empty() || f.is_absolute() {
-            return file.trim().to_string();
+        match self.doc.path().and_then(Path::parent) {
+            Some(dir) if !file.trim().is_empty() && f.is_relative() => {
+                let base = dir.join(f);
+                std::path::absolute(&base).unwrap_or(base).display().to_string()
+            }
+            _ => file.trim().to_string(),
         }
-        let base = match self.doc.path().and_then(Path::parent) {
-            Some(dir) => dir.join(f),
-            None => f.to_path_buf(),
-        };
-        std::path::absolute(&base).unwrap_or(base).display().to_string()
     }
 
     /// Both sides of key `r` set to `choice`; a Bézier choice starts from
@@ -1379,8 +1378,15 @@ impl Author {
                         });
                     });
                 if accept {
-                    if new || self.doc.path().is_none() {
-                        frame.music_file = self.music_path_for_untitled(&frame.music_file);
+                    // A music file typed for an untitled dance: by its whole
+                    // path, since the dance has no folder yet (one it
+                    // already had stays as it was).
+                    let current = Frame::of(self.doc.dance()).music_file;
+                    if self.doc.path().is_none() && frame.music_file.trim() != current.trim() {
+                        let f = std::path::PathBuf::from(frame.music_file.trim());
+                        if !frame.music_file.trim().is_empty() && f.is_relative() {
+                            frame.music_file = std::path::absolute(&f).unwrap_or(f).display().to_string();
+                        }
                     }
                     status = if new {
                         self.guarded(Pending::New(frame.clone()))

@@ -122,6 +122,9 @@ pub struct Author {
     preview_clock: Option<PreviewClock>,
     /// The recent files and the units, kept between runs.
     remembered: Remembered,
+    /// What waits on a save the Unsaved question asked for (New, Open,
+    /// Import, Close), once it is saved.
+    after_save: Option<Pending>,
     /// Where untitled dances made here keep their recovery files (None:
     /// the user's folder).
     pub recovery_dir: Option<PathBuf>,
@@ -168,6 +171,7 @@ impl Author {
             seen_revision: 0,
             preview_clock: None,
             remembered: Remembered::default(),
+            after_save: None,
             recovery_dir: None,
             listing: None,
             import_timelines: None,
@@ -445,9 +449,15 @@ impl Author {
                 if let Some(p) = self.doc.path().map(Path::to_path_buf) {
                     self.remembered.push(&p);
                 }
-                s
+                match self.after_save.take() {
+                    Some(then) if !self.doc.is_dirty() => format!("{s}; {}", self.run(then)),
+                    _ => s,
+                }
             }
-            Err(e) => format!("not saved: {e}"),
+            Err(e) => {
+                self.after_save = None;
+                format!("not saved: {e}")
+            }
         }
     }
 
@@ -1242,6 +1252,7 @@ impl Author {
                                 accept = true;
                             }
                             if ui.button("Cancel").clicked() {
+                                self.after_save = None;
                                 close = true;
                             }
                         });
@@ -1412,6 +1423,7 @@ impl Author {
                             }
                             if ui.button("Cancel").clicked() {
                                 status = Some("not saved".into());
+                                self.after_save = None;
                                 close = true;
                             }
                         });
@@ -1426,6 +1438,9 @@ impl Author {
                             if !self.doc.is_dirty() {
                                 status = Some(self.run(then.clone()));
                             } else {
+                                // Save asked for a path (or about errors):
+                                // what waited goes on once it is saved.
+                                self.after_save = Some(then.clone());
                                 status = Some(s);
                             }
                             close = true;
@@ -1454,6 +1469,7 @@ impl Author {
                             }
                             if ui.button("Cancel").clicked() {
                                 status = Some("not saved".into());
+                                self.after_save = None;
                                 close = true;
                             }
                         });

@@ -2031,3 +2031,39 @@ fn a_time_typed_in_the_inspector_is_one_edit() {
     h.state_mut().author().doc.undo();
     assert_eq!(times(&mut h), vec![1.0, 2.0, 3.0], "one undo step");
 }
+
+/// New on an untitled dance with changes: "Save" asks where, and once it
+/// is saved there the new dance comes (it was dropped: the dance was saved
+/// and New forgotten).
+#[test]
+fn new_goes_on_after_the_save_it_asked_for() {
+    let dir = temp_dir("after-save");
+    let path = dir.join("kept.ron");
+    let _ = std::fs::remove_file(&path);
+    let mut h = author_harness(long_doc(), None);
+    h.run();
+    h.get_by_label("New…").click();
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    // The Unsaved question's Save (the toolbar has one too, above it).
+    h.get_all_by_label("Save")
+        .max_by(|a, b| a.rect().top().total_cmp(&b.rect().top()))
+        .expect("Save")
+        .click();
+    h.run();
+    let field = h.get_by_role_and_label(egui::accesskit::Role::TextInput, "Path:");
+    field.focus();
+    h.run();
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::A);
+    h.event(egui::Event::Text(path.display().to_string()));
+    h.run();
+    h.get_by_label("OK").click();
+    h.run();
+    let saved = choreo::load(&path).expect("the dance saved where asked");
+    assert_eq!(saved.key_count(), 2, "the old dance, saved");
+    let d = h.state_mut().author().doc.dance().clone();
+    assert_eq!((d.name.as_str(), d.key_count()), ("untitled", 0), "then the new dance");
+    assert_eq!(h.state_mut().author().doc.path(), None);
+    let _ = std::fs::remove_dir_all(&dir);
+}

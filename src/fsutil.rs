@@ -4,6 +4,16 @@
 use std::io::Write;
 use std::path::Path;
 
+/// The user's state folder for Chorus: `$XDG_STATE_HOME/chorus`, else
+/// `~/.local/state/chorus`; None without either.
+pub fn state_dir() -> Option<std::path::PathBuf> {
+    std::env::var_os("XDG_STATE_HOME")
+        .map(std::path::PathBuf::from)
+        .filter(|p| p.is_absolute())
+        .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state")))
+        .map(|s| s.join("chorus"))
+}
+
 /// Writes `bytes` to `path` atomically: into a temporary file beside it,
 /// flushed to disk, then renamed over the target. A crash leaves either the
 /// old file or the new one, never a mix; the temporary file is removed on

@@ -54,18 +54,23 @@ fn invalid(origin: &str, message: impl Into<String>) -> ImportError {
     }
 }
 
-/// Imports any supported file, by its extension: `.xar`, `.crg`, `.py`.
-/// `timeline` picks a timeline by name (XAR, CRG).
-pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, ImportError> {
+/// A file's bytes, its name for errors, and its file name.
+fn read(path: &Path) -> Result<(Vec<u8>, String, String), ImportError> {
     let bytes = std::fs::read(path).map_err(|source| ImportError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let origin = path.display().to_string();
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
         .unwrap_or_default();
+    Ok((bytes, path.display().to_string(), name))
+}
+
+/// Imports any supported file, by its extension: `.xar`, `.crg`, `.py`.
+/// `timeline` picks a timeline by name (XAR, CRG).
+pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, ImportError> {
+    let (bytes, origin, name) = read(path)?;
     let stem = name.split('.').next().unwrap_or("dance").to_string();
     if name.ends_with(".crg") {
         let xar = crg_behavior(&bytes, &origin)?;
@@ -86,15 +91,7 @@ pub fn import_file(path: &Path, timeline: Option<&str>) -> Result<Imported, Impo
 /// Python export has none to choose from (empty). A file by another name
 /// is read as XAR.
 pub fn list_file(path: &Path) -> Result<Vec<TimelineSummary>, ImportError> {
-    let bytes = std::fs::read(path).map_err(|source| ImportError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let origin = path.display().to_string();
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
+    let (bytes, origin, name) = read(path)?;
     if name.ends_with(".crg") {
         let xar = crg_behavior(&bytes, &origin)?;
         list_xar(&xar, &format!("{origin}:behavior.xar"))

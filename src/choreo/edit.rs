@@ -783,12 +783,8 @@ pub fn pose_within_limits(pose: &Pose) -> Pose {
 /// `$XDG_STATE_HOME/chorus/recovery`, else `~/.local/state/chorus/recovery`,
 /// else `chorus-recovery` in the temporary folder.
 pub fn untitled_recovery_dir() -> PathBuf {
-    let state = std::env::var_os("XDG_STATE_HOME")
-        .map(PathBuf::from)
-        .filter(|p| p.is_absolute())
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/state")));
-    match state {
-        Some(s) => s.join("chorus").join("recovery"),
+    match crate::fsutil::state_dir() {
+        Some(s) => s.join("recovery"),
         None => std::env::temp_dir().join("chorus-recovery"),
     }
 }

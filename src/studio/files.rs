@@ -46,12 +46,8 @@ impl Remembered {
     /// The user's: `$XDG_STATE_HOME/chorus/studio.ron`, else
     /// `~/.local/state/chorus/studio.ron`.
     pub fn user() -> Self {
-        let state = std::env::var_os("XDG_STATE_HOME")
-            .map(PathBuf::from)
-            .filter(|p| p.is_absolute())
-            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/state")));
-        match state {
-            Some(s) => Self::load(s.join("chorus").join("studio.ron")),
+        match crate::fsutil::state_dir() {
+            Some(s) => Self::load(s.join("studio.ron")),
             None => Self::default(),
         }
     }

@@ -489,14 +489,7 @@ impl Studio {
         }
         let period = self.dance.period_s();
         if let Feed::Live {
-            server,
-            link,
-            robots,
-            leader,
-            runs_leader,
-            leader_key,
-            show_key,
-            ..
+            link, robots, show_key, ..
         } = &mut self.feed
         {
             let names: Vec<String> = robots.drain(..).map(|r| r.name).collect();
@@ -506,7 +499,23 @@ impl Studio {
                     Err(e) => self.status = format!("could not restart {name}: {e}"),
                 }
             }
-            if let (true, Some(music)) = (*runs_leader, &self.music) {
+        }
+        self.restart_leader();
+    }
+
+    /// The music's leader, when the studio runs it, starts again on the
+    /// music now playing (at the dance's period).
+    fn restart_leader(&mut self) {
+        let period = self.dance.period_s();
+        if let Feed::Live {
+            server,
+            leader,
+            runs_leader: true,
+            leader_key,
+            ..
+        } = &mut self.feed
+        {
+            if let Some(music) = &self.music {
                 *leader = None;
                 match start_leader(*server, period, music, leader_key.clone()) {
                     Ok(l) => *leader = Some(l),
@@ -596,23 +605,7 @@ impl Studio {
             music.transport().play();
         }
         self.music = Some(music);
-        let period = self.dance.period_s();
-        if let Feed::Live {
-            server,
-            leader,
-            runs_leader: true,
-            leader_key,
-            ..
-        } = &mut self.feed
-        {
-            if let Some(music) = &self.music {
-                *leader = None;
-                match start_leader(*server, period, music, leader_key.clone()) {
-                    Ok(l) => *leader = Some(l),
-                    Err(e) => self.status = format!("the music's leader did not start again: {e}"),
-                }
-            }
-        }
+        self.restart_leader();
     }
 
     /// Opens the music `file` (relative to the dance's file) in place of

@@ -64,6 +64,10 @@ pub struct SwarmArgs {
     /// Robots neither ping nor use an offset estimate: they stamp their own clocks (the paper, on NTP), and the limits stay at --stale and --silence.
     #[arg(long)]
     no_clock_sync: bool,
+    /// How pings and pongs travel: stream (on each robot's connection, in
+    /// order) or datagram (beside it, as UDP) [default: stream].
+    #[arg(long)]
+    pings: Option<chorus::sync::clock_offset::PingPath>,
     /// Add a music leader at fixed speed (`--leader=false` takes a
     /// scenario's away).
     #[arg(long, num_args = 0..=1, require_equals = true, default_missing_value = "true", value_name = "BOOL")]
@@ -158,6 +162,7 @@ impl SwarmArgs {
             c.clock_sync = false;
         }
         set!(prediction, self.prediction);
+        set!(pings, self.pings);
         if let Some(paper) = self.paper_mean {
             c.mean_rule = if paper {
                 chorus::sync::MeanRule::Paper

@@ -540,8 +540,10 @@ fn oscillator_loop(
             break;
         }
         // The limits grow with the round trip the pings measure.
-        let round_trip = shared.clock_estimate().map(|e| e.round_trip_s);
+        let estimate = shared.clock_estimate();
+        let round_trip = estimate.map(|e| e.round_trip_s);
         core.stale_s = stale_limit(config.stale_s, round_trip);
+        core.loop_delay_s = estimate.map(|e| e.typical_round_trip_s);
         let (out, music_cycle, shared_omega) = match music {
             Some((clock, timing)) => {
                 if let Some(c) = cues.as_deref_mut() {

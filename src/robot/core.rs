@@ -76,6 +76,10 @@ pub struct AgentCore {
     pub prediction: Prediction,
     /// An answer whose mean is older than this (seconds) is ignored.
     pub stale_s: f64,
+    /// How old the group's news typically is when it arrives (the median
+    /// round trip the pings measure), seconds; `None` where nothing
+    /// measures it. It caps the gain ([`loop_gain`]).
+    pub loop_delay_s: Option<f64>,
     last_good_phase: f64,
     reinitializations: u64,
 }
@@ -92,6 +96,7 @@ impl AgentCore {
             integrator: Integrator::Stable,
             prediction: Prediction::Linear,
             stale_s: 1.0,
+            loop_delay_s: None,
             last_good_phase: phase,
             reinitializations: 0,
         }
@@ -139,7 +144,8 @@ impl AgentCore {
     }
 
     /// The coupling to apply to a state standing for `at`: the mean carried
-    /// to `at` and the gain N·ω·κ, or `None` when the answer is missing,
+    /// to `at` and the gain N·ω·κ ([`loop_gain`]: no more than π over the
+    /// round trip), or `None` when the answer is missing,
     /// stale, empty or unusable.
     pub fn coupling(&self, answer: Option<&MeanMsg>, at: f64) -> Option<(Vec2, f64, u32, f64)> {
         let a = answer?;
@@ -147,7 +153,7 @@ impl AgentCore {
             return None;
         }
         let mean = a.group_mean().predicted(self.prediction, at);
-        let gain = f64::from(a.n) * self.osc.omega * a.kappa;
+        let gain = loop_gain(f64::from(a.n) * self.osc.omega * a.kappa, self.loop_delay_s);
         (mean.is_finite() && gain.is_finite() && gain > 0.0).then_some((mean, gain, a.n, a.kappa))
     }
 
@@ -189,6 +195,29 @@ impl AgentCore {
             kappa,
             reinitialized,
         }
+    }
+}
+
+/// The gain N·ω·κ a robot pulls with, held to at most π/τ where its news
+/// of the group is a round trip τ old (`loop_delay_s`; `None`: not
+/// measured, the paper's gain).
+///
+/// The group's common phase p obeys ṗ(t) = K·(p(t − τ) − p(t)): each
+/// robot pulls towards the group as it was a round trip ago, predicted
+/// along the free flow. Its shifts are all neutral (any common phase is a
+/// show), so a pattern that passes once comes round again a round trip
+/// later, weakened only by the first-order lag K/(K + iw) at its
+/// frequency w. With K = 25 /s (8 robots, T = 2 s, κ = 1) and τ = 2.5 s,
+/// the slowest echo (w = 2π/τ) keeps 99.5 % of itself each round: the
+/// group rings by ±15 ms at the round trip's period forever, and each
+/// robot, seeing it through its own jittered delay, is tens of ms off the
+/// rest. At K = π/τ the same echo keeps 1/√5 ≈ 45 % a round, and is gone
+/// in a few. On loopback or a LAN (τ of milliseconds) the cap is far above
+/// N·ω·κ and changes nothing. docs/results.md (e) has the measurements.
+pub fn loop_gain(gain: f64, loop_delay_s: Option<f64>) -> f64 {
+    match loop_delay_s.filter(|d| d.is_finite() && *d > 0.0) {
+        Some(d) => gain.min(std::f64::consts::PI / d),
+        None => gain,
     }
 }
 
@@ -281,5 +310,25 @@ mod tests {
             join_target(&MeanMsg { n: 0, ..m }, 100.0, PI, 1.0, Prediction::Linear),
             None
         );
+    }
+
+    #[test]
+    fn the_gain_is_held_to_pi_over_the_round_trip() {
+        let paper = 8.0 * std::f64::consts::PI;
+        // Unmeasured, or measured as nothing: the paper's gain.
+        for d in [None, Some(0.0), Some(-1.0), Some(f64::NAN), Some(f64::INFINITY)] {
+            assert_eq!(loop_gain(paper, d), paper, "{d:?}");
+        }
+        // A LAN's round trip leaves it alone; a venue's long one holds it.
+        assert_eq!(loop_gain(paper, Some(0.004)), paper);
+        assert!((loop_gain(paper, Some(2.0)) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // And a coupling step uses the held gain.
+        let mut f = AgentCore::new(2.0, 0.0, 0.0);
+        let a = mean_at(0.0, 0.5, 8, 1.0);
+        let (_, free_gain, ..) = f.coupling(Some(&a), 0.0).expect("coupled");
+        assert!((free_gain - paper).abs() < 1e-9);
+        f.loop_delay_s = Some(2.0);
+        let (_, held, ..) = f.coupling(Some(&a), 0.0).expect("coupled");
+        assert!((held - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     }
 }

@@ -25,4 +25,4 @@ pub use agent::{
     run, run_dancing, run_music_leader, run_music_leader_following_cues, run_music_leader_live, run_music_leader_on,
     BrokenDance, Dancer, RobotConfig, RunSummary,
 };
-pub use core::{join_target, AgentCore, Backoff, StepOutcome};
+pub use core::{join_target, loop_gain, AgentCore, Backoff, StepOutcome};

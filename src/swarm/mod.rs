@@ -19,7 +19,7 @@ use crate::protocol::{ClockReport, MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore, Backoff};
 use crate::sync::clock_offset::{
-    silence_limit, stale_limit, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+    silence_limit, stale_limit, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
 };
 use crate::sync::{phase_spread, wrap_angle, Integrator, MeanRule, Prediction};
 
@@ -215,6 +215,9 @@ pub struct SwarmConfig {
     /// the agent does; off, they stamp their own clocks (the paper, which
     /// relies on NTP).
     pub clock_sync: bool,
+    /// How pings and pongs travel: on each robot's stream, or as datagrams
+    /// beside it.
+    pub pings: PingPath,
     /// Each robot's oscillator runs fast or slow by a random fraction in
     /// ± this (0.005 is 0.5 %): a local timer that runs off while NTP keeps
     /// its timestamps right.
@@ -263,6 +266,7 @@ impl Default for SwarmConfig {
             clock_offset_s: 0.0,
             clock_drift_ppm: 0.0,
             clock_sync: true,
+            pings: PingPath::Stream,
             clock_rate_error: 0.0,
             leader: false,
             prediction: Prediction::Linear,
@@ -401,6 +405,28 @@ fn post<T>(
                 seq: *seq,
                 msg,
             });
+        }
+        None => messages.dropped += 1,
+    }
+}
+
+/// A datagram beside the stream: lost or late on its own, never held
+/// behind the stream's messages (nor they behind it).
+fn post_datagram<T>(
+    stream: &mut VecDeque<Delayed<T>>,
+    sent_at: f64,
+    delay: Option<f64>,
+    seq: &mut u64,
+    messages: &mut Messages,
+    msg: T,
+) {
+    messages.sent += 1;
+    match delay {
+        Some(d) => {
+            *seq += 1;
+            let at = sent_at + d;
+            let i = stream.partition_point(|m| m.at <= at);
+            stream.insert(i, Delayed { at, seq: *seq, msg });
         }
         None => messages.dropped += 1,
     }
@@ -697,7 +723,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 continue;
             };
             let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
-            post(&mut r.inbox, &mut r.down_free_at, at, d, &mut seq, &mut messages, pong);
+            if config.pings == PingPath::Datagram {
+                post_datagram(&mut r.inbox, at, d, &mut seq, &mut messages, pong);
+            } else {
+                post(&mut r.inbox, &mut r.down_free_at, at, d, &mut seq, &mut messages, pong);
+            }
         }
         if t + 1e-12 >= next_broadcast {
             next_broadcast += broadcast_period;
@@ -746,7 +776,11 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 };
                 let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
                 let msg = Message::Ping { t: local };
-                post(&mut r.outbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                if config.pings == PingPath::Datagram {
+                    post_datagram(&mut r.outbox, t, d, &mut seq, &mut messages, msg);
+                } else {
+                    post(&mut r.outbox, &mut r.up_free_at, t, d, &mut seq, &mut messages, msg);
+                }
                 if let Some(e) = r.clock_samples.latest().filter(|_| t - r.last_clock_report >= 1.0) {
                     r.last_clock_report = t;
                     let msg = Message::Clock(ClockReport::from_estimate(&e));
@@ -798,8 +832,10 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 Status::Active => {}
             }
             // As the agent: no answer for `silence_s`, and the robot runs free.
-            let round_trip = r.clock_samples.latest().map(|e| e.round_trip_s);
+            let estimate = r.clock_samples.latest();
+            let round_trip = estimate.map(|e| e.round_trip_s);
             r.core.stale_s = stale_limit(config.stale_s, round_trip);
+            r.core.loop_delay_s = estimate.map(|e| e.typical_round_trip_s);
             let answer = if config.uncoupled || t - r.answer_at > silence_limit(config.silence_s, round_trip) {
                 None
             } else {

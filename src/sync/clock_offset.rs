@@ -72,6 +72,9 @@ pub struct OffsetEstimate {
     pub round_trip_s: f64,
     /// The latest round trip, seconds.
     pub last_round_trip_s: f64,
+    /// The median round trip in the window, seconds: how old, typically,
+    /// the news a round brings back is.
+    pub typical_round_trip_s: f64,
 }
 
 impl OffsetEstimate {
@@ -115,6 +118,40 @@ fn limit_round_trip(round_trip_s: Option<f64>) -> f64 {
     round_trip_s
         .filter(|r| r.is_finite() && *r > 0.0)
         .map_or(0.0, |r| r.min(MAX_ROUND_TRIP_FOR_LIMITS_S))
+}
+
+/// How pings and pongs travel between a participant and the server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PingPath {
+    /// On the connection, in order with the states and means: a ping waits
+    /// behind every late message ahead of it (the paper's TCP, version 2).
+    #[default]
+    Stream,
+    /// As datagrams beside the connection (UDP, as NTP and PTP do): each is
+    /// lost or late on its own, never held behind the states, so the
+    /// shortest legs sit on the network's floor.
+    Datagram,
+}
+
+impl std::str::FromStr for PingPath {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "stream" => Ok(Self::Stream),
+            "datagram" => Ok(Self::Datagram),
+            other => Err(format!("unknown ping path `{other}` (expected stream or datagram)")),
+        }
+    }
+}
+
+impl std::fmt::Display for PingPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Stream => "stream",
+            Self::Datagram => "datagram",
+        })
+    }
 }
 
 /// Pings a participant sends when it connects, 50 ms apart ([`BURST_INTERVAL_S`]).
@@ -225,6 +262,17 @@ impl OffsetEstimator {
         self.samples.is_empty()
     }
 
+    /// The median round trip of the window (0 when it is empty).
+    fn median_round_trip(&self) -> f64 {
+        let mut rts: Vec<f64> = self.samples.iter().map(PingSample::round_trip).collect();
+        if rts.is_empty() {
+            return 0.0;
+        }
+        let k = rts.len() / 2;
+        rts.select_nth_unstable_by(k, f64::total_cmp);
+        rts[k]
+    }
+
     /// The estimate at local time `at`, or `None` before the first sample.
     pub fn estimate(&self, at: f64) -> Option<OffsetEstimate> {
         self.estimate_along(at, self.drift_fit())
@@ -287,6 +335,7 @@ impl OffsetEstimator {
             drift_ppm: slope * 1e6,
             round_trip_s: best_rt,
             last_round_trip_s: last.round_trip(),
+            typical_round_trip_s: self.median_round_trip(),
         })
     }
 

@@ -757,6 +757,7 @@ fn phases_are_read_on_the_servers_clock() {
         drift_ppm: 0.0,
         round_trip_s: 0.0004,
         last_round_trip_s: 0.0004,
+        typical_round_trip_s: 0.0004,
     });
     let mut a = Studio::fixed(assumed, dance(), Box::new(|| T0));
     let mut b = Studio::fixed(measured, dance(), Box::new(|| T0));

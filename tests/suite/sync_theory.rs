@@ -190,3 +190,91 @@ impl Rng {
         }
     }
 }
+
+/// How far the group's common phase swings (max − min, ms) between `from`
+/// and `to`: the phase the robots share, less the free rotation.
+fn common_swing_ms(series: &[chorus::swarm::SeriesPoint], omega: f64, from: f64, to: f64) -> f64 {
+    let p: Vec<f64> = series
+        .iter()
+        .filter(|s| s.t >= from && s.t < to)
+        .map(|s| wrap_angle(s.mean_phase - omega * s.t) / omega * 1e3)
+        .collect();
+    let max = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min = p.iter().copied().fold(f64::INFINITY, f64::min);
+    max - min
+}
+
+/// The slowest echo of ṗ(t) = K·(p(t − τ) − p(t)): the root of
+/// s + K = K·e^(−sτ) nearest the imaginary axis, by Newton's method from
+/// the first harmonic of the round trip.
+fn slowest_echo(k: f64, tau: f64) -> (f64, f64) {
+    let (mut re, mut im) = (-0.1 / tau, 0.8 * 2.0 * PI / tau);
+    for _ in 0..200 {
+        // f(s) = s + K − K·e^(−sτ), f'(s) = 1 + Kτ·e^(−sτ).
+        let (e_re, e_im) = {
+            let m = (-re * tau).exp();
+            (m * (-im * tau).cos(), m * (-im * tau).sin())
+        };
+        let (f_re, f_im) = (re + k - k * e_re, im - k * e_im);
+        let (d_re, d_im) = (1.0 + k * tau * e_re, k * tau * e_im);
+        let den = d_re * d_re + d_im * d_im;
+        re -= (f_re * d_re + f_im * d_im) / den;
+        im -= (f_im * d_re - f_re * d_im) / den;
+    }
+    (re, im)
+}
+
+/// The round trip's echo (`robot::loop_gain`). 8 robots, T = 2 s, κ = 1,
+/// 1 000 ms each way, no jitter, no loss: every robot's news of the group
+/// is τ = 2 s old. Pulled with the paper's N·ω·κ = 25 /s, the group's
+/// common phase keeps the swing of its first seconds for ever (each round
+/// trip gives back 99 % of it); with the gain held to π/τ it dies at the
+/// rate of the delay equation's slowest root, e^(σ·4 s) = 0.30 every two
+/// round trips, measured over 8–24 s.
+#[test]
+fn a_round_trip_s_echo_dies_at_the_rate_the_delay_equation_gives() {
+    use chorus::swarm::{simulate, SwarmConfig};
+    use chorus::sync::Prediction;
+    let omega = PI;
+    let base = SwarmConfig {
+        robots: 8,
+        duration_s: 30.0,
+        latency_s: 1.0,
+        prediction: Prediction::Rotation,
+        seed: 1,
+        ..SwarmConfig::default()
+    };
+    let (_, capped) = simulate(&base).expect("the lab runs");
+    let tau = 2.0;
+    let (sigma, w) = slowest_echo(PI / tau, tau);
+    assert!(w > 0.5 * PI && w < 2.0 * PI / tau, "the first harmonic, {w}");
+    let theory = (sigma * 4.0).exp();
+    assert!((0.25..0.35).contains(&theory), "{theory}");
+    let swings: Vec<f64> = [8.0, 12.0, 16.0, 20.0]
+        .iter()
+        .map(|&a| common_swing_ms(&capped, omega, a, a + 4.0))
+        .collect();
+    for pair in swings.windows(2) {
+        let ratio = pair[1] / pair[0];
+        assert!(
+            (0.8 * theory..1.25 * theory).contains(&ratio),
+            "the echo kept {ratio:.3} of itself over two round trips (theory {theory:.3}): {swings:?}"
+        );
+    }
+    // The paper's gain (no pings, so no round trip measured; the limits
+    // set by hand so that 1 s old news still counts).
+    let paper = SwarmConfig {
+        clock_sync: false,
+        stale_s: 5.0,
+        silence_s: 1.25,
+        ..base
+    };
+    let (_, uncapped) = simulate(&paper).expect("the lab runs");
+    let late_capped = common_swing_ms(&capped, omega, 24.0, 28.0);
+    let late_paper = common_swing_ms(&uncapped, omega, 24.0, 28.0);
+    assert!(late_paper > 1.0, "the paper's gain still rings: {late_paper:.3} ms");
+    assert!(
+        late_paper > 30.0 * late_capped,
+        "held to π/τ, the ring is gone: {late_capped:.4} ms against {late_paper:.3} ms"
+    );
+}

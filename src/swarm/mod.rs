@@ -19,7 +19,7 @@ use crate::protocol::{ClockReport, MeanMsg, Message};
 use crate::quorum::{Action, QuorumTable};
 use crate::robot::{join_target, AgentCore, Backoff};
 use crate::sync::clock_offset::{
-    silence_limit, stale_limit, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+    silence_limit, stale_limit, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S, PING_BURST,
 };
 use crate::sync::{phase_spread, wrap_angle, Integrator, MeanRule, Prediction};
 
@@ -547,7 +547,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
             status,
             clock_offset_s: offset,
             clock_drift: drift,
-            clock_samples: OffsetEstimator::default(),
+            clock_samples: OffsetEstimator::over(config.pings),
             pings_sent: 0,
             last_clock_report: f64::NEG_INFINITY,
             next_ping: if config.clock_sync {
@@ -772,7 +772,7 @@ pub fn simulate(config: &SwarmConfig) -> Result<(Report, Vec<SeriesPoint>), Stri
                 r.next_ping = t + if r.pings_sent < PING_BURST {
                     BURST_INTERVAL_S
                 } else {
-                    PING_INTERVAL_S
+                    config.pings.interval_s()
                 };
                 let d = delay(&mut rng).filter(|_| !partitioned(&r.name, t));
                 let msg = Message::Ping { t: local };

@@ -134,6 +134,17 @@ pub enum PingPath {
     Datagram,
 }
 
+impl PingPath {
+    /// Seconds between pings after the burst: [`PING_INTERVAL_S`] on the
+    /// stream, [`DATAGRAM_PING_INTERVAL_S`] as datagrams.
+    pub fn interval_s(self) -> f64 {
+        match self {
+            Self::Stream => PING_INTERVAL_S,
+            Self::Datagram => DATAGRAM_PING_INTERVAL_S,
+        }
+    }
+}
+
 impl std::str::FromStr for PingPath {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
@@ -168,6 +179,16 @@ pub const BURST_INTERVAL_S: f64 = 0.05;
 /// and 100 ppm, 2.3 ms and 1.1 ms.
 pub const PING_INTERVAL_S: f64 = 0.05;
 
+/// Seconds between datagram pings after the burst. The floor lines' error
+/// goes as the jitter over the number of samples (not its square root), so
+/// more pings pay directly: in the swarm lab at 1 000 ± 500 ms (8 robots,
+/// 5 % loss, seeds 1–3, 60 s), twenty a second leave the group 5.5–8.4 ms
+/// widest with the slope each way's own hull edge, fifty a second with the
+/// joint floor lines 3.7–8.7 ms, clocks 2 s apart and 100 ppm included. A
+/// datagram ping is about 60 bytes each way with UDP's and IP's headers:
+/// 3 kB a second each way per robot.
+pub const DATAGRAM_PING_INTERVAL_S: f64 = 0.02;
+
 /// Before the drift is fitted, the offset comes from the samples of this
 /// many last seconds.
 const RECENT_S: f64 = 2.0;
@@ -192,6 +213,10 @@ pub struct OffsetEstimator {
     pub window_s: f64,
     /// The drift is fitted once the samples span this long.
     pub min_span_s: f64,
+    /// How the samples travelled: behind a stream's queue (each leg read
+    /// off the shortest tenth) or as datagrams (each leg's floor, fitted
+    /// as the lower hull).
+    pub path: PingPath,
 }
 
 impl Default for OffsetEstimator {
@@ -202,11 +227,20 @@ impl Default for OffsetEstimator {
             drift: None,
             window_s: 60.0,
             min_span_s: 10.0,
+            path: PingPath::Stream,
         }
     }
 }
 
 impl OffsetEstimator {
+    /// An estimator for samples that travel by `path`.
+    pub fn over(path: PingPath) -> Self {
+        Self {
+            path,
+            ..Self::default()
+        }
+    }
+
     /// Adds a sample; an implausible one (non-finite, negative round trip,
     /// a minute or more) is ignored and `false` returned.
     pub fn add(&mut self, sample: PingSample) -> bool {
@@ -231,7 +265,9 @@ impl OffsetEstimator {
         let due = self
             .latest
             .is_none_or(|e| self.samples.len() <= PING_BURST || !(sample.received - e.at < REFRESH_S));
-        if due {
+        if due && self.path == PingPath::Datagram {
+            self.latest = self.floor_estimate(sample.received);
+        } else if due {
             // The drift changes slowly: fitted again every DRIFT_REFIT_S.
             let slope = match self.drift {
                 Some((slope, at)) if sample.received - at < DRIFT_REFIT_S => slope,
@@ -275,7 +311,49 @@ impl OffsetEstimator {
 
     /// The estimate at local time `at`, or `None` before the first sample.
     pub fn estimate(&self, at: f64) -> Option<OffsetEstimate> {
-        self.estimate_along(at, self.drift_fit())
+        match self.path {
+            PingPath::Stream => self.estimate_along(at, self.drift_fit()),
+            PingPath::Datagram => self.floor_estimate(at),
+        }
+    }
+
+    /// θ at `at` from datagram samples, whose every leg is late on its own
+    /// (no queue holds one behind another), so that each direction's
+    /// shortest legs lie on the network's floor. With θ(t) = θ₀ + ε·t, the
+    /// way up s − t₁ = θ(t) + delay lies on or above the line θ(t) + (the
+    /// floor up), and the way down t₄ − s on or above −θ(t) + (the floor
+    /// down): [`floor_lines`] finds the two lines, one slope between them,
+    /// that lie highest under every point (a linear programme, as Moon,
+    /// Skelly and Towsley fit clock skew from one-way delays). Half their
+    /// difference at `at` is θ, with the two floors alike; every sample of
+    /// the window speaks, not the one shortest. Until the window spans
+    /// `min_span_s`, no slope.
+    fn floor_estimate(&self, at: f64) -> Option<OffsetEstimate> {
+        let last = self.samples.back()?;
+        let first = self.samples.front()?;
+        let ups: Vec<(f64, f64)> = self.samples.iter().map(|s| (s.sent, s.server - s.sent)).collect();
+        let downs: Vec<(f64, f64)> = self
+            .samples
+            .iter()
+            .map(|s| (s.received, s.received - s.server))
+            .collect();
+        let span = last.received - first.received;
+        let fitted = span >= self.min_span_s;
+        let lines = floor_lines(&ups, &downs, at, fitted)?;
+        let unknown_drift = if fitted { 0.0 } else { MAX_DRIFT * span };
+        Some(OffsetEstimate {
+            at,
+            offset_s: (lines.up - lines.down) / 2.0,
+            uncertainty_s: ((lines.up + lines.down) / 2.0).max(0.0) + unknown_drift,
+            drift_ppm: lines.slope * 1e6,
+            round_trip_s: self
+                .samples
+                .iter()
+                .map(PingSample::round_trip)
+                .fold(f64::INFINITY, f64::min),
+            last_round_trip_s: last.round_trip(),
+            typical_round_trip_s: self.median_round_trip(),
+        })
     }
 
     /// The drift (s/s): the offset of the window's later half against its
@@ -383,6 +461,85 @@ struct Floor {
     offset: f64,
     /// Half the width of the hard bracket: the most θ can be off.
     bound: f64,
+}
+
+/// The floor lines [`floor_lines`] finds, read at its `at`.
+#[derive(Debug, Clone, Copy)]
+struct FloorLines {
+    /// The floor up, θ(at) + (the shortest delay up).
+    up: f64,
+    /// The floor down, −θ(at) + (the shortest delay down).
+    down: f64,
+    /// dθ/dt, s/s.
+    slope: f64,
+}
+
+/// The crystals of two ordinary computers are within ±100 ppm of each
+/// other (the prior the fitted slope is weighed against).
+const TYPICAL_DRIFT: f64 = 100e-6;
+
+/// The two floor lines with one slope ε: up `a_u + ε·(t − at)` under every
+/// way up `(t, leg)` in `ups`, down `a_d − ε·(t − at)` under every way down,
+/// the pair that lies highest (a_u + a_d the largest). For each ε the
+/// highest lines are the lowest points carried along it, so the sum is the
+/// minimum of lines in ε, concave, and a ternary search over ±250 ppm finds
+/// its top. That top is as sharp as the floor is well sampled: the slope
+/// can be off by about twice the gap the shortest legs leave above the
+/// floor (the legs' spread over their number, each way) over the window,
+/// hundreds of ppm in a window's first seconds at ±500 ms. So it is weighed
+/// against the crystals' ±100 ppm (shrunk by prior/(prior + its own
+/// variance)), and carried only where `fit_slope`.
+fn floor_lines(ups: &[(f64, f64)], downs: &[(f64, f64)], at: f64, fit_slope: bool) -> Option<FloorLines> {
+    if ups.is_empty() || downs.is_empty() {
+        return None;
+    }
+    let floors = |eps: f64| {
+        let up = ups.iter().map(|p| p.1 - eps * (p.0 - at)).fold(f64::INFINITY, f64::min);
+        let down = downs
+            .iter()
+            .map(|p| p.1 + eps * (p.0 - at))
+            .fold(f64::INFINITY, f64::min);
+        (up, down)
+    };
+    let mut slope = 0.0;
+    if fit_slope {
+        let (mut lo, mut hi) = (-MAX_DRIFT, MAX_DRIFT);
+        // 40 thirds leave the bracket at 250 ppm · (2/3)⁴⁰, under 0.1 ppb.
+        for _ in 0..40 {
+            let m1 = lo + (hi - lo) / 3.0;
+            let m2 = hi - (hi - lo) / 3.0;
+            let (u1, d1) = floors(m1);
+            let (u2, d2) = floors(m2);
+            if u1 + d1 < u2 + d2 {
+                lo = m1;
+            } else {
+                hi = m2;
+            }
+        }
+        let times = || ups.iter().chain(downs).map(|p| p.0);
+        let span = times().fold(f64::NEG_INFINITY, f64::max) - times().fold(f64::INFINITY, f64::min);
+        let gap = (floor_gap(ups) + floor_gap(downs)) / 2.0;
+        let sigma = 2.0 * gap / span.max(1e-9);
+        let prior = TYPICAL_DRIFT * TYPICAL_DRIFT;
+        slope = (lo + hi) / 2.0 * prior / (prior + sigma * sigma);
+    }
+    let (up, down) = floors(slope);
+    Some(FloorLines { up, down, slope })
+}
+
+/// How far above the floor the shortest of `legs` is expected to lie: the
+/// legs' spread (twice the median's height over the shortest, the width
+/// of a uniform jitter) over their number.
+fn floor_gap(legs: &[(f64, f64)]) -> f64 {
+    let mut l: Vec<f64> = legs.iter().map(|p| p.1).collect();
+    if l.is_empty() {
+        return 0.0;
+    }
+    let k = l.len() / 2;
+    l.select_nth_unstable_by(k, f64::total_cmp);
+    let median = l[k];
+    let min = l.iter().copied().fold(f64::INFINITY, f64::min);
+    2.0 * (median - min) / l.len() as f64
 }
 
 /// The smallest of `legs` and the mean of their shortest tenth (reorders
@@ -516,6 +673,93 @@ mod tests {
         assert_eq!(e.len(), 1);
         let est = e.estimate(51.02).expect("estimate");
         assert!((est.offset_s - 51.0).abs() < 1e-9);
+    }
+
+    /// 1 000 ± 500 ms each way as datagrams (each leg late on its own), 50
+    /// pings a second for a minute, the server's clock 3 s ahead and
+    /// 100 ppm fast: the floor lines hold the offset within 2 ms and the
+    /// drift within 50 ppm on every seed, where the stream's reading (each
+    /// way's shortest tenth) of the same samples is several times further off.
+    #[test]
+    fn datagram_legs_are_read_off_their_floor_lines() {
+        let (mut worst_floor, mut worst_tenth, mut worst_ppm): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for seed in 1..=4 {
+            let mut rng = Rng::new(seed);
+            let mut floor = OffsetEstimator::over(PingPath::Datagram);
+            let mut tenth = OffsetEstimator::over(PingPath::Stream);
+            for k in 0..3000 {
+                let t = 100.0 + 0.02 * f64::from(k);
+                let s = ping(t, 3.0, 100.0, 1.0 + rng.symmetric(0.5), 1.0 + rng.symmetric(0.5));
+                floor.add(s);
+                tenth.add(s);
+            }
+            let at = 162.0;
+            let truth = 3.0 + 100e-6 * at;
+            let f = floor.estimate(at).expect("estimate");
+            let t = tenth.estimate(at).expect("estimate");
+            worst_floor = worst_floor.max((f.offset_s - truth).abs());
+            worst_tenth = worst_tenth.max((t.offset_s - truth).abs());
+            worst_ppm = worst_ppm.max((f.drift_ppm - 100.0).abs());
+            // The estimate kept as samples come matches one made at once.
+            let kept = floor.latest().expect("kept");
+            assert!((kept.offset_at(at) - f.offset_s).abs() < 2e-3);
+        }
+        eprintln!(
+            "datagram legs: floor lines {:.2} ms off (drift {:.0} ppm off), shortest tenths {:.2} ms off",
+            worst_floor * 1e3,
+            worst_ppm,
+            worst_tenth * 1e3
+        );
+        assert!(worst_floor < 2e-3, "{worst_floor} s off");
+        assert!(worst_ppm < 50.0, "drift {worst_ppm} ppm off");
+        assert!(worst_tenth > 3.0 * worst_floor, "the tenth did as well: {worst_tenth}");
+    }
+
+    /// Short legs (1–3 ms, a LAN) as datagrams: the slope is sharp, the
+    /// prior does not hold it back, and the drift is found as on the
+    /// stream. Before the window spans `min_span_s` there is no slope.
+    #[test]
+    fn datagram_floor_lines_follow_a_drift_on_a_lan() {
+        let mut rng = Rng::new(9);
+        let mut e = OffsetEstimator::over(PingPath::Datagram);
+        for k in 0..500 {
+            let t = 1.0e6 + 0.02 * f64::from(k);
+            e.add(ping(
+                t,
+                -0.5,
+                100.0,
+                0.001 + 0.002 * rng.unit(),
+                0.001 + 0.002 * rng.unit(),
+            ));
+        }
+        let early = e.estimate(1.0e6 + 10.0).expect("estimate");
+        assert_eq!(early.drift_ppm, 0.0, "no slope over 10 s less a ping");
+        for k in 500..3000 {
+            let t = 1.0e6 + 0.02 * f64::from(k);
+            e.add(ping(
+                t,
+                -0.5,
+                100.0,
+                0.001 + 0.002 * rng.unit(),
+                0.001 + 0.002 * rng.unit(),
+            ));
+        }
+        let at = 1.0e6 + 65.0;
+        let est = e.estimate(at).expect("estimate");
+        let truth = -0.5 + 100e-6 * at;
+        assert!((est.drift_ppm - 100.0).abs() < 2.0, "drift {} ppm", est.drift_ppm);
+        assert!(
+            (est.offset_s - truth).abs() < 2e-4,
+            "offset {} against {truth}",
+            est.offset_s
+        );
+        assert!(est.uncertainty_s < 2e-3, "± {}", est.uncertainty_s);
+        // The median round trip is about the legs' 4 ms.
+        assert!(
+            (est.typical_round_trip_s - 0.004).abs() < 5e-4,
+            "{}",
+            est.typical_round_trip_s
+        );
     }
 
     /// 1 000 ± 500 ms each way behind TCP streams that carry 50 messages a

@@ -276,6 +276,56 @@ fn rotation_holds_400_ms_with_200_ms_jitter_and_loss() {
     );
 }
 
+/// Issue 14's goal: 1 000 ± 500 ms one way, 5 % loss, each stream in
+/// order, clocks 2 s apart and 100 ppm off, estimated as the agent does
+/// (datagram pings, the floor lines) with the gain held to π over the
+/// round trip: synchronized, under 10 ms widest over the last half minute
+/// (measured, seeds 1–3: 4.8, 3.8, 5.4 ms; with the stream's pings and
+/// the paper's gain, 39–48 ms).
+#[test]
+fn a_second_each_way_with_clocks_seconds_apart_holds_under_10_ms() {
+    let c = SwarmConfig {
+        robots: 8,
+        duration_s: 60.0,
+        latency_s: 1.0,
+        jitter_s: 0.5,
+        loss: 0.05,
+        clock_offset_s: 2.0,
+        clock_drift_ppm: 100.0,
+        seed: 2,
+        prediction: chorus::sync::Prediction::Rotation,
+        pings: chorus::sync::clock_offset::PingPath::Datagram,
+        ..SwarmConfig::default()
+    };
+    let (report, _) = simulate(&c).expect("runs");
+    eprintln!(
+        "FIGURE 1000±500 ms, clocks ±2 s: converged {:?} s, steady RMS {:.3} ms, widest {:.3} ms, tempo {:+.4} %",
+        report.convergence_s, report.steady_spread_rms_ms, report.steady_spread_max_ms, report.tempo_error_percent
+    );
+    assert!(report.convergence_s.is_some(), "never converged");
+    assert!(
+        report.steady_spread_max_ms < 10.0,
+        "widest {} ms",
+        report.steady_spread_max_ms
+    );
+    assert!(
+        report.tempo_error_percent.abs() < 0.05,
+        "tempo {} %",
+        report.tempo_error_percent
+    );
+    // The same network with the stream's pings: the estimate is what holds it.
+    let stream = SwarmConfig {
+        pings: chorus::sync::clock_offset::PingPath::Stream,
+        ..c
+    };
+    let (behind, _) = simulate(&stream).expect("runs");
+    assert!(
+        behind.steady_spread_max_ms > 1.5 * report.steady_spread_max_ms,
+        "the stream's pings did as well: {} ms",
+        behind.steady_spread_max_ms
+    );
+}
+
 /// Clocks 2 s apart and 100 ppm off, with no NTP: the robots measure their
 /// offsets with ping/pong and stamp the server's time, so the group holds
 /// the spread of the run whose clocks start together (within 10 %), on a

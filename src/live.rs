@@ -57,7 +57,7 @@ impl EmbeddedServer {
                     }
                 };
                 rt.block_on(async {
-                    let listener = match tokio::net::TcpListener::bind(listen).await {
+                    let listener = match quorum::Listeners::bind(listen).await {
                         Ok(l) => l,
                         Err(e) => {
                             let _ = tx.send(Err(std::io::Error::new(

@@ -525,7 +525,7 @@ fn server(a: ServerArgs) -> anyhow::Result<()> {
     let config = server_config(&a)?;
     let rt = tokio::runtime::Runtime::new().context("starting the runtime")?;
     rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(&a.listen)
+        let listener = quorum::Listeners::bind(&a.listen)
             .await
             .with_context(|| format!("listening on {}", a.listen))?;
         let addr = listener.local_addr()?;

@@ -546,6 +546,25 @@ pub enum Message {
         /// The answering side's time at receipt.
         server_t: f64,
     },
+    /// `uping:TOKEN:T;` — a ping as a UDP datagram to the server's port
+    /// (`protocol::datagram`): TOKEN a participant's random hex, T its clock
+    /// at sending.
+    DatagramPing {
+        /// The sender's token, echoed.
+        token: String,
+        /// Sender's time.
+        t: f64,
+    },
+    /// `upong:TOKEN:T:S;` — the server's answer to a `uping`, sent back to
+    /// where it came from: TOKEN and T echoed, S the server's clock.
+    DatagramPong {
+        /// The ping's token.
+        token: String,
+        /// The ping's time.
+        t: f64,
+        /// The server's time at receipt.
+        server_t: f64,
+    },
     /// `clock:OFFSET:UNCERTAINTY:RTT:PPM;` — a participant's clock against
     /// the server's.
     Clock(ClockReport),
@@ -818,6 +837,13 @@ impl Message {
         let invalid = |what: &str| ParseError::Invalid {
             what: what.into(),
             text: text.into(),
+        };
+        let token = |field: &str| {
+            if super::auth::valid_hex(field) {
+                Ok(field.to_string())
+            } else {
+                Err(invalid("a datagram token is 2 to 128 lowercase hex characters"))
+            }
         };
         match head {
             "hello" => {
@@ -1154,6 +1180,21 @@ impl Message {
                     server_t: number(&fields, 2, text)?,
                 })
             }
+            "uping" => {
+                expect_fields(&fields, 3, "3 (uping:TOKEN:T)", text)?;
+                Ok(Self::DatagramPing {
+                    token: token(fields[1])?,
+                    t: number(&fields, 2, text)?,
+                })
+            }
+            "upong" => {
+                expect_fields(&fields, 4, "4 (upong:TOKEN:T:S)", text)?;
+                Ok(Self::DatagramPong {
+                    token: token(fields[1])?,
+                    t: number(&fields, 2, text)?,
+                    server_t: number(&fields, 3, text)?,
+                })
+            }
             "clock" => {
                 expect_fields(&fields, 5, "5 (clock:OFFSET:UNCERTAINTY:RTT:PPM)", text)?;
                 Ok(Self::Clock(clock_report(&fields, 1, text)?))
@@ -1311,6 +1352,10 @@ impl fmt::Display for Message {
             },
             Self::Ping { t } => write!(f, "ping:{};", Num(*t)),
             Self::Pong { t, server_t } => write!(f, "pong:{}:{};", Num(*t), Num(*server_t)),
+            Self::DatagramPing { token, t } => write!(f, "uping:{token}:{};", Num(*t)),
+            Self::DatagramPong { token, t, server_t } => {
+                write!(f, "upong:{token}:{}:{};", Num(*t), Num(*server_t))
+            }
             Self::Clock(c) => write!(
                 f,
                 "clock:{}:{}:{}:{};",

@@ -12,8 +12,10 @@
 //!
 //! * [`message`]: the messages, their parsing and formatting.
 //! * [`framing`]: splitting a byte stream into messages, bounded.
+//! * [`datagram`]: clock pings as UDP datagrams beside the connection.
 
 pub mod auth;
+pub mod datagram;
 pub mod framing;
 pub mod message;
 

@@ -9,5 +9,5 @@
 pub mod server;
 pub mod table;
 
-pub use server::{run, ServerConfig};
+pub use server::{run, Listeners, ServerConfig};
 pub use table::{Action, Admission, Participant, QuorumTable, DEFAULT_SILENCE_S};

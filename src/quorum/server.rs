@@ -106,10 +106,53 @@ impl Shared {
     }
 }
 
-/// Serves the quorum on `listener` until `shutdown` completes or an operator
-/// sends a valid stop.
+/// The server's ports: TCP for the protocol, and UDP of the same number
+/// for clock pings as datagrams (`protocol::datagram`), where it can be had.
+#[derive(Debug)]
+pub struct Listeners {
+    /// The protocol's port.
+    pub tcp: TcpListener,
+    /// The datagram pings' port (`None`: participants ping over their
+    /// connections).
+    pub udp: Option<tokio::net::UdpSocket>,
+}
+
+/// Tries at a free pair of ports, where any port will do.
+const PORT_PAIR_TRIES: usize = 32;
+
+impl Listeners {
+    /// Listens on `addr` (`HOST:PORT`), TCP and UDP alike. With port 0, a
+    /// number free for both is found; with a fixed port whose UDP side is
+    /// taken, the server runs without datagram pings (logged).
+    pub async fn bind(addr: impl tokio::net::ToSocketAddrs) -> std::io::Result<Self> {
+        let addrs: Vec<std::net::SocketAddr> = tokio::net::lookup_host(addr).await?.collect();
+        let any_port = addrs.first().is_some_and(|a| a.port() == 0);
+        let mut tries = 0;
+        loop {
+            tries += 1;
+            let tcp = TcpListener::bind(&addrs[..]).await?;
+            let local = tcp.local_addr()?;
+            match tokio::net::UdpSocket::bind(local).await {
+                Ok(udp) => return Ok(Self { tcp, udp: Some(udp) }),
+                Err(_) if any_port && tries < PORT_PAIR_TRIES => continue,
+                Err(e) => {
+                    tracing::warn!(%local, "no UDP port for clock pings ({e}): participants ping over their connections");
+                    return Ok(Self { tcp, udp: None });
+                }
+            }
+        }
+    }
+
+    /// The address the protocol's port listens on.
+    pub fn local_addr(&self) -> std::io::Result<std::net::SocketAddr> {
+        self.tcp.local_addr()
+    }
+}
+
+/// Serves the quorum on `listeners` until `shutdown` completes or an
+/// operator sends a valid stop.
 pub async fn run(
-    listener: TcpListener,
+    listeners: Listeners,
     config: ServerConfig,
     shutdown: impl Future<Output = ()>,
 ) -> std::io::Result<()> {
@@ -139,6 +182,8 @@ pub async fn run(
     });
     let (tx, rx) = watch::channel(Arc::new(Broadcast::default()));
     let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz));
+    let Listeners { tcp: listener, udp } = listeners;
+    let datagram_pings = udp.map(|socket| tokio::spawn(answer_datagram_pings(socket)));
     let slots = Arc::new(Semaphore::new(config.max_connections));
     let next_id = AtomicU64::new(1);
     tokio::pin!(shutdown);
@@ -188,7 +233,32 @@ pub async fn run(
         }
     };
     broadcaster.abort();
+    if let Some(task) = datagram_pings {
+        task.abort();
+    }
     result
+}
+
+/// Answers every `uping` datagram at once with the server's clock
+/// (`protocol::datagram`); anything else is dropped unanswered.
+async fn answer_datagram_pings(socket: tokio::net::UdpSocket) {
+    let mut buf = [0u8; crate::protocol::datagram::MAX_DATAGRAM_LEN + 1];
+    loop {
+        let (n, from) = match socket.recv_from(&mut buf).await {
+            Ok(r) => r,
+            Err(e) => {
+                // An ICMP "unreachable" from an earlier answer, and the like.
+                tracing::debug!("datagram receive: {e}");
+                continue;
+            }
+        };
+        let now = unix_now();
+        if let Some(reply) = crate::protocol::datagram::answer(&buf[..n], now) {
+            if let Err(e) = socket.send_to(reply.as_bytes(), from).await {
+                tracing::debug!(%from, "datagram answer: {e}");
+            }
+        }
+    }
 }
 
 async fn refuse_full(mut stream: TcpStream) {

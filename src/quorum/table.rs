@@ -614,6 +614,9 @@ impl QuorumTable {
                 Action::None
             }
             Message::Ping { t } => Action::Reply(Message::Pong { t, server_t: now }),
+            // Over the stream it would wait behind the states, which is what
+            // the datagram is for.
+            Message::DatagramPing { .. } => refuse("a uping goes to the server's UDP port, not over the connection"),
             Message::Clock(c) => {
                 p.clock = Some(c);
                 Action::None
@@ -647,6 +650,7 @@ impl QuorumTable {
             | Message::Refused(_)
             | Message::Ok { .. }
             | Message::Pong { .. }
+            | Message::DatagramPong { .. }
             | Message::Halt { .. }
             | Message::Show(_)
             | Message::Blink { .. }

@@ -6,9 +6,10 @@
 //! copy. The network thread sends the latest state at the send rate, keeps
 //! the latest answer, and reconnects with backoff when the server goes away.
 //!
-//! Time is the server's: the network thread pings the server (a burst on
-//! each connection, then five a second) and estimates the offset of the
-//! local clock to the server's (`sync::clock_offset`); every state the
+//! Time is the server's: the network thread pings the server (fifty a
+//! second as datagrams to its UDP port where it answers them, else on the
+//! connection: a burst, then twenty a second) and estimates the offset of
+//! the local clock to the server's (`sync::clock_offset`); every state the
 //! agent stamps, every mean it reads and its trace are on the server's
 //! clock, so robots whose clocks are seconds apart, with no NTP, still
 //! agree. A server of the paper's version 1, which never answers a ping,
@@ -31,10 +32,11 @@ use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
 use crate::protocol::auth::ShowKey;
+use crate::protocol::datagram::{PingLedger, MAX_DATAGRAM_LEN, PONG_WAIT_S};
 use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, Frame, Framer, MeanMsg, Message, Role, StateMsg};
 use crate::sync::clock_offset::{
-    silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST,
-    PING_INTERVAL_S,
+    silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S,
+    DATAGRAM_PING_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
 };
 use crate::sync::{Integrator, Prediction};
 
@@ -767,9 +769,72 @@ impl Ended {
     }
 }
 
+/// Clock pings as datagrams to the server's UDP port of the same number
+/// (`protocol::datagram`), for one connection.
+struct DatagramPings {
+    socket: tokio::net::UdpSocket,
+    ledger: PingLedger,
+    /// Local time of the last pong that counted (or of the start).
+    last_answer: f64,
+    /// Whether any pong has come back on this connection.
+    answered: bool,
+}
+
+impl DatagramPings {
+    /// A socket connected to the server's address, or `None` (logged) where
+    /// there is none to be had: the pings then go on the connection.
+    async fn open(stream: &TcpStream) -> Option<Self> {
+        let (local, peer) = match (stream.local_addr(), stream.peer_addr()) {
+            (Ok(l), Ok(p)) => (l, p),
+            _ => return None,
+        };
+        let token = match crate::protocol::auth::fresh_nonce() {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!("no random token for datagram pings ({e}): pinging over the connection");
+                return None;
+            }
+        };
+        let socket = match tokio::net::UdpSocket::bind((local.ip(), 0)).await {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("no UDP socket for clock pings ({e}): pinging over the connection");
+                return None;
+            }
+        };
+        if let Err(e) = socket.connect(peer).await {
+            tracing::warn!(%peer, "cannot address datagram pings ({e}): pinging over the connection");
+            return None;
+        }
+        Some(Self {
+            socket,
+            ledger: PingLedger::new(token),
+            last_answer: unix_now(),
+            answered: false,
+        })
+    }
+
+    /// The next datagram from the server (never, without a socket).
+    async fn recv(pings: &Option<Self>, buf: &mut [u8]) -> std::io::Result<usize> {
+        match pings {
+            Some(p) => p.socket.recv(buf).await,
+            None => std::future::pending().await,
+        }
+    }
+}
+
 /// One connection to the server, until it ends; returns why it ended.
 async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> Ended {
     let _ = stream.set_nodelay(true);
+    // Clock pings as datagrams where the server answers them (each late on
+    // its own, so the estimate reads the network's floor); on the
+    // connection until the first comes back, and for good if none has
+    // within PONG_WAIT_S (a server without the port, or a network that
+    // drops UDP).
+    let mut datagrams = DatagramPings::open(&stream).await;
+    let mut datagram_tick = tokio::time::interval(Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S));
+    datagram_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut datagram_buf = [0u8; MAX_DATAGRAM_LEN + 1];
     let (mut reader, mut writer) = stream.into_split();
     let role = if config.leader { Role::Leader } else { Role::Robot };
     let hello = Message::Hello {
@@ -821,26 +886,68 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
             }
             _ = ping_tick.tick() => {
                 let local = unix_now();
-                if pings < PING_BURST || local - last_ping >= PING_INTERVAL_S - 0.01 {
+                let mut out = String::new();
+                let on_stream = !datagrams.as_ref().is_some_and(|d| d.answered);
+                if on_stream && (pings < PING_BURST || local - last_ping >= PING_INTERVAL_S - 0.01) {
                     pings += 1;
                     last_ping = local;
-                    let mut out = Message::Ping { t: local }.to_wire();
-                    // Once a second, what it knows of its clock, for the
-                    // operator (the server relays it to observers).
-                    if local - last_report >= 1.0 && admission.sends() {
-                        last_report = local;
-                        if let Some(e) = shared.clock_estimate() {
-                            Message::Clock(ClockReport::from_estimate(&e)).write_to(&mut out);
-                        }
-                        // And what its body says (a real robot's), as often.
-                        let body = shared.link().telemetry.clone();
-                        if let Some(t) = body {
-                            Message::Telemetry { id: None, body: Box::new(t) }.write_to(&mut out);
-                        }
+                    Message::Ping { t: local }.write_to(&mut out);
+                }
+                // Once a second, what it knows of its clock, for the
+                // operator (the server relays it to observers).
+                if local - last_report >= 1.0 && admission.sends() {
+                    last_report = local;
+                    if let Some(e) = shared.clock_estimate() {
+                        Message::Clock(ClockReport::from_estimate(&e)).write_to(&mut out);
                     }
+                    // And what its body says (a real robot's), as often.
+                    let body = shared.link().telemetry.clone();
+                    if let Some(t) = body {
+                        Message::Telemetry { id: None, body: Box::new(t) }.write_to(&mut out);
+                    }
+                }
+                if !out.is_empty() {
                     if let Err(e) = writer.write_all(out.as_bytes()).await {
                         return Ended::lost(e.to_string());
                     }
+                }
+            }
+            _ = datagram_tick.tick(), if datagrams.is_some() => {
+                let local = unix_now();
+                if let Some(d) = datagrams.as_mut() {
+                    if local - d.last_answer > PONG_WAIT_S {
+                        tracing::info!(
+                            "no datagram pong from the server in {PONG_WAIT_S} s: pinging over the connection"
+                        );
+                        datagrams = None;
+                        shared.clock().switch_path(PingPath::Stream);
+                    } else {
+                        let ping = d.ledger.ping(local);
+                        // Refused (no UDP port there, as ICMP says) or
+                        // dropped: the next tick tries again.
+                        if let Err(e) = d.socket.send(ping.as_bytes()).await {
+                            tracing::trace!("datagram ping: {e}");
+                        }
+                    }
+                }
+            }
+            got = DatagramPings::recv(&datagrams, &mut datagram_buf) => {
+                let received = unix_now();
+                match (got, datagrams.as_mut()) {
+                    (Ok(n), Some(d)) => {
+                        if let Some(sample) = d.ledger.accept(&datagram_buf[..n], received) {
+                            d.last_answer = received;
+                            let mut clock = shared.clock();
+                            if !d.answered && clock.path != PingPath::Datagram {
+                                tracing::info!("the server answers datagram pings: the clock reads their floor");
+                            }
+                            d.answered = true;
+                            clock.switch_path(PingPath::Datagram);
+                            clock.add(sample);
+                        }
+                    }
+                    (Err(e), _) => tracing::trace!("datagram pong: {e}"),
+                    (Ok(_), None) => {}
                 }
             }
             read = reader.read(&mut buf) => {
@@ -918,12 +1025,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                         ),
                     }
                 }
-                if !pongs.is_empty() {
-                    let mut clock = shared.clock();
+                // The connection's pongs count until the datagrams' do.
+                let mut clock = shared.clock();
+                if clock.path == PingPath::Stream {
                     for p in pongs {
                         clock.add(p);
                     }
                 }
+                drop(clock);
                 if let Some(m) = latest {
                     let now = shared.server_now();
                     let mut link = shared.link();

@@ -15,6 +15,13 @@
 //! against the other (ppm) is the offset of the window's later half against
 //! its earlier half's, and carries the samples to the present.
 //!
+//! That holds for pings on the connection, each queued behind the states
+//! ahead of it ([`PingPath::Stream`]). Pings as datagrams
+//! (`protocol::datagram`, [`PingPath::Datagram`]) are each late on their
+//! own, so each direction's shortest legs sit on the network's floor, and
+//! the estimate fits the two floor lines, one slope between them, under
+//! every sample of the window.
+//!
 //! Every participant also learns from its round trip how long to wait:
 //! [`stale_limit`] and [`silence_limit`] grow with it, on the robots and on
 //! the server alike.
@@ -238,6 +245,19 @@ impl OffsetEstimator {
         Self {
             path,
             ..Self::default()
+        }
+    }
+
+    /// Goes on with samples that travel by `path`: those of the other path
+    /// are dropped (a window mixing both would read the stream's queue as
+    /// the floor), and the latest estimate stands until the first new
+    /// sample replaces it, so that the clock does not jump back to the
+    /// local one meanwhile.
+    pub fn switch_path(&mut self, path: PingPath) {
+        if self.path != path {
+            self.path = path;
+            self.samples.clear();
+            self.drift = None;
         }
     }
 
@@ -713,6 +733,30 @@ mod tests {
         assert!(worst_floor < 2e-3, "{worst_floor} s off");
         assert!(worst_ppm < 50.0, "drift {worst_ppm} ppm off");
         assert!(worst_tenth > 3.0 * worst_floor, "the tenth did as well: {worst_tenth}");
+    }
+
+    /// A participant that finds the server's datagram port goes over to
+    /// it: the stream's samples (late behind their queue) leave the
+    /// window, and its estimate stands until the first datagram sample.
+    #[test]
+    fn switching_path_drops_the_other_path_s_samples_and_keeps_the_estimate() {
+        let mut e = OffsetEstimator::default();
+        for k in 0..20 {
+            // Each stream leg 300 ms late up, on time down: 150 ms off.
+            e.add(ping(10.0 + 0.05 * f64::from(k), 2.0, 0.0, 0.301, 0.001));
+        }
+        let before = e.latest().expect("an estimate");
+        assert!((before.offset_s - 2.15).abs() < 1e-9, "{}", before.offset_s);
+        e.switch_path(PingPath::Datagram);
+        assert!(e.is_empty());
+        assert_eq!(e.latest(), Some(before));
+        e.add(ping(12.0, 2.0, 0.0, 0.001, 0.001));
+        let after = e.latest().expect("an estimate");
+        assert!((after.offset_s - 2.0).abs() < 1e-9, "{}", after.offset_s);
+        assert_eq!(e.len(), 1);
+        // Switching to the path it is on keeps everything.
+        e.switch_path(PingPath::Datagram);
+        assert_eq!(e.len(), 1);
     }
 
     /// Short legs (1–3 ms, a LAN) as datagrams: the slope is sharp, the

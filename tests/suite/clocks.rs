@@ -14,12 +14,17 @@
 //! differences. Server and robots carry states along the rotation, which
 //! costs no tempo (the paper's straight line brakes the group by a few
 //! hundredths of a percent even here, which is not what is measured).
+//!
+//! The observer relays the clock pings that go as datagrams too (the
+//! server's UDP port of its TCP port's number), and counts their pongs: the
+//! robots must have read their clocks off them.
 
 use std::f64::consts::{PI, TAU};
 use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpListener, TcpStream, UdpSocket};
 use std::path::Path;
 use std::process::Stdio;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -40,13 +45,18 @@ fn server() -> (Proc, String) {
 type Sightings = Arc<Mutex<Vec<(f64, f64)>>>;
 
 /// A proxy on the true clock between one robot and the server; returns its
-/// address and what it saw. It serves one connection and ends with it.
-fn observer(server: &str) -> (String, Sightings) {
-    let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
+/// address, what it saw, and how many datagram pongs it relayed. It serves
+/// one connection and ends with it.
+fn observer(server: &str) -> (String, Sightings, Arc<AtomicU64>) {
+    let (listener, front) = port_pair();
     let addr = listener.local_addr().expect("addr").to_string();
     let seen: Sightings = Arc::new(Mutex::new(Vec::new()));
+    let pongs = Arc::new(AtomicU64::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    relay_datagrams(front, server, pongs.clone(), done.clone());
     let (server, log) = (server.to_string(), seen.clone());
     std::thread::spawn(move || {
+        let _done = SetOnDrop(done);
         let Ok((mut robot, _)) = listener.accept() else { return };
         let Ok(mut upstream) = TcpStream::connect(&server) else {
             return;
@@ -80,7 +90,68 @@ fn observer(server: &str) -> (String, Sightings) {
             }
         }
     });
-    (addr, seen)
+    (addr, seen, pongs)
+}
+
+/// Sets its flag when dropped (the observer's connection has ended).
+struct SetOnDrop(Arc<AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
+
+/// A TCP and a UDP port of one number on loopback.
+fn port_pair() -> (TcpListener, UdpSocket) {
+    for _ in 0..32 {
+        let udp = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let port = udp.local_addr().expect("addr").port();
+        if let Ok(tcp) = TcpListener::bind(("127.0.0.1", port)) {
+            return (tcp, udp);
+        }
+    }
+    panic!("no free pair of ports on loopback");
+}
+
+/// Relays datagrams between the robot, at `front` (the UDP port of the
+/// observer's number), and the server's UDP port, until `done`; counts
+/// those that come back.
+fn relay_datagrams(front: UdpSocket, server: &str, pongs: Arc<AtomicU64>, done: Arc<AtomicBool>) {
+    let back = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    back.connect(server).expect("address the server's UDP port");
+    let robot: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
+    for s in [&front, &back] {
+        s.set_read_timeout(Some(Duration::from_millis(100))).expect("timeout");
+    }
+    let (front2, back2, robot2, done2) = (
+        front.try_clone().expect("clone"),
+        back.try_clone().expect("clone"),
+        robot.clone(),
+        done.clone(),
+    );
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        while !done2.load(Ordering::Relaxed) {
+            if let Ok((n, from)) = front2.recv_from(&mut buf) {
+                *robot2.lock().expect("robot") = Some(from);
+                let _ = back2.send(&buf[..n]);
+            }
+        }
+    });
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        while !done.load(Ordering::Relaxed) {
+            if let Ok(n) = back.recv(&mut buf) {
+                let to = *robot.lock().expect("robot");
+                if let Some(to) = to {
+                    if front.send_to(&buf[..n], to).is_ok() {
+                        pongs.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+    });
 }
 
 /// A robot's clock: shifted by `offset_s`, running `ppm` fast.
@@ -153,6 +224,8 @@ struct Steady {
     spread_ms: f64,
     /// The group's mean tempo against ω, %.
     tempo_percent: f64,
+    /// The fewest datagram pongs any robot had.
+    fewest_pongs: u64,
 }
 
 /// Eight robots, with `clocks[i]` for robot i, run for `duration_s`; the
@@ -162,10 +235,12 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
     let t0 = unix_now();
     let mut seen = Vec::new();
     let mut robots = Vec::new();
+    let mut pongs = Vec::new();
     for (i, clock) in clocks.iter().enumerate() {
-        let (proxy, log) = observer(&addr);
+        let (proxy, log, pong_count) = observer(&addr);
         robots.push(robot(&proxy, &format!("r{i}"), 0.7 * i as f64, *clock, duration_s));
         seen.push(log);
+        pongs.push(pong_count);
     }
     wait_all(robots, duration_s + 10.0);
     let (from, to) = (t0 + from_s, t0 + duration_s - 0.5);
@@ -189,6 +264,7 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
     Steady {
         spread_ms: widest / OMEGA * 1000.0,
         tempo_percent: tempi.iter().sum::<f64>() / tempi.len() as f64,
+        fewest_pongs: pongs.iter().map(|p| p.load(Ordering::Relaxed)).min().unwrap_or(0),
     }
 }
 
@@ -220,9 +296,18 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
         from,
     );
     eprintln!(
-        "FIGURE clocks: true clocks spread {:.3} ms tempo {:+.4} %; clocks −2…+2 s, ±100 ppm: spread {:.3} ms tempo {:+.4} %",
-        truth.spread_ms, truth.tempo_percent, shifted.spread_ms, shifted.tempo_percent
+        "FIGURE clocks: true clocks spread {:.3} ms tempo {:+.4} %; clocks −2…+2 s, ±100 ppm: spread {:.3} ms tempo {:+.4} % (datagram pongs ≥ {})",
+        truth.spread_ms, truth.tempo_percent, shifted.spread_ms, shifted.tempo_percent, shifted.fewest_pongs
     );
+    // Fifty a second, from the first: every robot read its clock off
+    // datagrams.
+    for r in [&truth, &shifted] {
+        assert!(
+            r.fewest_pongs as f64 >= 0.5 * 50.0 * duration,
+            "a robot had {} datagram pongs in {duration} s",
+            r.fewest_pongs
+        );
+    }
     assert!(
         (shifted.spread_ms - truth.spread_ms).abs() <= 1.0,
         "spread {:.3} ms against {:.3} ms with true clocks",
@@ -293,7 +378,7 @@ fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
     let (duration, from) = (12.0, 7.0);
     let t0 = unix_now();
     let music = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo.wav");
-    let (proxy, leader_log) = observer(&addr);
+    let (proxy, leader_log, _) = observer(&addr);
     let mut leader = bin();
     leader
         .args([
@@ -318,7 +403,7 @@ fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
     std::thread::sleep(Duration::from_millis(500));
     let mut logs = Vec::new();
     for i in 0..4 {
-        let (proxy, log) = observer(&addr);
+        let (proxy, log, _) = observer(&addr);
         let mut c = bin();
         c.args(["robot", "--server", &proxy, "--name", &format!("r{i}"), "--period", "2"])
             .args(["--duration", &(duration - 0.5).to_string(), "--loop-rate", "1000"])
@@ -367,7 +452,7 @@ fn robots_follow_a_band_heard_live() {
     let (_server, addr) = server();
     let t0 = unix_now();
     let duration = 14.0;
-    let (proxy, leader_log) = observer(&addr);
+    let (proxy, leader_log, _) = observer(&addr);
     let mut leader = bin();
     leader
         .args(["leader", "--server", &proxy, "--loop-rate", "1000", "--live-file"])
@@ -378,7 +463,7 @@ fn robots_follow_a_band_heard_live() {
     let mut procs = vec![Proc(leader.spawn().expect("spawn the leader"))];
     let mut logs = Vec::new();
     for i in 0..2 {
-        let (proxy, log) = observer(&addr);
+        let (proxy, log, _) = observer(&addr);
         let mut c = bin();
         c.args(["robot", "--server", &proxy, "--name", &format!("r{i}"), "--period", "2"])
             .args(["--duration", &(duration - 0.5).to_string(), "--loop-rate", "1000"])

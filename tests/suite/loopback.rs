@@ -341,6 +341,43 @@ fn garbage_from_one_client_harms_no_one() {
     assert!(max_spread_ms(&samples) < 10.0);
 }
 
+/// The server's UDP port of its TCP port's number answers a `uping` with
+/// its token and the server's clock; noise, a pong, a TCP message, two
+/// pings in one datagram and an oversized one get nothing, and the port
+/// still answers after them.
+#[test]
+fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    udp.connect(&addr).expect("address the server's UDP port");
+    udp.set_read_timeout(Some(Duration::from_millis(300))).expect("timeout");
+    let ask = |what: &[u8]| -> Option<String> {
+        udp.send(what).expect("send");
+        let mut buf = [0u8; 512];
+        udp.recv(&mut buf)
+            .ok()
+            .map(|n| String::from_utf8_lossy(&buf[..n]).into_owned())
+    };
+    let sent = chorus::clock::unix_now();
+    let reply = ask(format!("uping:c0ffee:{sent};").as_bytes()).expect("a pong");
+    let fields: Vec<&str> = reply.trim_end_matches(';').split(':').collect();
+    assert_eq!(&fields[..3], &["upong", "c0ffee", &sent.to_string()[..]], "{reply}");
+    let server_t: f64 = fields[3].parse().expect("the server's time");
+    assert!((server_t - sent).abs() < 1.0, "{reply}");
+    let long = format!("uping:{}:1;", "ab".repeat(200));
+    for bad in [
+        &b"\x00\xff\x13garbage"[..],
+        b"upong:c0ffee:1:2;",
+        b"ping:1;",
+        b"uping:c0ffee:1;uping:c0ffee:2;",
+        b"uping:c0ffee:inf;",
+        long.as_bytes(),
+    ] {
+        assert_eq!(ask(bad), None, "{}", String::from_utf8_lossy(bad));
+    }
+    assert!(ask(b"uping:c0ffee:5;").is_some_and(|r| r.starts_with("upong:c0ffee:5:")));
+}
+
 /// Well-formed lies: a client that sends, every 20 ms, a state at the
 /// current time with x = 1e300 (which froze a quorum at φ = 0 before), then
 /// states on the circle whose derivative turns backwards. Each is refused

@@ -569,7 +569,9 @@ pub struct Conditions {
 /// A loopback proxy in front of a server that delays, jitters and drops
 /// whole messages in both directions, as the swarm lab does, under
 /// conditions changed live. Each connection stays in order (a late message
-/// holds back those behind it), as TCP does.
+/// holds back those behind it), as TCP does; the clock pings that go as
+/// datagrams (the UDP port of the link's number, to the server's) are each
+/// delayed and lost on their own, as UDP's are.
 pub struct ImpairedLink {
     /// Where robots connect.
     pub addr: SocketAddr,
@@ -577,16 +579,36 @@ pub struct ImpairedLink {
     pub conditions: Arc<Mutex<Conditions>>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    datagrams: Option<JoinHandle<()>>,
+}
+
+/// A TCP listener and a UDP socket of one port number on 127.0.0.1.
+fn loopback_port_pair() -> std::io::Result<(std::net::TcpListener, std::net::UdpSocket)> {
+    let mut last = None;
+    for _ in 0..32 {
+        let udp = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        match std::net::TcpListener::bind(udp.local_addr()?) {
+            Ok(tcp) => return Ok((tcp, udp)),
+            Err(e) => last = Some(e),
+        }
+    }
+    Err(last.unwrap_or_else(|| std::io::Error::other("no free pair of ports")))
 }
 
 impl ImpairedLink {
     /// Listens on 127.0.0.1 and forwards every connection to `server`.
     pub fn start(server: SocketAddr) -> std::io::Result<Self> {
-        let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+        let (listener, udp) = loopback_port_pair()?;
         listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
         let conditions = Arc::new(Mutex::new(Conditions::default()));
         let stop = Arc::new(AtomicBool::new(false));
+        let datagrams = {
+            let (c, flag) = (conditions.clone(), stop.clone());
+            std::thread::Builder::new()
+                .name("chorus-link-datagrams".into())
+                .spawn(move || relay_datagrams(&udp, server, &c, &flag))?
+        };
         let (c, flag) = (conditions.clone(), stop.clone());
         let thread = std::thread::Builder::new().name("chorus-link".into()).spawn(move || {
             let mut seed = 0x5eed_u64;
@@ -613,6 +635,7 @@ impl ImpairedLink {
             conditions,
             stop,
             thread: Some(thread),
+            datagrams: Some(datagrams),
         })
     }
 
@@ -630,7 +653,7 @@ impl ImpairedLink {
 impl Drop for ImpairedLink {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
+        for t in [self.thread.take(), self.datagrams.take()].into_iter().flatten() {
             let _ = t.join();
         }
     }
@@ -653,6 +676,75 @@ fn forward(
             })?;
     }
     Ok(())
+}
+
+/// Relays datagrams between the robots, at `front`, and the server's UDP
+/// port (one socket towards it for each robot's address, so that answers
+/// find their way back), each after its own delay and in no order; drops
+/// some. Ends with `stop`.
+fn relay_datagrams(front: &std::net::UdpSocket, server: SocketAddr, conditions: &Mutex<Conditions>, stop: &AtomicBool) {
+    /// Robots a link relays datagrams for at most (a socket each).
+    const MAX_PEERS: usize = 1024;
+    let mut rng = crate::swarm::Rng::new(0xda7a);
+    let mut backs: Vec<(SocketAddr, std::net::UdpSocket)> = Vec::new();
+    // (due, towards the server through backs[i] | towards robot i, bytes)
+    let mut pending: Vec<(f64, bool, usize, Vec<u8>)> = Vec::new();
+    if front.set_nonblocking(true).is_err() {
+        return;
+    }
+    let mut buf = [0u8; 2048];
+    while !stop.load(Ordering::Relaxed) {
+        let c = *conditions.lock().unwrap_or_else(|e| e.into_inner());
+        let now = unix_now();
+        let mut idle = true;
+        let mut schedule = |up: bool, i: usize, bytes: &[u8], rng: &mut crate::swarm::Rng| {
+            if rng.unit() >= c.loss {
+                let due = now + (c.latency_s + rng.symmetric(c.jitter_s)).max(0.0);
+                pending.push((due, up, i, bytes.to_vec()));
+            }
+        };
+        while let Ok((n, from)) = front.recv_from(&mut buf) {
+            idle = false;
+            let i = match backs.iter().position(|(a, _)| *a == from) {
+                Some(i) => i,
+                None if backs.len() < MAX_PEERS => {
+                    let Ok(back) = std::net::UdpSocket::bind("127.0.0.1:0") else {
+                        continue;
+                    };
+                    if back.connect(server).is_err() || back.set_nonblocking(true).is_err() {
+                        continue;
+                    }
+                    backs.push((from, back));
+                    backs.len() - 1
+                }
+                None => continue,
+            };
+            schedule(true, i, &buf[..n], &mut rng);
+        }
+        for (i, (_, back)) in backs.iter().enumerate() {
+            while let Ok(n) = back.recv(&mut buf) {
+                idle = false;
+                schedule(false, i, &buf[..n], &mut rng);
+            }
+        }
+        let mut k = 0;
+        while k < pending.len() {
+            if pending[k].0 <= now {
+                let (_, up, i, bytes) = pending.swap_remove(k);
+                let (robot, back) = &backs[i];
+                let _ = if up {
+                    back.send(&bytes)
+                } else {
+                    front.send_to(&bytes, robot)
+                };
+            } else {
+                k += 1;
+            }
+        }
+        if idle {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
 }
 
 /// Moves whole messages from `from` to `to`, each after its own delay, in

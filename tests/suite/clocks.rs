@@ -29,6 +29,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use chorus::clock::unix_now;
+use chorus::live::{Conditions, ImpairedLink};
 use chorus::protocol::{Frame, Framer, Message};
 
 use super::procs::{self, bin, Proc};
@@ -226,12 +227,59 @@ struct Steady {
     tempo_percent: f64,
     /// The fewest datagram pongs any robot had.
     fewest_pongs: u64,
+    /// The widest gap second by second ([`gaps_by_second_ms`]), ms: its
+    /// median and its most.
+    by_second_ms: (f64, f64),
+}
+
+/// The widest gap between robots in each second of `from..to`, ms, sorted.
+/// A state reaches the observer some time after the phase it carries (up
+/// to a loop, and however long the machine took to schedule the robot and
+/// the observer, milliseconds on two busy cores), which only ever makes it
+/// look late: each robot's place in a second is read off its least late
+/// state there (the most of phase − ω·(t − t0)), as the clocks' floors are.
+fn gaps_by_second_ms(windows: &[Vec<(f64, f64)>], places: &[f64], t0: f64, from: f64, to: f64) -> Vec<f64> {
+    let mut gaps = Vec::new();
+    let mut at = from;
+    while at + 1.0 <= to {
+        let ahead: Option<Vec<f64>> = windows
+            .iter()
+            .zip(places)
+            .map(|(w, place)| {
+                w.iter()
+                    .filter(|(t, _)| (at..at + 1.0).contains(t))
+                    .map(|(t, phi)| place + wrap(phi - OMEGA * (t - t0) - place))
+                    .reduce(f64::max)
+            })
+            .collect();
+        if let Some(a) = ahead {
+            let rel: Vec<f64> = a.iter().map(|x| wrap(x - a[0])).collect();
+            let widest = rel.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - rel.iter().copied().fold(f64::INFINITY, f64::min);
+            gaps.push(widest / OMEGA * 1000.0);
+        }
+        at += 1.0;
+    }
+    gaps.sort_by(f64::total_cmp);
+    gaps
 }
 
 /// Eight robots, with `clocks[i]` for robot i, run for `duration_s`; the
 /// steady state from `from_s` after the start.
 fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady {
-    let (_server, addr) = server();
+    run_over(clocks, None, duration_s, from_s)
+}
+
+/// As [`run`], every robot's link to the server under `network` (the
+/// studio's impaired link, behind the observer).
+fn run_over(clocks: &[Option<FakeClock>; 8], network: Option<Conditions>, duration_s: f64, from_s: f64) -> Steady {
+    let (_server, server_addr) = server();
+    let link = network.map(|c| {
+        let link = ImpairedLink::start(server_addr.parse().expect("the server's address")).expect("link");
+        link.set(c);
+        link
+    });
+    let addr = link.as_ref().map_or(server_addr.clone(), |l| l.addr.to_string());
     let t0 = unix_now();
     let mut seen = Vec::new();
     let mut robots = Vec::new();
@@ -246,6 +294,7 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
     let (from, to) = (t0 + from_s, t0 + duration_s - 0.5);
     let mut places = Vec::new();
     let mut tempi = Vec::new();
+    let mut windows = Vec::new();
     for (i, log) in seen.iter().enumerate() {
         let window = steady_window(log, from, to, &format!("robot {i}"));
         places.push(place(&window, t0));
@@ -256,7 +305,13 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
             turned += wrap(w[1].1 - w[0].1);
         }
         tempi.push((turned / (last.0 - first.0) / OMEGA - 1.0) * 100.0);
+        windows.push(window);
     }
+    let gaps = gaps_by_second_ms(&windows, &places, t0, from, to);
+    let by_second_ms = (
+        gaps.get(gaps.len() / 2).copied().unwrap_or(f64::NAN),
+        gaps.last().copied().unwrap_or(f64::NAN),
+    );
     let reference = places[0];
     let rel: Vec<f64> = places.iter().map(|p| wrap(p - reference)).collect();
     let widest =
@@ -265,6 +320,7 @@ fn run(clocks: &[Option<FakeClock>; 8], duration_s: f64, from_s: f64) -> Steady 
         spread_ms: widest / OMEGA * 1000.0,
         tempo_percent: tempi.iter().sum::<f64>() / tempi.len() as f64,
         fewest_pongs: pongs.iter().map(|p| p.load(Ordering::Relaxed)).min().unwrap_or(0),
+        by_second_ms,
     }
 }
 
@@ -324,6 +380,61 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
         "tempo {:+.4} % with true clocks",
         truth.tempo_percent
     );
+}
+
+/// Over a slow and jittery network, the robots' links behind the studio's
+/// impaired link (each message late by 300 ± 150 ms on its own and kept
+/// in order on a connection, each datagram on its own, 5 % of either lost)
+/// with clocks seconds apart: the group holds within 10 ms, measured on the
+/// observer's clock, on the whole and second by second. `CHORUS_LINK_MS` (the one-way delay; jitter half of
+/// it) and `CHORUS_LINK_RUN_S` change the run for a measurement.
+#[test]
+fn robots_hold_together_over_a_slow_jittery_link() {
+    assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
+    let _one = procs::one_timing_test();
+    let env = |name: &str, default: f64| std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default);
+    let delay_s = env("CHORUS_LINK_MS", 300.0) / 1000.0;
+    let duration = env("CHORUS_LINK_RUN_S", 30.0);
+    let fake = |offset_s: f64, ppm: f64| Some(FakeClock { offset_s, ppm });
+    let network = Conditions {
+        latency_s: delay_s,
+        jitter_s: delay_s / 2.0,
+        loss: 0.05,
+    };
+    let r = run_over(
+        &[
+            None,
+            fake(-2.0, 0.0),
+            fake(-1.2, 100.0),
+            fake(-0.5, 0.0),
+            None,
+            fake(0.7, -100.0),
+            fake(1.4, 0.0),
+            fake(2.0, 0.0),
+        ],
+        Some(network),
+        duration,
+        duration / 2.0,
+    );
+    eprintln!(
+        "FIGURE slow link {:.0} ± {:.0} ms, 5 % loss, clocks −2…+2 s: spread {:.3} ms tempo {:+.4} % over the last {:.0} s; second by second median {:.3} ms, widest {:.3} ms (datagram pongs ≥ {})",
+        delay_s * 1e3,
+        delay_s * 5e2,
+        r.spread_ms,
+        r.tempo_percent,
+        duration / 2.0 - 0.5,
+        r.by_second_ms.0,
+        r.by_second_ms.1,
+        r.fewest_pongs
+    );
+    assert!(r.fewest_pongs > 0, "no robot read its clock off datagrams");
+    assert!(r.spread_ms < 10.0, "spread {:.3} ms", r.spread_ms);
+    assert!(
+        r.by_second_ms.1 < 10.0,
+        "widest gap in a second {:.3} ms",
+        r.by_second_ms.1
+    );
+    assert!(r.tempo_percent.abs() <= 0.05, "tempo {:+.4} %", r.tempo_percent);
 }
 
 /// A robot whose clock is 2 s ahead stamps the server's time; with

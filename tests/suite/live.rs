@@ -29,12 +29,31 @@ fn ping_rtt_within(addr: std::net::SocketAddr, wait: Duration) -> Option<f64> {
     None
 }
 
+/// Round trip of a datagram ping through the link (its UDP port of the
+/// same number), s; `None` if no pong came back within `wait`.
+fn datagram_rtt_within(addr: std::net::SocketAddr, wait: Duration) -> Option<f64> {
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    udp.connect(addr).expect("address the link");
+    udp.set_read_timeout(Some(wait)).expect("timeout");
+    let start = Instant::now();
+    udp.send(b"uping:abcd:1;").expect("send");
+    let mut buf = [0u8; 256];
+    let n = udp.recv(&mut buf).ok()?;
+    assert!(
+        buf[..n].starts_with(b"upong:abcd:1:"),
+        "{}",
+        String::from_utf8_lossy(&buf[..n])
+    );
+    Some(start.elapsed().as_secs_f64())
+}
+
 fn ping_rtt(addr: std::net::SocketAddr) -> f64 {
     ping_rtt_within(addr, Duration::from_secs(5)).expect("a pong within 5 s")
 }
 
 /// The studio's impaired link delays each message by the latency set
-/// live, in both directions: a ping's round trip is twice it.
+/// live, in both directions: a ping's round trip is twice it, on the
+/// connection and as a datagram.
 #[test]
 fn the_impaired_link_delays_by_the_latency_set_live() {
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
@@ -48,6 +67,11 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
     });
     let slow = ping_rtt(link.addr);
     assert!((0.29..0.45).contains(&slow), "2 × 150 ms expected, got {slow} s");
+    let slow = datagram_rtt_within(link.addr, Duration::from_secs(5)).expect("a datagram pong");
+    assert!(
+        (0.29..0.45).contains(&slow),
+        "2 × 150 ms expected of a datagram, got {slow} s"
+    );
     link.set(Conditions {
         latency_s: 0.0,
         jitter_s: 0.0,
@@ -59,6 +83,11 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
         ping_rtt_within(link.addr, Duration::from_secs(1)),
         None,
         "a fully lossy link delivered a pong"
+    );
+    assert_eq!(
+        datagram_rtt_within(link.addr, Duration::from_secs(1)),
+        None,
+        "a fully lossy link delivered a datagram pong"
     );
 }
 

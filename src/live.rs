@@ -680,72 +680,89 @@ fn forward(
 
 /// Relays datagrams between the robots, at `front`, and the server's UDP
 /// port (one socket towards it for each robot's address, so that answers
-/// find their way back), each after its own delay and in no order; drops
-/// some. Ends with `stop`.
+/// find their way back; one idle for [`DATAGRAM_PEER_IDLE_S`] is let go),
+/// each after its own delay and in no order; drops some. Ends with `stop`.
 fn relay_datagrams(front: &std::net::UdpSocket, server: SocketAddr, conditions: &Mutex<Conditions>, stop: &AtomicBool) {
-    /// Robots a link relays datagrams for at most (a socket each).
+    /// Robots a link relays datagrams for at once at most (a socket each).
     const MAX_PEERS: usize = 1024;
     let mut rng = crate::swarm::Rng::new(0xda7a);
-    let mut backs: Vec<(SocketAddr, std::net::UdpSocket)> = Vec::new();
-    // (due, towards the server through backs[i] | towards robot i, bytes)
-    let mut pending: Vec<(f64, bool, usize, Vec<u8>)> = Vec::new();
+    // Each robot's socket towards the server, and when it was last used.
+    let mut backs: std::collections::HashMap<SocketAddr, (std::net::UdpSocket, f64)> = std::collections::HashMap::new();
+    // (due, towards the server, the robot, bytes)
+    let mut pending: Vec<(f64, bool, SocketAddr, Vec<u8>)> = Vec::new();
     if front.set_nonblocking(true).is_err() {
         return;
     }
+    let any_port: SocketAddr = if server.is_ipv6() {
+        (std::net::Ipv6Addr::LOCALHOST, 0).into()
+    } else {
+        (std::net::Ipv4Addr::LOCALHOST, 0).into()
+    };
     let mut buf = [0u8; 2048];
+    let mut last_sweep = unix_now();
     while !stop.load(Ordering::Relaxed) {
         let c = *conditions.lock().unwrap_or_else(|e| e.into_inner());
         let now = unix_now();
         let mut idle = true;
-        let mut schedule = |up: bool, i: usize, bytes: &[u8], rng: &mut crate::swarm::Rng| {
+        let mut schedule = |up: bool, robot: SocketAddr, bytes: &[u8], rng: &mut crate::swarm::Rng| {
             if rng.unit() >= c.loss {
                 let due = now + (c.latency_s + rng.symmetric(c.jitter_s)).max(0.0);
-                pending.push((due, up, i, bytes.to_vec()));
+                pending.push((due, up, robot, bytes.to_vec()));
             }
         };
         while let Ok((n, from)) = front.recv_from(&mut buf) {
             idle = false;
-            let i = match backs.iter().position(|(a, _)| *a == from) {
-                Some(i) => i,
-                None if backs.len() < MAX_PEERS => {
-                    let Ok(back) = std::net::UdpSocket::bind("127.0.0.1:0") else {
-                        continue;
-                    };
-                    if back.connect(server).is_err() || back.set_nonblocking(true).is_err() {
-                        continue;
-                    }
-                    backs.push((from, back));
-                    backs.len() - 1
+            if !backs.contains_key(&from) {
+                if backs.len() >= MAX_PEERS {
+                    continue;
                 }
-                None => continue,
-            };
-            schedule(true, i, &buf[..n], &mut rng);
+                let Ok(back) = std::net::UdpSocket::bind(any_port) else {
+                    continue;
+                };
+                if back.connect(server).is_err() || back.set_nonblocking(true).is_err() {
+                    continue;
+                }
+                backs.insert(from, (back, now));
+            }
+            if let Some(entry) = backs.get_mut(&from) {
+                entry.1 = now;
+            }
+            schedule(true, from, &buf[..n], &mut rng);
         }
-        for (i, (_, back)) in backs.iter().enumerate() {
+        for (robot, (back, _)) in &backs {
             while let Ok(n) = back.recv(&mut buf) {
                 idle = false;
-                schedule(false, i, &buf[..n], &mut rng);
+                schedule(false, *robot, &buf[..n], &mut rng);
             }
         }
         let mut k = 0;
         while k < pending.len() {
             if pending[k].0 <= now {
-                let (_, up, i, bytes) = pending.swap_remove(k);
-                let (robot, back) = &backs[i];
-                let _ = if up {
-                    back.send(&bytes)
+                let (_, up, robot, bytes) = pending.swap_remove(k);
+                if up {
+                    if let Some((back, _)) = backs.get(&robot) {
+                        let _ = back.send(&bytes);
+                    }
                 } else {
-                    front.send_to(&bytes, robot)
-                };
+                    let _ = front.send_to(&bytes, robot);
+                }
             } else {
                 k += 1;
             }
+        }
+        if now - last_sweep > 1.0 {
+            last_sweep = now;
+            backs.retain(|_, (_, used)| now - *used < DATAGRAM_PEER_IDLE_S);
         }
         if idle {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
 }
+
+/// A robot's datagram relay is let go after this long without a datagram
+/// from it (its connection has ended, or it went over to the stream).
+const DATAGRAM_PEER_IDLE_S: f64 = 10.0;
 
 /// Moves whole messages from `from` to `to`, each after its own delay, in
 /// order; drops some. Ends when either side closes.

@@ -7,10 +7,13 @@
 //! TCP port) is answered at once with `upong:TOKEN:T:S;` to where it came
 //! from; each is lost or late on its own.
 //!
-//! The server keeps nothing for it: it answers any well-formed uping (it
-//! says only what its clock reads; the answer is the question with one
-//! number more, about 75 bytes for 57, so a forged source gains a
-//! reflector of 1.3 times, less than NTP's own mode 3). The participant accepts a pong only
+//! The server keeps nothing for it: it answers any well-formed uping with
+//! a token of at least [`MIN_TOKEN_LEN`] characters (it says only what its
+//! clock reads). The answer is the question's own bytes, `u` for `u`, with
+//! the server's time added: at most [`MAX_ANSWER_GROWTH`] bytes more than a
+//! question of at least 41, so a forged source gains a reflector of under
+//! 1.6 times the payload (1.3 with UDP's and IP's headers), where NTP's
+//! answer is as big as its question. The participant accepts a pong only
 //! from the server's address (its socket is connected), only with its own
 //! token (16 random bytes, new for each connection), and only for a ping it
 //! sent and has not yet heard back: a stranger who cannot see its traffic
@@ -31,18 +34,34 @@ pub const MAX_DATAGRAM_LEN: usize = 256;
 /// pong later than that is too old to count).
 pub const PONG_WAIT_S: f64 = 10.0;
 
+/// The shortest token the server answers (16 random bytes in hex): the
+/// question is then no shorter than 41 bytes.
+pub const MIN_TOKEN_LEN: usize = 32;
+
+/// The most bytes an answer adds to its question (`:` and the server's
+/// time, `;` kept).
+pub const MAX_ANSWER_GROWTH: usize = 25;
+
+/// Pings a participant waits on at most (500 at fifty a second over
+/// `PONG_WAIT_S`; a wall clock stepped back must not grow the list).
+const MAX_WAITING: usize = 1000;
+
 /// The server's answer to a datagram `bytes` at its time `now`, as bytes to
-/// send back; `None` for anything but one well-formed uping.
-pub fn answer(bytes: &[u8], now: f64) -> Option<String> {
+/// send back; `None` for anything but one well-formed uping with a token
+/// of at least [`MIN_TOKEN_LEN`] characters. The question's fields come
+/// back as they were sent.
+pub fn answer(bytes: &[u8], now: f64) -> Option<Vec<u8>> {
     match parse(bytes)? {
-        Message::DatagramPing { token, t } => Some(
-            Message::DatagramPong {
-                token,
-                t,
-                server_t: now,
-            }
-            .to_wire(),
-        ),
+        Message::DatagramPing { token, .. } if token.len() >= MIN_TOKEN_LEN => {
+            let fields = bytes.strip_prefix(b"uping")?.strip_suffix(b";")?;
+            let mut out = Vec::with_capacity(bytes.len() + MAX_ANSWER_GROWTH);
+            out.extend_from_slice(b"upong");
+            out.extend_from_slice(fields);
+            out.push(b':');
+            out.extend_from_slice(super::message::Num(now).to_string().as_bytes());
+            out.push(b';');
+            (out.len() <= bytes.len() + MAX_ANSWER_GROWTH).then_some(out)
+        }
         _ => None,
     }
 }
@@ -83,7 +102,11 @@ impl PingLedger {
 
     /// The uping to send at local time `t`, as bytes.
     pub fn ping(&mut self, t: f64) -> String {
-        while self.waiting.front().is_some_and(|&w| w < t - PONG_WAIT_S) {
+        while self
+            .waiting
+            .front()
+            .is_some_and(|&w| w < t - PONG_WAIT_S || self.waiting.len() >= MAX_WAITING)
+        {
             self.waiting.pop_front();
         }
         self.waiting.push_back(t);
@@ -126,41 +149,66 @@ mod tests {
 
     #[test]
     fn a_uping_is_answered_with_its_token_and_time_and_nothing_else_is() {
-        let reply = answer(b"uping:0a1b:1765670400.125;", 1765670401.5).expect("an answer");
-        assert_eq!(reply, "upong:0a1b:1765670400.125:1765670401.5;");
+        let token = "0a1b".repeat(8);
+        let ask = format!("uping:{token}:1765670400.125;");
+        let reply = answer(ask.as_bytes(), 1765670401.5).expect("an answer");
+        assert_eq!(reply, format!("upong:{token}:1765670400.125:1765670401.5;").as_bytes());
+        // The time comes back as it was written, not as it would be
+        // formatted (which could be longer: a reflector grows no answer).
+        let terse = format!("uping:{token}:1e9;");
+        let reply = answer(terse.as_bytes(), 1e300).expect("an answer");
+        assert!(reply.starts_with(format!("upong:{token}:1e9:").as_bytes()));
+        assert!(
+            reply.len() <= terse.len() + MAX_ANSWER_GROWTH,
+            "{}",
+            String::from_utf8_lossy(&reply)
+        );
+        // A short token is not answered.
+        assert_eq!(answer(b"uping:0a1b:1765670400.125;", 1.0), None);
         for bad in [
-            &b"ping:1765670400.125;"[..],
-            b"uping:0a1b:1765670400.125",
-            b"uping:XYZ:1;",
-            b"uping:0a1b:nan;",
-            b"upong:0a1b:1:2;",
-            b"uping:0a1b:1;uping:0a1b:2;",
-            b"",
+            "ping:1765670400.125;".to_string(),
+            format!("uping:{token}:1765670400.125"),
+            format!("uping:{}:1;", "X".repeat(32)),
+            format!("uping:{token}:nan;"),
+            format!("upong:{token}:1:2;"),
+            format!("uping:{token}:1;uping:{token}:2;"),
+            String::new(),
         ] {
-            assert_eq!(answer(bad, 1.0), None, "{}", String::from_utf8_lossy(bad));
+            assert_eq!(answer(bad.as_bytes(), 1.0), None, "{bad}");
         }
-        let long = format!("uping:{}:1;", "ab".repeat(200));
+        let long = format!("uping:{}:1;", "ab".repeat(120));
         assert_eq!(answer(long.as_bytes(), 1.0), None);
     }
 
     #[test]
     fn only_our_own_waiting_pings_come_back_once() {
-        let mut ledger = PingLedger::new("00ff".into());
+        let token = "00ff".repeat(8);
+        let other = "00fe".repeat(8);
+        let mut ledger = PingLedger::new(token.clone());
         let out = ledger.ping(100.25);
-        assert_eq!(out, "uping:00ff:100.25;");
+        assert_eq!(out, format!("uping:{token}:100.25;"));
         let pong = answer(out.as_bytes(), 5000.0).expect("answered");
         // Another token, a time never sent, a ping: refused.
-        assert!(ledger.accept(b"upong:00fe:100.25:5000;", 100.5).is_none());
-        assert!(ledger.accept(b"upong:00ff:100.26:5000;", 100.5).is_none());
-        assert!(ledger.accept(b"uping:00ff:100.25;", 100.5).is_none());
-        let s = ledger.accept(pong.as_bytes(), 100.5).expect("ours");
+        assert!(ledger
+            .accept(format!("upong:{other}:100.25:5000;").as_bytes(), 100.5)
+            .is_none());
+        assert!(ledger
+            .accept(format!("upong:{token}:100.26:5000;").as_bytes(), 100.5)
+            .is_none());
+        assert!(ledger.accept(out.as_bytes(), 100.5).is_none());
+        let s = ledger.accept(&pong, 100.5).expect("ours");
         assert_eq!((s.sent, s.server, s.received), (100.25, 5000.0, 100.5));
         // The same pong again (a replay) counts no more.
-        assert!(ledger.accept(pong.as_bytes(), 100.6).is_none());
+        assert!(ledger.accept(&pong, 100.6).is_none());
         assert_eq!((ledger.answered, ledger.refused), (1, 4));
         // A ping waits PONG_WAIT_S at most.
         let late = answer(ledger.ping(200.0).as_bytes(), 1.0).expect("answered");
         ledger.ping(200.0 + PONG_WAIT_S + 0.5);
-        assert!(ledger.accept(late.as_bytes(), 211.0).is_none());
+        assert!(ledger.accept(&late, 211.0).is_none());
+        // A clock stepped back does not grow the list without end.
+        for k in 0..5000 {
+            ledger.ping(1000.0 - f64::from(k));
+        }
+        assert!(ledger.waiting.len() <= MAX_WAITING);
     }
 }

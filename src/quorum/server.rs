@@ -247,14 +247,16 @@ async fn answer_datagram_pings(socket: tokio::net::UdpSocket) {
         let (n, from) = match socket.recv_from(&mut buf).await {
             Ok(r) => r,
             Err(e) => {
-                // An ICMP "unreachable" from an earlier answer, and the like.
+                // An ICMP "unreachable" from an earlier answer, and the
+                // like; a pause, so that an error that persists cannot spin.
                 tracing::debug!("datagram receive: {e}");
+                tokio::time::sleep(Duration::from_millis(1)).await;
                 continue;
             }
         };
         let now = unix_now();
         if let Some(reply) = crate::protocol::datagram::answer(&buf[..n], now) {
-            if let Err(e) = socket.send_to(reply.as_bytes(), from).await {
+            if let Err(e) = socket.send_to(&reply, from).await {
                 tracing::debug!(%from, "datagram answer: {e}");
             }
         }

@@ -189,7 +189,11 @@ impl Link {
 
 struct Shared {
     link: Mutex<Link>,
+    /// The network thread's: fitting the datagrams' floor lines takes a
+    /// millisecond or so, which the oscillator loop must not wait behind.
     clock: Mutex<OffsetEstimator>,
+    /// Its latest estimate, for everyone else (held for a copy).
+    clock_latest: Mutex<Option<OffsetEstimate>>,
     /// Whether `server_now` applies the estimate.
     clock_sync: bool,
     stop: Arc<AtomicBool>,
@@ -210,7 +214,20 @@ impl Shared {
 
     /// The estimate of the local clock against the server's.
     fn clock_estimate(&self) -> Option<OffsetEstimate> {
-        self.clock().latest()
+        *self.clock_latest.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Adds ping samples to the estimator (on the network thread), and
+    /// publishes its estimate.
+    fn clock_add(&self, samples: impl IntoIterator<Item = PingSample>) {
+        let latest = {
+            let mut clock = self.clock();
+            for s in samples {
+                clock.add(s);
+            }
+            clock.latest()
+        };
+        *self.clock_latest.lock().unwrap_or_else(|e| e.into_inner()) = latest;
     }
 
     /// Now on the server's clock: the local clock plus the estimated offset
@@ -220,7 +237,7 @@ impl Shared {
         if !self.clock_sync {
             return local;
         }
-        self.clock().latest().map_or(local, |e| e.server_time(local))
+        self.clock_estimate().map_or(local, |e| e.server_time(local))
     }
 }
 
@@ -388,6 +405,7 @@ fn run_with(
     let shared = Arc::new(Shared {
         link: Mutex::new(Link::default()),
         clock: Mutex::new(OffsetEstimator::default()),
+        clock_latest: Mutex::new(None),
         clock_sync: config.clock_sync,
         stop: stop.clone(),
         connections: AtomicU64::new(0),
@@ -774,8 +792,9 @@ impl Ended {
 struct DatagramPings {
     socket: tokio::net::UdpSocket,
     ledger: PingLedger,
-    /// Local time of the last pong that counted (or of the start).
-    last_answer: f64,
+    /// When the last pong that counted came (or the socket opened), on
+    /// the monotonic clock: a wall clock stepped by NTP must not end it.
+    last_answer: tokio::time::Instant,
     /// Whether any pong has come back on this connection.
     answered: bool,
 }
@@ -795,7 +814,10 @@ impl DatagramPings {
                 return None;
             }
         };
-        let socket = match tokio::net::UdpSocket::bind((local.ip(), 0)).await {
+        // The connection's own address (its IPv6 scope included), any port.
+        let mut bind_to = local;
+        bind_to.set_port(0);
+        let socket = match tokio::net::UdpSocket::bind(bind_to).await {
             Ok(s) => s,
             Err(e) => {
                 tracing::warn!("no UDP socket for clock pings ({e}): pinging over the connection");
@@ -809,7 +831,7 @@ impl DatagramPings {
         Some(Self {
             socket,
             ledger: PingLedger::new(token),
-            last_answer: unix_now(),
+            last_answer: tokio::time::Instant::now(),
             answered: false,
         })
     }
@@ -832,6 +854,11 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
     // within PONG_WAIT_S (a server without the port, or a network that
     // drops UDP).
     let mut datagrams = DatagramPings::open(&stream).await;
+    if datagrams.is_none() {
+        // No datagrams this time: the connection's pongs count at once,
+        // whatever the last connection used.
+        shared.clock().switch_path(PingPath::Stream);
+    }
     let mut datagram_tick = tokio::time::interval(Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S));
     datagram_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut datagram_buf = [0u8; MAX_DATAGRAM_LEN + 1];
@@ -915,12 +942,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
             _ = datagram_tick.tick(), if datagrams.is_some() => {
                 let local = unix_now();
                 if let Some(d) = datagrams.as_mut() {
-                    if local - d.last_answer > PONG_WAIT_S {
+                    if d.last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
                         tracing::info!(
                             "no datagram pong from the server in {PONG_WAIT_S} s: pinging over the connection"
                         );
                         datagrams = None;
                         shared.clock().switch_path(PingPath::Stream);
+                        // A burst again, as on a new connection.
+                        pings = 0;
                     } else {
                         let ping = d.ledger.ping(local);
                         // Refused (no UDP port there, as ICMP says) or
@@ -936,14 +965,13 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 match (got, datagrams.as_mut()) {
                     (Ok(n), Some(d)) => {
                         if let Some(sample) = d.ledger.accept(&datagram_buf[..n], received) {
-                            d.last_answer = received;
-                            let mut clock = shared.clock();
-                            if !d.answered && clock.path != PingPath::Datagram {
+                            d.last_answer = tokio::time::Instant::now();
+                            if !d.answered {
                                 tracing::info!("the server answers datagram pings: the clock reads their floor");
+                                shared.clock().switch_path(PingPath::Datagram);
                             }
                             d.answered = true;
-                            clock.switch_path(PingPath::Datagram);
-                            clock.add(sample);
+                            shared.clock_add([sample]);
                         }
                     }
                     (Err(e), _) => tracing::trace!("datagram pong: {e}"),
@@ -1025,14 +1053,12 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                         ),
                     }
                 }
-                // The connection's pongs count until the datagrams' do.
-                let mut clock = shared.clock();
-                if clock.path == PingPath::Stream {
-                    for p in pongs {
-                        clock.add(p);
-                    }
+                // The connection's pongs count until the datagrams' do (and
+                // not while a connection that had them waits for its first).
+                let on_stream = shared.clock().path == PingPath::Stream;
+                if on_stream && !pongs.is_empty() {
+                    shared.clock_add(pongs);
                 }
-                drop(clock);
                 if let Some(m) = latest {
                     let now = shared.server_now();
                     let mut link = shared.link();

@@ -213,7 +213,8 @@ impl AgentCore {
 /// robot, seeing it through its own jittered delay, is tens of ms off the
 /// rest. At K = π/τ the same echo keeps 1/√5 ≈ 45 % a round, and is gone
 /// in a few. On loopback or a LAN (τ of milliseconds) the cap is far above
-/// N·ω·κ and changes nothing. docs/results.md (e) has the measurements.
+/// N·ω·κ and changes nothing. docs/results.md (h, "Long and jittery delays") has the
+/// measurements.
 pub fn loop_gain(gain: f64, loop_delay_s: Option<f64>) -> f64 {
     match loop_delay_s.filter(|d| d.is_finite() && *d > 0.0) {
         Some(d) => gain.min(std::f64::consts::PI / d),

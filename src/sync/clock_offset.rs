@@ -191,9 +191,10 @@ pub const PING_INTERVAL_S: f64 = 0.05;
 /// more pings pay directly: in the swarm lab at 1 000 ± 500 ms (8 robots,
 /// 5 % loss, seeds 1–3, 60 s), twenty a second leave the group 5.5–8.4 ms
 /// widest with the slope each way's own hull edge, fifty a second with the
-/// joint floor lines 3.7–8.7 ms, clocks 2 s apart and 100 ppm included. A
-/// datagram ping is about 60 bytes each way with UDP's and IP's headers:
-/// 3 kB a second each way per robot.
+/// joint floor lines 3.8–5.4 ms with clocks 2 s apart and 100 ppm (6.0–8.9
+/// ms with clocks that start together, the spread of the draw). A uping is
+/// 57 bytes and its upong 75 (85 and 103 with UDP's and IP's headers): 4.3
+/// kB a second up and 5.2 kB down per robot.
 pub const DATAGRAM_PING_INTERVAL_S: f64 = 0.02;
 
 /// Before the drift is fitted, the offset comes from the samples of this
@@ -214,6 +215,9 @@ const REFRESH_S: f64 = 1.0;
 pub struct OffsetEstimator {
     samples: VecDeque<PingSample>,
     latest: Option<OffsetEstimate>,
+    /// Since a switch of path, the other path's estimate stands
+    /// ([`OffsetEstimator::switch_path`]).
+    held: bool,
     /// The drift last fitted (s/s) and the local time it was fitted.
     drift: Option<(f64, f64)>,
     /// Samples older than this (by local receive time) are dropped.
@@ -231,6 +235,7 @@ impl Default for OffsetEstimator {
         Self {
             samples: VecDeque::new(),
             latest: None,
+            held: false,
             drift: None,
             window_s: 60.0,
             min_span_s: 10.0,
@@ -250,15 +255,32 @@ impl OffsetEstimator {
 
     /// Goes on with samples that travel by `path`: those of the other path
     /// are dropped (a window mixing both would read the stream's queue as
-    /// the floor), and the latest estimate stands until the first new
-    /// sample replaces it, so that the clock does not jump back to the
-    /// local one meanwhile.
+    /// the floor). The latest estimate stands, carried along its drift,
+    /// until the new path's is as sure (a burst's worth of samples, and an
+    /// uncertainty no wider than the old one's plus what the drift could
+    /// have moved since) or its window spans `min_span_s`: one sample over a
+    /// jittery network can be hundreds of milliseconds off, and a clock
+    /// that jumps by that moves the robot.
     pub fn switch_path(&mut self, path: PingPath) {
         if self.path != path {
             self.path = path;
             self.samples.clear();
             self.drift = None;
+            self.held = self.latest.is_some();
         }
+    }
+
+    /// Whether `candidate`, made from the new path's samples, may replace
+    /// the estimate held since a switch.
+    fn may_replace_held(&self, candidate: &OffsetEstimate) -> bool {
+        let Some(held) = self.latest else { return true };
+        let span = match (self.samples.front(), self.samples.back()) {
+            (Some(a), Some(b)) => b.received - a.received,
+            _ => 0.0,
+        };
+        span >= self.min_span_s
+            || (self.samples.len() >= PING_BURST
+                && candidate.uncertainty_s <= held.uncertainty_s + MAX_DRIFT * (candidate.at - held.at).abs())
     }
 
     /// Adds a sample; an implausible one (non-finite, negative round trip,
@@ -273,6 +295,7 @@ impl OffsetEstimator {
             self.samples.retain(|s| s.received <= sample.received);
             self.latest = None;
             self.drift = None;
+            self.held = false;
         }
         self.samples.push_back(sample);
         while self
@@ -282,12 +305,16 @@ impl OffsetEstimator {
         {
             self.samples.pop_front();
         }
-        let due = self
-            .latest
-            .is_none_or(|e| self.samples.len() <= PING_BURST || !(sample.received - e.at < REFRESH_S));
-        if due && self.path == PingPath::Datagram {
-            self.latest = self.floor_estimate(sample.received);
-        } else if due {
+        let due = self.held
+            || self
+                .latest
+                .is_none_or(|e| self.samples.len() <= PING_BURST || !(sample.received - e.at < REFRESH_S));
+        if !due {
+            return true;
+        }
+        let candidate = if self.path == PingPath::Datagram {
+            self.floor_estimate(sample.received)
+        } else {
             // The drift changes slowly: fitted again every DRIFT_REFIT_S.
             let slope = match self.drift {
                 Some((slope, at)) if sample.received - at < DRIFT_REFIT_S => slope,
@@ -297,7 +324,13 @@ impl OffsetEstimator {
                     slope
                 }
             };
-            self.latest = self.estimate_along(sample.received, slope);
+            self.estimate_along(sample.received, slope)
+        };
+        if let Some(c) = candidate {
+            if !self.held || self.may_replace_held(&c) {
+                self.latest = Some(c);
+                self.held = false;
+            }
         }
         true
     }
@@ -750,13 +783,32 @@ mod tests {
         e.switch_path(PingPath::Datagram);
         assert!(e.is_empty());
         assert_eq!(e.latest(), Some(before));
-        e.add(ping(12.0, 2.0, 0.0, 0.001, 0.001));
-        let after = e.latest().expect("an estimate");
-        assert!((after.offset_s - 2.0).abs() < 1e-9, "{}", after.offset_s);
-        assert_eq!(e.len(), 1);
+        // A burst's worth of samples, each far surer than the stream's
+        // (1 ms legs, where the stream's shortest were 301 and 1 ms): the
+        // held estimate stands until the burst is in, then goes.
+        for k in 0..PING_BURST {
+            e.add(ping(12.0 + 0.02 * k as f64, 2.0, 0.0, 0.001, 0.001));
+            let now = e.latest().expect("an estimate");
+            if k + 1 < PING_BURST {
+                assert_eq!(now, before, "replaced after {} samples", k + 1);
+            } else {
+                assert!((now.offset_s - 2.0).abs() < 1e-9, "{}", now.offset_s);
+            }
+        }
+        assert_eq!(e.len(), PING_BURST);
         // Switching to the path it is on keeps everything.
         e.switch_path(PingPath::Datagram);
-        assert_eq!(e.len(), 1);
+        assert_eq!(e.len(), PING_BURST);
+        // Samples less sure than the held estimate (2 s legs, one way
+        // 1 s late) never replace it before the window spans min_span_s.
+        e.switch_path(PingPath::Stream);
+        let held = e.latest().expect("held");
+        for k in 0..200 {
+            e.add(ping(20.0 + 0.05 * f64::from(k), 2.0, 0.0, 2.0, 1.0));
+        }
+        assert_eq!(e.latest(), Some(held), "9.95 s of worse samples replaced it");
+        e.add(ping(30.1, 2.0, 0.0, 2.0, 1.0));
+        assert_ne!(e.latest(), Some(held), "the window spans 10 s: the new path's estimate");
     }
 
     /// Short legs (1–3 ms, a LAN) as datagrams: the slope is sharp, the

@@ -427,7 +427,13 @@ fn robots_hold_together_over_a_slow_jittery_link() {
         r.by_second_ms.1,
         r.fewest_pongs
     );
-    assert!(r.fewest_pongs > 0, "no robot read its clock off datagrams");
+    // Fifty a second, 5 % lost each way: every robot read its clock off
+    // datagrams all along.
+    assert!(
+        r.fewest_pongs as f64 >= 0.4 * 50.0 * duration,
+        "a robot had {} datagram pongs in {duration} s",
+        r.fewest_pongs
+    );
     assert!(r.spread_ms < 10.0, "spread {:.3} ms", r.spread_ms);
     assert!(
         r.by_second_ms.1 < 10.0,

@@ -36,11 +36,12 @@ fn datagram_rtt_within(addr: std::net::SocketAddr, wait: Duration) -> Option<f64
     udp.connect(addr).expect("address the link");
     udp.set_read_timeout(Some(wait)).expect("timeout");
     let start = Instant::now();
-    udp.send(b"uping:abcd:1;").expect("send");
+    udp.send(format!("uping:{}:1;", "abcd".repeat(8)).as_bytes())
+        .expect("send");
     let mut buf = [0u8; 256];
     let n = udp.recv(&mut buf).ok()?;
     assert!(
-        buf[..n].starts_with(b"upong:abcd:1:"),
+        buf[..n].starts_with(format!("upong:{}:1:", "abcd".repeat(8)).as_bytes()),
         "{}",
         String::from_utf8_lossy(&buf[..n])
     );

@@ -28,10 +28,11 @@ declare -A why=(
   [xvfb]="a virtual display: there is no display here, the studio opens its window in Xvfb"
   [xauth]="xvfb-run's display authority"
   [faketime]="the clock tests run robots on shifted and drifting clocks (libfaketime)"
+  [mosquitto]="chorus bench server measures an MQTT broker beside the quorum server (its test too)"
 )
 packages=(pkg-config libasound2-dev mesa-vulkan-drivers libvulkan1)
 if [ "$chorus_job" = test ]; then
-  packages+=(faketime)
+  packages+=(faketime mosquitto)
 fi
 if [ "$chorus_job" = studio ] && [ -z "${DISPLAY:-}" ] && [ -z "${WAYLAND_DISPLAY:-}" ]; then
   packages+=(xvfb xauth)

@@ -35,6 +35,7 @@ pub mod clock;
 pub mod fsutil;
 pub mod hostile;
 pub mod live;
+pub mod load;
 pub mod music;
 pub mod plot;
 pub mod protocol;

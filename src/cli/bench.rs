@@ -17,6 +17,35 @@ pub enum BenchCommand {
     /// the honest robots' answer age and the server's memory, with no
     /// attack and under each in turn.
     Hostile(HostileArgs),
+    /// Honest load on a `chorus server` (a child process on loopback): N
+    /// robots on real sockets at R states a second, the age of every mean
+    /// they get back, the throughput, the server's CPU and memory; with
+    /// `--mosquitto`, the same generator against mosquitto and an
+    /// aggregator client, in the same run.
+    Server(ServerLoadArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ServerLoadArgs {
+    /// Robot counts, one run each (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "100,300,1000")]
+    robots: Vec<usize>,
+    /// States each robot sends a second.
+    #[arg(long, default_value_t = 50.0)]
+    rate: f64,
+    /// Seconds measured at each count.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Seconds between connecting and measuring.
+    #[arg(long, default_value_t = 3.0)]
+    warmup: f64,
+    /// Also measure mosquitto (Debian's `mosquitto`, started here) with an
+    /// aggregator client, by the same generator.
+    #[arg(long)]
+    mosquitto: bool,
+    /// Print the figures as JSON too.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -42,6 +71,7 @@ pub struct HostileArgs {
 pub fn bench(c: BenchCommand) -> anyhow::Result<()> {
     match c {
         BenchCommand::Hostile(a) => hostile(a),
+        BenchCommand::Server(a) => server_load(a),
     }
 }
 
@@ -78,6 +108,186 @@ fn start_server(max_connections: usize) -> anyhow::Result<(ServerProcess, Socket
         .parse()
         .context("the server's address")?;
     Ok((server, addr))
+}
+
+/// CPU seconds (user and system) a process has used, from
+/// /proc/PID/stat in its clock ticks (USER_HZ, 100 on Linux).
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command may hold spaces: the fields start after its `)`.
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks = |k: usize| fields.get(k)?.parse::<f64>().ok();
+    Some((ticks(11)? + ticks(12)?) / 100.0)
+}
+
+/// mosquitto, on a free loopback port, killed when dropped.
+struct Broker {
+    child: Child,
+    dir: std::path::PathBuf,
+    addr: SocketAddr,
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn start_broker(connections: usize) -> anyhow::Result<Broker> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .context("finding a free port for mosquitto")?
+        .port();
+    let dir = std::env::temp_dir().join(format!("chorus-bench-mosquitto-{}-{port}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let conf = dir.join("mosquitto.conf");
+    std::fs::write(
+        &conf,
+        format!(
+            "listener {port} 127.0.0.1\nallow_anonymous true\nmax_connections {}\npersistence false\n",
+            connections + 16
+        ),
+    )
+    .with_context(|| format!("writing {}", conf.display()))?;
+    let child = Command::new("mosquitto")
+        .arg("-c")
+        .arg(&conf)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("starting mosquitto (Debian's `mosquitto`: scripts/setup.sh test installs it)")?;
+    let addr: SocketAddr = ([127, 0, 0, 1], port).into();
+    let broker = Broker { child, dir, addr };
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err() {
+        if Instant::now() > deadline {
+            bail!("mosquitto did not open {addr} within 5 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(broker)
+}
+
+/// One run of `bench server`.
+#[derive(Debug, serde::Serialize)]
+struct ServerLoadFigures {
+    quorum: &'static str,
+    #[serde(flatten)]
+    load: chorus::load::LoadFigures,
+    /// The server's (or broker's) CPU over the measurement, % of one core.
+    quorum_cpu_percent: f64,
+    /// The generator's own (with the aggregator's, for MQTT).
+    generator_cpu_percent: f64,
+    /// The server's resident memory as the measurement began and ended.
+    quorum_rss_kib: (u64, u64),
+}
+
+fn measure_quorum(
+    quorum: &'static str,
+    pid: u32,
+    target: chorus::load::Target,
+    config: chorus::load::LoadConfig,
+) -> anyhow::Result<ServerLoadFigures> {
+    let me = std::process::id();
+    let mut marks = Vec::new();
+    let load = chorus::load::run(target, config, |_| {
+        marks.push((
+            cpu_seconds(pid).unwrap_or(f64::NAN),
+            cpu_seconds(me).unwrap_or(f64::NAN),
+            resident_kib(pid).unwrap_or(0),
+        ));
+    })
+    .with_context(|| format!("loading {quorum} with {} robots", config.robots))?;
+    let (start, end) = match marks[..] {
+        [a, b] => (a, b),
+        _ => bail!("the load did not report its measurement"),
+    };
+    let percent = |a: f64, b: f64| (b - a) / load.seconds * 100.0;
+    Ok(ServerLoadFigures {
+        quorum,
+        quorum_cpu_percent: percent(start.0, end.0),
+        generator_cpu_percent: percent(start.1, end.1),
+        quorum_rss_kib: (start.2, end.2),
+        load,
+    })
+}
+
+fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
+    chorus::bounds::check("--rate", a.rate, 1.0..=200.0, " Hz")?;
+    chorus::bounds::check("--seconds", a.seconds, 0.5..=600.0, " s")?;
+    chorus::bounds::check("--warmup", a.warmup, 0.0..=60.0, " s")?;
+    if a.robots.is_empty() || a.robots.iter().any(|&n| n == 0 || n > 20_000) {
+        bail!("--robots takes counts from 1 to 20 000");
+    }
+    let mut figures = Vec::new();
+    outln!(
+        "{:<22} {:>6} {:>9} {:>10} {:>8} {:>8} {:>9} {:>13} {:>7} {:>7} {:>15}",
+        "quorum",
+        "robots",
+        "connected",
+        "answers/s",
+        "of due",
+        "p50 ms",
+        "p99 ms",
+        "robot Hz",
+        "CPU %",
+        "gen %",
+        "RSS MiB"
+    );
+    for &n in &a.robots {
+        let config = chorus::load::LoadConfig {
+            robots: n,
+            rate_hz: a.rate,
+            mean_rate_hz: 50.0,
+            warmup_s: a.warmup,
+            measure_s: a.seconds,
+        };
+        let mut runs = Vec::new();
+        {
+            let (server, addr) = start_server(n + 16)?;
+            runs.push(measure_quorum(
+                "chorus server",
+                server.0.id(),
+                chorus::load::Target::Chorus(addr),
+                config,
+            )?);
+        }
+        if a.mosquitto {
+            let broker = start_broker(n)?;
+            runs.push(measure_quorum(
+                "mosquitto + aggregator",
+                broker.child.id(),
+                chorus::load::Target::Mqtt(broker.addr),
+                config,
+            )?);
+        }
+        for f in runs {
+            let l = &f.load;
+            outln!(
+                "{:<22} {:>6} {:>9} {:>10.0} {:>7.1}% {:>8.2} {:>9.2} {:>6.1}–{:<6.1} {:>7.0} {:>7.0} {:>7.1}→{:<7.1}",
+                f.quorum,
+                l.robots,
+                l.connected,
+                l.answers as f64 / l.seconds,
+                l.answers as f64 / l.answers_due.max(1.0) * 100.0,
+                l.age_ms.0,
+                l.age_ms.1,
+                l.per_robot_hz.0,
+                l.per_robot_hz.1,
+                f.quorum_cpu_percent,
+                f.generator_cpu_percent,
+                f.quorum_rss_kib.0 as f64 / 1024.0,
+                f.quorum_rss_kib.1 as f64 / 1024.0
+            );
+            figures.push(f);
+        }
+    }
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&figures)?);
+    }
+    Ok(())
 }
 
 /// One phase's figures.

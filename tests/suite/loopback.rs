@@ -343,7 +343,7 @@ fn garbage_from_one_client_harms_no_one() {
 
 /// The server's UDP port of its TCP port's number answers a `uping` with
 /// its token and the server's clock; noise, a pong, a TCP message, two
-/// pings in one datagram and an oversized one get nothing, and the port
+/// pings in one datagram, a short token and an oversized one get nothing, and the port
 /// still answers after them.
 #[test]
 fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
@@ -359,23 +359,29 @@ fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
             .map(|n| String::from_utf8_lossy(&buf[..n]).into_owned())
     };
     let sent = chorus::clock::unix_now();
-    let reply = ask(format!("uping:c0ffee:{sent};").as_bytes()).expect("a pong");
+    let reply = ask(format!("uping:c0ffee00c0ffee00c0ffee00c0ffee00:{sent};").as_bytes()).expect("a pong");
     let fields: Vec<&str> = reply.trim_end_matches(';').split(':').collect();
-    assert_eq!(&fields[..3], &["upong", "c0ffee", &sent.to_string()[..]], "{reply}");
+    assert_eq!(
+        &fields[..3],
+        &["upong", "c0ffee00c0ffee00c0ffee00c0ffee00", &sent.to_string()[..]],
+        "{reply}"
+    );
     let server_t: f64 = fields[3].parse().expect("the server's time");
     assert!((server_t - sent).abs() < 1.0, "{reply}");
     let long = format!("uping:{}:1;", "ab".repeat(200));
     for bad in [
         &b"\x00\xff\x13garbage"[..],
-        b"upong:c0ffee:1:2;",
+        b"upong:c0ffee00c0ffee00c0ffee00c0ffee00:1:2;",
         b"ping:1;",
-        b"uping:c0ffee:1;uping:c0ffee:2;",
-        b"uping:c0ffee:inf;",
+        b"uping:c0ffee00c0ffee00c0ffee00c0ffee00:1;uping:c0ffee00c0ffee00c0ffee00c0ffee00:2;",
+        b"uping:c0ffee00c0ffee00c0ffee00c0ffee00:inf;",
+        b"uping:c0ffee:1;",
         long.as_bytes(),
     ] {
         assert_eq!(ask(bad), None, "{}", String::from_utf8_lossy(bad));
     }
-    assert!(ask(b"uping:c0ffee:5;").is_some_and(|r| r.starts_with("upong:c0ffee:5:")));
+    assert!(ask(b"uping:c0ffee00c0ffee00c0ffee00c0ffee00:5;")
+        .is_some_and(|r| r.starts_with("upong:c0ffee00c0ffee00c0ffee00c0ffee00:5:")));
 }
 
 /// Well-formed lies: a client that sends, every 20 ms, a state at the
@@ -891,4 +897,57 @@ fn hostile_clients_move_no_honest_robot() {
     );
     assert!(thefts >= 1, "the name thief was never told");
     assert!(rss_kib < 64 * 1024, "server RSS {rss_kib} KiB");
+}
+
+/// `chorus bench server` loads a real server and mosquitto with its
+/// aggregator by the same generator: every robot connects and gets its
+/// means from each, at about the rate due, with ages that are numbers.
+#[test]
+fn the_server_load_bench_measures_both_quorums() {
+    let _machine = super::procs::beside_others();
+    let out = bin()
+        .args([
+            "bench",
+            "server",
+            "--robots",
+            "30",
+            "--seconds",
+            "1.5",
+            "--warmup",
+            "1",
+            "--mosquitto",
+            "--json",
+        ])
+        .output()
+        .expect("run chorus bench server");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "bench server failed: {}{}",
+        text,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json = &text[text.find("\n[").expect("the JSON after the table") + 1..];
+    let runs: serde_json::Value = serde_json::from_str(json).expect("JSON");
+    let runs = runs.as_array().expect("a list");
+    assert_eq!(runs.len(), 2, "{json}");
+    for (run, quorum) in runs.iter().zip(["chorus server", "mosquitto + aggregator"]) {
+        assert_eq!(run["quorum"], quorum);
+        assert_eq!(run["connected"], 30, "{run}");
+        let (answers, due) = (
+            run["answers"].as_f64().expect("answers"),
+            run["answers_due"].as_f64().expect("due"),
+        );
+        assert!(
+            answers > 0.5 * due && answers < 1.1 * due,
+            "{quorum}: {answers} of {due} due"
+        );
+        assert!(
+            run["per_robot_hz"][0].as_f64().expect("rate") > 10.0,
+            "{quorum}: a robot starved: {run}"
+        );
+        let p99 = run["age_ms"][1].as_f64().expect("p99");
+        assert!(p99 > 0.0 && p99 < 1000.0, "{quorum}: p99 {p99} ms");
+        assert!(run["quorum_rss_kib"][1].as_u64().expect("rss") > 0, "{run}");
+    }
 }

@@ -12,11 +12,13 @@ use std::time::Duration;
 
 use crate::clock::unix_now;
 use crate::protocol::auth::ShowKey;
+use crate::protocol::datagram::{PingLedger, MAX_DATAGRAM_LEN, PONG_WAIT_S};
 use crate::protocol::{Drives, Frame, Framer, MeanMsg, Message, PeerMsg, Role};
 use crate::quorum::{self, ServerConfig};
 use crate::robot::{self, RobotConfig};
 use crate::sync::clock_offset::{
-    OffsetEstimate, OffsetEstimator, PingSample, BURST_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
+    OffsetEstimate, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S, DATAGRAM_PING_INTERVAL_S, PING_BURST,
+    PING_INTERVAL_S,
 };
 
 /// A quorum server on a free loopback port, stopped when dropped.
@@ -242,6 +244,9 @@ pub struct Snapshot {
     /// The watcher's own clock against the server's, measured with ping and
     /// pong as a robot measures its own (`None` before the first pong).
     pub clock: Option<OffsetEstimate>,
+    /// How its pings travel: as datagrams where the server answers them,
+    /// else on the connection.
+    pub clock_path: PingPath,
     /// The emergency stop, while the server says it holds: since when
     /// (server clock) and by which operator.
     pub halt: Option<(f64, String)>,
@@ -296,7 +301,7 @@ impl Watcher {
         let (st, flag, name) = (state.clone(), stop.clone(), name.to_string());
         let thread = std::thread::Builder::new().name("chorus-watch".into()).spawn(move || {
             // The clocks outlive a connection: the estimate carries over.
-            let mut clock = OffsetEstimator::default();
+            let clock = Arc::new(Mutex::new(OffsetEstimator::default()));
             while !flag.load(Ordering::Relaxed) {
                 let watch = Watch {
                     server,
@@ -304,7 +309,7 @@ impl Watcher {
                     key: show_key.as_ref(),
                     local: &local,
                 };
-                if let Err(e) = watch.run(&st, &flag, &mut clock) {
+                if let Err(e) = watch.run(&st, &flag, &clock) {
                     tracing::debug!("watcher: {e}");
                 }
                 lock(&st).connected = false;
@@ -345,13 +350,106 @@ struct Watch<'a> {
     local: &'a LocalClock,
 }
 
+/// A watcher's clock pings as datagrams, on a thread of their own so that
+/// each pong is timed the moment it comes (the watcher's loop waits on its
+/// connection); stopped and joined when dropped.
+struct WatchPings {
+    stop: Arc<AtomicBool>,
+    /// Whether a pong has come back (the connection's pings then stop).
+    answered: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl WatchPings {
+    /// Pings the server behind `stream` from its own address, feeding
+    /// `clock`; `None` where no socket or token is to be had.
+    fn start(stream: &TcpStream, local: LocalClock, clock: Arc<Mutex<OffsetEstimator>>) -> Option<Self> {
+        let (mut bind_to, peer) = (stream.local_addr().ok()?, stream.peer_addr().ok()?);
+        bind_to.set_port(0);
+        let socket = std::net::UdpSocket::bind(bind_to).ok()?;
+        socket.connect(peer).ok()?;
+        let mut ledger = PingLedger::new(crate::protocol::auth::fresh_nonce().ok()?);
+        let stop = Arc::new(AtomicBool::new(false));
+        let answered = Arc::new(AtomicBool::new(false));
+        let (flag, heard) = (stop.clone(), answered.clone());
+        let thread = std::thread::Builder::new()
+            .name("chorus-watch-pings".into())
+            .spawn(move || {
+                let beat = Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S);
+                let mut buf = [0u8; MAX_DATAGRAM_LEN + 1];
+                let (mut next, mut last_answer) = (std::time::Instant::now(), std::time::Instant::now());
+                while !flag.load(Ordering::Relaxed) {
+                    let at = std::time::Instant::now();
+                    if at >= next {
+                        let _ = socket.send(ledger.ping(local()).as_bytes());
+                        next = (next + beat).max(at);
+                    }
+                    let wait = next.saturating_duration_since(at).max(Duration::from_millis(1));
+                    if socket.set_read_timeout(Some(wait)).is_err() {
+                        return;
+                    }
+                    if let Ok(n) = socket.recv(&mut buf) {
+                        let received = local();
+                        if let Some(sample) = ledger.accept(&buf[..n], received) {
+                            last_answer = std::time::Instant::now();
+                            let mut c = clock.lock().unwrap_or_else(|e| e.into_inner());
+                            if !heard.swap(true, Ordering::Relaxed) {
+                                c.switch_path(PingPath::Datagram);
+                            }
+                            c.add(sample);
+                        }
+                    }
+                    if last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
+                        tracing::debug!("watcher: no datagram pong in {PONG_WAIT_S} s: pinging on the connection");
+                        if heard.swap(false, Ordering::Relaxed) {
+                            clock
+                                .lock()
+                                .unwrap_or_else(|e| e.into_inner())
+                                .switch_path(PingPath::Stream);
+                        }
+                        return;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Self {
+            stop,
+            answered,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for WatchPings {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 impl Watch<'_> {
     /// Watches until the connection ends or `stop`; pings as a robot does
-    /// (a burst, then [`PING_INTERVAL_S`]) so that `clock` follows the
-    /// server's clock.
-    fn run(&self, state: &Mutex<Snapshot>, stop: &AtomicBool, clock: &mut OffsetEstimator) -> std::io::Result<()> {
+    /// (fifty a second as datagrams where the server answers them, else a
+    /// burst and then [`PING_INTERVAL_S`] on the connection) so that
+    /// `clock` follows the server's clock.
+    fn run(
+        &self,
+        state: &Mutex<Snapshot>,
+        stop: &AtomicBool,
+        clock: &Arc<Mutex<OffsetEstimator>>,
+    ) -> std::io::Result<()> {
         let now = || (self.local)();
         let mut stream = TcpStream::connect_timeout(&self.server, Duration::from_secs(1))?;
+        let datagrams = WatchPings::start(&stream, self.local.clone(), clock.clone());
+        if datagrams.is_none() {
+            clock
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .switch_path(PingPath::Stream);
+        }
+        let on_stream = || !datagrams.as_ref().is_some_and(|d| d.answered.load(Ordering::Relaxed));
         // Woken at the pings' beat at least.
         stream.set_read_timeout(Some(Duration::from_secs_f64(BURST_INTERVAL_S)))?;
         stream.write_all(format!("hello:{}:observer:none;watch;", self.name).as_bytes())?;
@@ -378,7 +476,7 @@ impl Watch<'_> {
             } else {
                 PING_INTERVAL_S
             };
-            if local - last_ping >= interval - 0.005 {
+            if on_stream() && local - last_ping >= interval - 0.005 {
                 pings += 1;
                 last_ping = local;
                 stream.write_all(Message::Ping { t: local }.to_wire().as_bytes())?;
@@ -422,11 +520,16 @@ impl Watch<'_> {
                 }
                 Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
                 Frame::Message(Message::Pong { t, server_t }) => {
-                    clock.add(PingSample {
-                        sent: t,
-                        server: server_t,
-                        received,
-                    });
+                    let mut c = clock.lock().unwrap_or_else(|e| e.into_inner());
+                    // Until the datagrams' count (and not while a watcher
+                    // that had them waits for its first).
+                    if c.path == PingPath::Stream {
+                        c.add(PingSample {
+                            sent: t,
+                            server: server_t,
+                            received,
+                        });
+                    }
                 }
                 _ => {}
             });
@@ -435,8 +538,13 @@ impl Watch<'_> {
                 let proof = k.prove(&nonce, self.name, Role::Observer);
                 stream.write_all(format!("{}watch;", Message::Auth { proof }).as_bytes())?;
             }
+            let (latest, path) = {
+                let c = clock.lock().unwrap_or_else(|e| e.into_inner());
+                (c.latest(), c.path)
+            };
             let mut s = lock(state);
-            s.clock = clock.latest();
+            s.clock = latest;
+            s.clock_path = path;
             if show.is_some() {
                 s.show = show;
             }

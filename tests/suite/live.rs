@@ -145,7 +145,7 @@ fn the_studio_s_pieces_prove_the_show_key() {
 }
 
 /// The studio's watcher measures its own clock against the server's, as a
-/// robot does: with its clock 2.5 s behind, it finds the offset within a
+/// robot does (by datagram pings): with its clock 2.5 s behind, it finds the offset within a
 /// millisecond, and reads a robot's phase (at one instant of the true
 /// clock) as a watcher on the server's own clock does.
 #[test]
@@ -168,6 +168,10 @@ fn the_watcher_measures_its_clock_and_reads_phases_on_the_servers() {
     }
     // Past the burst of six pings.
     std::thread::sleep(Duration::from_millis(500));
+    // Read off datagram pings, the server answering them.
+    for w in [&shifted, &straight] {
+        assert_eq!(w.snapshot().clock_path, chorus::sync::clock_offset::PingPath::Datagram);
+    }
     let estimate = shifted.snapshot().clock.expect("estimate");
     assert!(
         (estimate.offset_s - 2.5).abs() < 1e-3,

@@ -350,8 +350,11 @@ fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
     udp.connect(&addr).expect("address the server's UDP port");
-    udp.set_read_timeout(Some(Duration::from_millis(300))).expect("timeout");
-    let ask = |what: &[u8]| -> Option<String> {
+    // An answer is waited for up to 5 s; what must go unanswered, 300 ms (a
+    // late answer to one of those would be read by the last question).
+    let ask_within = |what: &[u8], wait_ms: u64| -> Option<String> {
+        udp.set_read_timeout(Some(Duration::from_millis(wait_ms)))
+            .expect("timeout");
         udp.send(what).expect("send");
         let mut buf = [0u8; 512];
         udp.recv(&mut buf)
@@ -359,7 +362,11 @@ fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
             .map(|n| String::from_utf8_lossy(&buf[..n]).into_owned())
     };
     let sent = chorus::clock::unix_now();
-    let reply = ask(format!("uping:c0ffee00c0ffee00c0ffee00c0ffee00:{sent};").as_bytes()).expect("a pong");
+    let reply = ask_within(
+        format!("uping:c0ffee00c0ffee00c0ffee00c0ffee00:{sent};").as_bytes(),
+        5000,
+    )
+    .expect("a pong");
     let fields: Vec<&str> = reply.trim_end_matches(';').split(':').collect();
     assert_eq!(
         &fields[..3],
@@ -378,9 +385,9 @@ fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
         b"uping:c0ffee:1;",
         long.as_bytes(),
     ] {
-        assert_eq!(ask(bad), None, "{}", String::from_utf8_lossy(bad));
+        assert_eq!(ask_within(bad, 300), None, "{}", String::from_utf8_lossy(bad));
     }
-    assert!(ask(b"uping:c0ffee00c0ffee00c0ffee00c0ffee00:5;")
+    assert!(ask_within(b"uping:c0ffee00c0ffee00c0ffee00c0ffee00:5;", 5000)
         .is_some_and(|r| r.starts_with("upong:c0ffee00c0ffee00c0ffee00c0ffee00:5:")));
 }
 

@@ -7,7 +7,8 @@
 //! TCP port) is answered at once with `upong:TOKEN:T:S;` to where it came
 //! from; each is lost or late on its own.
 //!
-//! The server keeps nothing for it: it answers any well-formed uping with
+//! The server keeps nothing for it but each address's budget
+//! ([`SourceLimit`]): it answers any well-formed uping with
 //! a token of at least [`MIN_TOKEN_LEN`] characters (it says only what its
 //! clock reads). The answer is the question's own bytes, `u` for `u`, with
 //! the server's time added: at most [`MAX_ANSWER_GROWTH`] bytes more than a
@@ -20,7 +21,8 @@
 //! cannot slip it a sample, and one sample is what a floor estimate would
 //! follow.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
+use std::net::IpAddr;
 
 use super::Message;
 use crate::sync::clock_offset::PingSample;
@@ -63,6 +65,54 @@ pub fn answer(bytes: &[u8], now: f64) -> Option<Vec<u8>> {
             (out.len() <= bytes.len() + MAX_ANSWER_GROWTH).then_some(out)
         }
         _ => None,
+    }
+}
+
+/// Upings a second the server answers from one address at most (an agent
+/// sends fifty: forty robots behind one address), with a burst of a fifth
+/// of a second's worth. Loopback is not counted: the robots a machine runs
+/// for itself (the studio's, a lab's) share its one address.
+pub const PINGS_PER_SOURCE_PER_S: f64 = 2000.0;
+
+/// Addresses the server keeps a budget for at once; past that, one idle
+/// for a second makes room, and a new one is refused until there is some.
+pub const MAX_SOURCES: usize = 4096;
+
+/// The server's budget of answers for each source address (a token
+/// bucket), so that a flood from one address, forged or not, costs it no
+/// more than a few robots' worth, and every other address is answered as
+/// before.
+#[derive(Debug, Default)]
+pub struct SourceLimit {
+    buckets: HashMap<IpAddr, (f64, f64)>,
+    /// Datagrams refused for the budget.
+    pub refused: u64,
+}
+
+impl SourceLimit {
+    /// Whether a datagram from `from` at time `now` (s) may be answered.
+    pub fn allow(&mut self, from: IpAddr, now: f64) -> bool {
+        if from.is_loopback() {
+            return true;
+        }
+        let burst = PINGS_PER_SOURCE_PER_S / 5.0;
+        if !self.buckets.contains_key(&from) && self.buckets.len() >= MAX_SOURCES {
+            self.buckets.retain(|_, (_, at)| now - *at < 1.0);
+            if self.buckets.len() >= MAX_SOURCES {
+                self.refused += 1;
+                return false;
+            }
+        }
+        let (tokens, at) = self.buckets.entry(from).or_insert((burst, now));
+        *tokens = (*tokens + (now - *at).max(0.0) * PINGS_PER_SOURCE_PER_S).min(burst);
+        *at = now;
+        if *tokens >= 1.0 {
+            *tokens -= 1.0;
+            true
+        } else {
+            self.refused += 1;
+            false
+        }
     }
 }
 
@@ -178,6 +228,42 @@ mod tests {
         }
         let long = format!("uping:{}:1;", "ab".repeat(120));
         assert_eq!(answer(long.as_bytes(), 1.0), None);
+    }
+
+    /// A flood from one address is answered at its budget and no faster;
+    /// another address meanwhile at its fifty a second, every one; the
+    /// table of addresses stays bounded.
+    #[test]
+    fn a_flood_from_one_address_costs_only_its_own_budget() {
+        let mut limit = SourceLimit::default();
+        let (flood, robot): (IpAddr, IpAddr) = ([10, 0, 0, 66].into(), [10, 0, 0, 7].into());
+        let (mut flooded, mut honest) = (0u32, 0u32);
+        // Ten seconds: 20 000 a second from one, 50 from the other.
+        for k in 0..200_000u32 {
+            let now = f64::from(k) * 50e-6;
+            flooded += u32::from(limit.allow(flood, now));
+            if k % 400 == 0 {
+                honest += u32::from(limit.allow(robot, now));
+            }
+        }
+        let budget = PINGS_PER_SOURCE_PER_S * 10.0 + PINGS_PER_SOURCE_PER_S / 5.0;
+        assert!(
+            f64::from(flooded) <= budget + 1.0 && f64::from(flooded) > 0.95 * budget,
+            "{flooded} answered of a budget of {budget}"
+        );
+        assert_eq!(honest, 500, "the honest address lost pings");
+        // Forged sources by the thousand: the table stays bounded, and an
+        // address already known is still answered.
+        for k in 0..3 * MAX_SOURCES as u32 {
+            limit.allow(IpAddr::from((k + (1 << 24)).to_be_bytes()), 10.0);
+        }
+        assert!(limit.buckets.len() <= MAX_SOURCES);
+        assert!(limit.allow(robot, 10.5));
+        // A second later the idle ones make room for a newcomer.
+        assert!(limit.allow([192, 168, 1, 1].into(), 12.0));
+        // The machine's own robots are never held back.
+        let own: IpAddr = [127, 0, 0, 1].into();
+        assert!((0..100_000).all(|_| limit.allow(own, 12.0)));
     }
 
     #[test]

@@ -243,6 +243,7 @@ pub async fn run(
 /// (`protocol::datagram`); anything else is dropped unanswered.
 async fn answer_datagram_pings(socket: tokio::net::UdpSocket) {
     let mut buf = [0u8; crate::protocol::datagram::MAX_DATAGRAM_LEN + 1];
+    let mut limit = crate::protocol::datagram::SourceLimit::default();
     loop {
         let (n, from) = match socket.recv_from(&mut buf).await {
             Ok(r) => r,
@@ -255,6 +256,12 @@ async fn answer_datagram_pings(socket: tokio::net::UdpSocket) {
             }
         };
         let now = unix_now();
+        if !limit.allow(from.ip(), now) {
+            if limit.refused.is_power_of_two() {
+                tracing::warn!(%from, refused = limit.refused, "datagram pings past an address's budget: not answered");
+            }
+            continue;
+        }
         if let Some(reply) = crate::protocol::datagram::answer(&buf[..n], now) {
             if let Err(e) = socket.send_to(&reply, from).await {
                 tracing::debug!(%from, "datagram answer: {e}");

@@ -43,6 +43,10 @@ pub struct ServerLoadArgs {
     /// aggregator client, by the same generator.
     #[arg(long)]
     mosquitto: bool,
+    /// Also measure the server of another chorus binary (an earlier
+    /// build), by the same generator in the same run.
+    #[arg(long, value_name = "EXE")]
+    also_server: Option<std::path::PathBuf>,
     /// Print the figures as JSON too.
     #[arg(long)]
     json: bool,
@@ -87,6 +91,11 @@ impl Drop for ServerProcess {
 
 fn start_server(max_connections: usize) -> anyhow::Result<(ServerProcess, SocketAddr)> {
     let exe = std::env::current_exe().context("finding this chorus binary")?;
+    start_server_exe(&exe, max_connections)
+}
+
+/// `exe server` (a chorus binary) on a free loopback port.
+fn start_server_exe(exe: &std::path::Path, max_connections: usize) -> anyhow::Result<(ServerProcess, SocketAddr)> {
     let mut child = Command::new(exe)
         .args(["server", "--listen", "127.0.0.1:0", "--max-connections"])
         .arg(max_connections.to_string())
@@ -173,7 +182,7 @@ fn start_broker(connections: usize) -> anyhow::Result<Broker> {
 /// One run of `bench server`.
 #[derive(Debug, serde::Serialize)]
 struct ServerLoadFigures {
-    quorum: &'static str,
+    quorum: String,
     #[serde(flatten)]
     load: chorus::load::LoadFigures,
     /// The server's (or broker's) CPU over the measurement, % of one core.
@@ -185,7 +194,7 @@ struct ServerLoadFigures {
 }
 
 fn measure_quorum(
-    quorum: &'static str,
+    quorum: &str,
     pid: u32,
     target: chorus::load::Target,
     config: chorus::load::LoadConfig,
@@ -206,7 +215,7 @@ fn measure_quorum(
     };
     let percent = |a: f64, b: f64| (b - a) / load.seconds * 100.0;
     Ok(ServerLoadFigures {
-        quorum,
+        quorum: quorum.to_string(),
         quorum_cpu_percent: percent(start.0, end.0),
         generator_cpu_percent: percent(start.1, end.1),
         quorum_rss_kib: (start.2, end.2),
@@ -249,6 +258,16 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
             let (server, addr) = start_server(n + 16)?;
             runs.push(measure_quorum(
                 "chorus server",
+                server.0.id(),
+                chorus::load::Target::Chorus(addr),
+                config,
+            )?);
+        }
+        if let Some(exe) = &a.also_server {
+            let (server, addr) =
+                start_server_exe(exe, n + 16).with_context(|| format!("starting {} server", exe.display()))?;
+            runs.push(measure_quorum(
+                "the other server",
                 server.0.id(),
                 chorus::load::Target::Chorus(addr),
                 config,

@@ -401,12 +401,13 @@ impl WatchPings {
                     }
                     if last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
                         tracing::debug!("watcher: no datagram pong in {PONG_WAIT_S} s: pinging on the connection");
-                        if heard.swap(false, Ordering::Relaxed) {
-                            clock
-                                .lock()
-                                .unwrap_or_else(|e| e.into_inner())
-                                .switch_path(PingPath::Stream);
-                        }
+                        // Back to the stream whatever the path was (an
+                        // earlier connection's datagrams, too).
+                        heard.store(false, Ordering::Relaxed);
+                        clock
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .switch_path(PingPath::Stream);
                         return;
                     }
                 }

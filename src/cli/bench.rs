@@ -169,14 +169,22 @@ fn start_broker(connections: usize) -> anyhow::Result<Broker> {
         .context("starting mosquitto (Debian's `mosquitto`: scripts/setup.sh test installs it)")?;
     let addr: SocketAddr = ([127, 0, 0, 1], port).into();
     let broker = Broker { child, dir, addr };
+    let mut broker = broker;
     let deadline = Instant::now() + Duration::from_secs(5);
-    while std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err() {
+    loop {
+        // A mosquitto that exited (its port taken meanwhile) must not leave
+        // the measurement to whoever holds the port.
+        if !matches!(broker.child.try_wait(), Ok(None)) {
+            bail!("mosquitto exited at start (is {addr} taken?)");
+        }
+        if std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
+            return Ok(broker);
+        }
         if Instant::now() > deadline {
             bail!("mosquitto did not open {addr} within 5 s");
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    Ok(broker)
 }
 
 /// One run of `bench server`.
@@ -284,6 +292,14 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
         }
         for f in runs {
             let l = &f.load;
+            if l.connected < l.robots {
+                tracing::warn!(
+                    "{}: {} of {} robots connected (raise the open-file limit, `ulimit -n`, past the robots)",
+                    f.quorum,
+                    l.connected,
+                    l.robots
+                );
+            }
             outln!(
                 "{:<22} {:>6} {:>9} {:>10.0} {:>7.1}% {:>8.2} {:>9.2} {:>6.1}–{:<6.1} {:>7.0} {:>7.0} {:>7.1}→{:<7.1}",
                 f.quorum,

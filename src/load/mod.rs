@@ -194,6 +194,8 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
         sent: AtomicU64::new(0),
         skipped: AtomicU64::new(0),
     });
+    // However `run` ends, every task and the aggregator's thread stop.
+    let _stop = StopOnDrop(shared.clone());
     let aggregator = match target {
         Target::Mqtt(broker) => Some(start_aggregator(broker, config.mean_rate_hz, shared.clone())?),
         Target::Chorus(_) => None,
@@ -210,20 +212,25 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
         shared.sent.load(Ordering::Relaxed),
         shared.skipped.load(Ordering::Relaxed),
     );
-    let started = unix_now();
+    let started = std::time::Instant::now();
     std::thread::sleep(Duration::from_secs_f64(config.measure_s));
     shared.measuring.store(false, Ordering::Relaxed);
-    let seconds = unix_now() - started;
+    let seconds = started.elapsed().as_secs_f64();
+    let states = (
+        shared.sent.load(Ordering::Relaxed) - sent0,
+        shared.skipped.load(Ordering::Relaxed) - skipped0,
+    );
     on_measure(false);
     shared.stop.store(true, Ordering::Relaxed);
     rt.shutdown_timeout(Duration::from_secs(2));
     if let Some(a) = aggregator {
         let _ = a.join();
     }
-    let per_robot: Vec<f64> = shared.answers[..connected]
+    let per_robot: Vec<f64> = connected
         .iter()
-        .map(|a| a.load(Ordering::Relaxed) as f64 / seconds)
+        .map(|&i| shared.answers[i].load(Ordering::Relaxed) as f64 / seconds)
         .collect();
+    let connected = connected.len();
     let ms = |q: f64| shared.ages.quantile(q).map_or(f64::NAN, |s| s * 1e3);
     Ok(LoadFigures {
         robots: config.robots,
@@ -236,17 +243,23 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
             per_robot.iter().copied().fold(0.0, f64::max),
         ),
         age_ms: (ms(0.5), ms(0.99), ms(1.0)),
-        states: (
-            shared.sent.load(Ordering::Relaxed) - sent0,
-            shared.skipped.load(Ordering::Relaxed) - skipped0,
-        ),
+        states,
     })
+}
+
+/// Sets `stop` when dropped.
+struct StopOnDrop(Arc<Shared>);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.0.stop.store(true, Ordering::Relaxed);
+    }
 }
 
 /// Connects every robot (a few at a time, each tried thrice), starts its
 /// reader, and the writers in batches spread over a send period; returns
-/// how many connected.
-async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -> std::io::Result<usize> {
+/// the robots that connected.
+async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -> std::io::Result<Vec<usize>> {
     let addr = match target {
         Target::Chorus(a) | Target::Mqtt(a) => a,
     };
@@ -284,8 +297,8 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
             writers.push((i, wr));
         }
     }
-    let connected = writers.len();
-    let batches = connected.div_ceil(BATCH).max(1);
+    let connected: Vec<usize> = writers.iter().map(|(i, _)| *i).collect();
+    let batches = connected.len().div_ceil(BATCH).max(1);
     let period = 1.0 / config.rate_hz;
     let mut k = 0;
     while !writers.is_empty() {
@@ -472,12 +485,11 @@ fn start_aggregator(
                         n: mean.n,
                         kappa: 1.0,
                     };
-                    if wr
-                        .write_all(&mqtt::publish("chorus/mean", Message::Mean(msg).to_wire().as_bytes()))
-                        .await
-                        .is_err()
-                    {
-                        break;
+                    let packet = mqtt::publish("chorus/mean", Message::Mean(msg).to_wire().as_bytes());
+                    // A broker that stops reading ends the aggregator.
+                    match tokio::time::timeout(Duration::from_secs(2), wr.write_all(&packet)).await {
+                        Ok(Ok(())) => {}
+                        _ => break,
                     }
                 }
                 reader.abort();

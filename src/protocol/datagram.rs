@@ -12,9 +12,9 @@
 //! a token of at least [`MIN_TOKEN_LEN`] characters (it says only what its
 //! clock reads). The answer is the question's own bytes, `u` for `u`, with
 //! the server's time added: at most [`MAX_ANSWER_GROWTH`] bytes more than a
-//! question of at least 41, so a forged source gains a reflector of under
-//! 1.6 times the payload (1.3 with UDP's and IP's headers), where NTP's
-//! answer is as big as its question. The participant accepts a pong only
+//! question of at least 41, so a forged source gains a reflector of at
+//! most 1.7 times the payload (1.4 with UDP's and IP's headers), where
+//! NTP's answer is as big as its question. The participant accepts a pong only
 //! from the server's address (its socket is connected), only with its own
 //! token (16 random bytes, new for each connection), and only for a ping it
 //! sent and has not yet heard back: a stranger who cannot see its traffic
@@ -85,6 +85,8 @@ pub const MAX_SOURCES: usize = 4096;
 #[derive(Debug, Default)]
 pub struct SourceLimit {
     buckets: HashMap<IpAddr, (f64, f64)>,
+    /// When the table was last swept for idle addresses.
+    swept_at: f64,
     /// Datagrams refused for the budget.
     pub refused: u64,
 }
@@ -92,12 +94,19 @@ pub struct SourceLimit {
 impl SourceLimit {
     /// Whether a datagram from `from` at time `now` (s) may be answered.
     pub fn allow(&mut self, from: IpAddr, now: f64) -> bool {
+        // An IPv4 address mapped into IPv6 (a dual-stack socket) as itself.
+        let from = from.to_canonical();
         if from.is_loopback() {
             return true;
         }
         let burst = PINGS_PER_SOURCE_PER_S / 5.0;
         if !self.buckets.contains_key(&from) && self.buckets.len() >= MAX_SOURCES {
-            self.buckets.retain(|_, (_, at)| now - *at < 1.0);
+            // A sweep reads the whole table: at most ten a second, so that
+            // a flood from forged addresses costs a lookup each.
+            if (now - self.swept_at).abs() >= 0.1 {
+                self.swept_at = now;
+                self.buckets.retain(|_, (_, at)| now - *at < 1.0);
+            }
             if self.buckets.len() >= MAX_SOURCES {
                 self.refused += 1;
                 return false;
@@ -261,9 +270,11 @@ mod tests {
         assert!(limit.allow(robot, 10.5));
         // A second later the idle ones make room for a newcomer.
         assert!(limit.allow([192, 168, 1, 1].into(), 12.0));
-        // The machine's own robots are never held back.
+        // The machine's own robots are never held back, nor as IPv6.
         let own: IpAddr = [127, 0, 0, 1].into();
         assert!((0..100_000).all(|_| limit.allow(own, 12.0)));
+        let mapped: IpAddr = std::net::Ipv4Addr::LOCALHOST.to_ipv6_mapped().into();
+        assert!((0..100_000).all(|_| limit.allow(mapped, 12.0)));
     }
 
     #[test]

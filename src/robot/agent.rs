@@ -705,12 +705,17 @@ const CLOCK_REPORT_S: f64 = 30.0;
 
 /// Logs the clock against the server's.
 fn report_clock(shared: &Shared) {
+    // How the pings travel: `datagram` where the server's UDP port answers,
+    // `stream` where UDP does not get through (a firewall, another source
+    // address), which on a jittery network costs spread.
+    let path = shared.clock().path;
     match shared.clock_estimate() {
         Some(e) => tracing::info!(
             offset_ms = format!("{:+.3}", e.offset_s * 1e3),
             uncertainty_ms = format!("{:.3}", e.uncertainty_s * 1e3),
             drift_ppm = format!("{:+.1}", e.drift_ppm),
             round_trip_ms = format!("{:.3}", e.round_trip_s * 1e3),
+            pings = %path,
             "clock against the server's"
         ),
         None => tracing::info!("the server answers no ping (version 1): running on the local clock"),

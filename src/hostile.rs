@@ -12,11 +12,11 @@ use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::clock::unix_now;
 use crate::protocol::{ErrorCode, Frame, Framer, Message, StateMsg};
+use crate::threads::Stopped;
 
 /// What one probe saw between two [`HonestProbe::take`] calls.
 #[derive(Debug, Clone, Default)]
@@ -34,33 +34,6 @@ pub struct ProbeLog {
 pub struct HonestProbe {
     log: Arc<Mutex<ProbeLog>>,
     _thread: Stopped,
-}
-
-/// A thread with a stop flag, stopped and joined when dropped.
-struct Stopped {
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
-
-impl Stopped {
-    fn spawn(name: String, run: impl FnOnce(&AtomicBool) + Send + 'static) -> std::io::Result<Self> {
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        let thread = std::thread::Builder::new().name(name).spawn(move || run(&s))?;
-        Ok(Self {
-            stop,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for Stopped {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
 }
 
 impl HonestProbe {

@@ -47,3 +47,4 @@ pub mod robot;
 pub mod studio;
 pub mod swarm;
 pub mod sync;
+mod threads;

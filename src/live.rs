@@ -354,10 +354,9 @@ struct Watch<'a> {
 /// each pong is timed the moment it comes (the watcher's loop waits on its
 /// connection); stopped and joined when dropped.
 struct WatchPings {
-    stop: Arc<AtomicBool>,
     /// Whether a pong has come back (the connection's pings then stop).
     answered: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _thread: crate::threads::Stopped,
 }
 
 impl WatchPings {
@@ -369,64 +368,51 @@ impl WatchPings {
         let socket = std::net::UdpSocket::bind(bind_to).ok()?;
         socket.connect(peer).ok()?;
         let mut ledger = PingLedger::new(crate::protocol::auth::fresh_nonce().ok()?);
-        let stop = Arc::new(AtomicBool::new(false));
         let answered = Arc::new(AtomicBool::new(false));
-        let (flag, heard) = (stop.clone(), answered.clone());
-        let thread = std::thread::Builder::new()
-            .name("chorus-watch-pings".into())
-            .spawn(move || {
-                let beat = Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S);
-                let mut buf = [0u8; MAX_DATAGRAM_LEN + 1];
-                let (mut next, mut last_answer) = (std::time::Instant::now(), std::time::Instant::now());
-                while !flag.load(Ordering::Relaxed) {
-                    let at = std::time::Instant::now();
-                    if at >= next {
-                        let _ = socket.send(ledger.ping(local()).as_bytes());
-                        next = (next + beat).max(at);
-                    }
-                    let wait = next.saturating_duration_since(at).max(Duration::from_millis(1));
-                    if socket.set_read_timeout(Some(wait)).is_err() {
-                        return;
-                    }
-                    if let Ok(n) = socket.recv(&mut buf) {
-                        let received = local();
-                        if let Some(sample) = ledger.accept(&buf[..n], received) {
-                            last_answer = std::time::Instant::now();
-                            let mut c = clock.lock().unwrap_or_else(|e| e.into_inner());
-                            if !heard.swap(true, Ordering::Relaxed) {
-                                c.switch_path(PingPath::Datagram);
-                            }
-                            c.add(sample);
+        let heard = answered.clone();
+        let thread = crate::threads::Stopped::spawn("chorus-watch-pings".into(), move |flag| {
+            let beat = Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S);
+            let mut buf = [0u8; MAX_DATAGRAM_LEN + 1];
+            let (mut next, mut last_answer) = (std::time::Instant::now(), std::time::Instant::now());
+            while !flag.load(Ordering::Relaxed) {
+                let at = std::time::Instant::now();
+                if at >= next {
+                    let _ = socket.send(ledger.ping(local()).as_bytes());
+                    next = (next + beat).max(at);
+                }
+                let wait = next.saturating_duration_since(at).max(Duration::from_millis(1));
+                if socket.set_read_timeout(Some(wait)).is_err() {
+                    return;
+                }
+                if let Ok(n) = socket.recv(&mut buf) {
+                    let received = local();
+                    if let Some(sample) = ledger.accept(&buf[..n], received) {
+                        last_answer = std::time::Instant::now();
+                        let mut c = clock.lock().unwrap_or_else(|e| e.into_inner());
+                        if !heard.swap(true, Ordering::Relaxed) {
+                            c.switch_path(PingPath::Datagram);
                         }
-                    }
-                    if last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
-                        tracing::debug!("watcher: no datagram pong in {PONG_WAIT_S} s: pinging on the connection");
-                        // Back to the stream whatever the path was (an
-                        // earlier connection's datagrams, too).
-                        heard.store(false, Ordering::Relaxed);
-                        clock
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .switch_path(PingPath::Stream);
-                        return;
+                        c.add(sample);
                     }
                 }
-            })
-            .ok()?;
-        Some(Self {
-            stop,
-            answered,
-            thread: Some(thread),
+                if last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
+                    tracing::debug!("watcher: no datagram pong in {PONG_WAIT_S} s: pinging on the connection");
+                    // Back to the stream whatever the path was (an
+                    // earlier connection's datagrams, too).
+                    heard.store(false, Ordering::Relaxed);
+                    clock
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .switch_path(PingPath::Stream);
+                    return;
+                }
+            }
         })
-    }
-}
-
-impl Drop for WatchPings {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        .ok()?;
+        Some(Self {
+            answered,
+            _thread: thread,
+        })
     }
 }
 

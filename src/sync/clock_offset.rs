@@ -818,28 +818,17 @@ mod tests {
     fn datagram_floor_lines_follow_a_drift_on_a_lan() {
         let mut rng = Rng::new(9);
         let mut e = OffsetEstimator::over(PingPath::Datagram);
-        for k in 0..500 {
-            let t = 1.0e6 + 0.02 * f64::from(k);
-            e.add(ping(
-                t,
-                -0.5,
-                100.0,
-                0.001 + 0.002 * rng.unit(),
-                0.001 + 0.002 * rng.unit(),
-            ));
-        }
+        let mut feed = |e: &mut OffsetEstimator, pings: std::ops::Range<u32>| {
+            for k in pings {
+                let t = 1.0e6 + 0.02 * f64::from(k);
+                let (up, down) = (0.001 + 0.002 * rng.unit(), 0.001 + 0.002 * rng.unit());
+                e.add(ping(t, -0.5, 100.0, up, down));
+            }
+        };
+        feed(&mut e, 0..500);
         let early = e.estimate(1.0e6 + 10.0).expect("estimate");
         assert_eq!(early.drift_ppm, 0.0, "no slope over 10 s less a ping");
-        for k in 500..3000 {
-            let t = 1.0e6 + 0.02 * f64::from(k);
-            e.add(ping(
-                t,
-                -0.5,
-                100.0,
-                0.001 + 0.002 * rng.unit(),
-                0.001 + 0.002 * rng.unit(),
-            ));
-        }
+        feed(&mut e, 500..3000);
         let at = 1.0e6 + 65.0;
         let est = e.estimate(at).expect("estimate");
         let truth = -0.5 + 100e-6 * at;

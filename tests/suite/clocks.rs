@@ -162,6 +162,23 @@ struct FakeClock {
     ppm: f64,
 }
 
+const fn fake(offset_s: f64, ppm: f64) -> Option<FakeClock> {
+    Some(FakeClock { offset_s, ppm })
+}
+
+/// The eight robots' clocks of the acceptance runs: six shifted over
+/// −2 … +2 s, two of them also 100 ppm fast or slow.
+const SHIFTED_CLOCKS: [Option<FakeClock>; 8] = [
+    None,
+    fake(-2.0, 0.0),
+    fake(-1.2, 100.0),
+    fake(-0.5, 0.0),
+    None,
+    fake(0.7, -100.0),
+    fake(1.4, 0.0),
+    fake(2.0, 0.0),
+];
+
 fn robot(addr: &str, name: &str, phase: f64, clock: Option<FakeClock>, duration_s: f64) -> Proc {
     let mut c = bin();
     c.args(["robot", "--server", addr, "--name", name, "--period", "2", "--no-join"])
@@ -334,23 +351,9 @@ fn robots_with_clocks_seconds_apart_dance_as_one() {
         "{LIBFAKETIME} is missing: install Debian's faketime (./test does)"
     );
     let _one = procs::one_timing_test();
-    let fake = |offset_s: f64, ppm: f64| Some(FakeClock { offset_s, ppm });
     let (duration, from) = (12.0, 6.0);
     let truth = run(&[None; 8], duration, from);
-    let shifted = run(
-        &[
-            None,
-            fake(-2.0, 0.0),
-            fake(-1.2, 100.0),
-            fake(-0.5, 0.0),
-            None,
-            fake(0.7, -100.0),
-            fake(1.4, 0.0),
-            fake(2.0, 0.0),
-        ],
-        duration,
-        from,
-    );
+    let shifted = run(&SHIFTED_CLOCKS, duration, from);
     eprintln!(
         "FIGURE clocks: true clocks spread {:.3} ms tempo {:+.4} %; clocks −2…+2 s, ±100 ppm: spread {:.3} ms tempo {:+.4} % (datagram pongs ≥ {})",
         truth.spread_ms, truth.tempo_percent, shifted.spread_ms, shifted.tempo_percent, shifted.fewest_pongs
@@ -395,27 +398,12 @@ fn robots_hold_together_over_a_slow_jittery_link() {
     let env = |name: &str, default: f64| std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default);
     let delay_s = env("CHORUS_LINK_MS", 300.0) / 1000.0;
     let duration = env("CHORUS_LINK_RUN_S", 30.0);
-    let fake = |offset_s: f64, ppm: f64| Some(FakeClock { offset_s, ppm });
     let network = Conditions {
         latency_s: delay_s,
         jitter_s: delay_s / 2.0,
         loss: 0.05,
     };
-    let r = run_over(
-        &[
-            None,
-            fake(-2.0, 0.0),
-            fake(-1.2, 100.0),
-            fake(-0.5, 0.0),
-            None,
-            fake(0.7, -100.0),
-            fake(1.4, 0.0),
-            fake(2.0, 0.0),
-        ],
-        Some(network),
-        duration,
-        duration / 2.0,
-    );
+    let r = run_over(&SHIFTED_CLOCKS, Some(network), duration, duration / 2.0);
     eprintln!(
         "FIGURE slow link {:.0} ± {:.0} ms, 5 % loss, clocks −2…+2 s: spread {:.3} ms tempo {:+.4} % over the last {:.0} s; second by second median {:.3} ms, widest {:.3} ms (datagram pongs ≥ {})",
         delay_s * 1e3,

@@ -659,6 +659,9 @@ pub struct Conditions {
     pub jitter_s: f64,
     /// Probability that a message is lost.
     pub loss: f64,
+    /// Every datagram dropped, the connections untouched: a network whose
+    /// firewall lets no UDP through.
+    pub udp_blocked: bool,
 }
 
 /// A loopback proxy in front of a server that delays, jitters and drops
@@ -741,6 +744,7 @@ impl ImpairedLink {
             latency_s: clean(c.latency_s, 10.0),
             jitter_s: clean(c.jitter_s, 10.0),
             loss: clean(c.loss, 1.0),
+            udp_blocked: c.udp_blocked,
         };
     }
 }
@@ -800,7 +804,7 @@ fn relay_datagrams(front: &std::net::UdpSocket, server: SocketAddr, conditions: 
         let now = unix_now();
         let mut idle = true;
         let mut schedule = |up: bool, robot: SocketAddr, bytes: &[u8], rng: &mut crate::swarm::Rng| {
-            if rng.unit() >= c.loss {
+            if !c.udp_blocked && rng.unit() >= c.loss {
                 let due = now + (c.latency_s + rng.symmetric(c.jitter_s)).max(0.0);
                 pending.push((due, up, robot, bytes.to_vec()));
             }

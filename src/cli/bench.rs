@@ -39,6 +39,12 @@ pub struct ServerLoadArgs {
     /// Seconds between connecting and measuring.
     #[arg(long, default_value_t = 3.0)]
     warmup: f64,
+    /// How the robots' states and means travel to and from the server,
+    /// each measured (comma-separated): `stream` on their connections (the
+    /// paper's protocol), `datagram` by UDP beside them, as agents do where
+    /// the server's UDP port answers.
+    #[arg(long, value_delimiter = ',', default_value = "stream,datagram")]
+    transports: Vec<Transport>,
     /// Also measure mosquitto (Debian's `mosquitto`, started here) with an
     /// aggregator client, by the same generator.
     #[arg(long)]
@@ -50,6 +56,31 @@ pub struct ServerLoadArgs {
     /// Print the figures as JSON too.
     #[arg(long)]
     json: bool,
+}
+
+/// How `bench server`'s robots reach the server.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+enum Transport {
+    /// On their connections.
+    Stream,
+    /// By datagram beside them.
+    Datagram,
+}
+
+impl Transport {
+    fn target(self, addr: SocketAddr) -> chorus::load::Target {
+        match self {
+            Self::Stream => chorus::load::Target::Chorus(addr),
+            Self::Datagram => chorus::load::Target::ChorusDatagrams(addr),
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Self::Stream => "",
+            Self::Datagram => ", datagrams",
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -240,7 +271,7 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
     }
     let mut figures = Vec::new();
     outln!(
-        "{:<22} {:>6} {:>9} {:>10} {:>8} {:>8} {:>9} {:>13} {:>7} {:>7} {:>15}",
+        "{:<26} {:>6} {:>9} {:>10} {:>8} {:>8} {:>9} {:>13} {:>7} {:>7} {:>15}",
         "quorum",
         "robots",
         "connected",
@@ -262,24 +293,25 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
             measure_s: a.seconds,
         };
         let mut runs = Vec::new();
-        {
+        for &transport in &a.transports {
             let (server, addr) = start_server(n + 16)?;
             runs.push(measure_quorum(
-                "chorus server",
+                &format!("chorus server{}", transport.label()),
                 server.0.id(),
-                chorus::load::Target::Chorus(addr),
+                transport.target(addr),
                 config,
             )?);
-        }
-        if let Some(exe) = &a.also_server {
-            let (server, addr) =
-                start_server_exe(exe, n + 16).with_context(|| format!("starting {} server", exe.display()))?;
-            runs.push(measure_quorum(
-                "the other server",
-                server.0.id(),
-                chorus::load::Target::Chorus(addr),
-                config,
-            )?);
+            drop(server);
+            if let Some(exe) = &a.also_server {
+                let (server, addr) =
+                    start_server_exe(exe, n + 16).with_context(|| format!("starting {} server", exe.display()))?;
+                runs.push(measure_quorum(
+                    &format!("the other server{}", transport.label()),
+                    server.0.id(),
+                    transport.target(addr),
+                    config,
+                )?);
+            }
         }
         if a.mosquitto {
             let broker = start_broker(n)?;
@@ -301,7 +333,7 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
                 );
             }
             outln!(
-                "{:<22} {:>6} {:>9} {:>10.0} {:>7.1}% {:>8.2} {:>9.2} {:>6.1}–{:<6.1} {:>7.0} {:>7.0} {:>7.1}→{:<7.1}",
+                "{:<26} {:>6} {:>9} {:>10.0} {:>7.1}% {:>8.2} {:>9.2} {:>6.1}–{:<6.1} {:>7.0} {:>7.0} {:>7.1}→{:<7.1}",
                 f.quorum,
                 l.robots,
                 l.connected,

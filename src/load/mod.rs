@@ -101,6 +101,10 @@ impl AgeHistogram {
 pub enum Target {
     /// A quorum server, in the paper's protocol.
     Chorus(SocketAddr),
+    /// A quorum server, each robot's states and means by datagram
+    /// (`protocol::datagram`) beside its connection, as agents send them
+    /// where the server's UDP port answers.
+    ChorusDatagrams(SocketAddr),
     /// An MQTT broker; the generator runs the aggregator client beside it,
     /// on a thread of its own.
     Mqtt(SocketAddr),
@@ -198,7 +202,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
     let _stop = StopOnDrop(shared.clone());
     let aggregator = match target {
         Target::Mqtt(broker) => Some(start_aggregator(broker, config.mean_rate_hz, shared.clone())?),
-        Target::Chorus(_) => None,
+        Target::Chorus(_) | Target::ChorusDatagrams(_) => None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -261,9 +265,9 @@ impl Drop for StopOnDrop {
 /// the robots that connected.
 async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -> std::io::Result<Vec<usize>> {
     let addr = match target {
-        Target::Chorus(a) | Target::Mqtt(a) => a,
+        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::Mqtt(a) => a,
     };
-    let mut writers: Vec<(usize, OwnedWriteHalf)> = Vec::with_capacity(config.robots);
+    let mut writers: Vec<(usize, StateWriter)> = Vec::with_capacity(config.robots);
     for chunk_start in (0..config.robots).step_by(CONNECTING_AT_ONCE) {
         let chunk_end = (chunk_start + CONNECTING_AT_ONCE).min(config.robots);
         let tries = (chunk_start..chunk_end).map(|i| async move {
@@ -278,8 +282,11 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
         for (i, stream) in futures_join_all(tries).await.into_iter().flatten() {
             let _ = stream.set_nodelay(true);
             let (rd, mut wr) = stream.into_split();
+            // A token of 16 bytes, like an agent's, that says which robot.
+            let token = format!("{i:032x}");
             let opening = match target {
                 Target::Chorus(_) => format!("hello:b{i}:robot:sim;").into_bytes(),
+                Target::ChorusDatagrams(_) => format!("hello:b{i}:robot:sim;udp:{token};").into_bytes(),
                 Target::Mqtt(_) => {
                     let mut b = mqtt::connect(&format!("b{i}"));
                     b.extend(mqtt::subscribe(1, "chorus/mean"));
@@ -290,11 +297,32 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
                 continue;
             }
             let s = shared.clone();
-            match target {
-                Target::Chorus(_) => tokio::spawn(read_means(rd, s, i)),
-                Target::Mqtt(_) => tokio::spawn(read_mqtt_means(rd, s, i)),
+            let writer = match target {
+                Target::Chorus(_) => {
+                    tokio::spawn(read_means(rd, s, i));
+                    StateWriter::Stream(wr)
+                }
+                Target::ChorusDatagrams(_) => {
+                    let Ok(udp) = datagram_socket(addr).await else {
+                        continue;
+                    };
+                    let udp = Arc::new(udp);
+                    // The connection stays open (its means count until the
+                    // server sends them by datagram).
+                    tokio::spawn(read_means(rd, s.clone(), i));
+                    tokio::spawn(read_datagram_means(udp.clone(), s, i));
+                    StateWriter::Datagram {
+                        socket: udp,
+                        token,
+                        _connection: wr,
+                    }
+                }
+                Target::Mqtt(_) => {
+                    tokio::spawn(read_mqtt_means(rd, s, i));
+                    StateWriter::Stream(wr)
+                }
             };
-            writers.push((i, wr));
+            writers.push((i, writer));
         }
     }
     let connected: Vec<usize> = writers.iter().map(|(i, _)| *i).collect();
@@ -302,7 +330,7 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
     let period = 1.0 / config.rate_hz;
     let mut k = 0;
     while !writers.is_empty() {
-        let batch: Vec<(usize, OwnedWriteHalf)> = writers.drain(..BATCH.min(writers.len())).collect();
+        let batch: Vec<(usize, StateWriter)> = writers.drain(..BATCH.min(writers.len())).collect();
         let offset = Duration::from_secs_f64(period * k as f64 / batches as f64);
         tokio::spawn(write_states(batch, target, period, offset, shared.clone()));
         k += 1;
@@ -324,10 +352,29 @@ async fn futures_join_all<T: Send + 'static>(
     out
 }
 
+/// A UDP socket on loopback connected to `server`.
+async fn datagram_socket(server: SocketAddr) -> std::io::Result<tokio::net::UdpSocket> {
+    let socket = tokio::net::UdpSocket::bind((server.ip(), 0)).await?;
+    socket.connect(server).await?;
+    Ok(socket)
+}
+
+/// Where one robot's states go.
+enum StateWriter {
+    /// On its connection.
+    Stream(OwnedWriteHalf),
+    /// By datagram, in envelopes with its token; its connection held open.
+    Datagram {
+        socket: Arc<tokio::net::UdpSocket>,
+        token: String,
+        _connection: OwnedWriteHalf,
+    },
+}
+
 /// One batch's writer: every period, each robot's state, where its last
-/// one has left.
+/// one has left (by datagram, always: a full buffer loses it).
 async fn write_states(
-    mut batch: Vec<(usize, OwnedWriteHalf)>,
+    mut batch: Vec<(usize, StateWriter)>,
     target: Target,
     period_s: f64,
     offset: Duration,
@@ -338,17 +385,29 @@ async fn write_states(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut pending: Vec<Vec<u8>> = vec![Vec::new(); batch.len()];
     let mut written: Vec<usize> = vec![0; batch.len()];
+    let mut envelope = Vec::new();
     while !shared.stop.load(Ordering::Relaxed) {
         tick.tick().await;
         let wire = Message::State(state_at(unix_now())).to_wire();
-        for (j, (i, wr)) in batch.iter_mut().enumerate() {
+        for (j, (i, writer)) in batch.iter_mut().enumerate() {
+            let wr = match writer {
+                StateWriter::Stream(wr) => wr,
+                StateWriter::Datagram { socket, token, .. } => {
+                    crate::protocol::datagram::seal(token, wire.as_bytes(), &mut envelope);
+                    match socket.try_send(&envelope) {
+                        Ok(_) => shared.sent.fetch_add(1, Ordering::Relaxed),
+                        Err(_) => shared.skipped.fetch_add(1, Ordering::Relaxed),
+                    };
+                    continue;
+                }
+            };
             if written[j] < pending[j].len() {
                 shared.skipped.fetch_add(1, Ordering::Relaxed);
             } else {
                 pending[j].clear();
                 written[j] = 0;
                 match target {
-                    Target::Chorus(_) => pending[j].extend_from_slice(wire.as_bytes()),
+                    Target::Chorus(_) | Target::ChorusDatagrams(_) => pending[j].extend_from_slice(wire.as_bytes()),
                     Target::Mqtt(_) => pending[j].extend(mqtt::publish(&format!("chorus/state/{i}"), wire.as_bytes())),
                 }
                 shared.sent.fetch_add(1, Ordering::Relaxed);
@@ -375,6 +434,27 @@ async fn read_means(mut rd: OwnedReadHalf, shared: Arc<Shared>, robot: usize) {
         let now = unix_now();
         framer.push(&buf[..n], |f| {
             if let Frame::Message(Message::Mean(m)) = f {
+                shared.answered(robot, now - m.time);
+            }
+        });
+    }
+}
+
+/// One robot's reader of the server's means by datagram.
+async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>, robot: usize) {
+    let mut buf = vec![0u8; crate::protocol::datagram::MAX_ENVELOPE_LEN + 1];
+    while !shared.stop.load(Ordering::Relaxed) {
+        let Ok(n) = socket.recv(&mut buf).await else {
+            // Refused (the server gone): a pause, not a spin.
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            continue;
+        };
+        let now = unix_now();
+        let Some((_, body)) = crate::protocol::datagram::open(&buf[..n]) else {
+            continue;
+        };
+        crate::protocol::datagram::each_message(body, crate::protocol::MAX_SERVER_LINE_LEN, |m| {
+            if let Ok(Message::Mean(m)) = m {
                 shared.answered(robot, now - m.time);
             }
         });

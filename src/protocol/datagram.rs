@@ -68,11 +68,12 @@ pub fn answer(bytes: &[u8], now: f64) -> Option<Vec<u8>> {
     }
 }
 
-/// Upings a second the server answers from one address at most (an agent
-/// sends fifty: forty robots behind one address), with a burst of a fifth
-/// of a second's worth. Loopback is not counted: the robots a machine runs
-/// for itself (the studio's, a lab's) share its one address.
-pub const PINGS_PER_SOURCE_PER_S: f64 = 2000.0;
+/// Datagrams a second the server takes from one address at most (an agent
+/// sends a hundred, fifty pings and fifty states: forty robots behind one
+/// address), with a burst of a fifth of a second's worth. Loopback is not
+/// counted: the robots a machine runs for itself (the studio's, a lab's)
+/// share its one address.
+pub const DATAGRAMS_PER_SOURCE_PER_S: f64 = 4000.0;
 
 /// Addresses the server keeps a budget for at once; past that, one idle
 /// for a second makes room, and a new one is refused until there is some.
@@ -99,7 +100,7 @@ impl SourceLimit {
         if from.is_loopback() {
             return true;
         }
-        let burst = PINGS_PER_SOURCE_PER_S / 5.0;
+        let burst = DATAGRAMS_PER_SOURCE_PER_S / 5.0;
         if !self.buckets.contains_key(&from) && self.buckets.len() >= MAX_SOURCES {
             // A sweep reads the whole table: at most ten a second, so that
             // a flood from forged addresses costs a lookup each.
@@ -113,7 +114,7 @@ impl SourceLimit {
             }
         }
         let (tokens, at) = self.buckets.entry(from).or_insert((burst, now));
-        *tokens = (*tokens + (now - *at).max(0.0) * PINGS_PER_SOURCE_PER_S).min(burst);
+        *tokens = (*tokens + (now - *at).max(0.0) * DATAGRAMS_PER_SOURCE_PER_S).min(burst);
         *at = now;
         if *tokens >= 1.0 {
             *tokens -= 1.0;
@@ -121,6 +122,60 @@ impl SourceLimit {
         } else {
             self.refused += 1;
             false
+        }
+    }
+}
+
+/// The most bytes an envelope (a datagram of messages) takes: under the
+/// 1 280 bytes every IPv6 path carries whole, headers included. A state
+/// and a cycle take about 150; the mean and what rides with it (the cycle,
+/// a latched stop, the show, a blink) under 600.
+pub const MAX_ENVELOPE_LEN: usize = 1200;
+
+/// Whether a participant may send `m` in an envelope: its state and its
+/// cycle, the messages of every tick. Everything else (its hello, its
+/// proof, the operator's commands) goes on the connection, whose order and
+/// admission it needs.
+pub fn travels_by_datagram(m: &Message) -> bool {
+    matches!(m, Message::State(_) | Message::Cycle(_))
+}
+
+/// Writes into `out` (emptied first) the envelope for the connection that
+/// holds `token`: `dgram:TOKEN;` and then `body`, its messages as they go
+/// on a connection.
+pub fn seal(token: &str, body: &[u8], out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(b"dgram:");
+    out.extend_from_slice(token.as_bytes());
+    out.push(b';');
+    out.extend_from_slice(body);
+}
+
+/// An envelope's token and the messages after it, for the caller's framer;
+/// `None` for anything but a datagram of at most [`MAX_ENVELOPE_LEN`]
+/// bytes that begins with `dgram:TOKEN;`, TOKEN hex of at least
+/// [`MIN_TOKEN_LEN`] characters.
+pub fn open(bytes: &[u8]) -> Option<(&str, &[u8])> {
+    if bytes.len() > MAX_ENVELOPE_LEN {
+        return None;
+    }
+    let rest = bytes.strip_prefix(b"dgram:")?;
+    let end = rest.iter().position(|&b| b == b';')?;
+    let token = std::str::from_utf8(&rest[..end]).ok()?;
+    (token.len() >= MIN_TOKEN_LEN && super::auth::valid_hex(token)).then_some((token, &rest[end + 1..]))
+}
+
+/// Each message of an envelope's `body` (from [`open`]), in order, parsed
+/// as a connection's framer of at most `max_len` bytes a message would:
+/// every one ends with its `;` (bytes after the last are not a message and
+/// are dropped) and may be padded with blanks.
+pub fn each_message(body: &[u8], max_len: usize, mut sink: impl FnMut(Result<Message, super::ParseError>)) {
+    let mut rest = body;
+    while let Some(end) = rest.iter().position(|&b| b == b';') {
+        let message = rest[..end].trim_ascii();
+        rest = &rest[end + 1..];
+        if !message.is_empty() {
+            sink(Message::parse_within(message, max_len));
         }
     }
 }
@@ -157,6 +212,11 @@ impl PingLedger {
             answered: 0,
             refused: 0,
         }
+    }
+
+    /// The token its pings (and the connection's other datagrams) carry.
+    pub fn token(&self) -> &str {
+        &self.token
     }
 
     /// The uping to send at local time `t`, as bytes.
@@ -255,7 +315,7 @@ mod tests {
                 honest += u32::from(limit.allow(robot, now));
             }
         }
-        let budget = PINGS_PER_SOURCE_PER_S * 10.0 + PINGS_PER_SOURCE_PER_S / 5.0;
+        let budget = DATAGRAMS_PER_SOURCE_PER_S * 10.0 + DATAGRAMS_PER_SOURCE_PER_S / 5.0;
         assert!(
             f64::from(flooded) <= budget + 1.0 && f64::from(flooded) > 0.95 * budget,
             "{flooded} answered of a budget of {budget}"
@@ -275,6 +335,56 @@ mod tests {
         assert!((0..100_000).all(|_| limit.allow(own, 12.0)));
         let mapped: IpAddr = std::net::Ipv4Addr::LOCALHOST.to_ipv6_mapped().into();
         assert!((0..100_000).all(|_| limit.allow(mapped, 12.0)));
+    }
+
+    #[test]
+    fn an_envelope_opens_to_its_token_and_messages_and_nothing_else_does() {
+        let token = "0a1b".repeat(8);
+        let state = "1765670400.5:1:0:0:3.14;cycle:1765670400.5:12:0.25;";
+        let mut out = Vec::new();
+        seal(&token, state.as_bytes(), &mut out);
+        assert_eq!(out, format!("dgram:{token};{state}").as_bytes());
+        let (got, body) = open(&out).expect("an envelope");
+        assert_eq!((got, body), (token.as_str(), state.as_bytes()));
+        let mut messages = Vec::new();
+        each_message(body, super::super::MAX_MESSAGE_LEN, |m| messages.push(m));
+        assert!(matches!(messages[..], [Ok(Message::State(_)), Ok(Message::Cycle(_))]));
+        // Blanks between, a bad one among good ones, and a tail without its
+        // `;` (dropped).
+        let mut messages = Vec::new();
+        each_message(b" 1:1:0:0:3; 1:x:0:0:3;\n1:1:0:0:3;1:1", 160, |m| messages.push(m));
+        assert!(matches!(
+            messages[..],
+            [
+                Ok(Message::State(_)),
+                Err(super::super::ParseError::NotANumber { field: 2, .. }),
+                Ok(Message::State(_))
+            ]
+        ));
+        assert!(travels_by_datagram(
+            &Message::parse(b"1765670400.5:1:0:0:3.14").expect("a state")
+        ));
+        assert!(!travels_by_datagram(&Message::Watch));
+        // The envelope as a message reads back as itself.
+        assert_eq!(
+            Message::Envelope { token: token.clone() }.to_wire(),
+            format!("dgram:{token};")
+        );
+        assert_eq!(
+            Message::parse(format!("udp:{token}").as_bytes()),
+            Ok(Message::Udp { token: token.clone() })
+        );
+        let long = format!("dgram:{token};{}", "1:1:0:0:3;".repeat(200));
+        for bad in [
+            format!("dgram:0a1b;{state}"),
+            format!("dgram:{};{state}", "X".repeat(32)),
+            format!("dgram:{token}"),
+            format!("uping:{token}:1;"),
+            format!(" dgram:{token};{state}"),
+            long,
+        ] {
+            assert_eq!(open(bad.as_bytes()), None, "{bad}");
+        }
     }
 
     #[test]

@@ -565,6 +565,20 @@ pub enum Message {
         /// The server's time at receipt.
         server_t: f64,
     },
+    /// `udp:TOKEN;` — over the connection: this participant's datagrams
+    /// (`protocol::datagram`) carry TOKEN, and its means are to go back the
+    /// way its states come. Answered `ok:udp`.
+    Udp {
+        /// The participant's random hex, as its datagrams carry it.
+        token: String,
+    },
+    /// `dgram:TOKEN;` — the first message of a datagram of messages for, or
+    /// from, the connection that holds TOKEN (states and cycles to the
+    /// server; the mean and what rides with it back).
+    Envelope {
+        /// The connection's token.
+        token: String,
+    },
     /// `clock:OFFSET:UNCERTAINTY:RTT:PPM;` — a participant's clock against
     /// the server's.
     Clock(ClockReport),
@@ -800,8 +814,10 @@ impl Message {
         let fields: Vec<&str> = text.split(':').collect();
         // Errors show the message with any secret hidden; the fields above
         // still read the original.
-        let shown = String::from_utf8_lossy(&redacted(body)).into_owned();
-        let text: &str = &shown;
+        // (Borrowed, not copied, but for a secret: this runs for every
+        // state of every robot.)
+        let shown = redacted(body);
+        let text: &str = std::str::from_utf8(&shown).unwrap_or_default();
         let head = fields[0];
         let starts_with_word = head.bytes().next().is_some_and(|b| b.is_ascii_alphabetic());
         if !starts_with_word {
@@ -1195,6 +1211,18 @@ impl Message {
                     server_t: number(&fields, 3, text)?,
                 })
             }
+            "udp" => {
+                expect_fields(&fields, 2, "2 (udp:TOKEN)", text)?;
+                Ok(Self::Udp {
+                    token: token(fields[1])?,
+                })
+            }
+            "dgram" => {
+                expect_fields(&fields, 2, "2 (dgram:TOKEN)", text)?;
+                Ok(Self::Envelope {
+                    token: token(fields[1])?,
+                })
+            }
             "clock" => {
                 expect_fields(&fields, 5, "5 (clock:OFFSET:UNCERTAINTY:RTT:PPM)", text)?;
                 Ok(Self::Clock(clock_report(&fields, 1, text)?))
@@ -1356,6 +1384,8 @@ impl fmt::Display for Message {
             Self::DatagramPong { token, t, server_t } => {
                 write!(f, "upong:{token}:{}:{};", Num(*t), Num(*server_t))
             }
+            Self::Udp { token } => write!(f, "udp:{token};"),
+            Self::Envelope { token } => write!(f, "dgram:{token};"),
             Self::Clock(c) => write!(
                 f,
                 "clock:{}:{}:{}:{};",

@@ -91,11 +91,19 @@ struct Broadcast {
     /// The group's cycle and a latched emergency stop, for connections
     /// that said hello.
     cycle: String,
+    /// The connections sent the mean and the cycle by datagram instead
+    /// (their states come so), in id order.
+    by_datagram: Vec<u64>,
+    /// When the table said so (monotonic).
+    made: Option<std::time::Instant>,
 }
 
 struct Shared {
     table: Mutex<QuorumTable>,
     stop: Notify,
+    /// Each connection's reply queue, for the answers to what it sent by
+    /// datagram (an error says so on the connection).
+    replies: Mutex<std::collections::HashMap<u64, mpsc::Sender<Message>>>,
 }
 
 impl Shared {
@@ -169,6 +177,7 @@ pub async fn run(
             );
             t.silence_s = config.silence_s;
             t.mean_rule = config.mean_rule;
+            t.serves_datagrams = listeners.udp.is_some();
             if config.show_key.is_some() || config.leader_key.is_some() {
                 t.admission = Some(Admission {
                     show_key: config.show_key.clone(),
@@ -179,11 +188,20 @@ pub async fn run(
             t
         }),
         stop: Notify::new(),
+        replies: Mutex::default(),
     });
     let (tx, rx) = watch::channel(Arc::new(Broadcast::default()));
-    let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz));
     let Listeners { tcp: listener, udp } = listeners;
-    let datagram_pings = udp.map(|socket| tokio::spawn(answer_datagram_pings(socket)));
+    let udp = udp.map(|socket| {
+        // Room for a burst of every robot's state, and for a tick's means
+        // to thousands of them.
+        let sock = socket2::SockRef::from(&socket);
+        let _ = sock.set_recv_buffer_size(DATAGRAM_BUFFER_BYTES);
+        let _ = sock.set_send_buffer_size(DATAGRAM_BUFFER_BYTES);
+        Arc::new(socket)
+    });
+    let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz, udp.clone()));
+    let datagrams = udp.map(|socket| tokio::spawn(serve_datagrams(socket, shared.clone())));
     let slots = Arc::new(Semaphore::new(config.max_connections));
     let next_id = AtomicU64::new(1);
     tokio::pin!(shutdown);
@@ -225,6 +243,7 @@ pub async fn run(
                         }
                     };
                     serve_connection(id, stream, &shared, rx, challenge).await;
+                    shared.replies.lock().unwrap_or_else(|e| e.into_inner()).remove(&id);
                     shared.table().disconnect(id);
                     tracing::debug!(id, %peer, "disconnected");
                     drop(permit);
@@ -233,38 +252,96 @@ pub async fn run(
         }
     };
     broadcaster.abort();
-    if let Some(task) = datagram_pings {
+    if let Some(task) = datagrams {
         task.abort();
     }
     result
 }
 
-/// Answers every `uping` datagram at once with the server's clock
-/// (`protocol::datagram`); anything else is dropped unanswered.
-async fn answer_datagram_pings(socket: tokio::net::UdpSocket) {
-    let mut buf = [0u8; crate::protocol::datagram::MAX_DATAGRAM_LEN + 1];
-    let mut limit = crate::protocol::datagram::SourceLimit::default();
+/// The kernel's buffers of the datagram socket, each way (Linux doubles
+/// them): a tick's means to 5 000 robots take about 1 MB.
+const DATAGRAM_BUFFER_BYTES: usize = 4 << 20;
+
+/// Datagrams read before the table is locked once for all of them.
+const DATAGRAM_BATCH: usize = 64;
+
+/// The server's UDP port (`protocol::datagram`): every `uping` answered at
+/// once with the server's clock; every envelope's states and cycles applied
+/// as if they came on the connection that holds its token, read in batches
+/// of [`DATAGRAM_BATCH`] under one lock of the table. Anything else, and
+/// anything from an address past its budget, is dropped unanswered.
+async fn serve_datagrams(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>) {
+    use crate::protocol::datagram;
+    let mut buf = vec![0u8; datagram::MAX_ENVELOPE_LEN + 1];
+    let mut limit = datagram::SourceLimit::default();
+    // The messages of a batch: (token, from, message), and the tokens' text.
+    let mut batch: Vec<(std::ops::Range<usize>, std::net::SocketAddr, Message)> = Vec::new();
+    let mut tokens = String::new();
+    let mut replies: Vec<(u64, Message)> = Vec::new();
     loop {
-        let (n, from) = match socket.recv_from(&mut buf).await {
-            Ok(r) => r,
-            Err(e) => {
-                // An ICMP "unreachable" from an earlier answer, and the
-                // like; a pause, so that an error that persists cannot spin.
-                tracing::debug!("datagram receive: {e}");
-                tokio::time::sleep(Duration::from_millis(1)).await;
-                continue;
-            }
-        };
-        let now = unix_now();
-        if !limit.allow(from.ip(), now) {
-            if limit.refused.is_power_of_two() {
-                tracing::warn!(%from, refused = limit.refused, "datagram pings past an address's budget: not answered");
-            }
+        if let Err(e) = socket.readable().await {
+            tracing::debug!("datagram socket: {e}");
+            tokio::time::sleep(Duration::from_millis(1)).await;
             continue;
         }
-        if let Some(reply) = crate::protocol::datagram::answer(&buf[..n], now) {
-            if let Err(e) = socket.send_to(&reply, from).await {
-                tracing::debug!(%from, "datagram answer: {e}");
+        batch.clear();
+        tokens.clear();
+        for _ in 0..DATAGRAM_BATCH {
+            let (n, from) = match socket.try_recv_from(&mut buf) {
+                Ok(r) => r,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) => {
+                    // An ICMP "unreachable" from an earlier answer, and the
+                    // like; a pause, so that an error that persists cannot
+                    // spin.
+                    tracing::debug!("datagram receive: {e}");
+                    tokio::time::sleep(Duration::from_millis(1)).await;
+                    break;
+                }
+            };
+            let now = unix_now();
+            if !limit.allow(from.ip(), now) {
+                if limit.refused.is_power_of_two() {
+                    tracing::warn!(%from, refused = limit.refused, "datagrams past an address's budget: dropped");
+                }
+                continue;
+            }
+            let bytes = &buf[..n];
+            if let Some((token, body)) = datagram::open(bytes) {
+                let at = tokens.len();
+                tokens.push_str(token);
+                let range = at..tokens.len();
+                datagram::each_message(body, crate::protocol::MAX_MESSAGE_LEN, |m| match m {
+                    Ok(m) => batch.push((range.clone(), from, m)),
+                    Err(e) => tracing::debug!(%from, "dropped a bad message in a datagram: {e}"),
+                });
+            } else if let Some(reply) = datagram::answer(bytes, now) {
+                if let Err(e) = socket.try_send_to(&reply, from) {
+                    tracing::debug!(%from, "datagram answer: {e}");
+                }
+            }
+        }
+        if batch.is_empty() {
+            continue;
+        }
+        let now = unix_now();
+        {
+            let mut table = shared.table();
+            for (token, from, m) in batch.drain(..) {
+                if let Some((id, Action::Reply(r) | Action::Stop(r))) =
+                    table.handle_datagram(&tokens[token], from, m, now)
+                {
+                    replies.push((id, r));
+                }
+            }
+        }
+        if !replies.is_empty() {
+            let queues = shared.replies.lock().unwrap_or_else(|e| e.into_inner());
+            for (id, r) in replies.drain(..) {
+                // Never waited on: a full queue loses the answer, not time.
+                if let Some(q) = queues.get(&id) {
+                    let _ = q.try_send(r);
+                }
             }
         }
     }
@@ -278,14 +355,27 @@ async fn refuse_full(mut stream: TcpStream) {
     let _ = stream.write_all(reply.to_wire().as_bytes()).await;
 }
 
-async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, rate_hz: f64) {
+async fn broadcast_loop(
+    shared: Arc<Shared>,
+    tx: watch::Sender<Arc<Broadcast>>,
+    rate_hz: f64,
+    udp: Option<Arc<tokio::net::UdpSocket>>,
+) {
+    let mut envelope = Vec::with_capacity(crate::protocol::datagram::MAX_ENVELOPE_LEN);
+    let mut body = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tick.tick().await;
         let now = unix_now();
-        let (mean, peers, refusals, cycle, halt, show, blink, telemetry, command) = {
+        let (mean, peers, refusals, cycle, halt, show, blink, telemetry, command, receivers) = {
             let mut table = shared.table();
+            let receivers = if udp.is_some() {
+                table.datagram_receivers()
+            } else {
+                Vec::new()
+            };
+            let made = std::time::Instant::now();
             let (peers, refusals, telemetry, command) = if table.has_watchers() {
                 // Who last steered the show, for the watchers' logs.
                 (
@@ -307,8 +397,10 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
                 table.blink(now),
                 telemetry,
                 command,
+                (receivers, made),
             )
         };
+        let (receivers, made) = receivers;
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
         if let Some(c) = cycle {
@@ -335,7 +427,27 @@ async fn broadcast_loop(shared: Arc<Shared>, tx: watch::Sender<Arc<Broadcast>>, 
         if let Some(c) = command {
             c.write_to(&mut b.peers);
         }
+        b.by_datagram = receivers.iter().map(|r| r.0).collect();
+        b.made = Some(made);
+        body.clear();
+        body.extend_from_slice(b.mean.as_bytes());
+        body.extend_from_slice(b.cycle.as_bytes());
         tx.send_replace(Arc::new(b));
+        // The mean (and what rides with it) to those whose states come by
+        // datagram: one datagram each, the same but for the token, none
+        // waited on (a full buffer loses that robot this tick's mean, as a
+        // slow connection skips to the newest).
+        if let Some(socket) = &udp {
+            for (k, (_, to, token)) in receivers.iter().enumerate() {
+                crate::protocol::datagram::seal(token, &body, &mut envelope);
+                if let Err(e) = socket.try_send_to(&envelope, *to) {
+                    tracing::trace!(%to, "datagram mean: {e}");
+                }
+                if k % 512 == 511 {
+                    tokio::task::yield_now().await;
+                }
+            }
+        }
     }
 }
 
@@ -379,6 +491,11 @@ async fn serve_connection(
     let _ = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER_BYTES);
     let (mut reader, mut writer) = stream.into_split();
     let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(REPLY_QUEUE);
+    shared
+        .replies
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(id, reply_tx.clone());
     if let Some(c) = challenge {
         let _ = reply_tx.try_send(c);
     }
@@ -392,12 +509,21 @@ async fn serve_connection(
     // exactly the paper's messages.
     let greeted = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let writer_greeted = greeted.clone();
+    // A connection whose means go by datagram has nothing to write at a
+    // broadcast: its writer stops waking for them (thousands of wakes a
+    // tick otherwise) until a state comes on the connection again.
+    let stream_state = Arc::new(Notify::new());
+    let writer_stream_state = stream_state.clone();
     let write_task = async move {
         let mut out = String::new();
+        let mut by_datagram = false;
+        // Since when its states come on the connection again: a broadcast
+        // the table made before then may still list it.
+        let mut on_stream_since = std::time::Instant::now();
         loop {
             out.clear();
             tokio::select! {
-                changed = rx.changed() => {
+                changed = rx.changed(), if !by_datagram => {
                     if changed.is_err() {
                         return;
                     }
@@ -405,13 +531,24 @@ async fn serve_connection(
                     if !writer_receives.load(Ordering::Relaxed) {
                         continue;
                     }
-                    if writer_watching.load(Ordering::Relaxed) {
+                    let watching = writer_watching.load(Ordering::Relaxed);
+                    if watching {
                         out.push_str(&b.peers);
                     }
-                    out.push_str(&b.mean);
-                    if writer_greeted.load(Ordering::Relaxed) {
-                        out.push_str(&b.cycle);
+                    let listed = b.by_datagram.binary_search(&id).is_ok();
+                    if listed && !watching && b.made.is_some_and(|m| m > on_stream_since) {
+                        by_datagram = true;
+                    } else if !listed || b.made.is_none_or(|m| m <= on_stream_since) {
+                        out.push_str(&b.mean);
+                        if writer_greeted.load(Ordering::Relaxed) {
+                            out.push_str(&b.cycle);
+                        }
                     }
+                }
+                () = writer_stream_state.notified(), if by_datagram => {
+                    by_datagram = false;
+                    on_stream_since = std::time::Instant::now();
+                    continue;
                 }
                 reply = reply_rx.recv() => match reply {
                     Some(m) => m.write_to(&mut out),
@@ -447,9 +584,11 @@ async fn serve_connection(
             let now = unix_now();
             let mut replies = Vec::new();
             let mut frames = 0usize;
+            let mut states = false;
             framer.push(&buf[..n], |frame| match frame {
                 Frame::Message(m) => {
                     frames += 1;
+                    states |= matches!(m, Message::State(_));
                     if matches!(m, Message::Hello { .. }) {
                         greeted.store(true, Ordering::Relaxed);
                     }
@@ -478,6 +617,11 @@ async fn serve_connection(
                     replies.push(e.reply());
                 }
             });
+            if states {
+                // Its means come back on the connection from the next
+                // broadcast (the table says so now).
+                stream_state.notify_one();
+            }
             for r in replies {
                 if let Message::Error { code, text } = &r {
                     // Once per connection: a client that keeps sending what

@@ -1,7 +1,9 @@
 //! The server's state and its response to each message, with no I/O, so the
 //! swarm simulator runs the very same aggregation as the TCP server.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
+use std::net::SocketAddr;
+use std::sync::Arc;
 
 use crate::protocol::auth::ShowKey;
 use crate::protocol::{
@@ -55,6 +57,12 @@ pub struct Participant {
     /// Whether its hello took a name that another participant holds: until
     /// a hello with a free name, nothing it sends counts.
     name_taken: bool,
+    /// The token its datagrams carry (`udp:TOKEN;`), once it said one.
+    datagram_token: Option<Arc<str>>,
+    /// Where its latest state came from, when it came by datagram: its
+    /// means go back there (the way its states come), else on the
+    /// connection.
+    pub datagram_from: Option<SocketAddr>,
 }
 
 impl Participant {
@@ -104,6 +112,11 @@ pub struct QuorumTable {
     blink: Option<(String, f64)>,
     /// The latest operator command honoured: when, by whom, what.
     last_command: Option<(f64, String, String)>,
+    /// Which connection each datagram token is (`udp:TOKEN;`).
+    datagram_tokens: HashMap<Arc<str>, u64>,
+    /// Whether the server has a UDP port for states and means (else `udp:`
+    /// is refused, and everything stays on the connections).
+    pub serves_datagrams: bool,
 }
 
 /// The longest countdown a start may ask for, s.
@@ -167,6 +180,8 @@ impl QuorumTable {
             show: None,
             blink: None,
             last_command: None,
+            datagram_tokens: HashMap::new(),
+            serves_datagrams: true,
         }
     }
 
@@ -313,6 +328,8 @@ impl QuorumTable {
                 told_unadmitted: false,
                 spoke: false,
                 name_taken: false,
+                datagram_token: None,
+                datagram_from: None,
             },
         );
     }
@@ -336,7 +353,53 @@ impl QuorumTable {
 
     /// A connection closed: its state leaves the mean at once.
     pub fn disconnect(&mut self, id: u64) {
-        self.participants.remove(&id);
+        if let Some(token) = self.participants.remove(&id).and_then(|p| p.datagram_token) {
+            self.datagram_tokens.remove(&token);
+        }
+    }
+
+    /// Applies a message that came by datagram from `from`, in an envelope
+    /// with `token`, at server time `now`: as if on that token's connection
+    /// (its admission, its checks), which is returned with the action;
+    /// `None` for a token no connection holds. Only states and cycles
+    /// travel so (`datagram::travels_by_datagram`); a state, taken or not,
+    /// sends the connection's means back to `from`.
+    pub fn handle_datagram(
+        &mut self,
+        token: &str,
+        from: SocketAddr,
+        message: Message,
+        now: f64,
+    ) -> Option<(u64, Action)> {
+        let id = *self.datagram_tokens.get(token)?;
+        if !crate::protocol::datagram::travels_by_datagram(&message) {
+            let text = "only states and cycles travel by datagram: the rest goes on the connection".into();
+            return Some((
+                id,
+                Action::Reply(Message::Error {
+                    code: ErrorCode::Refused,
+                    text,
+                }),
+            ));
+        }
+        let is_state = matches!(message, Message::State(_));
+        let action = self.handle(id, message, now);
+        if is_state {
+            if let Some(p) = self.participants.get_mut(&id) {
+                p.datagram_from = Some(from);
+            }
+        }
+        Some((id, action))
+    }
+
+    /// Every connection whose means go by datagram, with its address and
+    /// its token: its latest state came so, and the broadcasts go to it.
+    pub fn datagram_receivers(&self) -> Vec<(u64, SocketAddr, Arc<str>)> {
+        self.participants
+            .iter()
+            .filter(|&(&id, _)| self.receives(id))
+            .filter_map(|(&id, p)| Some((id, p.datagram_from?, p.datagram_token.clone()?)))
+            .collect()
     }
 
     /// The participant on connection `id`.
@@ -448,6 +511,9 @@ impl QuorumTable {
         };
         match message {
             Message::State(s) => {
+                // Its means go the way its states come: on the connection,
+                // unless `handle_datagram` says otherwise.
+                p.datagram_from = None;
                 if matches!(p.role, Role::Observer | Role::Operator) {
                     return refuse("an observer or operator sends no state");
                 }
@@ -617,6 +683,33 @@ impl QuorumTable {
             // Over the stream it would wait behind the states, which is what
             // the datagram is for.
             Message::DatagramPing { .. } => refuse("a uping goes to the server's UDP port, not over the connection"),
+            Message::Envelope { .. } => {
+                refuse("a dgram heads a datagram to the server's UDP port, not a message on the connection")
+            }
+            Message::Udp { token } => {
+                if matches!(p.role, Role::Observer | Role::Operator) {
+                    return refuse("an observer or operator sends no state");
+                }
+                if !self.serves_datagrams {
+                    return refuse("this server has no UDP port: states and means stay on the connection");
+                }
+                if token.len() < crate::protocol::datagram::MIN_TOKEN_LEN {
+                    return refuse("a datagram token is at least 32 hex characters");
+                }
+                let token: Arc<str> = token.into();
+                match self.datagram_tokens.get(&token) {
+                    Some(&holder) if holder == id => {}
+                    Some(_) => return refuse("that datagram token is another connection's"),
+                    None => {
+                        if let Some(old) = p.datagram_token.replace(token.clone()) {
+                            self.datagram_tokens.remove(&old);
+                        }
+                        p.datagram_from = None;
+                        self.datagram_tokens.insert(token, id);
+                    }
+                }
+                Action::Reply(Message::Ok { what: "udp".into() })
+            }
             Message::Clock(c) => {
                 p.clock = Some(c);
                 Action::None
@@ -1475,5 +1568,182 @@ mod tests {
             (peers[0].name.as_str(), peers[0].drives, peers[0].age_s),
             ("nao1", Drives::Nao, 0.25)
         );
+    }
+
+    /// A token said on a connection makes that connection's datagrams count
+    /// as if they came on it, its admission included; a state so sends its
+    /// means back to where it came from, one on the connection brings them
+    /// back there; a token is one connection's, and leaves with it.
+    #[test]
+    fn datagrams_count_for_the_connection_that_said_their_token() {
+        let mut q = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);
+        let (a, b): (SocketAddr, SocketAddr) = (
+            "10.0.0.7:4000".parse().expect("addr"),
+            "10.0.0.8:4000".parse().expect("addr"),
+        );
+        let token = "ab12".repeat(8);
+        let robot = |name: &str| Message::Hello {
+            name: name.into(),
+            role: Role::Robot,
+            drives: Drives::Sim,
+        };
+        q.connect(1);
+        q.connect(2);
+        q.handle(1, robot("one"), 10.0);
+        q.handle(2, robot("two"), 10.0);
+        // Unknown until said.
+        assert_eq!(q.handle_datagram(&token, a, state(10.0, 1.0, 0.0), 10.0), None);
+        let said = q.handle(1, Message::Udp { token: token.clone() }, 10.0);
+        assert_eq!(said, Action::Reply(Message::Ok { what: "udp".into() }));
+        // Another connection cannot take it, nor can a short one be said.
+        let taken = q.handle(2, Message::Udp { token: token.clone() }, 10.0);
+        assert!(
+            matches!(
+                taken,
+                Action::Reply(Message::Error {
+                    code: ErrorCode::Refused,
+                    ..
+                })
+            ),
+            "{taken:?}"
+        );
+        let short = q.handle(2, Message::Udp { token: "ab12".into() }, 10.0);
+        assert!(matches!(short, Action::Reply(Message::Error { .. })), "{short:?}");
+        assert!(q.datagram_receivers().is_empty());
+        // A state by datagram counts for connection 1, means back to `a`.
+        assert_eq!(
+            q.handle_datagram(&token, a, state(10.0, 1.0, 0.0), 10.0),
+            Some((1, Action::None))
+        );
+        assert_eq!(q.mean(10.0).n, 1);
+        let receivers = q.datagram_receivers();
+        assert_eq!(receivers.len(), 1);
+        assert_eq!(
+            (receivers[0].0, receivers[0].1, &*receivers[0].2),
+            (1, a, token.as_str())
+        );
+        // From a new address (a NAT that moved it), the means follow.
+        q.handle_datagram(&token, b, state(10.02, 1.0, 0.0), 10.02);
+        assert_eq!(q.datagram_receivers()[0].1, b);
+        // Only states and cycles travel so.
+        let hello = q.handle_datagram(&token, a, robot("three"), 10.03);
+        assert!(
+            matches!(
+                hello,
+                Some((
+                    1,
+                    Action::Reply(Message::Error {
+                        code: ErrorCode::Refused,
+                        ..
+                    })
+                ))
+            ),
+            "{hello:?}"
+        );
+        assert_eq!(q.participant(1).map(|p| p.name.as_str()), Some("one"));
+        // A lie by datagram is refused as on the connection.
+        let lie = q.handle_datagram(&token, a, state(10.04, 1e300, 0.0), 10.04);
+        assert!(
+            matches!(
+                lie,
+                Some((
+                    1,
+                    Action::Reply(Message::Error {
+                        code: ErrorCode::Implausible,
+                        ..
+                    })
+                ))
+            ),
+            "{lie:?}"
+        );
+        // A state on the connection: its means go back there.
+        q.handle(1, state(10.06, 1.0, 0.0), 10.06);
+        assert!(q.datagram_receivers().is_empty());
+        // The token leaves with its connection, and is free again.
+        q.disconnect(1);
+        assert_eq!(q.handle_datagram(&token, a, state(10.1, 1.0, 0.0), 10.1), None);
+        assert_eq!(
+            q.handle(2, Message::Udp { token: token.clone() }, 10.1),
+            Action::Reply(Message::Ok { what: "udp".into() })
+        );
+        // An observer sends no state, so says no token; a server without
+        // the port says none is taken.
+        q.connect(3);
+        q.handle(
+            3,
+            Message::Hello {
+                name: "studio".into(),
+                role: Role::Observer,
+                drives: Drives::None,
+            },
+            10.1,
+        );
+        assert!(matches!(
+            q.handle(
+                3,
+                Message::Udp {
+                    token: "cd34".repeat(8)
+                },
+                10.1
+            ),
+            Action::Reply(Message::Error { .. })
+        ));
+        q.serves_datagrams = false;
+        q.connect(4);
+        assert!(matches!(
+            q.handle(
+                4,
+                Message::Udp {
+                    token: "ef56".repeat(8)
+                },
+                10.1
+            ),
+            Action::Reply(Message::Error { .. })
+        ));
+    }
+
+    /// On a show with a key, a token said before the proof is refused, and
+    /// a datagram state of a connection not admitted does not count.
+    #[test]
+    fn datagrams_need_the_admission_their_connection_needs() {
+        let key = ShowKey::new(b"a show key of enough length for the test").expect("a key");
+        let mut q = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);
+        q.admission = Some(Admission {
+            show_key: Some(key),
+            leader_key: None,
+            allow_observers: false,
+        });
+        q.connect(1);
+        q.handle(
+            1,
+            Message::Hello {
+                name: "one".into(),
+                role: Role::Robot,
+                drives: Drives::Sim,
+            },
+            10.0,
+        );
+        let token = "ab12".repeat(8);
+        let said = q.handle(1, Message::Udp { token: token.clone() }, 10.0);
+        assert!(
+            matches!(
+                said,
+                Action::Reply(Message::Error {
+                    code: ErrorCode::Unauthorized,
+                    ..
+                })
+            ),
+            "{said:?}"
+        );
+        assert_eq!(
+            q.handle_datagram(
+                &token,
+                "10.0.0.7:4000".parse().expect("addr"),
+                state(10.0, 1.0, 0.0),
+                10.0
+            ),
+            None
+        );
+        assert_eq!(q.mean(10.0).n, 0);
     }
 }

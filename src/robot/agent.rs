@@ -32,8 +32,11 @@ use crate::clock::unix_now;
 use crate::music::leader::{LeaderState, MusicLeader};
 use crate::music::playback::MusicClock;
 use crate::protocol::auth::ShowKey;
-use crate::protocol::datagram::{PingLedger, MAX_DATAGRAM_LEN, PONG_WAIT_S};
-use crate::protocol::{ClockReport, CycleMsg, Drives, ErrorCode, Frame, Framer, MeanMsg, Message, Role, StateMsg};
+use crate::protocol::datagram::{PingLedger, MAX_ENVELOPE_LEN, PONG_WAIT_S};
+use crate::protocol::{
+    ClockReport, CycleMsg, Drives, ErrorCode, Frame, Framer, MeanMsg, Message, Role, ShowCue, StateMsg,
+    MAX_SERVER_LINE_LEN,
+};
 use crate::sync::clock_offset::{
     silence_limit, stale_limit, OffsetEstimate, OffsetEstimator, PingPath, PingSample, BURST_INTERVAL_S,
     DATAGRAM_PING_INTERVAL_S, PING_BURST, PING_INTERVAL_S,
@@ -155,6 +158,10 @@ pub struct RunSummary {
     /// The operator who stopped the show with an emergency stop, if one
     /// ended the run.
     pub halted_by: Option<String>,
+    /// Means received by datagram, and on the connection.
+    pub means_by_datagram: u64,
+    /// Means received on the connection.
+    pub means_by_stream: u64,
 }
 
 /// What the two threads share.
@@ -198,6 +205,8 @@ struct Shared {
     clock_sync: bool,
     stop: Arc<AtomicBool>,
     connections: AtomicU64,
+    means_by_datagram: AtomicU64,
+    means_by_stream: AtomicU64,
     /// Who stopped the show (`halt` from the server): the run ends at once,
     /// through the safe rest.
     halted_by: Mutex<Option<String>>,
@@ -409,6 +418,8 @@ fn run_with(
         clock_sync: config.clock_sync,
         stop: stop.clone(),
         connections: AtomicU64::new(0),
+        means_by_datagram: AtomicU64::new(0),
+        means_by_stream: AtomicU64::new(0),
         halted_by: Mutex::new(None),
     });
     let net = {
@@ -446,6 +457,8 @@ fn run_with(
     let mut summary = result?;
     rest.context("the safe rest")?;
     summary.connections = shared.connections.load(Ordering::Relaxed);
+    summary.means_by_datagram = shared.means_by_datagram.load(Ordering::Relaxed);
+    summary.means_by_stream = shared.means_by_stream.load(Ordering::Relaxed);
     summary.halted_by = shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()).clone();
     Ok(summary)
 }
@@ -757,7 +770,13 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
                     }
                     // Without a server the robot runs at nominal speed, not
                     // pulled towards an old mean.
-                    shared.link().answer = None;
+                    // Nor does it keep the old server's cycle: the next
+                    // one's clock may read earlier.
+                    {
+                        let mut link = shared.link();
+                        link.answer = None;
+                        link.group_cycle = None;
+                    }
                     if !shared.stop.load(Ordering::Relaxed) {
                         tracing::warn!(server = %config.server, "connection lost: {}", ended.reason);
                     }
@@ -792,9 +811,30 @@ impl Ended {
     }
 }
 
-/// Clock pings as datagrams to the server's UDP port of the same number
-/// (`protocol::datagram`), for one connection.
-struct DatagramPings {
+/// A session's datagrams are given up on after this long without the mean
+/// they should bring (s, monotonic): its states go back on the connection,
+/// and with them its means.
+pub const MEANS_WAIT_S: f64 = 1.0;
+
+/// How a connection's states travel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum StatesPath {
+    /// On the connection (until datagram pings come back, and for good on a
+    /// network that drops datagrams).
+    Stream,
+    /// `udp:TOKEN;` said, `ok:udp` not yet heard.
+    Asked,
+    /// By datagram, their means back so; the last came then (or the path
+    /// opened).
+    Datagram(tokio::time::Instant),
+    /// Given up on: the means stopped coming by datagram.
+    GivenUp,
+}
+
+/// Datagrams to the server's UDP port of the same number
+/// (`protocol::datagram`), for one connection: clock pings, and once the
+/// server answers them, the states, with the means back the same way.
+struct Datagrams {
     socket: tokio::net::UdpSocket,
     ledger: PingLedger,
     /// When the last pong that counted came (or the socket opened), on
@@ -802,9 +842,11 @@ struct DatagramPings {
     last_answer: tokio::time::Instant,
     /// Whether any pong has come back on this connection.
     answered: bool,
+    states: StatesPath,
+    envelope: Vec<u8>,
 }
 
-impl DatagramPings {
+impl Datagrams {
     /// A socket connected to the server's address, or `None` (logged) where
     /// there is none to be had: the pings then go on the connection.
     async fn open(stream: &TcpStream) -> Option<Self> {
@@ -838,6 +880,8 @@ impl DatagramPings {
             ledger: PingLedger::new(token),
             last_answer: tokio::time::Instant::now(),
             answered: false,
+            states: StatesPath::Stream,
+            envelope: Vec::with_capacity(MAX_ENVELOPE_LEN),
         })
     }
 
@@ -850,6 +894,70 @@ impl DatagramPings {
     }
 }
 
+/// What the server's broadcasts said in one read, of the connection or of
+/// a datagram.
+#[derive(Debug, Default)]
+struct Broadcasts {
+    mean: Option<MeanMsg>,
+    cycle: Option<CycleMsg>,
+    halt: Option<String>,
+    show: Option<ShowCue>,
+    blink: Option<f64>,
+}
+
+impl Broadcasts {
+    /// Keeps `m` where it is a broadcast (the latest of each), else gives
+    /// it back; `name` is this agent's, for the blink.
+    fn take(&mut self, m: Message, name: &str) -> Option<Message> {
+        match m {
+            Message::Mean(m) => self.mean = Some(m),
+            Message::Cycle(c) => self.cycle = Some(c),
+            Message::Halt { by, .. } => self.halt = Some(by),
+            Message::Show(c) => self.show = Some(c),
+            Message::Blink { name: n, until } if n == name => self.blink = Some(until),
+            Message::Blink { .. } => {}
+            other => return Some(other),
+        }
+        None
+    }
+
+    /// Gives them to the oscillator's loop; an emergency stop ends the
+    /// session.
+    fn apply(self, shared: &Shared) -> Option<Ended> {
+        if let Some(by) = self.halt {
+            // The operator's emergency stop: the loop ends at its next step
+            // and the sink takes the robot to its safe rest.
+            tracing::warn!("emergency stop by {by}: to the safe rest");
+            *shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()) = Some(by);
+            shared.stop.store(true, Ordering::Relaxed);
+            return Some(Ended::lost("emergency stop"));
+        }
+        // Datagrams come out of order: an older mean or cycle than the one
+        // held is not taken (a new session starts with none).
+        if let Some(m) = self.mean {
+            let now = shared.server_now();
+            let mut link = shared.link();
+            if link.answer.is_none_or(|held| m.time > held.time) {
+                link.answer = Some(m);
+                link.answer_received = now;
+            }
+        }
+        if let Some(c) = self.cycle {
+            let mut link = shared.link();
+            if link.group_cycle.is_none_or(|held| c.time >= held.time) {
+                link.group_cycle = Some(c);
+            }
+        }
+        if self.show.is_some() {
+            shared.link().show = self.show;
+        }
+        if self.blink.is_some() {
+            shared.link().blink_until = self.blink;
+        }
+        None
+    }
+}
+
 /// One connection to the server, until it ends; returns why it ended.
 async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> Ended {
     let _ = stream.set_nodelay(true);
@@ -858,7 +966,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
     // connection until the first comes back, and for good if none has
     // within PONG_WAIT_S (a server without the port, or a network that
     // drops UDP).
-    let mut datagrams = DatagramPings::open(&stream).await;
+    let mut datagrams = Datagrams::open(&stream).await;
     if datagrams.is_none() {
         // No datagrams this time: the connection's pongs count at once,
         // whatever the last connection used.
@@ -866,7 +974,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
     }
     let mut datagram_tick = tokio::time::interval(Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S));
     datagram_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut datagram_buf = [0u8; MAX_DATAGRAM_LEN + 1];
+    let mut datagram_buf = vec![0u8; MAX_ENVELOPE_LEN + 1];
     let (mut reader, mut writer) = stream.into_split();
     let role = if config.leader { Role::Leader } else { Role::Robot };
     let hello = Message::Hello {
@@ -911,8 +1019,28 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     if let Some(c) = cycle {
                         Message::Cycle(c).write_to(&mut out);
                     }
-                    if let Err(e) = writer.write_all(out.as_bytes()).await {
-                        return Ended::lost(e.to_string());
+                    match datagrams.as_mut() {
+                        Some(d) if matches!(d.states, StatesPath::Datagram(_)) => {
+                            crate::protocol::datagram::seal(d.ledger.token(), out.as_bytes(), &mut d.envelope);
+                            // Lost like any datagram: the next tick's state
+                            // is newer anyway.
+                            if let Err(e) = d.socket.send(&d.envelope).await {
+                                tracing::trace!("datagram state: {e}");
+                            }
+                            out.clear();
+                        }
+                        Some(d) if d.answered && d.states == StatesPath::Stream => {
+                            // The server answers datagrams: the states may
+                            // go that way too (and their means come back so).
+                            Message::Udp { token: d.ledger.token().to_string() }.write_to(&mut out);
+                            d.states = StatesPath::Asked;
+                        }
+                        _ => {}
+                    }
+                    if !out.is_empty() {
+                        if let Err(e) = writer.write_all(out.as_bytes()).await {
+                            return Ended::lost(e.to_string());
+                        }
                     }
                 }
             }
@@ -947,6 +1075,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
             _ = datagram_tick.tick(), if datagrams.is_some() => {
                 let local = unix_now();
                 if let Some(d) = datagrams.as_mut() {
+                    if let StatesPath::Datagram(last_mean) = d.states {
+                        if last_mean.elapsed() > Duration::from_secs_f64(MEANS_WAIT_S) {
+                            tracing::warn!(
+                                "no mean by datagram in {MEANS_WAIT_S} s: states and means back on the connection"
+                            );
+                            d.states = StatesPath::GivenUp;
+                        }
+                    }
                     if d.last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {
                         tracing::info!(
                             "no datagram pong from the server in {PONG_WAIT_S} s: pinging over the connection"
@@ -965,11 +1101,33 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     }
                 }
             }
-            got = DatagramPings::recv(&datagrams, &mut datagram_buf) => {
+            got = Datagrams::recv(&datagrams, &mut datagram_buf) => {
                 let received = unix_now();
                 match (got, datagrams.as_mut()) {
                     (Ok(n), Some(d)) => {
-                        if let Some(sample) = d.ledger.accept(&datagram_buf[..n], received) {
+                        if let Some((token, body)) = crate::protocol::datagram::open(&datagram_buf[..n]) {
+                            if token != d.ledger.token() {
+                                continue;
+                            }
+                            let mut got = Broadcasts::default();
+                            crate::protocol::datagram::each_message(body, MAX_SERVER_LINE_LEN, |m| match m {
+                                Ok(m) => {
+                                    if let Some(other) = got.take(m, &config.name) {
+                                        tracing::debug!("the server sent {other:?} by datagram: not taken");
+                                    }
+                                }
+                                Err(e) => tracing::warn!("bad message from the server: {e}"),
+                            });
+                            if got.mean.is_some() {
+                                shared.means_by_datagram.fetch_add(1, Ordering::Relaxed);
+                                if let StatesPath::Datagram(last) = &mut d.states {
+                                    *last = tokio::time::Instant::now();
+                                }
+                            }
+                            if let Some(ended) = got.apply(shared) {
+                                return ended;
+                            }
+                        } else if let Some(sample) = d.ledger.accept(&datagram_buf[..n], received) {
                             d.last_answer = tokio::time::Instant::now();
                             if !d.answered {
                                 tracing::info!("the server answers datagram pings: the clock reads their floor");
@@ -990,49 +1148,47 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     Err(e) => return Ended::lost(e.to_string()),
                 };
                 let received = unix_now();
-                let mut latest = None;
-                let mut cycle = None;
+                let mut got = Broadcasts::default();
                 let mut pongs = Vec::new();
                 let mut challenge = None;
                 let mut name_taken = None;
-                let mut halt = None;
-                let mut show = None;
-                let mut blink = None;
+                let mut udp_taken = false;
                 framer.push(&buf[..n], |frame| match frame {
-                    Frame::Message(Message::Show(c)) => show = Some(c),
-                    Frame::Message(Message::Blink { name, until }) if name == config.name => blink = Some(until),
-                    Frame::Message(Message::Halt { by, .. }) => halt = Some(by),
-                    Frame::Message(Message::Mean(m)) => {
-                        if admission == Admission::Unknown {
-                            admission = Admission::Open;
+                    Frame::Message(m) => match got.take(m, &config.name) {
+                        None => {}
+                        Some(Message::Challenge { nonce }) => challenge = Some(nonce),
+                        Some(Message::Ok { what }) if what == "auth" => {
+                            tracing::info!("admitted to the show");
+                            admission = Admission::Admitted;
                         }
-                        latest = Some(m);
-                    }
-                    Frame::Message(Message::Challenge { nonce }) => challenge = Some(nonce),
-                    Frame::Message(Message::Ok { what }) if what == "auth" => {
-                        tracing::info!("admitted to the show");
-                        admission = Admission::Admitted;
-                    }
-                    Frame::Message(Message::Pong { t, server_t }) => pongs.push(PingSample {
-                        sent: t,
-                        server: server_t,
-                        received,
-                    }),
-                    Frame::Message(Message::Cycle(c)) => cycle = Some(c),
-                    Frame::Message(Message::Error { code: ErrorCode::NameInUse, text }) => name_taken = Some(text),
-                    Frame::Message(Message::Error { code, text }) => {
-                        tracing::warn!("server refused a message ({}): {text}", code.as_str());
-                    }
-                    Frame::Message(_) => {}
+                        Some(Message::Ok { what }) if what == "udp" => udp_taken = true,
+                        Some(Message::Pong { t, server_t }) => pongs.push(PingSample {
+                            sent: t,
+                            server: server_t,
+                            received,
+                        }),
+                        Some(Message::Error { code: ErrorCode::NameInUse, text }) => name_taken = Some(text),
+                        Some(Message::Error { code, text }) => {
+                            tracing::warn!("server refused a message ({}): {text}", code.as_str());
+                        }
+                        Some(_) => {}
+                    },
                     Frame::Invalid(e) => tracing::warn!("bad message from the server: {e}"),
                 });
-                if let Some(by) = halt {
-                    // The operator's emergency stop: the loop ends at its
-                    // next step and the sink takes the robot to its safe rest.
-                    tracing::warn!("emergency stop by {by}: to the safe rest");
-                    *shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()) = Some(by);
-                    shared.stop.store(true, Ordering::Relaxed);
-                    return Ended::lost("emergency stop");
+                if got.mean.is_some() {
+                    shared.means_by_stream.fetch_add(1, Ordering::Relaxed);
+                    if admission == Admission::Unknown {
+                        admission = Admission::Open;
+                    }
+                }
+                if udp_taken {
+                    if let Some(d) = datagrams.as_mut().filter(|d| d.states == StatesPath::Asked) {
+                        tracing::info!("states and means by datagram");
+                        d.states = StatesPath::Datagram(tokio::time::Instant::now());
+                    }
+                }
+                if let Some(ended) = got.apply(shared) {
+                    return ended;
                 }
                 if let Some(text) = name_taken {
                     // Its old connection may still be open: try again after
@@ -1063,21 +1219,6 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 let on_stream = shared.clock().path == PingPath::Stream;
                 if on_stream && !pongs.is_empty() {
                     shared.clock_add(pongs);
-                }
-                if let Some(m) = latest {
-                    let now = shared.server_now();
-                    let mut link = shared.link();
-                    link.answer = Some(m);
-                    link.answer_received = now;
-                }
-                if let Some(c) = cycle {
-                    shared.link().group_cycle = Some(c);
-                }
-                if show.is_some() {
-                    shared.link().show = show;
-                }
-                if blink.is_some() {
-                    shared.link().blink_until = blink;
                 }
             }
         }

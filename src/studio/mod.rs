@@ -1193,6 +1193,7 @@ impl Studio {
                     latency_s: latency_ms / 1000.0,
                     jitter_s: jitter_ms / 1000.0,
                     loss: loss_pct / 100.0,
+                    ..*conditions
                 };
                 link.set(*conditions);
             }

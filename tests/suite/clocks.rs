@@ -46,15 +46,16 @@ fn server() -> (Proc, String) {
 type Sightings = Arc<Mutex<Vec<(f64, f64)>>>;
 
 /// A proxy on the true clock between one robot and the server; returns its
-/// address, what it saw, and how many datagram pongs it relayed. It serves
-/// one connection and ends with it.
+/// address, what it saw (its states on the connection and by datagram),
+/// and how many datagram pongs it relayed. It serves one connection and
+/// ends with it.
 fn observer(server: &str) -> (String, Sightings, Arc<AtomicU64>) {
     let (listener, front) = port_pair();
     let addr = listener.local_addr().expect("addr").to_string();
     let seen: Sightings = Arc::new(Mutex::new(Vec::new()));
     let pongs = Arc::new(AtomicU64::new(0));
     let done = Arc::new(AtomicBool::new(false));
-    relay_datagrams(front, server, pongs.clone(), done.clone());
+    relay_datagrams(front, server, pongs.clone(), done.clone(), seen.clone());
     let (server, log) = (server.to_string(), seen.clone());
     std::thread::spawn(move || {
         let _done = SetOnDrop(done);
@@ -116,9 +117,9 @@ fn port_pair() -> (TcpListener, UdpSocket) {
 }
 
 /// Relays datagrams between the robot, at `front` (the UDP port of the
-/// observer's number), and the server's UDP port, until `done`; counts
-/// those that come back.
-fn relay_datagrams(front: UdpSocket, server: &str, pongs: Arc<AtomicU64>, done: Arc<AtomicBool>) {
+/// observer's number), and the server's UDP port, until `done`; counts the
+/// pongs that come back, and logs the states that go in envelopes.
+fn relay_datagrams(front: UdpSocket, server: &str, pongs: Arc<AtomicU64>, done: Arc<AtomicBool>, log: Sightings) {
     let back = UdpSocket::bind("127.0.0.1:0").expect("bind");
     back.connect(server).expect("address the server's UDP port");
     let robot: Arc<Mutex<Option<SocketAddr>>> = Arc::new(Mutex::new(None));
@@ -132,21 +133,30 @@ fn relay_datagrams(front: UdpSocket, server: &str, pongs: Arc<AtomicU64>, done: 
         done.clone(),
     );
     std::thread::spawn(move || {
-        let mut buf = [0u8; 512];
+        let mut buf = [0u8; 2048];
         while !done2.load(Ordering::Relaxed) {
             if let Ok((n, from)) = front2.recv_from(&mut buf) {
+                let now = unix_now();
+                if let Some((_, body)) = chorus::protocol::datagram::open(&buf[..n]) {
+                    Framer::new().push(body, |frame| {
+                        if let Frame::Message(Message::State(s)) = frame {
+                            log.lock().expect("log").push((now, s.y.atan2(s.x)));
+                        }
+                    });
+                }
                 *robot2.lock().expect("robot") = Some(from);
                 let _ = back2.send(&buf[..n]);
             }
         }
     });
     std::thread::spawn(move || {
-        let mut buf = [0u8; 512];
+        let mut buf = [0u8; 2048];
         while !done.load(Ordering::Relaxed) {
             if let Ok(n) = back.recv(&mut buf) {
                 let to = *robot.lock().expect("robot");
                 if let Some(to) = to {
-                    if front.send_to(&buf[..n], to).is_ok() {
+                    let pong = buf.starts_with(b"upong:");
+                    if front.send_to(&buf[..n], to).is_ok() && pong {
                         pongs.fetch_add(1, Ordering::Relaxed);
                     }
                 }
@@ -402,6 +412,7 @@ fn robots_hold_together_over_a_slow_jittery_link() {
         latency_s: delay_s,
         jitter_s: delay_s / 2.0,
         loss: 0.05,
+        udp_blocked: false,
     };
     let r = run_over(&SHIFTED_CLOCKS, Some(network), duration, duration / 2.0);
     eprintln!(

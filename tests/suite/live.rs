@@ -65,6 +65,7 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
         latency_s: 0.15,
         jitter_s: 0.0,
         loss: 0.0,
+        udp_blocked: false,
     });
     let slow = ping_rtt(link.addr);
     assert!((0.29..0.45).contains(&slow), "2 × 150 ms expected, got {slow} s");
@@ -77,6 +78,7 @@ fn the_impaired_link_delays_by_the_latency_set_live() {
         latency_s: 0.0,
         jitter_s: 0.0,
         loss: 1.0,
+        udp_blocked: false,
     });
     // Every message lost: no pong in a second (ten times the round trip
     // the link had).
@@ -196,4 +198,40 @@ fn the_watcher_measures_its_clock_and_reads_phases_on_the_servers() {
         estimate.uncertainty_s * 1e3
     );
     assert!(apart_ms < 2.0, "the two watchers read s1 {apart_ms:.3} ms apart");
+}
+
+/// An agent sends its states by datagram once the server answers its
+/// datagram pings, and its means come back so; when the network then
+/// drops every datagram, within `MEANS_WAIT_S` its states and means are
+/// back on the connection, and it stays coupled.
+#[test]
+fn an_agent_s_states_go_by_datagram_and_back_on_the_connection_when_udp_is_blocked() {
+    use chorus::robot::{RobotConfig, MEANS_WAIT_S};
+    let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
+    let link = ImpairedLink::start(server.addr).expect("link");
+    let config = RobotConfig {
+        server: link.addr.to_string(),
+        name: "dg".into(),
+        period_s: 2.0,
+        duration_s: Some(8.0),
+        ..RobotConfig::default()
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let agent = std::thread::spawn(move || chorus::robot::run(config, stop));
+    std::thread::sleep(Duration::from_secs(4));
+    link.set(Conditions {
+        udp_blocked: true,
+        ..Conditions::default()
+    });
+    let summary = agent.join().expect("the agent ran").expect("the agent ran");
+    eprintln!("{summary:?}");
+    // Four seconds of means by datagram at 50 Hz, then, after the wait,
+    // three on the connection (a few came there before the switch).
+    let blocked_s = 4.0 - MEANS_WAIT_S;
+    assert!(summary.means_by_datagram as f64 >= 0.5 * 50.0 * 4.0, "{summary:?}");
+    assert!(summary.means_by_stream as f64 >= 0.5 * 50.0 * blocked_s, "{summary:?}");
+    assert!(
+        summary.coupled_steps as f64 >= 0.7 * summary.steps as f64,
+        "coupled too little: {summary:?}"
+    );
 }

@@ -391,6 +391,112 @@ fn datagram_pings_are_answered_at_the_protocol_port_and_nothing_else_is() {
         .is_some_and(|r| r.starts_with("upong:c0ffee00c0ffee00c0ffee00c0ffee00:5:")));
 }
 
+/// A state on the cycle at time `t`, as the wire has it.
+fn state_wire(t: f64) -> String {
+    let (sin, cos) = (OMEGA * t).sin_cos();
+    format!("{t}:{cos}:{}:{sin}:{};", -OMEGA * sin, OMEGA * cos)
+}
+
+/// The means (their N) in what a connection or a datagram's body brought.
+fn means_in(bytes: &[u8]) -> Vec<u32> {
+    let mut n = Vec::new();
+    chorus::protocol::Framer::from_server().push(bytes, |f| {
+        if let chorus::protocol::Frame::Message(chorus::protocol::Message::Mean(m)) = f {
+            n.push(m.n);
+        }
+    });
+    n
+}
+
+/// States sent by datagram bring the means back by datagram, in an envelope
+/// with the connection's token, and none on the connection; a state on the
+/// connection brings them back there. A token no connection said, another
+/// connection's token, and anything but a state or a cycle by datagram,
+/// count for nothing (the last is told on the connection).
+#[test]
+fn means_go_back_the_way_the_states_come() {
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let token = "d1a6".repeat(8);
+    let mut tcp = TcpStream::connect(&addr).expect("connect");
+    tcp.write_all(format!("hello:dg:robot:sim;udp:{token};").as_bytes())
+        .expect("hello");
+    let said = read_until(&mut tcp, "ok:udp;", Duration::from_secs(5));
+    assert!(said.contains("ok:udp;"), "{said}");
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    udp.connect(&addr).expect("address the server's UDP port");
+    udp.set_nonblocking(true).expect("nonblocking");
+    // For `seconds`: a state every 20 ms by datagram (or none), and what
+    // came back each way: (means by datagram, means on the connection).
+    let mut buf = vec![0u8; 2048];
+    let mut exchange = |seconds: f64, by_datagram: bool, tcp: &mut TcpStream| -> (Vec<u32>, Vec<u32>) {
+        let (mut dgram, mut stream) = (Vec::new(), Vec::new());
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < seconds {
+            if by_datagram {
+                let envelope = format!("dgram:{token};{}", state_wire(chorus::clock::unix_now()));
+                udp.send(envelope.as_bytes()).expect("send");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+            // Everything that came meanwhile, each way.
+            while let Ok(n) = udp.recv(&mut buf) {
+                let (got, body) = chorus::protocol::datagram::open(&buf[..n]).expect("an envelope");
+                assert_eq!(got, token, "the envelope names this connection");
+                dgram.extend(means_in(body));
+            }
+            tcp.set_nonblocking(true).expect("nonblocking");
+            while let Ok(n) = tcp.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                stream.extend(means_in(&buf[..n]));
+            }
+            tcp.set_nonblocking(false).expect("blocking");
+        }
+        (dgram, stream)
+    };
+    // Before any state, the means come on the connection (N = 0).
+    let (dgram, stream) = exchange(0.3, false, &mut tcp);
+    assert!(dgram.is_empty() && !stream.is_empty(), "{dgram:?} {stream:?}");
+    // States by datagram: the means follow them there (after the broadcast
+    // or two already on their way).
+    exchange(0.2, true, &mut tcp);
+    let (dgram, stream) = exchange(1.0, true, &mut tcp);
+    assert!(dgram.len() >= 30 && dgram.iter().all(|&n| n == 1), "{dgram:?}");
+    assert!(stream.is_empty(), "means still on the connection: {stream:?}");
+    // A stranger's envelope, with a token nobody said: no answer, no member.
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    stranger.connect(&addr).expect("address");
+    stranger
+        .set_read_timeout(Some(Duration::from_millis(300)))
+        .expect("timeout");
+    for _ in 0..20 {
+        let lie = format!("dgram:{};{}", "0bad".repeat(8), state_wire(chorus::clock::unix_now()));
+        stranger.send(lie.as_bytes()).expect("send");
+    }
+    let (dgram, _) = exchange(0.5, true, &mut tcp);
+    assert!(stranger.recv(&mut [0u8; 512]).is_err(), "the stranger was answered");
+    assert!(!dgram.is_empty() && dgram.iter().all(|&n| n == 1), "{dgram:?}");
+    // Another connection cannot take this token.
+    let mut thief = TcpStream::connect(&addr).expect("connect");
+    thief
+        .write_all(format!("hello:thief:robot:sim;udp:{token};").as_bytes())
+        .expect("hello");
+    let said = read_until(&mut thief, "error:", Duration::from_secs(5));
+    assert!(said.contains("another connection's"), "{said}");
+    // A hello by datagram is refused, and said so on the connection.
+    udp.send(format!("dgram:{token};hello:other:leader:sim;").as_bytes())
+        .expect("send");
+    let said = read_until(&mut tcp, "error:", Duration::from_secs(5));
+    assert!(said.contains("only states and cycles travel by datagram"), "{said}");
+    // A state on the connection: the means come back there.
+    tcp.write_all(state_wire(chorus::clock::unix_now()).as_bytes())
+        .expect("state");
+    exchange(0.2, false, &mut tcp);
+    let (dgram, stream) = exchange(0.5, false, &mut tcp);
+    assert!(dgram.is_empty(), "means still by datagram: {dgram:?}");
+    assert!(stream.len() >= 15, "{stream:?}");
+}
+
 /// Well-formed lies: a client that sends, every 20 ms, a state at the
 /// current time with x = 1e300 (which froze a quorum at φ = 0 before), then
 /// states on the circle whose derivative turns backwards. Each is refused
@@ -906,9 +1012,10 @@ fn hostile_clients_move_no_honest_robot() {
     assert!(rss_kib < 64 * 1024, "server RSS {rss_kib} KiB");
 }
 
-/// `chorus bench server` loads a real server and mosquitto with its
-/// aggregator by the same generator: every robot connects and gets its
-/// means from each, at about the rate due, with ages that are numbers.
+/// `chorus bench server` loads a real server (states on the connections,
+/// and by datagram) and mosquitto with its aggregator by the same
+/// generator: every robot connects and gets its means from each, at about
+/// the rate due, with ages that are numbers.
 #[test]
 fn the_server_load_bench_measures_both_quorums() {
     let _machine = super::procs::beside_others();
@@ -937,8 +1044,11 @@ fn the_server_load_bench_measures_both_quorums() {
     let json = &text[text.find("\n[").expect("the JSON after the table") + 1..];
     let runs: serde_json::Value = serde_json::from_str(json).expect("JSON");
     let runs = runs.as_array().expect("a list");
-    assert_eq!(runs.len(), 2, "{json}");
-    for (run, quorum) in runs.iter().zip(["chorus server", "mosquitto + aggregator"]) {
+    assert_eq!(runs.len(), 3, "{json}");
+    for (run, quorum) in runs
+        .iter()
+        .zip(["chorus server", "chorus server, datagrams", "mosquitto + aggregator"])
+    {
         assert_eq!(run["quorum"], quorum);
         assert_eq!(run["connected"], 30, "{run}");
         let (answers, due) = (

@@ -513,6 +513,7 @@ fn strip(
     let response = response.on_hover_text(
         "Click or drag to seek (shift-drag a beat to move it); blue: oscillator cycles; grey: beats, bars numbered, counts of eight below",
     );
+    response.widget_info(|| egui::WidgetInfo::labeled(egui::Role::Canvas, true, "beat strip"));
     let at = |p: egui::Pos2| ((p.x - rect.left()) / rect.width()).clamp(0.0, 1.0) as f64 * duration;
     // Beats move only where the grid is edited (the author's panel).
     if let Some(held) = held {

@@ -823,6 +823,96 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The tap and the shift-drag on the strip, as a choreographer does them
+/// (issue 17, item 4): four taps 0.6 s apart make a grid of 100 BPM with
+/// bar 1 on the first tap; a beat shift-dragged along the strip lands where
+/// it is dropped, its neighbours where they were; both are edits saved with
+/// the dance.
+#[test]
+fn the_grid_is_tapped_and_a_beat_dragged_along_the_strip() {
+    use chorus::choreo::edit::Document;
+    use chorus::music::grid::nearest;
+    let dir = temp_dir("tap");
+    let path = dir.join("dance.ron");
+    Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
+    let doc = Document::open(&path).expect("open");
+    let mut h = author_harness(doc, Some(paused_music()));
+    h.run();
+    for t in [2.0, 2.6, 3.2, 3.8] {
+        h.state_mut().music().expect("music").transport().seek(t);
+        h.run();
+        h.get_by_label("Tap").click();
+        h.run();
+    }
+    let grid_now = |h: &mut Harness<'static, Studio>| {
+        h.state_mut()
+            .author()
+            .doc
+            .dance()
+            .music
+            .as_ref()
+            .and_then(|m| m.grid.clone())
+            .expect("a grid in the dance")
+    };
+    let tapped = grid_now(&mut h);
+    let at = |g: &chorus::choreo::BeatGrid, t: f64| nearest(&g.beats, t).expect("a beat");
+    let i = at(&tapped, 3.2);
+    for (k, want) in [(i - 2, 2.0), (i - 1, 2.6), (i, 3.2), (i + 1, 3.8), (i + 2, 4.4)] {
+        assert!(
+            (tapped.beats[k] - want).abs() < 1e-6,
+            "beat {k} at {} s",
+            tapped.beats[k]
+        );
+    }
+    assert!(
+        tapped.downbeats.iter().any(|d| (d - 2.0).abs() < 1e-6),
+        "bar 1 is not on the first tap: {:?}",
+        &tapped.downbeats[..4]
+    );
+    h.get_by_label("beats: corrected by hand, bars of 4");
+    // Beat i (3.2 s) shift-dragged to 3.35 s.
+    let strip = h.get_by_label("beat strip").rect();
+    let duration = h.state_mut().music().expect("music").transport().duration_s();
+    let x = |t: f64| strip.left() + (t / duration) as f32 * strip.width();
+    let y = strip.center().y;
+    h.event(egui::Event::ModifiersChanged(egui::Modifiers::SHIFT));
+    h.drag_at(egui::pos2(x(3.2), y));
+    h.run();
+    for t in [3.21, 3.25, 3.3, 3.35] {
+        h.hover_at(egui::pos2(x(t), y));
+        h.run();
+    }
+    h.drop_at(egui::pos2(x(3.35), y));
+    h.run();
+    h.event(egui::Event::ModifiersChanged(egui::Modifiers::NONE));
+    h.run();
+    let moved = grid_now(&mut h);
+    let pixel_s = duration / f64::from(strip.width());
+    assert!(
+        (moved.beats[i] - 3.35).abs() <= pixel_s,
+        "the beat went to {} s, not 3.35 s (a pixel is {pixel_s} s)",
+        moved.beats[i]
+    );
+    assert_eq!(
+        (moved.beats[i - 1], moved.beats[i + 1]),
+        (tapped.beats[i - 1], tapped.beats[i + 1])
+    );
+    assert_eq!(moved.beats.len(), tapped.beats.len());
+    // The drag did not seek: the playhead is where the last tap left it.
+    let position = h
+        .state_mut()
+        .music()
+        .expect("music")
+        .transport()
+        .reading_at(std::time::Instant::now())
+        .position_s;
+    assert!((position - 3.8).abs() < 0.05, "the playhead moved to {position} s");
+    h.state_mut().author().doc.save().expect("save");
+    let saved = chorus::choreo::load(&path).expect("load");
+    assert_eq!(saved.music.and_then(|m| m.grid), Some(moved));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Two groups half a cycle apart (issue 18, item 1): the console says
 /// SPLIT and names each group's robots.
 #[test]

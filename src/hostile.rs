@@ -116,16 +116,22 @@ pub enum AttackKind {
     /// A robot that says hello under an honest robot's name and sends
     /// anti-phase states; when refused, it tries again.
     NameInUse,
+    /// A robot that says its datagram token, then floods the server's UDP
+    /// port, 16 000 envelopes a second: half with its own token and a lie
+    /// in each (a state of x = 1e300), half with tokens nobody said and
+    /// a state on the cycle.
+    DatagramFlood,
 }
 
 impl AttackKind {
     /// Every kind, in the order `chorus bench hostile` runs them.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::PastCap,
         Self::Slowloris,
         Self::NonReader,
         Self::JunkFlood,
         Self::NameInUse,
+        Self::DatagramFlood,
     ];
 
     /// Its name in reports.
@@ -136,6 +142,7 @@ impl AttackKind {
             Self::NonReader => "observers that never read",
             Self::JunkFlood => "flood of 256-byte junk",
             Self::NameInUse => "a name already in use",
+            Self::DatagramFlood => "flood of datagrams: lies, strangers' tokens",
         }
     }
 }
@@ -261,12 +268,26 @@ fn attack_loop(
         line.push(b';');
         line.repeat(16)
     };
+    // The datagram flood's own token, and its socket.
+    const FLOOD_TOKEN: &str = "deadbeefdeadbeefdeadbeefdeadbeef";
+    let udp = (kind == AttackKind::DatagramFlood)
+        .then(|| {
+            let any: SocketAddr = if server.is_ipv6() {
+                (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+            } else {
+                (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+            };
+            let socket = std::net::UdpSocket::bind(any).ok()?;
+            socket.connect(server).ok()?;
+            Some(socket)
+        })
+        .flatten();
     let mut tick = 0u64;
     while !stop.load(Ordering::Relaxed) {
         tick += 1;
         // Keep the number of clients up: the server closes some.
         let want = match kind {
-            AttackKind::JunkFlood | AttackKind::NameInUse => 1,
+            AttackKind::JunkFlood | AttackKind::NameInUse | AttackKind::DatagramFlood => 1,
             _ => connections,
         };
         // At most 5 new connections a turn (500 a second).
@@ -283,6 +304,7 @@ fn attack_loop(
                 // A hello first, so that it is not closed as a connection
                 // that never takes part: only the message budget holds it.
                 AttackKind::JunkFlood => "hello:junk:robot:sim;".into(),
+                AttackKind::DatagramFlood => format!("hello:flood:robot:sim;udp:{FLOOD_TOKEN};"),
                 _ => String::new(),
             };
             c.send(hello.as_bytes(), counts);
@@ -308,6 +330,24 @@ fn attack_loop(
                 // once the server has closed it.
                 AttackKind::NonReader => c.send(&b"ping:1;".repeat(20), counts),
                 AttackKind::JunkFlood => c.send(&junk, counts) && c.drain(),
+                AttackKind::DatagramFlood => {
+                    if let Some(udp) = &udp {
+                        let t = unix_now();
+                        let (s, co) = (std::f64::consts::PI * t).sin_cos();
+                        let pi = std::f64::consts::PI;
+                        for k in 0..16u64 {
+                            let envelope = if k % 2 == 0 {
+                                format!("dgram:{FLOOD_TOKEN};{t}:1e300:0:0:3.14;")
+                            } else {
+                                format!("dgram:{:032x};{t}:{co}:{}:{s}:{};", tick * 16 + k, -pi * s, pi * co)
+                            };
+                            if udp.send(envelope.as_bytes()).is_ok() {
+                                counts.bytes.fetch_add(envelope.len() as u64, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                    c.drain()
+                }
                 AttackKind::NameInUse => {
                     let t = unix_now();
                     let phi = std::f64::consts::PI * t + std::f64::consts::PI;
@@ -339,11 +379,13 @@ fn attack_loop(
         // The flood offers 16 kB a millisecond (16 MB/s, 64 000 lines a
         // second, 32 times the server's budget) without spinning a core,
         // which on a small machine would starve everyone, attack or not.
-        std::thread::sleep(Duration::from_millis(if kind == AttackKind::JunkFlood {
-            1
-        } else {
-            10
-        }));
+        std::thread::sleep(Duration::from_millis(
+            if matches!(kind, AttackKind::JunkFlood | AttackKind::DatagramFlood) {
+                1
+            } else {
+                10
+            },
+        ));
     }
 }
 

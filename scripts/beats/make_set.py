@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -70,6 +70,55 @@ HELDOUT = [
     ("ho-merengue-148", "Merengue", 4, 148, 20, True, "jump", 124),
     ("ho-countryswing-136", "CountrySwing", 4, 136, 20, True, "jump", 125),
     ("ho-zydeco-144", "Zydeco", 4, 144, 20, True, "rubato", 126),
+]
+
+# A second round (issue 17, after the first held-out scoring): `dev2`, new
+# styles the tracker is tuned on next, weighted to what the first held-out
+# set found hard (fast songs, drum-free ballads, the bars through ramps and
+# jumps); `heldout2`, styles in neither dev set nor the first held-out one,
+# generated before the tuning and scored once, after it.
+DEV2 = [
+    ("d2-bebop-208", "Bebop", 4, 208, 24, True, "const", 201),
+    ("d2-fastswing-196", "FastSwing", 4, 196, 24, True, "const", 202),
+    ("d2-quickstep-200", "QuickStep", 4, 200, 24, True, "const", 203),
+    ("d2-fastwaltz-190", "FastWaltz", 3, 190, 24, True, "const", 204),
+    ("d2-spiritual-70", "Spiritual", 4, 70, 10, False, "const", 205),
+    ("d2-stringballad-62", "StringBallad", 4, 62, 10, False, "const", 206),
+    ("d2-guitarballad-68", "GuitarBallad", 4, 68, 10, False, "const", 207),
+    ("d2-rockwaltz-120", "RockWaltz", 3, 120, 20, True, "ramp", 208),
+    ("d2-bolero-100", "Bolero", 4, 100, 16, True, "jump", 209),
+    ("d2-chacha-118", "ChaCha", 4, 118, 16, True, "ramp", 210),
+    ("d2-jive-170", "Jive", 4, 170, 24, True, "jump", 211),
+    ("d2-latinwaltz-140", "LatinWaltz", 3, 140, 20, True, "rubato", 212),
+    ("d2-mellowjazz-92", "MellowJazz", 4, 92, 12, True, "rubato", 213),
+    ("d2-twist-150", "Twist", 4, 150, 20, True, "const", 214),
+]
+
+HELDOUT2 = [
+    ("h2-beguine-128", "Beguine", 4, 128, 16, True, "const", 301),
+    ("h2-mambo-186", "Mambo", 4, 186, 24, True, "const", 302),
+    ("h2-charleston-210", "Charleston", 4, 210, 24, True, "const", 303),
+    ("h2-ragtime-98", "RagTime", 4, 98, 16, True, "const", 304),
+    ("h2-dixie-180", "Dixie", 4, 180, 24, True, "const", 305),
+    ("h2-bluegrass-164", "BlueGrass", 4, 164, 24, True, "const", 306),
+    ("h2-folkrock-116", "FolkRock", 4, 116, 16, True, "const", 307),
+    ("h2-jazzrock-134", "JazzRock", 4, 134, 16, True, "const", 308),
+    ("h2-showtune-108", "ShowTune", 4, 108, 16, True, "const", 309),
+    ("h2-slowblues-66", "SlowBlues", 4, 66, 10, True, "const", 310),
+    ("h2-son-102", "Son", 4, 102, 16, True, "const", 311),
+    ("h2-trance-138", "Trance", 4, 138, 16, True, "const", 312),
+    ("h2-strut-96", "Strut", 4, 96, 16, True, "const", 313),
+    ("h2-westernswing-158", "WesternSwing", 4, 158, 20, True, "const", 314),
+    ("h2-modernjazzwaltz-156", "ModernJazzWaltz", 3, 156, 24, True, "const", 315),
+    ("h2-broadwaywaltz-112", "BroadwayWaltz", 3, 112, 20, True, "const", 316),
+    ("h2-lullaby-72", "Lullaby", 4, 72, 10, False, "const", 317),
+    ("h2-slowcountry-78", "SlowCountry", 4, 78, 12, False, "const", 318),
+    ("h2-arpeggiowaltz-126", "ArpeggioWaltz", 3, 126, 20, False, "const", 319),
+    ("h2-easyswing-124", "EasySwing", 4, 124, 16, True, "rubato", 320),
+    ("h2-countryblues-88", "CountryBlues", 4, 88, 12, True, "rubato", 321),
+    ("h2-softshoe-112", "Softshoe", 4, 112, 16, False, "rubato", 322),
+    ("h2-hillcountry-120", "HillCountry", 4, 120, 16, True, "ramp", 323),
+    ("h2-rb-94", "R&B", 4, 94, 16, True, "jump", 324),
 ]
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
@@ -167,11 +216,11 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT}
-    for which in (["dev", "heldout"] if a.set == "all" else [a.set]):
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2}
+    for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             render(song, os.path.join(a.out, which), a.rate)
             print("%s/%s" % (which, song[0]), flush=True)

@@ -15,6 +15,14 @@ use crate::sync::{group_mean, plausible, Contribution, MeanRule, Prediction, Tim
 /// The default for [`QuorumTable::silence_s`]: a dozen send intervals at 50 Hz.
 pub const DEFAULT_SILENCE_S: f64 = 0.25;
 
+/// Messages one connection's token may bring by datagram a second at
+/// most, sustained and in one burst, as many as the server reads from a
+/// connection (`server::MESSAGE_BUDGET_PER_S`): an honest robot sends a
+/// hundred (its states and cycles at 50 Hz). Past it they are dropped
+/// unread, so a participant, admitted or not, that floods its datagrams
+/// costs the server a lookup each and the others nothing.
+pub const DATAGRAM_BUDGET_PER_S: f64 = 2000.0;
+
 /// One connection's participant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Participant {
@@ -63,6 +71,11 @@ pub struct Participant {
     /// means go back there (the way its states come), else on the
     /// connection.
     pub datagram_from: Option<SocketAddr>,
+    /// Its budget of messages by datagram ([`DATAGRAM_BUDGET_PER_S`], a
+    /// token bucket): what is left, and when it was last spent.
+    datagram_budget: (f64, f64),
+    /// Messages by datagram dropped past that budget.
+    pub datagrams_over_budget: u64,
 }
 
 impl Participant {
@@ -330,6 +343,8 @@ impl QuorumTable {
                 name_taken: false,
                 datagram_token: None,
                 datagram_from: None,
+                datagram_budget: (DATAGRAM_BUDGET_PER_S, f64::NEG_INFINITY),
+                datagrams_over_budget: 0,
             },
         );
     }
@@ -372,6 +387,15 @@ impl QuorumTable {
         now: f64,
     ) -> Option<(u64, Action)> {
         let id = *self.datagram_tokens.get(token)?;
+        let p = self.participants.get_mut(&id)?;
+        let (left, at) = p.datagram_budget;
+        let left = (left + (now - at).max(0.0) * DATAGRAM_BUDGET_PER_S).min(DATAGRAM_BUDGET_PER_S);
+        if left < 1.0 {
+            p.datagram_budget = (left, now);
+            p.datagrams_over_budget += 1;
+            return Some((id, Action::None));
+        }
+        p.datagram_budget = (left - 1.0, now);
         if !crate::protocol::datagram::travels_by_datagram(&message) {
             let text = "only states and cycles travel by datagram: the rest goes on the connection".into();
             return Some((
@@ -1700,6 +1724,44 @@ mod tests {
             ),
             Action::Reply(Message::Error { .. })
         ));
+    }
+
+    /// A connection's datagrams are read at its budget and no faster: ten
+    /// thousand in a second cost it all but a burst and a second's worth;
+    /// another connection's meanwhile count, every one.
+    #[test]
+    fn a_flood_of_datagrams_is_read_at_its_connection_s_budget() {
+        let mut q = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);
+        let a: SocketAddr = "10.0.0.7:4000".parse().expect("addr");
+        let (flood, honest) = ("ab12".repeat(8), "cd34".repeat(8));
+        for (id, token) in [(1, &flood), (2, &honest)] {
+            q.connect(id);
+            q.handle(
+                id,
+                Message::Hello {
+                    name: format!("r{id}"),
+                    role: Role::Robot,
+                    drives: Drives::Sim,
+                },
+                20.0,
+            );
+            q.handle(id, Message::Udp { token: token.clone() }, 20.0);
+        }
+        for k in 0..10_000 {
+            let now = 20.0 + f64::from(k) * 1e-4;
+            q.handle_datagram(&flood, a, state(now, 1.0, 0.0), now);
+            if k % 200 == 0 {
+                q.handle_datagram(&honest, a, state(now, 1.0, 0.0), now);
+            }
+        }
+        let over = |id| q.participant(id).map(|p| p.datagrams_over_budget);
+        let read = 10_000 - over(1).expect("r1");
+        let budget = 2.0 * DATAGRAM_BUDGET_PER_S;
+        assert!(
+            f64::from(read as u32) <= budget + 1.0 && f64::from(read as u32) > 0.95 * budget,
+            "{read} read of a budget of {budget}"
+        );
+        assert_eq!(over(2), Some(0));
     }
 
     /// On a show with a key, a token said before the proof is refused, and

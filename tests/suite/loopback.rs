@@ -990,6 +990,7 @@ fn hostile_clients_move_no_honest_robot() {
         Attack::start(sock, AttackKind::NonReader, 3, "r1").expect("attack"),
         Attack::start(sock, AttackKind::JunkFlood, 1, "r1").expect("attack"),
         Attack::start(sock, AttackKind::NameInUse, 1, "r1").expect("attack"),
+        Attack::start(sock, AttackKind::DatagramFlood, 1, "r1").expect("attack"),
     ];
     std::thread::sleep(Duration::from_secs(10));
     let rss_kib = resident_kib(server.0.id()).expect("the server's memory");
@@ -1003,6 +1004,12 @@ fn hostile_clients_move_no_honest_robot() {
         attacks[1].counts.bytes.load(Relaxed) as f64 / 1048576.0,
         rss_kib as f64 / 1024.0
     );
+    let flooded = attacks[3].counts.bytes.load(Relaxed);
+    eprintln!(
+        "FIGURE hostile: {:.1} MiB of datagrams sent",
+        flooded as f64 / 1048576.0
+    );
+    assert!(flooded > 1 << 20, "the datagram flood sent only {flooded} bytes");
     assert!(closed >= 6, "only {closed} of 6 slowloris clients were closed in 10 s");
     assert!(
         non_readers_closed >= 3,

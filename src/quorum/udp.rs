@@ -1,0 +1,123 @@
+//! The datagram transport of the quorum server: its UDP port, of the
+//! number of its TCP port (`protocol::datagram`). It answers clock pings,
+//! hands every envelope's states and cycles to the table as if they came on
+//! the connection that holds its token, and sends the means back to those
+//! whose states come this way.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::server::Shared;
+use super::table::Action;
+use crate::clock::unix_now;
+use crate::protocol::Message;
+
+/// The kernel's buffers of the datagram socket, each way (Linux doubles
+/// them): a tick's means to 5 000 robots take about 1 MB.
+pub(super) const BUFFER_BYTES: usize = 4 << 20;
+
+/// Datagrams read before the table is locked once for all of them.
+const BATCH: usize = 64;
+
+/// The server's UDP port (`protocol::datagram`): every `uping` answered at
+/// once with the server's clock; every envelope's states and cycles applied
+/// as if they came on the connection that holds its token, read in batches
+/// of [`BATCH`] under one lock of the table. Anything else, and
+/// anything from an address past its budget, is dropped unanswered.
+pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>) {
+    use crate::protocol::datagram;
+    let mut buf = vec![0u8; datagram::MAX_ENVELOPE_LEN + 1];
+    let mut limit = datagram::SourceLimit::default();
+    // The messages of a batch: (token, from, message), and the tokens' text.
+    let mut batch: Vec<(std::ops::Range<usize>, std::net::SocketAddr, Message)> = Vec::new();
+    let mut tokens = String::new();
+    let mut replies: Vec<(u64, Message)> = Vec::new();
+    loop {
+        if let Err(e) = socket.readable().await {
+            tracing::debug!("datagram socket: {e}");
+            tokio::time::sleep(Duration::from_millis(1)).await;
+            continue;
+        }
+        batch.clear();
+        tokens.clear();
+        for _ in 0..BATCH {
+            let (n, from) = match socket.try_recv_from(&mut buf) {
+                Ok(r) => r,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) => {
+                    // An ICMP "unreachable" from an earlier answer, and the
+                    // like; a pause, so that an error that persists cannot
+                    // spin.
+                    tracing::debug!("datagram receive: {e}");
+                    tokio::time::sleep(Duration::from_millis(1)).await;
+                    break;
+                }
+            };
+            let now = unix_now();
+            if !limit.allow(from.ip(), now) {
+                if limit.refused.is_power_of_two() {
+                    tracing::warn!(%from, refused = limit.refused, "datagrams past an address's budget: dropped");
+                }
+                continue;
+            }
+            let bytes = &buf[..n];
+            if let Some((token, body)) = datagram::open(bytes) {
+                let at = tokens.len();
+                tokens.push_str(token);
+                let range = at..tokens.len();
+                datagram::each_message(body, crate::protocol::MAX_MESSAGE_LEN, |m| match m {
+                    Ok(m) => batch.push((range.clone(), from, m)),
+                    Err(e) => tracing::debug!(%from, "dropped a bad message in a datagram: {e}"),
+                });
+            } else if let Some(reply) = datagram::answer(bytes, now) {
+                if let Err(e) = socket.try_send_to(&reply, from) {
+                    tracing::debug!(%from, "datagram answer: {e}");
+                }
+            }
+        }
+        if batch.is_empty() {
+            continue;
+        }
+        let now = unix_now();
+        {
+            let mut table = shared.table();
+            for (token, from, m) in batch.drain(..) {
+                if let Some((id, Action::Reply(r) | Action::Stop(r))) =
+                    table.handle_datagram(&tokens[token], from, m, now)
+                {
+                    replies.push((id, r));
+                }
+            }
+        }
+        if !replies.is_empty() {
+            let queues = shared.replies.lock().unwrap_or_else(|e| e.into_inner());
+            for (id, r) in replies.drain(..) {
+                // Never waited on: a full queue loses the answer, not time.
+                if let Some(q) = queues.get(&id) {
+                    let _ = q.try_send(r);
+                }
+            }
+        }
+    }
+}
+
+/// One datagram of `body` (the mean and what rides with it) to each
+/// receiver, in an envelope with its token, none waited on: a full buffer
+/// loses that robot this tick's mean, as a slow connection skips to the
+/// newest.
+pub(super) async fn send_means(
+    socket: &tokio::net::UdpSocket,
+    receivers: &[(u64, std::net::SocketAddr, Arc<str>)],
+    body: &[u8],
+    envelope: &mut Vec<u8>,
+) {
+    for (k, (_, to, token)) in receivers.iter().enumerate() {
+        crate::protocol::datagram::seal(token, body, envelope);
+        if let Err(e) = socket.try_send_to(envelope, *to) {
+            tracing::trace!(%to, "datagram mean: {e}");
+        }
+        if k % 512 == 511 {
+            tokio::task::yield_now().await;
+        }
+    }
+}

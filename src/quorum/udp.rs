@@ -19,6 +19,9 @@ pub(super) const BUFFER_BYTES: usize = 4 << 20;
 /// Datagrams read before the table is locked once for all of them.
 const BATCH: usize = 64;
 
+/// Messages an envelope may hold (a state and a cycle, and room to spare).
+pub const MAX_ENVELOPE_MESSAGES: usize = 4;
+
 /// The server's UDP port (`protocol::datagram`): every `uping` answered at
 /// once with the server's clock; every envelope's states and cycles applied
 /// as if they came on the connection that holds its token, read in batches
@@ -62,6 +65,12 @@ pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared
             }
             let bytes = &buf[..n];
             if let Some((token, body)) = datagram::open(bytes) {
+                // An honest envelope holds a state and a cycle: one that
+                // holds more is dropped unparsed, so a stranger's costs
+                // what its token's lookup does, not a page of parsing.
+                if body.iter().filter(|&&b| b == b';').count() > MAX_ENVELOPE_MESSAGES {
+                    continue;
+                }
                 let at = tokens.len();
                 tokens.push_str(token);
                 let range = at..tokens.len();

@@ -483,6 +483,12 @@ fn means_go_back_the_way_the_states_come() {
         .expect("hello");
     let said = read_until(&mut thief, "error:", Duration::from_secs(5));
     assert!(said.contains("another connection's"), "{said}");
+    // An envelope of more than four messages is not even read: its hello
+    // is not answered.
+    udp.send(format!("dgram:{token};hello:other:leader:sim;1:1:0:0:3;1:1:0:0:3;1:1:0:0:3;1:1:0:0:3;").as_bytes())
+        .expect("send");
+    let said = read_until(&mut tcp, "error:", Duration::from_millis(500));
+    assert!(!said.contains("error:"), "an envelope of five was read: {said}");
     // A hello by datagram is refused, and said so on the connection.
     udp.send(format!("dgram:{token};hello:other:leader:sim;").as_bytes())
         .expect("send");

@@ -816,6 +816,12 @@ impl Ended {
 /// and with them its means.
 pub const MEANS_WAIT_S: f64 = 1.0;
 
+/// Given up on, the datagrams are tried again this long after (s,
+/// monotonic) if the pings get through by then: a network that dropped
+/// UDP for a while (a Wi-Fi access point's hiccup) does not keep the
+/// states on the connection for the rest of the show.
+pub const DATAGRAM_RETRY_S: f64 = 5.0;
+
 /// How a connection's states travel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum StatesPath {
@@ -827,8 +833,8 @@ enum StatesPath {
     /// By datagram, their means back so; the last came then (or the path
     /// opened).
     Datagram(tokio::time::Instant),
-    /// Given up on: the means stopped coming by datagram.
-    GivenUp,
+    /// Given up on then: the means stopped coming by datagram.
+    GivenUp(tokio::time::Instant),
 }
 
 /// Datagrams to the server's UDP port of the same number
@@ -1080,7 +1086,14 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                             tracing::warn!(
                                 "no mean by datagram in {MEANS_WAIT_S} s: states and means back on the connection"
                             );
-                            d.states = StatesPath::GivenUp;
+                            d.states = StatesPath::GivenUp(tokio::time::Instant::now());
+                        }
+                    }
+                    if let StatesPath::GivenUp(since) = d.states {
+                        let pongs_back = d.last_answer.elapsed() < Duration::from_secs_f64(0.5);
+                        if since.elapsed() > Duration::from_secs_f64(DATAGRAM_RETRY_S) && pongs_back {
+                            tracing::info!("datagrams get through again: asking for states and means by datagram");
+                            d.states = StatesPath::Stream;
                         }
                     }
                     if d.last_answer.elapsed() > Duration::from_secs_f64(PONG_WAIT_S) {

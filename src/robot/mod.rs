@@ -23,6 +23,6 @@ pub mod trace;
 
 pub use agent::{
     run, run_dancing, run_music_leader, run_music_leader_following_cues, run_music_leader_live, run_music_leader_on,
-    BrokenDance, Dancer, RobotConfig, RunSummary, MEANS_WAIT_S,
+    BrokenDance, Dancer, RobotConfig, RunSummary, DATAGRAM_RETRY_S, MEANS_WAIT_S,
 };
 pub use core::{join_target, loop_gain, AgentCore, Backoff, StepOutcome};

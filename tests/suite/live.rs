@@ -203,17 +203,18 @@ fn the_watcher_measures_its_clock_and_reads_phases_on_the_servers() {
 /// An agent sends its states by datagram once the server answers its
 /// datagram pings, and its means come back so; when the network then
 /// drops every datagram, within `MEANS_WAIT_S` its states and means are
-/// back on the connection, and it stays coupled.
+/// back on the connection, and it stays coupled; once datagrams get
+/// through again, `DATAGRAM_RETRY_S` after it gave up they are used again.
 #[test]
 fn an_agent_s_states_go_by_datagram_and_back_on_the_connection_when_udp_is_blocked() {
-    use chorus::robot::{RobotConfig, MEANS_WAIT_S};
+    use chorus::robot::{RobotConfig, DATAGRAM_RETRY_S, MEANS_WAIT_S};
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
     let link = ImpairedLink::start(server.addr).expect("link");
     let config = RobotConfig {
         server: link.addr.to_string(),
         name: "dg".into(),
         period_s: 2.0,
-        duration_s: Some(8.0),
+        duration_s: Some(14.0),
         ..RobotConfig::default()
     };
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -223,13 +224,24 @@ fn an_agent_s_states_go_by_datagram_and_back_on_the_connection_when_udp_is_block
         udp_blocked: true,
         ..Conditions::default()
     });
+    std::thread::sleep(Duration::from_secs(3));
+    link.set(Conditions::default());
     let summary = agent.join().expect("the agent ran").expect("the agent ran");
     eprintln!("{summary:?}");
     // Four seconds of means by datagram at 50 Hz, then, after the wait,
-    // three on the connection (a few came there before the switch).
-    let blocked_s = 4.0 - MEANS_WAIT_S;
-    assert!(summary.means_by_datagram as f64 >= 0.5 * 50.0 * 4.0, "{summary:?}");
-    assert!(summary.means_by_stream as f64 >= 0.5 * 50.0 * blocked_s, "{summary:?}");
+    // the connection's until the retry (a few came there before the
+    // switch), then datagrams again: more than the first four seconds
+    // could bring.
+    let on_stream_s = DATAGRAM_RETRY_S;
+    let again_s = 14.0 - 4.0 - MEANS_WAIT_S - DATAGRAM_RETRY_S;
+    assert!(
+        summary.means_by_datagram as f64 >= 50.0 * 4.0 + 0.5 * 50.0 * again_s,
+        "datagrams not taken up again: {summary:?}"
+    );
+    assert!(
+        summary.means_by_stream as f64 >= 0.5 * 50.0 * on_stream_s,
+        "{summary:?}"
+    );
     assert!(
         summary.coupled_steps as f64 >= 0.7 * summary.steps as f64,
         "coupled too little: {summary:?}"

@@ -177,6 +177,8 @@ struct Link {
     cycle: Option<CycleMsg>,
     /// The group's cycle, as the server relays it.
     group_cycle: Option<CycleMsg>,
+    /// The server's clock when it arrived.
+    group_cycle_received: f64,
     /// Where the show stands, once the operator has cued it (kept through
     /// a lost connection: a robot does not start dancing because the
     /// server went away).
@@ -185,6 +187,20 @@ struct Link {
     telemetry: Option<crate::protocol::Telemetry>,
     /// Until when the operator asked this robot to show itself (server time).
     blink_until: Option<f64>,
+}
+
+/// Means (and cycles) come by datagram out of order: one older than the
+/// one held is not taken, unless nothing newer has been taken for this
+/// long (s, server clock): then it is the server's clock that went back
+/// (stepped by NTP, say), and it is taken, so that the robot is uncoupled
+/// for this long at most, not until the clock catches up.
+pub const REORDER_WINDOW_S: f64 = 0.5;
+
+/// Whether something stamped `time`, arriving at `now`, replaces what is
+/// held (stamped `held`, received at `received`): it is newer, or the held
+/// one has been kept past [`REORDER_WINDOW_S`].
+fn takes_over(time: f64, held: Option<f64>, received: f64, now: f64) -> bool {
+    held.is_none_or(|h| time > h || now - received > REORDER_WINDOW_S)
 }
 
 impl Link {
@@ -939,19 +955,24 @@ impl Broadcasts {
             return Some(Ended::lost("emergency stop"));
         }
         // Datagrams come out of order: an older mean or cycle than the one
-        // held is not taken (a new session starts with none).
+        // held is not taken (`takes_over`; a new session starts with none).
+        let now = shared.server_now();
         if let Some(m) = self.mean {
-            let now = shared.server_now();
             let mut link = shared.link();
-            if link.answer.is_none_or(|held| m.time > held.time) {
+            if takes_over(m.time, link.answer.map(|a| a.time), link.answer_received, now) {
                 link.answer = Some(m);
                 link.answer_received = now;
             }
         }
         if let Some(c) = self.cycle {
             let mut link = shared.link();
-            if link.group_cycle.is_none_or(|held| c.time >= held.time) {
+            let held = link.group_cycle.map(|g| g.time);
+            if held == Some(c.time) {
+                // The same report relayed again: still the newest.
+                link.group_cycle_received = now;
+            } else if takes_over(c.time, held, link.group_cycle_received, now) {
                 link.group_cycle = Some(c);
+                link.group_cycle_received = now;
             }
         }
         if self.show.is_some() {
@@ -1235,5 +1256,29 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A late datagram's older mean does not replace a newer one; a newer
+    /// one always does; and an older one does once nothing newer has come
+    /// for `REORDER_WINDOW_S` (the server's clock went back), not only when
+    /// the clock has caught up.
+    #[test]
+    fn an_older_mean_is_taken_only_once_the_newer_has_been_kept_too_long() {
+        assert!(takes_over(10.0, None, 0.0, 100.0));
+        assert!(takes_over(10.02, Some(10.0), 100.0, 100.01));
+        assert!(!takes_over(9.98, Some(10.0), 100.0, 100.01));
+        assert!(!takes_over(9.98, Some(10.0), 100.0, 100.0 + REORDER_WINDOW_S));
+        // Stepped back an hour: taken after the window.
+        assert!(takes_over(
+            10.0 - 3600.0,
+            Some(10.0),
+            100.0,
+            100.0 + REORDER_WINDOW_S + 0.01
+        ));
     }
 }

@@ -25,8 +25,7 @@ use crate::sync::clock_offset::{
 pub struct EmbeddedServer {
     /// Where it listens.
     pub addr: SocketAddr,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    _thread: crate::threads::Stopped,
 }
 
 impl EmbeddedServer {
@@ -41,62 +40,45 @@ impl EmbeddedServer {
         config
             .validate()
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-        let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = std::sync::mpsc::channel::<std::io::Result<SocketAddr>>();
-        let flag = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name("chorus-server".into())
-            .spawn(move || {
-                let rt = match tokio::runtime::Builder::new_multi_thread()
-                    .worker_threads(2)
-                    .enable_all()
-                    .build()
-                {
-                    Ok(rt) => rt,
+        let thread = crate::threads::Stopped::spawn("chorus-server".into(), move |flag| {
+            let rt = match tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            };
+            rt.block_on(async {
+                let listener = match quorum::Listeners::bind(listen).await {
+                    Ok(l) => l,
                     Err(e) => {
-                        let _ = tx.send(Err(e));
+                        let _ = tx.send(Err(std::io::Error::new(
+                            e.kind(),
+                            format!("listening on {listen}: {e}"),
+                        )));
                         return;
                     }
                 };
-                rt.block_on(async {
-                    let listener = match quorum::Listeners::bind(listen).await {
-                        Ok(l) => l,
-                        Err(e) => {
-                            let _ = tx.send(Err(std::io::Error::new(
-                                e.kind(),
-                                format!("listening on {listen}: {e}"),
-                            )));
-                            return;
-                        }
-                    };
-                    let _ = tx.send(listener.local_addr());
-                    let until_stopped = async {
-                        while !flag.load(Ordering::Relaxed) {
-                            tokio::time::sleep(Duration::from_millis(50)).await;
-                        }
-                    };
-                    if let Err(e) = quorum::run(listener, config, until_stopped).await {
-                        tracing::error!("embedded server: {e}");
+                let _ = tx.send(listener.local_addr());
+                let until_stopped = async {
+                    while !flag.load(Ordering::Relaxed) {
+                        tokio::time::sleep(Duration::from_millis(50)).await;
                     }
-                });
-            })?;
+                };
+                if let Err(e) = quorum::run(listener, config, until_stopped).await {
+                    tracing::error!("embedded server: {e}");
+                }
+            });
+        })?;
         let addr = rx
             .recv()
             .map_err(|_| std::io::Error::other("the embedded server thread ended before it listened"))??;
-        Ok(Self {
-            addr,
-            stop,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for EmbeddedServer {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        Ok(Self { addr, _thread: thread })
     }
 }
 

@@ -1,5 +1,6 @@
 //! A thread with a stop flag, stopped and joined when dropped: the probes
-//! and attacks of `hostile`, the studio watcher's datagram pings.
+//! and attacks of `hostile`, the studio watcher's datagram pings, the
+//! embedded server.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

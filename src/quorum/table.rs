@@ -313,9 +313,12 @@ impl QuorumTable {
     /// participant, or one without the key that watches where observers are
     /// allowed.
     pub fn receives(&self, id: u64) -> bool {
-        self.participants
-            .get(&id)
-            .is_some_and(|p| p.admitted || (p.watching && self.admission.as_ref().is_some_and(|a| a.allow_observers)))
+        self.participants.get(&id).is_some_and(|p| self.sends_to(p))
+    }
+
+    /// [`Self::receives`], for a participant in hand.
+    fn sends_to(&self, p: &Participant) -> bool {
+        p.admitted || (p.watching && self.admission.as_ref().is_some_and(|a| a.allow_observers))
     }
 
     /// A new connection with server id `id`.
@@ -421,7 +424,7 @@ impl QuorumTable {
     pub fn datagram_receivers(&self) -> Vec<(u64, SocketAddr, Arc<str>)> {
         self.participants
             .iter()
-            .filter(|&(&id, _)| self.receives(id))
+            .filter(|(_, p)| self.sends_to(p))
             .filter_map(|(&id, p)| Some((id, p.datagram_from?, p.datagram_token.clone()?)))
             .collect()
     }

@@ -158,7 +158,7 @@ pub struct RunSummary {
     /// The operator who stopped the show with an emergency stop, if one
     /// ended the run.
     pub halted_by: Option<String>,
-    /// Means received by datagram, and on the connection.
+    /// Means received by datagram.
     pub means_by_datagram: u64,
     /// Means received on the connection.
     pub means_by_stream: u64,

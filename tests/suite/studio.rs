@@ -779,15 +779,35 @@ fn phases_are_read_on_the_servers_clock() {
 /// playhead (5 s) makes the beat there a downbeat, every fourth beat either
 /// side too; the correction is an edit of the dance, saved in its music
 /// section, shown on the strip, and undone like any other.
-#[test]
-fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
+/// The author's panel on a new dance saved in a temporary folder (`name`),
+/// with the paused demo music: the harness, the folder and the dance's
+/// file.
+fn grid_harness(name: &str) -> (Harness<'static, Studio>, std::path::PathBuf, std::path::PathBuf) {
     use chorus::choreo::edit::Document;
-    let dir = temp_dir("grid");
+    let dir = temp_dir(name);
     let path = dir.join("dance.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
     let doc = Document::open(&path).expect("open");
     let mut h = author_harness(doc, Some(paused_music()));
     h.run();
+    (h, dir, path)
+}
+
+/// The beat grid the dance holds (a correction by hand).
+fn dance_grid(h: &mut Harness<'static, Studio>) -> chorus::choreo::BeatGrid {
+    h.state_mut()
+        .author()
+        .doc
+        .dance()
+        .music
+        .as_ref()
+        .and_then(|m| m.grid.clone())
+        .expect("a grid in the dance")
+}
+
+#[test]
+fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
+    let (mut h, dir, path) = grid_harness("grid");
     h.get_by_label("beats: 120.0 BPM from the dance");
     // The demo grid: 120 BPM from 0 s, bars from 0 s. Bar 1 a beat later.
     h.state_mut().music().expect("music").transport().seek(5.5);
@@ -795,15 +815,7 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     h.get_by_label("Bar 1 here").click();
     h.run();
     h.get_by_label("bar 1 at 5.50 s");
-    let grid = h
-        .state_mut()
-        .author()
-        .doc
-        .dance()
-        .music
-        .as_ref()
-        .and_then(|m| m.grid.clone())
-        .expect("a grid in the dance");
+    let grid = dance_grid(&mut h);
     assert!(
         grid.downbeats.contains(&5.5) && grid.downbeats.contains(&1.5),
         "{:?}",
@@ -830,31 +842,15 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
 /// the dance.
 #[test]
 fn the_grid_is_tapped_and_a_beat_dragged_along_the_strip() {
-    use chorus::choreo::edit::Document;
     use chorus::music::grid::nearest;
-    let dir = temp_dir("tap");
-    let path = dir.join("dance.ron");
-    Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
-    let doc = Document::open(&path).expect("open");
-    let mut h = author_harness(doc, Some(paused_music()));
-    h.run();
+    let (mut h, dir, path) = grid_harness("tap");
     for t in [2.0, 2.6, 3.2, 3.8] {
         h.state_mut().music().expect("music").transport().seek(t);
         h.run();
         h.get_by_label("Tap").click();
         h.run();
     }
-    let grid_now = |h: &mut Harness<'static, Studio>| {
-        h.state_mut()
-            .author()
-            .doc
-            .dance()
-            .music
-            .as_ref()
-            .and_then(|m| m.grid.clone())
-            .expect("a grid in the dance")
-    };
-    let tapped = grid_now(&mut h);
+    let tapped = dance_grid(&mut h);
     let at = |g: &chorus::choreo::BeatGrid, t: f64| nearest(&g.beats, t).expect("a beat");
     let i = at(&tapped, 3.2);
     for (k, want) in [(i - 2, 2.0), (i - 1, 2.6), (i, 3.2), (i + 1, 3.8), (i + 2, 4.4)] {
@@ -886,7 +882,7 @@ fn the_grid_is_tapped_and_a_beat_dragged_along_the_strip() {
     h.run();
     h.event(egui::Event::ModifiersChanged(egui::Modifiers::NONE));
     h.run();
-    let moved = grid_now(&mut h);
+    let moved = dance_grid(&mut h);
     let pixel_s = duration / f64::from(strip.width());
     assert!(
         (moved.beats[i] - 3.35).abs() <= pixel_s,

@@ -23,6 +23,8 @@
 //! * [`plot`]: PNG figures of a run (spread over time, sweeps).
 //! * [`hostile`]: hostile load on a server and honest probes that measure
 //!   it (`chorus bench hostile`, the security tests).
+//! * [`udp_batch`]: many datagrams to a system call (`sendmmsg`,
+//!   `recvmmsg`), for the datagram transport and the load generator.
 
 // `!(a <= b)` is how this crate says "not known to be within": it is true
 // for NaN, which a plain `a > b` would let through. Deliberate everywhere.
@@ -48,3 +50,4 @@ pub mod studio;
 pub mod swarm;
 pub mod sync;
 mod threads;
+pub mod udp_batch;

@@ -45,6 +45,12 @@ pub struct ServerLoadArgs {
     /// the server's UDP port answers.
     #[arg(long, value_delimiter = ',', default_value = "stream,datagram")]
     transports: Vec<Transport>,
+    /// Robots that share one UDP socket on the datagram transport (1: each
+    /// its own, as on a network). The server sends each robot its own
+    /// datagram either way; sharing spares the generator, on the server's
+    /// cores, a socket's wake-up per datagram.
+    #[arg(long, default_value_t = 1)]
+    robots_per_socket: usize,
     /// Also measure mosquitto (Debian's `mosquitto`, started here) with an
     /// aggregator client, by the same generator.
     #[arg(long)]
@@ -291,6 +297,7 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
             mean_rate_hz: 50.0,
             warmup_s: a.warmup,
             measure_s: a.seconds,
+            robots_per_socket: a.robots_per_socket,
         };
         let mut runs = Vec::new();
         for &transport in &a.transports {

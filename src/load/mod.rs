@@ -124,6 +124,11 @@ pub struct LoadConfig {
     pub warmup_s: f64,
     /// Seconds measured.
     pub measure_s: f64,
+    /// Robots that share one UDP socket when their states go by datagram
+    /// (1: each its own, as robots on a network are). The server sends
+    /// each robot its own datagram either way; sharing spares the
+    /// generator, on the server's cores, a socket's wake-up per datagram.
+    pub robots_per_socket: usize,
 }
 
 /// What one load measured.
@@ -137,6 +142,8 @@ pub struct LoadFigures {
     pub seconds: f64,
     /// Means received over them.
     pub answers: u64,
+    /// Of those, the means that came by datagram.
+    pub answers_by_datagram: u64,
     /// Means due over them (robots × mean rate × seconds).
     pub answers_due: f64,
     /// The fewest and the most means a second one robot received.
@@ -151,6 +158,7 @@ pub struct LoadFigures {
 struct Shared {
     ages: AgeHistogram,
     answers: Vec<AtomicU64>,
+    answers_by_datagram: AtomicU64,
     measuring: AtomicBool,
     stop: AtomicBool,
     sent: AtomicU64,
@@ -193,6 +201,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
     let shared = Arc::new(Shared {
         ages: AgeHistogram::default(),
         answers: (0..config.robots).map(|_| AtomicU64::new(0)).collect(),
+        answers_by_datagram: AtomicU64::new(0),
         measuring: AtomicBool::new(false),
         stop: AtomicBool::new(false),
         sent: AtomicU64::new(0),
@@ -241,6 +250,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
         connected,
         seconds,
         answers: shared.ages.count(),
+        answers_by_datagram: shared.answers_by_datagram.load(Ordering::Relaxed),
         answers_due: connected as f64 * config.mean_rate_hz * seconds,
         per_robot_hz: (
             per_robot.iter().copied().fold(f64::INFINITY, f64::min),
@@ -268,6 +278,9 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
         Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::Mqtt(a) => a,
     };
     let mut writers: Vec<(usize, StateWriter)> = Vec::with_capacity(config.robots);
+    // The datagram sockets, one to each group of robots_per_socket robots.
+    let per_socket = config.robots_per_socket.max(1);
+    let mut sockets: HashMap<usize, Arc<tokio::net::UdpSocket>> = HashMap::new();
     for chunk_start in (0..config.robots).step_by(CONNECTING_AT_ONCE) {
         let chunk_end = (chunk_start + CONNECTING_AT_ONCE).min(config.robots);
         let tries = (chunk_start..chunk_end).map(|i| async move {
@@ -303,16 +316,23 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
                     StateWriter::Stream(wr)
                 }
                 Target::ChorusDatagrams(_) => {
-                    let Ok(udp) = datagram_socket(addr).await else {
-                        continue;
+                    let socket = match sockets.get(&(i / per_socket)) {
+                        Some(socket) => socket.clone(),
+                        None => {
+                            let Ok(udp) = tokio::net::UdpSocket::bind((addr.ip(), 0)).await else {
+                                continue;
+                            };
+                            let udp = Arc::new(udp);
+                            tokio::spawn(read_datagram_means(udp.clone(), s.clone()));
+                            sockets.insert(i / per_socket, udp.clone());
+                            udp
+                        }
                     };
-                    let udp = Arc::new(udp);
                     // The connection stays open (its means count until the
                     // server sends them by datagram).
-                    tokio::spawn(read_means(rd, s.clone(), i));
-                    tokio::spawn(read_datagram_means(udp.clone(), s, i));
+                    tokio::spawn(read_means(rd, s, i));
                     StateWriter::Datagram {
-                        socket: udp,
+                        socket,
                         token,
                         _connection: wr,
                     }
@@ -352,18 +372,12 @@ async fn futures_join_all<T: Send + 'static>(
     out
 }
 
-/// A UDP socket on loopback connected to `server`.
-async fn datagram_socket(server: SocketAddr) -> std::io::Result<tokio::net::UdpSocket> {
-    let socket = tokio::net::UdpSocket::bind((server.ip(), 0)).await?;
-    socket.connect(server).await?;
-    Ok(socket)
-}
-
 /// Where one robot's states go.
 enum StateWriter {
     /// On its connection.
     Stream(OwnedWriteHalf),
-    /// By datagram, in envelopes with its token; its connection held open.
+    /// By datagram to the server's port, in envelopes with its token, on a
+    /// socket it may share; its connection held open.
     Datagram {
         socket: Arc<tokio::net::UdpSocket>,
         token: String,
@@ -385,7 +399,12 @@ async fn write_states(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut pending: Vec<Vec<u8>> = vec![Vec::new(); batch.len()];
     let mut written: Vec<usize> = vec![0; batch.len()];
-    let mut envelope = Vec::new();
+    let server = match target {
+        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::Mqtt(a) => a,
+    };
+    // The datagrams of robots that share a socket, sent in one call.
+    let mut outbox = crate::udp_batch::Outbox::default();
+    let mut outbox_socket: Option<Arc<tokio::net::UdpSocket>> = None;
     while !shared.stop.load(Ordering::Relaxed) {
         tick.tick().await;
         let wire = Message::State(state_at(unix_now())).to_wire();
@@ -393,11 +412,12 @@ async fn write_states(
             let wr = match writer {
                 StateWriter::Stream(wr) => wr,
                 StateWriter::Datagram { socket, token, .. } => {
-                    crate::protocol::datagram::seal(token, wire.as_bytes(), &mut envelope);
-                    match socket.try_send(&envelope) {
-                        Ok(_) => shared.sent.fetch_add(1, Ordering::Relaxed),
-                        Err(_) => shared.skipped.fetch_add(1, Ordering::Relaxed),
-                    };
+                    if !outbox_socket.as_ref().is_some_and(|s| Arc::ptr_eq(s, socket)) {
+                        if let Some(s) = outbox_socket.replace(socket.clone()) {
+                            send_states(&s, &mut outbox, &shared).await;
+                        }
+                    }
+                    outbox.push(server, |b| crate::protocol::datagram::seal(token, wire.as_bytes(), b));
                     continue;
                 }
             };
@@ -419,7 +439,19 @@ async fn write_states(
                 }
             }
         }
+        if let Some(s) = &outbox_socket {
+            send_states(s, &mut outbox, &shared).await;
+        }
     }
+}
+
+/// Sends the states held in `outbox` on `socket`, counted as sent or (the
+/// kernel refused them) skipped, and empties it.
+async fn send_states(socket: &tokio::net::UdpSocket, outbox: &mut crate::udp_batch::Outbox, shared: &Shared) {
+    let sent = outbox.send(socket).await;
+    shared.sent.fetch_add(sent.sent as u64, Ordering::Relaxed);
+    shared.skipped.fetch_add(sent.lost as u64, Ordering::Relaxed);
+    outbox.clear();
 }
 
 /// One robot's reader of the server's means.
@@ -440,24 +472,44 @@ async fn read_means(mut rd: OwnedReadHalf, shared: Arc<Shared>, robot: usize) {
     }
 }
 
-/// One robot's reader of the server's means by datagram.
-async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>, robot: usize) {
-    let mut buf = vec![0u8; crate::protocol::datagram::MAX_ENVELOPE_LEN + 1];
+/// The reader of the means that come by datagram to the robots of one
+/// socket, each told by its envelope's token (a robot's number in hex).
+async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>) {
+    let mut inbox = crate::udp_batch::Inbox::new(32, crate::protocol::datagram::MAX_ENVELOPE_LEN + 1);
     while !shared.stop.load(Ordering::Relaxed) {
-        let Ok(n) = socket.recv(&mut buf).await else {
-            // Refused (the server gone): a pause, not a spin.
-            tokio::time::sleep(Duration::from_millis(10)).await;
-            continue;
+        let read = match socket.readable().await {
+            Ok(()) => inbox.recv(&socket),
+            Err(e) => Err(e),
         };
-        let now = unix_now();
-        let Some((_, body)) = crate::protocol::datagram::open(&buf[..n]) else {
-            continue;
-        };
-        crate::protocol::datagram::each_message(body, crate::protocol::MAX_SERVER_LINE_LEN, |m| {
-            if let Ok(Message::Mean(m)) = m {
-                shared.answered(robot, now - m.time);
+        match read {
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => continue,
+            Err(_) => {
+                // Refused (the server gone): a pause, not a spin.
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                continue;
             }
-        });
+        }
+        let now = unix_now();
+        for (bytes, _) in inbox.datagrams() {
+            let Some((token, body)) = crate::protocol::datagram::open(bytes) else {
+                continue;
+            };
+            let Some(robot) = usize::from_str_radix(token, 16)
+                .ok()
+                .filter(|&r| r < shared.answers.len())
+            else {
+                continue;
+            };
+            crate::protocol::datagram::each_message(body, crate::protocol::MAX_SERVER_LINE_LEN, |m| {
+                if let Ok(Message::Mean(m)) = m {
+                    if shared.measuring.load(Ordering::Relaxed) {
+                        shared.answers_by_datagram.fetch_add(1, Ordering::Relaxed);
+                    }
+                    shared.answered(robot, now - m.time);
+                }
+            });
+        }
     }
 }
 

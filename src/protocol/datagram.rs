@@ -140,11 +140,9 @@ pub fn travels_by_datagram(m: &Message) -> bool {
     matches!(m, Message::State(_) | Message::Cycle(_))
 }
 
-/// Writes into `out` (emptied first) the envelope for the connection that
-/// holds `token`: `dgram:TOKEN;` and then `body`, its messages as they go
-/// on a connection.
+/// Appends to `out` the envelope for the connection that holds `token`:
+/// `dgram:TOKEN;` and then `body`, its messages as they go on a connection.
 pub fn seal(token: &str, body: &[u8], out: &mut Vec<u8>) {
-    out.clear();
     out.extend_from_slice(b"dgram:");
     out.extend_from_slice(token.as_bytes());
     out.push(b';');
@@ -341,9 +339,10 @@ mod tests {
     fn an_envelope_opens_to_its_token_and_messages_and_nothing_else_does() {
         let token = "0a1b".repeat(8);
         let state = "1765670400.5:1:0:0:3.14;cycle:1765670400.5:12:0.25;";
-        let mut out = Vec::new();
+        let mut out = b"kept".to_vec();
         seal(&token, state.as_bytes(), &mut out);
-        assert_eq!(out, format!("dgram:{token};{state}").as_bytes());
+        assert_eq!(out, format!("keptdgram:{token};{state}").as_bytes());
+        out.drain(..4);
         let (got, body) = open(&out).expect("an envelope");
         assert_eq!((got, body), (token.as_str(), state.as_bytes()));
         let mut messages = Vec::new();

@@ -227,7 +227,7 @@ async fn broadcast_loop(
     rate_hz: f64,
     udp: Option<Arc<tokio::net::UdpSocket>>,
 ) {
-    let mut envelope = Vec::with_capacity(crate::protocol::datagram::MAX_ENVELOPE_LEN);
+    let mut outbox = crate::udp_batch::Outbox::default();
     let mut body = Vec::new();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -304,7 +304,7 @@ async fn broadcast_loop(
         // waited on (a full buffer loses that robot this tick's mean, as a
         // slow connection skips to the newest).
         if let Some(socket) = &udp {
-            super::udp::send_means(socket, &receivers, &body, &mut envelope).await;
+            super::udp::send_means(socket, &receivers, &body, &mut outbox).await;
         }
     }
 }

@@ -29,7 +29,9 @@ pub const MAX_ENVELOPE_MESSAGES: usize = 4;
 /// anything from an address past its budget, is dropped unanswered.
 pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>) {
     use crate::protocol::datagram;
-    let mut buf = vec![0u8; datagram::MAX_ENVELOPE_LEN + 1];
+    // One slot longer than the longest envelope, so that a longer one is
+    // seen to be and dropped.
+    let mut inbox = crate::udp_batch::Inbox::new(BATCH, datagram::MAX_ENVELOPE_LEN + 1);
     let mut limit = datagram::SourceLimit::default();
     // The messages of a batch: (token, from, message), and the tokens' text.
     let mut batch: Vec<(std::ops::Range<usize>, std::net::SocketAddr, Message)> = Vec::new();
@@ -41,29 +43,28 @@ pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared
             tokio::time::sleep(Duration::from_millis(1)).await;
             continue;
         }
+        match inbox.recv(&socket) {
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => continue,
+            Err(e) => {
+                // An ICMP "unreachable" from an earlier answer, and the
+                // like; a pause, so that an error that persists cannot
+                // spin.
+                tracing::debug!("datagram receive: {e}");
+                tokio::time::sleep(Duration::from_millis(1)).await;
+                continue;
+            }
+        }
         batch.clear();
         tokens.clear();
-        for _ in 0..BATCH {
-            let (n, from) = match socket.try_recv_from(&mut buf) {
-                Ok(r) => r,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                Err(e) => {
-                    // An ICMP "unreachable" from an earlier answer, and the
-                    // like; a pause, so that an error that persists cannot
-                    // spin.
-                    tracing::debug!("datagram receive: {e}");
-                    tokio::time::sleep(Duration::from_millis(1)).await;
-                    break;
-                }
-            };
-            let now = unix_now();
+        let now = unix_now();
+        for (bytes, from) in inbox.datagrams() {
             if !limit.allow(from.ip(), now) {
                 if limit.refused.is_power_of_two() {
                     tracing::warn!(%from, refused = limit.refused, "datagrams past an address's budget: dropped");
                 }
                 continue;
             }
-            let bytes = &buf[..n];
             if let Some((token, body)) = datagram::open(bytes) {
                 // An honest envelope holds a state and a cycle: one that
                 // holds more is dropped unparsed, so a stranger's costs
@@ -111,22 +112,21 @@ pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared
 }
 
 /// One datagram of `body` (the mean and what rides with it) to each
-/// receiver, in an envelope with its token, none waited on: a full buffer
-/// loses that robot this tick's mean, as a slow connection skips to the
-/// newest.
+/// receiver, in an envelope with its token, [`crate::udp_batch::PER_CALL`]
+/// to a system call and none waited on: a full buffer loses that robot this
+/// tick's mean, as a slow connection skips to the newest.
 pub(super) async fn send_means(
     socket: &tokio::net::UdpSocket,
     receivers: &[(u64, std::net::SocketAddr, Arc<str>)],
     body: &[u8],
-    envelope: &mut Vec<u8>,
+    outbox: &mut crate::udp_batch::Outbox,
 ) {
-    for (k, (_, to, token)) in receivers.iter().enumerate() {
-        crate::protocol::datagram::seal(token, body, envelope);
-        if let Err(e) = socket.try_send_to(envelope, *to) {
-            tracing::trace!(%to, "datagram mean: {e}");
-        }
-        if k % 512 == 511 {
-            tokio::task::yield_now().await;
-        }
+    outbox.clear();
+    for (_, to, token) in receivers {
+        outbox.push(*to, |b| crate::protocol::datagram::seal(token, body, b));
+    }
+    let sent = outbox.send(socket).await;
+    if sent.lost > 0 {
+        tracing::trace!(lost = sent.lost, "datagram means the kernel did not take");
     }
 }

@@ -1048,6 +1048,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     }
                     match datagrams.as_mut() {
                         Some(d) if matches!(d.states, StatesPath::Datagram(_)) => {
+                            d.envelope.clear();
                             crate::protocol::datagram::seal(d.ledger.token(), out.as_bytes(), &mut d.envelope);
                             // Lost like any datagram: the next tick's state
                             // is newer anyway.

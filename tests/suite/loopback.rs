@@ -408,6 +408,36 @@ fn means_in(bytes: &[u8]) -> Vec<u32> {
     n
 }
 
+/// `chorus bench server`'s generator, robots sharing datagram sockets:
+/// each robot gets its own means (the server sends one datagram a robot, to
+/// the socket its states came from, and the generator tells them apart by
+/// the envelope's token), all of them by datagram once measuring begins.
+#[test]
+fn the_load_generator_tells_apart_the_means_of_robots_that_share_a_socket() {
+    use chorus::load::{LoadConfig, Target};
+    let (_server, addr) = server("127.0.0.1:0", &[]);
+    let addr: std::net::SocketAddr = addr.parse().expect("the server's address");
+    let config = LoadConfig {
+        robots: 12,
+        rate_hz: 50.0,
+        mean_rate_hz: 50.0,
+        warmup_s: 1.5,
+        measure_s: 1.5,
+        robots_per_socket: 5,
+    };
+    let f = chorus::load::run(Target::ChorusDatagrams(addr), config, |_| {}).expect("the load ran");
+    assert_eq!(f.connected, 12);
+    // Read wrong, one robot of each socket would get the means of all five
+    // (250 a second), or none of them would be counted.
+    let (fewest, most) = f.per_robot_hz;
+    assert!(
+        fewest > 10.0 && most < 75.0,
+        "means a second per robot: {fewest}-{most}"
+    );
+    assert_eq!(f.answers_by_datagram, f.answers, "every mean came by datagram");
+    assert!(f.states.0 > 0);
+}
+
 /// States sent by datagram bring the means back by datagram, in an envelope
 /// with the connection's token, and none on the connection; a state on the
 /// connection brings them back there. A token no connection said, another

@@ -42,7 +42,8 @@ pub struct ServerLoadArgs {
     /// How the robots' states and means travel to and from the server,
     /// each measured (comma-separated): `stream` on their connections (the
     /// paper's protocol), `datagram` by UDP beside them, as agents do where
-    /// the server's UDP port answers.
+    /// the server's UDP port answers, `multicast` by UDP with the means by
+    /// the server's multicast group (`--multicast`).
     #[arg(long, value_delimiter = ',', default_value = "stream,datagram")]
     transports: Vec<Transport>,
     /// Robots that share one UDP socket on the datagram transport (1: each
@@ -69,23 +70,43 @@ pub struct ServerLoadArgs {
 enum Transport {
     /// On their connections.
     Stream,
+    /// By datagram beside them, the means by the server's multicast group
+    /// (on loopback).
+    Multicast,
     /// By datagram beside them.
     Datagram,
 }
 
+/// The group `bench server` gives a server for its multicast robots (an
+/// administratively scoped address, on loopback only).
+const BENCH_GROUP: std::net::Ipv4Addr = std::net::Ipv4Addr::new(239, 255, 70, 1);
+
 impl Transport {
-    fn target(self, addr: SocketAddr) -> chorus::load::Target {
-        match self {
-            Self::Stream => chorus::load::Target::Chorus(addr),
-            Self::Datagram => chorus::load::Target::ChorusDatagrams(addr),
+    fn target(self, addr: SocketAddr, group: Option<std::net::SocketAddrV4>) -> chorus::load::Target {
+        match (self, group) {
+            (Self::Stream, _) => chorus::load::Target::Chorus(addr),
+            (Self::Multicast, Some(group)) => chorus::load::Target::ChorusMulticast(addr, group),
+            (Self::Datagram | Self::Multicast, _) => chorus::load::Target::ChorusDatagrams(addr),
         }
     }
 
     fn label(self) -> &'static str {
         match self {
             Self::Stream => "",
+            Self::Multicast => ", multicast",
             Self::Datagram => ", datagrams",
         }
+    }
+
+    /// The group for a multicast run (on a port free now), and the
+    /// server's arguments for it.
+    fn group(self) -> anyhow::Result<(Option<std::net::SocketAddrV4>, Vec<String>)> {
+        if self != Self::Multicast {
+            return Ok((None, Vec::new()));
+        }
+        let free = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free port for the group")?;
+        let group = std::net::SocketAddrV4::new(BENCH_GROUP, free.local_addr()?.port());
+        Ok((Some(group), vec!["--multicast".into(), group.to_string()]))
     }
 }
 
@@ -128,14 +149,20 @@ impl Drop for ServerProcess {
 
 fn start_server(max_connections: usize) -> anyhow::Result<(ServerProcess, SocketAddr)> {
     let exe = std::env::current_exe().context("finding this chorus binary")?;
-    start_server_exe(&exe, max_connections)
+    start_server_exe(&exe, max_connections, &[])
 }
 
-/// `exe server` (a chorus binary) on a free loopback port.
-fn start_server_exe(exe: &std::path::Path, max_connections: usize) -> anyhow::Result<(ServerProcess, SocketAddr)> {
+/// `exe server` (a chorus binary) on a free loopback port, with `extra`
+/// arguments.
+fn start_server_exe(
+    exe: &std::path::Path,
+    max_connections: usize,
+    extra: &[String],
+) -> anyhow::Result<(ServerProcess, SocketAddr)> {
     let mut child = Command::new(exe)
         .args(["server", "--listen", "127.0.0.1:0", "--max-connections"])
         .arg(max_connections.to_string())
+        .args(extra)
         .env("RUST_LOG", "error")
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -300,22 +327,24 @@ fn server_load(a: ServerLoadArgs) -> anyhow::Result<()> {
             robots_per_socket: a.robots_per_socket,
         };
         let mut runs = Vec::new();
+        let this = std::env::current_exe().context("finding this chorus binary")?;
         for &transport in &a.transports {
-            let (server, addr) = start_server(n + 16)?;
+            let (group, extra) = transport.group()?;
+            let (server, addr) = start_server_exe(&this, n + 16, &extra)?;
             runs.push(measure_quorum(
                 &format!("chorus server{}", transport.label()),
                 server.0.id(),
-                transport.target(addr),
+                transport.target(addr, group),
                 config,
             )?);
             drop(server);
             if let Some(exe) = &a.also_server {
-                let (server, addr) =
-                    start_server_exe(exe, n + 16).with_context(|| format!("starting {} server", exe.display()))?;
+                let (server, addr) = start_server_exe(exe, n + 16, &extra)
+                    .with_context(|| format!("starting {} server", exe.display()))?;
                 runs.push(measure_quorum(
                     &format!("the other server{}", transport.label()),
                     server.0.id(),
-                    transport.target(addr),
+                    transport.target(addr, group),
                     config,
                 )?);
             }

@@ -176,6 +176,12 @@ struct ServerArgs {
     /// moves the whole group).
     #[arg(long)]
     paper_mean: bool,
+    /// An IPv4 multicast group, GROUP:PORT (e.g. 239.255.70.1:47001), that
+    /// each broadcast also goes to, once a tick, for the robots that ask
+    /// for their means so: a venue's network then carries one mean for
+    /// all of them instead of one each (docs/protocol.md, multicast).
+    #[arg(long, value_name = "GROUP:PORT", value_parser = multicast_group)]
+    multicast: Option<std::net::SocketAddrV4>,
 }
 
 #[derive(Args, Debug)]
@@ -489,6 +495,20 @@ pub(crate) fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
     }
 }
 
+/// `--multicast`'s GROUP:PORT: an IPv4 multicast address and a port.
+fn multicast_group(text: &str) -> Result<std::net::SocketAddrV4, String> {
+    let group: std::net::SocketAddrV4 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not GROUP:PORT (an IPv4 address and a port)"))?;
+    if !group.ip().is_multicast() {
+        return Err(format!("{} is not a multicast group (224.0.0.0/4)", group.ip()));
+    }
+    if group.port() == 0 {
+        return Err("the group's port must be 1 to 65535".into());
+    }
+    Ok(group)
+}
+
 fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
     if let Some(t) = &a.operator_token {
         if Message::parse(format!("stop:{t}").as_bytes()).is_err() {
@@ -511,6 +531,7 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
         } else {
             chorus::sync::MeanRule::Robust
         },
+        multicast: a.multicast,
     };
     if let (Some(s), Some(l)) = (&config.show_key, &config.leader_key) {
         if s == l {

@@ -105,6 +105,11 @@ pub enum Target {
     /// (`protocol::datagram`) beside its connection, as agents send them
     /// where the server's UDP port answers.
     ChorusDatagrams(SocketAddr),
+    /// A quorum server, each robot's states by datagram and its means by
+    /// the server's multicast group (the server started with
+    /// `--multicast` on this group): every socket joins it, and one
+    /// datagram a tick counts for each robot of the socket it reaches.
+    ChorusMulticast(SocketAddr, std::net::SocketAddrV4),
     /// An MQTT broker; the generator runs the aggregator client beside it,
     /// on a thread of its own.
     Mqtt(SocketAddr),
@@ -211,7 +216,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
     let _stop = StopOnDrop(shared.clone());
     let aggregator = match target {
         Target::Mqtt(broker) => Some(start_aggregator(broker, config.mean_rate_hz, shared.clone())?),
-        Target::Chorus(_) | Target::ChorusDatagrams(_) => None,
+        Target::Chorus(_) | Target::ChorusDatagrams(_) | Target::ChorusMulticast(..) => None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -275,12 +280,12 @@ impl Drop for StopOnDrop {
 /// the robots that connected.
 async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -> std::io::Result<Vec<usize>> {
     let addr = match target {
-        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::Mqtt(a) => a,
+        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::ChorusMulticast(a, _) | Target::Mqtt(a) => a,
     };
     let mut writers: Vec<(usize, StateWriter)> = Vec::with_capacity(config.robots);
     // The datagram sockets, one to each group of robots_per_socket robots.
     let per_socket = config.robots_per_socket.max(1);
-    let mut sockets: HashMap<usize, Arc<tokio::net::UdpSocket>> = HashMap::new();
+    let mut sockets: HashMap<usize, (Arc<tokio::net::UdpSocket>, Members)> = HashMap::new();
     for chunk_start in (0..config.robots).step_by(CONNECTING_AT_ONCE) {
         let chunk_end = (chunk_start + CONNECTING_AT_ONCE).min(config.robots);
         let tries = (chunk_start..chunk_end).map(|i| async move {
@@ -300,6 +305,7 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
             let opening = match target {
                 Target::Chorus(_) => format!("hello:b{i}:robot:sim;").into_bytes(),
                 Target::ChorusDatagrams(_) => format!("hello:b{i}:robot:sim;udp:{token};").into_bytes(),
+                Target::ChorusMulticast(..) => format!("hello:b{i}:robot:sim;udp:{token};multicast;").into_bytes(),
                 Target::Mqtt(_) => {
                     let mut b = mqtt::connect(&format!("b{i}"));
                     b.extend(mqtt::subscribe(1, "chorus/mean"));
@@ -315,16 +321,24 @@ async fn connect_all(target: Target, config: LoadConfig, shared: &Arc<Shared>) -
                     tokio::spawn(read_means(rd, s, i));
                     StateWriter::Stream(wr)
                 }
-                Target::ChorusDatagrams(_) => {
+                Target::ChorusDatagrams(_) | Target::ChorusMulticast(..) => {
                     let socket = match sockets.get(&(i / per_socket)) {
-                        Some(socket) => socket.clone(),
+                        Some((socket, members)) => {
+                            lock(members).push(i);
+                            socket.clone()
+                        }
                         None => {
-                            let Ok(udp) = tokio::net::UdpSocket::bind((addr.ip(), 0)).await else {
+                            let group = match target {
+                                Target::ChorusMulticast(_, group) => Some(group),
+                                _ => None,
+                            };
+                            let Ok(udp) = robots_socket(addr, group) else {
                                 continue;
                             };
                             let udp = Arc::new(udp);
-                            tokio::spawn(read_datagram_means(udp.clone(), s.clone()));
-                            sockets.insert(i / per_socket, udp.clone());
+                            let members: Members = Arc::new(Mutex::new(vec![i]));
+                            tokio::spawn(read_datagram_means(udp.clone(), members.clone(), s.clone()));
+                            sockets.insert(i / per_socket, (udp.clone(), members));
                             udp
                         }
                     };
@@ -372,6 +386,33 @@ async fn futures_join_all<T: Send + 'static>(
     out
 }
 
+/// The robots of one datagram socket.
+type Members = Arc<Mutex<Vec<usize>>>;
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A socket for robots' datagrams to `server`: on loopback, any port; with
+/// a multicast `group`, on the group's port (shared by every such socket)
+/// and joined to it on loopback.
+fn robots_socket(server: SocketAddr, group: Option<std::net::SocketAddrV4>) -> std::io::Result<tokio::net::UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let socket = Socket::new(Domain::for_address(server), Type::DGRAM, Some(Protocol::UDP))?;
+    match group {
+        Some(group) => {
+            socket.set_reuse_address(true)?;
+            #[cfg(unix)]
+            socket.set_reuse_port(true)?;
+            socket.bind(&std::net::SocketAddrV4::new(std::net::Ipv4Addr::UNSPECIFIED, group.port()).into())?;
+            socket.join_multicast_v4(group.ip(), &std::net::Ipv4Addr::LOCALHOST)?;
+        }
+        None => socket.bind(&SocketAddr::new(server.ip(), 0).into())?,
+    }
+    socket.set_nonblocking(true)?;
+    tokio::net::UdpSocket::from_std(socket.into())
+}
+
 /// Where one robot's states go.
 enum StateWriter {
     /// On its connection.
@@ -400,7 +441,7 @@ async fn write_states(
     let mut pending: Vec<Vec<u8>> = vec![Vec::new(); batch.len()];
     let mut written: Vec<usize> = vec![0; batch.len()];
     let server = match target {
-        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::Mqtt(a) => a,
+        Target::Chorus(a) | Target::ChorusDatagrams(a) | Target::ChorusMulticast(a, _) | Target::Mqtt(a) => a,
     };
     // The datagrams of robots that share a socket, sent in one call.
     let mut outbox = crate::udp_batch::Outbox::default();
@@ -427,7 +468,9 @@ async fn write_states(
                 pending[j].clear();
                 written[j] = 0;
                 match target {
-                    Target::Chorus(_) | Target::ChorusDatagrams(_) => pending[j].extend_from_slice(wire.as_bytes()),
+                    Target::Chorus(_) | Target::ChorusDatagrams(_) | Target::ChorusMulticast(..) => {
+                        pending[j].extend_from_slice(wire.as_bytes())
+                    }
                     Target::Mqtt(_) => pending[j].extend(mqtt::publish(&format!("chorus/state/{i}"), wire.as_bytes())),
                 }
                 shared.sent.fetch_add(1, Ordering::Relaxed);
@@ -473,8 +516,10 @@ async fn read_means(mut rd: OwnedReadHalf, shared: Arc<Shared>, robot: usize) {
 }
 
 /// The reader of the means that come by datagram to the robots of one
-/// socket, each told by its envelope's token (a robot's number in hex).
-async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared>) {
+/// socket, each told by its envelope's token (a robot's number in hex); a
+/// datagram to the multicast group (its id no robot's number) counts for
+/// each of them.
+async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, members: Members, shared: Arc<Shared>) {
     let mut inbox = crate::udp_batch::Inbox::new(32, crate::protocol::datagram::MAX_ENVELOPE_LEN + 1);
     while !shared.stop.load(Ordering::Relaxed) {
         let read = match socket.readable().await {
@@ -495,18 +540,21 @@ async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Sha
             let Some((token, body)) = crate::protocol::datagram::open(bytes) else {
                 continue;
             };
-            let Some(robot) = usize::from_str_radix(token, 16)
+            let robot = usize::from_str_radix(token, 16)
                 .ok()
-                .filter(|&r| r < shared.answers.len())
-            else {
-                continue;
-            };
+                .filter(|&r| r < shared.answers.len());
             crate::protocol::datagram::each_message(body, crate::protocol::MAX_SERVER_LINE_LEN, |m| {
                 if let Ok(Message::Mean(m)) = m {
-                    if shared.measuring.load(Ordering::Relaxed) {
-                        shared.answers_by_datagram.fetch_add(1, Ordering::Relaxed);
+                    let robots = match robot {
+                        Some(r) => vec![r],
+                        None => lock(&members).clone(),
+                    };
+                    for r in robots {
+                        if shared.measuring.load(Ordering::Relaxed) {
+                            shared.answers_by_datagram.fetch_add(1, Ordering::Relaxed);
+                        }
+                        shared.answered(r, now - m.time);
                     }
-                    shared.answered(robot, now - m.time);
                 }
             });
         }

@@ -572,6 +572,24 @@ pub enum Message {
         /// The participant's random hex, as its datagrams carry it.
         token: String,
     },
+    /// `multicast;` — over the connection: while this participant's states
+    /// come by datagram, its means may go to the server's multicast group
+    /// instead of its own address. Answered with the group
+    /// ([`Message::Group`]), or `ok:unicast` where the server has none.
+    JoinGroup,
+    /// `multicast:GROUP:PORT:ID;` — the server's answer to `multicast;`:
+    /// each broadcast goes once to GROUP:PORT (IPv4), in an envelope that
+    /// carries ID, from the server's UDP port.
+    Group {
+        /// The group and its port.
+        group: std::net::SocketAddrV4,
+        /// What the group's envelopes carry instead of a token.
+        id: String,
+    },
+    /// `unicast;` — over the connection: the means back to this
+    /// participant's own address (or its connection), not the group.
+    /// Answered `ok:unicast`.
+    LeaveGroup,
     /// `dgram:TOKEN;` — the first message of a datagram of messages for, or
     /// from, the connection that holds TOKEN (states and cycles to the
     /// server; the mean and what rides with it back).
@@ -1217,6 +1235,29 @@ impl Message {
                     token: token(fields[1])?,
                 })
             }
+            "multicast" if fields.len() == 1 => Ok(Self::JoinGroup),
+            "multicast" => {
+                expect_fields(&fields, 4, "1 (multicast) or 4 (multicast:GROUP:PORT:ID)", text)?;
+                let ip: std::net::Ipv4Addr = fields[1]
+                    .parse()
+                    .map_err(|_| invalid("a multicast group is an IPv4 address"))?;
+                if !ip.is_multicast() {
+                    return Err(invalid("a multicast group is in 224.0.0.0/4"));
+                }
+                let port: u16 = fields[2]
+                    .parse()
+                    .ok()
+                    .filter(|&p| p != 0)
+                    .ok_or_else(|| invalid("a multicast port is 1 to 65535"))?;
+                Ok(Self::Group {
+                    group: std::net::SocketAddrV4::new(ip, port),
+                    id: token(fields[3])?,
+                })
+            }
+            "unicast" => {
+                expect_fields(&fields, 1, "1 (unicast)", text)?;
+                Ok(Self::LeaveGroup)
+            }
             "dgram" => {
                 expect_fields(&fields, 2, "2 (dgram:TOKEN)", text)?;
                 Ok(Self::Envelope {
@@ -1386,6 +1427,9 @@ impl fmt::Display for Message {
             }
             Self::Udp { token } => write!(f, "udp:{token};"),
             Self::Envelope { token } => write!(f, "dgram:{token};"),
+            Self::JoinGroup => f.write_str("multicast;"),
+            Self::Group { group, id } => write!(f, "multicast:{}:{}:{id};", group.ip(), group.port()),
+            Self::LeaveGroup => f.write_str("unicast;"),
             Self::Clock(c) => write!(
                 f,
                 "clock:{}:{}:{}:{};",

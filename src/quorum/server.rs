@@ -55,6 +55,11 @@ pub struct ServerConfig {
     pub allow_observers: bool,
     /// How the mean is made (outliers left out, or the paper's).
     pub mean_rule: crate::sync::MeanRule,
+    /// An IPv4 multicast group (and port) each broadcast also goes to,
+    /// once, for the participants that ask for their means so
+    /// (`multicast;`): one datagram a tick for all of them instead of one
+    /// each. `None`: no group.
+    pub multicast: Option<std::net::SocketAddrV4>,
 }
 
 impl Default for ServerConfig {
@@ -71,6 +76,7 @@ impl Default for ServerConfig {
             leader_key: None,
             allow_observers: false,
             mean_rule: crate::sync::MeanRule::default(),
+            multicast: None,
         }
     }
 }
@@ -205,6 +211,17 @@ pub async fn run(
         let _ = sock.set_send_buffer_size(super::udp::BUFFER_BYTES);
         Arc::new(socket)
     });
+    if let (Some(group), Some(socket)) = (config.multicast, &udp) {
+        match super::udp::open_group(socket) {
+            Ok(id) => {
+                tracing::info!(%group, "the means also go to a multicast group, for those who ask");
+                shared.table().multicast = Some((group, id));
+            }
+            Err(e) => tracing::warn!(%group, "no multicast group ({e}): every mean goes to its own robot"),
+        }
+    } else if let Some(group) = config.multicast {
+        tracing::warn!(%group, "no UDP port, so no multicast group: every mean goes on its connection");
+    }
     let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz, udp.clone()));
     let datagrams = udp.map(|socket| tokio::spawn(super::udp::serve(socket, shared.clone())));
     // The connections are served until the server stops (the accept loop
@@ -241,6 +258,8 @@ async fn broadcast_loop(
             } else {
                 Vec::new()
             };
+            let group = table.multicast.clone();
+            let by_group = table.group_receivers();
             let made = std::time::Instant::now();
             let (peers, refusals, telemetry, command) = if table.has_watchers() {
                 // Who last steered the show, for the watchers' logs.
@@ -263,10 +282,10 @@ async fn broadcast_loop(
                 table.blink(now),
                 telemetry,
                 command,
-                (receivers, made),
+                (receivers, made, group, by_group),
             )
         };
-        let (receivers, made) = receivers;
+        let (receivers, made, group, by_group) = receivers;
         let mut b = Broadcast::default();
         Message::Mean(mean).write_to(&mut b.mean);
         if let Some(c) = cycle {
@@ -293,7 +312,8 @@ async fn broadcast_loop(
         if let Some(c) = command {
             c.write_to(&mut b.peers);
         }
-        b.by_datagram = receivers.iter().map(|r| r.0).collect();
+        b.by_datagram = receivers.iter().map(|r| r.0).chain(by_group).collect();
+        b.by_datagram.sort_unstable();
         b.made = Some(made);
         body.clear();
         body.extend_from_slice(b.mean.as_bytes());
@@ -304,7 +324,7 @@ async fn broadcast_loop(
         // waited on (a full buffer loses that robot this tick's mean, as a
         // slow connection skips to the newest).
         if let Some(socket) = &udp {
-            super::udp::send_means(socket, &receivers, &body, &mut outbox).await;
+            super::udp::send_means(socket, &receivers, group.as_ref(), &body, &mut outbox).await;
         }
     }
 }

@@ -76,6 +76,9 @@ pub struct Participant {
     datagram_budget: (f64, f64),
     /// Messages by datagram dropped past that budget.
     pub datagrams_over_budget: u64,
+    /// Whether it asked for its means by the multicast group
+    /// (`multicast;`): they go there while its states come by datagram.
+    pub means_by_group: bool,
 }
 
 impl Participant {
@@ -130,6 +133,10 @@ pub struct QuorumTable {
     /// Whether the server has a UDP port for states and means (else `udp:`
     /// is refused, and everything stays on the connections).
     pub serves_datagrams: bool,
+    /// The multicast group each broadcast also goes to, and the id its
+    /// envelopes carry (`multicast:GROUP:PORT:ID;`); `None`: no group, and
+    /// `multicast;` is answered `ok:unicast`.
+    pub multicast: Option<(std::net::SocketAddrV4, Arc<str>)>,
 }
 
 /// The longest countdown a start may ask for, s.
@@ -195,6 +202,7 @@ impl QuorumTable {
             last_command: None,
             datagram_tokens: HashMap::new(),
             serves_datagrams: true,
+            multicast: None,
         }
     }
 
@@ -348,6 +356,7 @@ impl QuorumTable {
                 datagram_from: None,
                 datagram_budget: (DATAGRAM_BUDGET_PER_S, f64::NEG_INFINITY),
                 datagrams_over_budget: 0,
+                means_by_group: false,
             },
         );
     }
@@ -419,13 +428,28 @@ impl QuorumTable {
         Some((id, action))
     }
 
-    /// Every connection whose means go by datagram, with its address and
-    /// its token: its latest state came so, and the broadcasts go to it.
+    /// Every connection whose means go by datagram to its own address,
+    /// with that address and its token: its latest state came so, and the
+    /// broadcasts go to it (but to the group's, where it asked for that).
     pub fn datagram_receivers(&self) -> Vec<(u64, SocketAddr, Arc<str>)> {
         self.participants
             .iter()
-            .filter(|(_, p)| self.sends_to(p))
+            .filter(|(_, p)| self.sends_to(p) && !(p.means_by_group && self.multicast.is_some()))
             .filter_map(|(&id, p)| Some((id, p.datagram_from?, p.datagram_token.clone()?)))
+            .collect()
+    }
+
+    /// Every connection whose means go by the multicast group, in the
+    /// order of their ids: its latest state came by datagram and it asked
+    /// for the group.
+    pub fn group_receivers(&self) -> Vec<u64> {
+        if self.multicast.is_none() {
+            return Vec::new();
+        }
+        self.participants
+            .iter()
+            .filter(|(_, p)| self.sends_to(p) && p.means_by_group && p.datagram_from.is_some())
+            .map(|(&id, _)| id)
             .collect()
     }
 
@@ -737,6 +761,28 @@ impl QuorumTable {
                 }
                 Action::Reply(Message::Ok { what: "udp".into() })
             }
+            Message::JoinGroup => {
+                if matches!(p.role, Role::Observer | Role::Operator) {
+                    return refuse("an observer or operator sends no state, and gets its means on the connection");
+                }
+                if p.datagram_token.is_none() {
+                    return refuse("say udp:TOKEN; first: the group carries the means of states that come by datagram");
+                }
+                match &self.multicast {
+                    Some((group, id)) => {
+                        p.means_by_group = true;
+                        Action::Reply(Message::Group {
+                            group: *group,
+                            id: id.to_string(),
+                        })
+                    }
+                    None => Action::Reply(Message::Ok { what: "unicast".into() }),
+                }
+            }
+            Message::LeaveGroup => {
+                p.means_by_group = false;
+                Action::Reply(Message::Ok { what: "unicast".into() })
+            }
             Message::Clock(c) => {
                 p.clock = Some(c);
                 Action::None
@@ -776,6 +822,7 @@ impl QuorumTable {
             | Message::Blink { .. }
             | Message::Commanded { .. }
             | Message::Telemetry { id: Some(_), .. }
+            | Message::Group { .. }
             | Message::Challenge { .. } => refuse("the server does not take this message"),
             // An error reply from a client is only logged by the caller.
             Message::Error { .. } => Action::None,
@@ -1727,6 +1774,94 @@ mod tests {
             ),
             Action::Reply(Message::Error { .. })
         ));
+    }
+
+    /// `multicast;` moves a connection's means from its own address to the
+    /// group, while its states come by datagram: asked before `udp:`, on a
+    /// server without a group, or by an operator, it is answered so and
+    /// moves nothing; `unicast;` and a state on the connection bring the
+    /// means back.
+    #[test]
+    fn the_group_carries_the_means_of_those_who_ask_while_their_states_come_by_datagram() {
+        let mut q = QuorumTable::new(1.0, 1.0, Prediction::Linear, None);
+        let a: SocketAddr = "10.0.0.7:4000".parse().expect("addr");
+        let token = "cd34".repeat(8);
+        q.connect(1);
+        q.handle(
+            1,
+            Message::Hello {
+                name: "one".into(),
+                role: Role::Robot,
+                drives: Drives::Sim,
+            },
+            10.0,
+        );
+        let refused = |action: &Action| {
+            matches!(
+                action,
+                Action::Reply(Message::Error {
+                    code: ErrorCode::Refused,
+                    ..
+                })
+            )
+        };
+        let before_udp = q.handle(1, Message::JoinGroup, 10.0);
+        assert!(refused(&before_udp), "{before_udp:?}");
+        q.handle(1, Message::Udp { token: token.clone() }, 10.0);
+        // No group on this server: the means stay the robot's own.
+        assert_eq!(
+            q.handle(1, Message::JoinGroup, 10.0),
+            Action::Reply(Message::Ok { what: "unicast".into() })
+        );
+        q.handle_datagram(&token, a, state(10.0, 1.0, 0.0), 10.0);
+        assert_eq!(q.datagram_receivers().len(), 1);
+        assert!(q.group_receivers().is_empty());
+        // With one, the answer names it and the means go there instead.
+        let group: std::net::SocketAddrV4 = "239.255.70.1:47001".parse().expect("group");
+        q.multicast = Some((group, "ef56".repeat(8).into()));
+        assert_eq!(
+            q.handle(1, Message::JoinGroup, 10.01),
+            Action::Reply(Message::Group {
+                group,
+                id: "ef56".repeat(8)
+            })
+        );
+        assert!(q.datagram_receivers().is_empty());
+        assert_eq!(q.group_receivers(), vec![1]);
+        // A state on the connection: means on the connection, by neither.
+        q.handle(1, state(10.02, 1.0, 0.0), 10.02);
+        assert!(q.datagram_receivers().is_empty() && q.group_receivers().is_empty());
+        // By datagram again: by the group again, as it asked.
+        q.handle_datagram(&token, a, state(10.04, 1.0, 0.0), 10.04);
+        assert_eq!(q.group_receivers(), vec![1]);
+        // `unicast;`: to its own address.
+        assert_eq!(
+            q.handle(1, Message::LeaveGroup, 10.05),
+            Action::Reply(Message::Ok { what: "unicast".into() })
+        );
+        assert!(q.group_receivers().is_empty());
+        assert_eq!(q.datagram_receivers().len(), 1);
+        // An operator gets its means on the connection.
+        q.connect(2);
+        q.handle(
+            2,
+            Message::Hello {
+                name: "op".into(),
+                role: Role::Operator,
+                drives: Drives::None,
+            },
+            10.0,
+        );
+        assert!(refused(&q.handle(2, Message::JoinGroup, 10.06)));
+        // Nobody may tell the server where a group is.
+        assert!(refused(&q.handle(
+            1,
+            Message::Group {
+                group,
+                id: "ef56".repeat(8)
+            },
+            10.07
+        )));
     }
 
     /// A connection's datagrams are read at its budget and no faster: ten

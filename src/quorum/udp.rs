@@ -111,17 +111,43 @@ pub(super) async fn serve(socket: Arc<tokio::net::UdpSocket>, shared: Arc<Shared
     }
 }
 
+/// Makes the server's UDP port the sender to a multicast group: out of the
+/// interface of its address, looped back to this host's members, one hop
+/// (a venue's network, not past its router); returns the id the group's
+/// envelopes carry, fresh for this server.
+pub(super) fn open_group(socket: &tokio::net::UdpSocket) -> std::io::Result<Arc<str>> {
+    let std::net::SocketAddr::V4(local) = socket.local_addr()? else {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "the group is IPv4, and the server listens on IPv6",
+        ));
+    };
+    let sock = socket2::SockRef::from(socket);
+    sock.set_multicast_if_v4(local.ip())?;
+    sock.set_multicast_loop_v4(true)?;
+    sock.set_multicast_ttl_v4(1)?;
+    let id = crate::protocol::auth::fresh_nonce().map_err(|e| std::io::Error::other(e.to_string()))?;
+    Ok(id.into())
+}
+
 /// One datagram of `body` (the mean and what rides with it) to each
-/// receiver, in an envelope with its token, [`crate::udp_batch::PER_CALL`]
-/// to a system call and none waited on: a full buffer loses that robot this
-/// tick's mean, as a slow connection skips to the newest.
+/// receiver, in an envelope with its token, and one to the multicast group
+/// (where there is one), in an envelope with its id;
+/// [`crate::udp_batch::PER_CALL`] to a system call and none waited on: a
+/// full buffer loses that robot this tick's mean, as a slow connection
+/// skips to the newest.
 pub(super) async fn send_means(
     socket: &tokio::net::UdpSocket,
     receivers: &[(u64, std::net::SocketAddr, Arc<str>)],
+    group: Option<&(std::net::SocketAddrV4, Arc<str>)>,
     body: &[u8],
     outbox: &mut crate::udp_batch::Outbox,
 ) {
     outbox.clear();
+    // The group's first: it stands for every robot that listens to it.
+    if let Some((group, id)) = group {
+        outbox.push((*group).into(), |b| crate::protocol::datagram::seal(id, body, b));
+    }
     for (_, to, token) in receivers {
         outbox.push(*to, |b| crate::protocol::datagram::seal(token, body, b));
     }

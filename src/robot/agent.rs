@@ -158,8 +158,10 @@ pub struct RunSummary {
     /// The operator who stopped the show with an emergency stop, if one
     /// ended the run.
     pub halted_by: Option<String>,
-    /// Means received by datagram.
+    /// Means received by datagram (to its own address or by the group).
     pub means_by_datagram: u64,
+    /// Of those, the means received by the server's multicast group.
+    pub means_by_multicast: u64,
     /// Means received on the connection.
     pub means_by_stream: u64,
 }
@@ -222,6 +224,7 @@ struct Shared {
     stop: Arc<AtomicBool>,
     connections: AtomicU64,
     means_by_datagram: AtomicU64,
+    means_by_multicast: AtomicU64,
     means_by_stream: AtomicU64,
     /// Who stopped the show (`halt` from the server): the run ends at once,
     /// through the safe rest.
@@ -435,6 +438,7 @@ fn run_with(
         stop: stop.clone(),
         connections: AtomicU64::new(0),
         means_by_datagram: AtomicU64::new(0),
+        means_by_multicast: AtomicU64::new(0),
         means_by_stream: AtomicU64::new(0),
         halted_by: Mutex::new(None),
     });
@@ -474,6 +478,7 @@ fn run_with(
     rest.context("the safe rest")?;
     summary.connections = shared.connections.load(Ordering::Relaxed);
     summary.means_by_datagram = shared.means_by_datagram.load(Ordering::Relaxed);
+    summary.means_by_multicast = shared.means_by_multicast.load(Ordering::Relaxed);
     summary.means_by_stream = shared.means_by_stream.load(Ordering::Relaxed);
     summary.halted_by = shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()).clone();
     Ok(summary)
@@ -853,6 +858,59 @@ enum StatesPath {
     GivenUp(tokio::time::Instant),
 }
 
+/// Whether a connection's means come by the server's multicast group
+/// (`multicast;`, docs/protocol.md), once its states go by datagram.
+enum GroupPath {
+    /// Not asked on this connection.
+    Unasked,
+    /// `multicast;` said, not yet answered.
+    Asked,
+    /// The server has no group (`ok:unicast`), or this host could not join
+    /// it: the means come to this agent's own address.
+    Unavailable,
+    /// Joined.
+    Joined(Group),
+}
+
+/// A multicast group joined: its socket, the id its envelopes carry, and
+/// whether the server sends this agent's means there (`listening`; else it
+/// gave up on the group then, `since`, and the means come to its own
+/// address), since when the last of its means came (monotonic).
+struct Group {
+    socket: tokio::net::UdpSocket,
+    id: String,
+    listening: bool,
+    since: tokio::time::Instant,
+}
+
+impl Group {
+    /// Joins `group` on the interface of `local` (the connection's own
+    /// address), its port shared with the other agents of this host.
+    fn join(group: std::net::SocketAddrV4, id: String, local: std::net::SocketAddr) -> std::io::Result<Self> {
+        use socket2::{Domain, Protocol, Socket, Type};
+        let std::net::SocketAddr::V4(local) = local else {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::Unsupported,
+                "the group is IPv4 and the connection IPv6",
+            ));
+        };
+        let socket = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
+        socket.set_reuse_address(true)?;
+        #[cfg(unix)]
+        socket.set_reuse_port(true)?;
+        socket.bind(&std::net::SocketAddrV4::new(std::net::Ipv4Addr::UNSPECIFIED, group.port()).into())?;
+        socket.join_multicast_v4(group.ip(), local.ip())?;
+        socket.set_nonblocking(true)?;
+        let socket = tokio::net::UdpSocket::from_std(socket.into())?;
+        Ok(Self {
+            socket,
+            id,
+            listening: true,
+            since: tokio::time::Instant::now(),
+        })
+    }
+}
+
 /// Datagrams to the server's UDP port of the same number
 /// (`protocol::datagram`), for one connection: clock pings, and once the
 /// server answers them, the states, with the means back the same way.
@@ -866,6 +924,11 @@ struct Datagrams {
     answered: bool,
     states: StatesPath,
     envelope: Vec<u8>,
+    group: GroupPath,
+    /// The server's address: the group's datagrams count only from it.
+    server: std::net::SocketAddr,
+    /// The connection's own address (the group is joined on its interface).
+    local: std::net::SocketAddr,
 }
 
 impl Datagrams {
@@ -904,6 +967,9 @@ impl Datagrams {
             answered: false,
             states: StatesPath::Stream,
             envelope: Vec::with_capacity(MAX_ENVELOPE_LEN),
+            group: GroupPath::Unasked,
+            server: peer,
+            local,
         })
     }
 
@@ -912,6 +978,15 @@ impl Datagrams {
         match pings {
             Some(p) => p.socket.recv(buf).await,
             None => std::future::pending().await,
+        }
+    }
+
+    /// The next datagram to the multicast group, and who sent it (never,
+    /// without a group joined).
+    async fn recv_group(pings: &Option<Self>, buf: &mut [u8]) -> std::io::Result<(usize, std::net::SocketAddr)> {
+        match pings.as_ref().map(|p| &p.group) {
+            Some(GroupPath::Joined(g)) => g.socket.recv_from(buf).await,
+            _ => std::future::pending().await,
         }
     }
 }
@@ -1002,6 +1077,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
     let mut datagram_tick = tokio::time::interval(Duration::from_secs_f64(DATAGRAM_PING_INTERVAL_S));
     datagram_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut datagram_buf = vec![0u8; MAX_ENVELOPE_LEN + 1];
+    let mut group_buf = vec![0u8; MAX_ENVELOPE_LEN + 1];
     let (mut reader, mut writer) = stream.into_split();
     let role = if config.leader { Role::Leader } else { Role::Robot };
     let hello = Message::Hello {
@@ -1103,6 +1179,21 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
             _ = datagram_tick.tick(), if datagrams.is_some() => {
                 let local = unix_now();
                 if let Some(d) = datagrams.as_mut() {
+                    // The group first: given up on, the means come to this
+                    // agent's own address, which gets the wait afresh.
+                    if let GroupPath::Joined(g) = &mut d.group {
+                        if g.listening && g.since.elapsed() > Duration::from_secs_f64(MEANS_WAIT_S) {
+                            tracing::warn!("no mean by the multicast group in {MEANS_WAIT_S} s: back to this robot's own");
+                            g.listening = false;
+                            g.since = tokio::time::Instant::now();
+                            if let StatesPath::Datagram(last) = &mut d.states {
+                                *last = tokio::time::Instant::now();
+                            }
+                            if let Err(e) = writer.write_all(Message::LeaveGroup.to_wire().as_bytes()).await {
+                                return Ended::lost(e.to_string());
+                            }
+                        }
+                    }
                     if let StatesPath::Datagram(last_mean) = d.states {
                         if last_mean.elapsed() > Duration::from_secs_f64(MEANS_WAIT_S) {
                             tracing::warn!(
@@ -1133,6 +1224,55 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                         if let Err(e) = d.socket.send(ping.as_bytes()).await {
                             tracing::trace!("datagram ping: {e}");
                         }
+                    }
+                }
+            }
+            got = Datagrams::recv_group(&datagrams, &mut group_buf) => {
+                let Some(d) = datagrams.as_mut() else { continue };
+                let n = match got {
+                    Ok((n, from)) if from == d.server => n,
+                    Ok(_) => continue,
+                    Err(e) => {
+                        tracing::trace!("multicast group: {e}");
+                        continue;
+                    }
+                };
+                let GroupPath::Joined(g) = &mut d.group else { continue };
+                let Some((id, body)) = crate::protocol::datagram::open(&group_buf[..n]) else { continue };
+                if id != g.id {
+                    continue;
+                }
+                let mut got = Broadcasts::default();
+                crate::protocol::datagram::each_message(body, MAX_SERVER_LINE_LEN, |m| match m {
+                    Ok(m) => {
+                        if let Some(other) = got.take(m, &config.name) {
+                            tracing::debug!("the server sent {other:?} to the group: not taken");
+                        }
+                    }
+                    Err(e) => tracing::warn!("bad message from the server's group: {e}"),
+                });
+                if got.mean.is_none() {
+                    continue;
+                }
+                if g.listening {
+                    g.since = tokio::time::Instant::now();
+                    shared.means_by_datagram.fetch_add(1, Ordering::Relaxed);
+                    shared.means_by_multicast.fetch_add(1, Ordering::Relaxed);
+                    if let StatesPath::Datagram(last) = &mut d.states {
+                        *last = tokio::time::Instant::now();
+                    }
+                    if let Some(ended) = got.apply(shared) {
+                        return ended;
+                    }
+                } else if g.since.elapsed() > Duration::from_secs_f64(DATAGRAM_RETRY_S)
+                    && matches!(d.states, StatesPath::Datagram(_))
+                {
+                    // The group carries means again: ask for them there.
+                    tracing::info!("the multicast group gets through again: means by the group");
+                    g.listening = true;
+                    g.since = tokio::time::Instant::now();
+                    if let Err(e) = writer.write_all(Message::JoinGroup.to_wire().as_bytes()).await {
+                        return Ended::lost(e.to_string());
                     }
                 }
             }
@@ -1188,6 +1328,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 let mut challenge = None;
                 let mut name_taken = None;
                 let mut udp_taken = false;
+                let mut group_answer = None;
                 framer.push(&buf[..n], |frame| match frame {
                     Frame::Message(m) => match got.take(m, &config.name) {
                         None => {}
@@ -1197,6 +1338,8 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                             admission = Admission::Admitted;
                         }
                         Some(Message::Ok { what }) if what == "udp" => udp_taken = true,
+                        Some(Message::Ok { what }) if what == "unicast" => group_answer = Some(None),
+                        Some(Message::Group { group, id }) => group_answer = Some(Some((group, id))),
                         Some(Message::Pong { t, server_t }) => pongs.push(PingSample {
                             sent: t,
                             server: server_t,
@@ -1220,6 +1363,38 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                     if let Some(d) = datagrams.as_mut().filter(|d| d.states == StatesPath::Asked) {
                         tracing::info!("states and means by datagram");
                         d.states = StatesPath::Datagram(tokio::time::Instant::now());
+                        // And the means by the server's multicast group,
+                        // where it has one.
+                        if matches!(d.group, GroupPath::Unasked) {
+                            d.group = GroupPath::Asked;
+                            if let Err(e) = writer.write_all(Message::JoinGroup.to_wire().as_bytes()).await {
+                                return Ended::lost(e.to_string());
+                            }
+                        }
+                    }
+                }
+                if let Some(answer) = group_answer {
+                    if let Some(d) = datagrams.as_mut().filter(|d| matches!(d.group, GroupPath::Asked)) {
+                        d.group = match answer {
+                            None => GroupPath::Unavailable,
+                            Some((group, id)) => match Group::join(group, id, d.local) {
+                                Ok(g) => {
+                                    tracing::info!(%group, "means by the server's multicast group");
+                                    // Their wait starts afresh on the new path.
+                                    if let StatesPath::Datagram(last) = &mut d.states {
+                                        *last = tokio::time::Instant::now();
+                                    }
+                                    GroupPath::Joined(g)
+                                }
+                                Err(e) => {
+                                    tracing::warn!(%group, "cannot join the multicast group ({e}): means to this robot's own address");
+                                    if let Err(e) = writer.write_all(Message::LeaveGroup.to_wire().as_bytes()).await {
+                                        return Ended::lost(e.to_string());
+                                    }
+                                    GroupPath::Unavailable
+                                }
+                            },
+                        };
                     }
                 }
                 if let Some(ended) = got.apply(shared) {

@@ -200,6 +200,67 @@ fn the_watcher_measures_its_clock_and_reads_phases_on_the_servers() {
     assert!(apart_ms < 2.0, "the two watchers read s1 {apart_ms:.3} ms apart");
 }
 
+/// With a multicast group on the server, an agent that connects to it
+/// straight takes its means from the group (one datagram a tick for every
+/// robot that listens); one that connects through a relay (the link) sees
+/// the group's datagrams come from another address than the server it
+/// connected to, takes none of them, and within `MEANS_WAIT_S` says
+/// `unicast;` and gets its means to its own address instead. Both stay
+/// coupled.
+#[test]
+fn an_agent_s_means_come_by_the_multicast_group_only_from_its_server() {
+    use chorus::robot::{RobotConfig, MEANS_WAIT_S};
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free port")
+        .port();
+    let group = std::net::SocketAddrV4::new(std::net::Ipv4Addr::new(239, 255, 70, 2), port);
+    let server = EmbeddedServer::start(ServerConfig {
+        multicast: Some(group),
+        ..ServerConfig::default()
+    })
+    .expect("server");
+    let link = ImpairedLink::start(server.addr).expect("link");
+    let seconds = 7.0;
+    let run = |name: &str, to: std::net::SocketAddr| {
+        let config = RobotConfig {
+            server: to.to_string(),
+            name: name.into(),
+            period_s: 2.0,
+            duration_s: Some(seconds),
+            ..RobotConfig::default()
+        };
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        std::thread::spawn(move || chorus::robot::run(config, stop))
+    };
+    let straight = run("straight", server.addr);
+    let relayed = run("relayed", link.addr);
+    let straight = straight.join().expect("the agent ran").expect("the agent ran");
+    let relayed = relayed.join().expect("the agent ran").expect("the agent ran");
+    eprintln!("{straight:?}\n{relayed:?}");
+    // Datagram pings need a second or two to come back before the states
+    // go by datagram; after that, every mean by the group.
+    assert!(
+        straight.means_by_multicast as f64 >= 0.5 * 50.0 * (seconds - 3.0),
+        "too few means by the group: {straight:?}"
+    );
+    assert!(straight.means_by_multicast as f64 >= 0.9 * straight.means_by_datagram as f64);
+    assert_eq!(
+        relayed.means_by_multicast, 0,
+        "a group datagram from another address was taken"
+    );
+    assert!(
+        relayed.means_by_datagram as f64 >= 0.5 * 50.0 * (seconds - 3.0 - MEANS_WAIT_S),
+        "no means to its own address after giving up on the group: {relayed:?}"
+    );
+    for s in [&straight, &relayed] {
+        assert!(
+            s.coupled_steps as f64 >= 0.7 * s.steps as f64,
+            "coupled too little: {s:?}"
+        );
+    }
+}
+
 /// An agent sends its states by datagram once the server answers its
 /// datagram pings, and its means come back so; when the network then
 /// drops every datagram, within `MEANS_WAIT_S` its states and means are

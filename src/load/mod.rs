@@ -147,8 +147,11 @@ pub struct LoadFigures {
     pub seconds: f64,
     /// Means received over them.
     pub answers: u64,
-    /// Of those, the means that came by datagram.
+    /// Of those, the means that came by datagram (to the robot's socket or
+    /// by the multicast group).
     pub answers_by_datagram: u64,
+    /// Of those, the means that came by the multicast group.
+    pub answers_by_group: u64,
     /// Means due over them (robots × mean rate × seconds).
     pub answers_due: f64,
     /// The fewest and the most means a second one robot received.
@@ -164,6 +167,7 @@ struct Shared {
     ages: AgeHistogram,
     answers: Vec<AtomicU64>,
     answers_by_datagram: AtomicU64,
+    answers_by_group: AtomicU64,
     measuring: AtomicBool,
     stop: AtomicBool,
     sent: AtomicU64,
@@ -207,6 +211,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
         ages: AgeHistogram::default(),
         answers: (0..config.robots).map(|_| AtomicU64::new(0)).collect(),
         answers_by_datagram: AtomicU64::new(0),
+        answers_by_group: AtomicU64::new(0),
         measuring: AtomicBool::new(false),
         stop: AtomicBool::new(false),
         sent: AtomicU64::new(0),
@@ -256,6 +261,7 @@ pub fn run(target: Target, config: LoadConfig, mut on_measure: impl FnMut(bool))
         seconds,
         answers: shared.ages.count(),
         answers_by_datagram: shared.answers_by_datagram.load(Ordering::Relaxed),
+        answers_by_group: shared.answers_by_group.load(Ordering::Relaxed),
         answers_due: connected as f64 * config.mean_rate_hz * seconds,
         per_robot_hz: (
             per_robot.iter().copied().fold(f64::INFINITY, f64::min),
@@ -552,6 +558,9 @@ async fn read_datagram_means(socket: Arc<tokio::net::UdpSocket>, members: Member
                     for r in robots {
                         if shared.measuring.load(Ordering::Relaxed) {
                             shared.answers_by_datagram.fetch_add(1, Ordering::Relaxed);
+                            if robot.is_none() {
+                                shared.answers_by_group.fetch_add(1, Ordering::Relaxed);
+                            }
                         }
                         shared.answered(r, now - m.time);
                     }

@@ -1072,6 +1072,10 @@ fn the_server_load_bench_measures_both_quorums() {
             "1.5",
             "--warmup",
             "1",
+            "--transports",
+            "stream,datagram,multicast",
+            "--robots-per-socket",
+            "4",
             "--mosquitto",
             "--json",
         ])
@@ -1087,11 +1091,13 @@ fn the_server_load_bench_measures_both_quorums() {
     let json = &text[text.find("\n[").expect("the JSON after the table") + 1..];
     let runs: serde_json::Value = serde_json::from_str(json).expect("JSON");
     let runs = runs.as_array().expect("a list");
-    assert_eq!(runs.len(), 3, "{json}");
-    for (run, quorum) in runs
-        .iter()
-        .zip(["chorus server", "chorus server, datagrams", "mosquitto + aggregator"])
-    {
+    assert_eq!(runs.len(), 4, "{json}");
+    for (run, quorum) in runs.iter().zip([
+        "chorus server",
+        "chorus server, datagrams",
+        "chorus server, multicast",
+        "mosquitto + aggregator",
+    ]) {
         assert_eq!(run["quorum"], quorum);
         assert_eq!(run["connected"], 30, "{run}");
         let (answers, due) = (
@@ -1109,5 +1115,14 @@ fn the_server_load_bench_measures_both_quorums() {
         let p99 = run["age_ms"][1].as_f64().expect("p99");
         assert!(p99 > 0.0 && p99 < 1000.0, "{quorum}: p99 {p99} ms");
         assert!(run["quorum_rss_kib"][1].as_u64().expect("rss") > 0, "{run}");
+        // Each way its means were to come: by datagram, and by the group.
+        let share = |field: &str| run[field].as_f64().expect("a count") / answers;
+        match quorum {
+            "chorus server, datagrams" => {
+                assert!(share("answers_by_datagram") > 0.9 && share("answers_by_group") == 0.0)
+            }
+            "chorus server, multicast" => assert!(share("answers_by_group") > 0.9, "{run}"),
+            _ => assert_eq!(share("answers_by_datagram"), 0.0),
+        }
     }
 }

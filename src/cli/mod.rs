@@ -182,6 +182,42 @@ struct ServerArgs {
     /// all of them instead of one each (docs/protocol.md, multicast).
     #[arg(long, value_name = "GROUP:PORT", value_parser = multicast_group)]
     multicast: Option<std::net::SocketAddrV4>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+/// A show on Zenoh (`quorum::zenoh`; the build needs `--features zenoh`).
+#[derive(Args, Debug, Clone)]
+struct ZenohArgs {
+    /// On Zenoh: a server is also a quorum node of the show (it hears the
+    /// states there and puts its means there, and its own connections'
+    /// states too); a robot puts its states there and takes the freshest
+    /// node's mean, instead of --server.
+    #[arg(long)]
+    zenoh: bool,
+    /// The show's name on Zenoh: its keys are chorus/SHOW/state/NAME and
+    /// chorus/SHOW/mean/NODE.
+    #[arg(long, value_name = "SHOW", default_value = "show")]
+    zenoh_show: String,
+    /// A Zenoh endpoint to connect to (a router or a peer:
+    /// tcp/HOST:PORT), repeatable; with none, peers are found by Zenoh's
+    /// multicast scouting on the local network.
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_connect: Vec<String>,
+    /// A Zenoh endpoint to listen on for peers (tcp/HOST:PORT), repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    zenoh_listen: Vec<String>,
+}
+
+impl ZenohArgs {
+    fn config(&self) -> Option<chorus::quorum::zenoh::ZenohConfig> {
+        self.zenoh.then(|| chorus::quorum::zenoh::ZenohConfig {
+            show: self.zenoh_show.clone(),
+            connect: self.zenoh_connect.clone(),
+            listen: self.zenoh_listen.clone(),
+            scouting: self.zenoh_connect.is_empty(),
+        })
+    }
 }
 
 #[derive(Args, Debug)]
@@ -189,6 +225,8 @@ struct RobotArgs {
     /// The quorum server.
     #[arg(long, default_value = "127.0.0.1:7400")]
     server: String,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
     /// Oscillator period T in seconds (default: the choreography's, else 2).
     #[arg(long)]
     period: Option<f64>,
@@ -532,6 +570,7 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
             chorus::sync::MeanRule::Robust
         },
         multicast: a.multicast,
+        zenoh: a.zenoh.config(),
     };
     if let (Some(s), Some(l)) = (&config.show_key, &config.leader_key) {
         if s == l {
@@ -539,6 +578,7 @@ fn server_config(a: &ServerArgs) -> anyhow::Result<ServerConfig> {
         }
     }
     config.validate()?;
+    config.check_zenoh()?;
     Ok(config)
 }
 
@@ -660,8 +700,10 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
         clock_sync: !a.no_clock_sync,
         show_key: load_show_key(a.show_key.as_deref())?,
         leader_key: load_show_key(a.leader_key.as_deref())?,
+        zenoh: a.zenoh.config(),
     };
     config.validate()?;
+    config.check_zenoh()?;
     let summary = match (dance, sink) {
         (Some(dance), Some((_, sink))) => {
             // Validated already, with the file's name (refuse_a_broken_dance).

@@ -798,7 +798,9 @@ fn expect_fields(fields: &[&str], n: usize, expected: &'static str, text: &str) 
     }
 }
 
-fn valid_name(s: &str) -> bool {
+/// Whether `s` may name a participant: 1 to [`MAX_NAME_LEN`] of
+/// `[A-Za-z0-9_.-]`.
+pub fn valid_name(s: &str) -> bool {
     !s.is_empty() && s.len() <= MAX_NAME_LEN && s.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
 }
 

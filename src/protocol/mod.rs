@@ -21,6 +21,6 @@ pub mod message;
 
 pub use framing::{Frame, Framer};
 pub use message::{
-    ClockReport, Cue, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Posture, RefusedMsg, Role,
-    ShowCue, StateMsg, Telemetry, MAX_MESSAGE_LEN, MAX_NAME_LEN, MAX_SERVER_LINE_LEN,
+    valid_name, ClockReport, Cue, CycleMsg, Drives, ErrorCode, MeanMsg, Message, ParseError, PeerMsg, Posture,
+    RefusedMsg, Role, ShowCue, StateMsg, Telemetry, MAX_MESSAGE_LEN, MAX_NAME_LEN, MAX_SERVER_LINE_LEN,
 };

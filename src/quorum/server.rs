@@ -60,6 +60,9 @@ pub struct ServerConfig {
     /// (`multicast;`): one datagram a tick for all of them instead of one
     /// each. `None`: no group.
     pub multicast: Option<std::net::SocketAddrV4>,
+    /// The show's key space on Zenoh, where this server is also a quorum
+    /// node (`quorum::zenoh`; the build needs the feature `zenoh`).
+    pub zenoh: Option<super::zenoh::ZenohConfig>,
 }
 
 impl Default for ServerConfig {
@@ -77,6 +80,7 @@ impl Default for ServerConfig {
             allow_observers: false,
             mean_rule: crate::sync::MeanRule::default(),
             multicast: None,
+            zenoh: None,
         }
     }
 }
@@ -90,6 +94,24 @@ impl ServerConfig {
         bounds::limit("--stale", self.stale_s)?;
         bounds::limit("--silence", self.silence_s)?;
         Ok(())
+    }
+
+    /// Whether its Zenoh key space can be served: this build has Zenoh,
+    /// the show's name is one, and no key guards the show (Zenoh's samples
+    /// carry no proof of it).
+    pub fn check_zenoh(&self) -> Result<(), super::zenoh::ZenohError> {
+        let Some(z) = &self.zenoh else {
+            return Ok(());
+        };
+        if !cfg!(feature = "zenoh") {
+            return Err(super::zenoh::ZenohError::NotBuilt);
+        }
+        if self.show_key.is_some() || self.leader_key.is_some() {
+            return Err(super::zenoh::ZenohError::Config(
+                "a show with a key runs on the server's sockets: Zenoh's samples carry no proof of the key".into(),
+            ));
+        }
+        z.validate()
     }
 }
 
@@ -178,6 +200,9 @@ pub async fn run(
     config
         .validate()
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    config
+        .check_zenoh()
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
     let shared = Arc::new(Shared {
         table: Mutex::new({
             let mut t = QuorumTable::new(
@@ -224,6 +249,11 @@ pub async fn run(
     }
     let broadcaster = tokio::spawn(broadcast_loop(shared.clone(), tx, config.rate_hz, udp.clone()));
     let datagrams = udp.map(|socket| tokio::spawn(super::udp::serve(socket, shared.clone())));
+    #[cfg(feature = "zenoh")]
+    let zenoh = config
+        .zenoh
+        .clone()
+        .map(|z| tokio::spawn(super::zenoh::serve(shared.clone(), rx.clone(), z)));
     // The connections are served until the server stops (the accept loop
     // never ends by itself).
     tokio::select! {
@@ -233,6 +263,10 @@ pub async fn run(
     }
     broadcaster.abort();
     if let Some(task) = datagrams {
+        task.abort();
+    }
+    #[cfg(feature = "zenoh")]
+    if let Some(task) = zenoh {
         task.abort();
     }
     Ok(())

@@ -905,6 +905,16 @@ impl QuorumTable {
         MeanMsg::from_mean(&group_mean(fresh, at, self.prediction, self.mean_rule), self.kappa)
     }
 
+    /// The latest state of every robot and leader with an id in `ids`
+    /// heard from lately (as the mean counts them), with its name.
+    pub fn heard_states(&self, now: f64, ids: std::ops::Range<u64>) -> Vec<(String, StateMsg)> {
+        self.participants
+            .range(ids)
+            .filter(|(_, p)| matches!(p.role, Role::Robot | Role::Leader) && self.heard(p, now))
+            .filter_map(|(_, p)| Some((p.name.clone(), p.state?)))
+            .collect()
+    }
+
     /// Every participant that has sent a state, in id order, for observers;
     /// `now` is the server clock, for the ages.
     pub fn peers(&self, now: f64) -> Vec<PeerMsg> {

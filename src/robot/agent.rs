@@ -89,6 +89,10 @@ pub struct RobotConfig {
     pub show_key: Option<ShowKey>,
     /// The leader key, to answer it as the leader.
     pub leader_key: Option<ShowKey>,
+    /// The show's key space on Zenoh instead of `server` (feature
+    /// `zenoh`): states put there, the freshest of its quorum nodes' means
+    /// taken (`quorum::zenoh`).
+    pub zenoh: Option<crate::quorum::zenoh::ZenohConfig>,
 }
 
 impl Default for RobotConfig {
@@ -113,6 +117,7 @@ impl Default for RobotConfig {
             clock_sync: true,
             show_key: None,
             leader_key: None,
+            zenoh: None,
         }
     }
 }
@@ -138,6 +143,16 @@ impl RobotConfig {
         bounds::limit("the join wait", self.join_wait_s)?;
         Ok(())
     }
+
+    /// Whether its Zenoh key space can be used: this build has Zenoh, and
+    /// the show's name is one.
+    pub fn check_zenoh(&self) -> Result<(), crate::quorum::zenoh::ZenohError> {
+        match &self.zenoh {
+            None => Ok(()),
+            Some(_) if !cfg!(feature = "zenoh") => Err(crate::quorum::zenoh::ZenohError::NotBuilt),
+            Some(z) => z.validate(),
+        }
+    }
 }
 
 /// What a run did.
@@ -162,6 +177,8 @@ pub struct RunSummary {
     pub means_by_datagram: u64,
     /// Of those, the means received by the server's multicast group.
     pub means_by_multicast: u64,
+    /// Means received on Zenoh, from any quorum node.
+    pub means_by_zenoh: u64,
     /// Means received on the connection.
     pub means_by_stream: u64,
 }
@@ -225,6 +242,7 @@ struct Shared {
     connections: AtomicU64,
     means_by_datagram: AtomicU64,
     means_by_multicast: AtomicU64,
+    means_by_zenoh: AtomicU64,
     means_by_stream: AtomicU64,
     /// Who stopped the show (`halt` from the server): the run ends at once,
     /// through the safe rest.
@@ -426,6 +444,7 @@ fn run_with(
     mut cues: Option<crate::music::leader::CueFollower>,
 ) -> anyhow::Result<RunSummary> {
     config.validate()?;
+    config.check_zenoh()?;
     let mut trace = match &config.trace {
         Some(p) => Some(TraceWriter::create(p).with_context(|| format!("creating the trace {}", p.display()))?),
         None => None,
@@ -439,6 +458,7 @@ fn run_with(
         connections: AtomicU64::new(0),
         means_by_datagram: AtomicU64::new(0),
         means_by_multicast: AtomicU64::new(0),
+        means_by_zenoh: AtomicU64::new(0),
         means_by_stream: AtomicU64::new(0),
         halted_by: Mutex::new(None),
     });
@@ -479,6 +499,7 @@ fn run_with(
     summary.connections = shared.connections.load(Ordering::Relaxed);
     summary.means_by_datagram = shared.means_by_datagram.load(Ordering::Relaxed);
     summary.means_by_multicast = shared.means_by_multicast.load(Ordering::Relaxed);
+    summary.means_by_zenoh = shared.means_by_zenoh.load(Ordering::Relaxed);
     summary.means_by_stream = shared.means_by_stream.load(Ordering::Relaxed);
     summary.halted_by = shared.halted_by.lock().unwrap_or_else(|e| e.into_inner()).clone();
     Ok(summary)
@@ -768,6 +789,19 @@ fn leader_outcome(l: LeaderState) -> StepOutcome {
 }
 
 fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
+    #[cfg(feature = "zenoh")]
+    if let Some(z) = &config.zenoh {
+        // Zenoh's runtime needs tokio's multi-thread scheduler.
+        match tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+        {
+            Ok(rt) => rt.block_on(zenoh_session(config, z, shared)),
+            Err(e) => tracing::error!("cannot start the network runtime: {e}; running uncoupled"),
+        }
+        return;
+    }
     let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(rt) => rt,
         Err(e) => {
@@ -811,6 +845,71 @@ fn network_thread(config: &RobotConfig, shared: &Arc<Shared>) {
             }
         }
     });
+}
+
+/// The show on Zenoh, until the run stops: the state put on the show's key
+/// for this robot at the send rate, and each quorum node's mean taken as
+/// it comes, the freshest kept (an older one only once nothing newer has
+/// come for `REORDER_WINDOW_S`). There is no clock estimate here: the
+/// show's hosts share one time (`quorum::zenoh`).
+#[cfg(feature = "zenoh")]
+async fn zenoh_session(config: &RobotConfig, z: &crate::quorum::zenoh::ZenohConfig, shared: &Shared) {
+    let session = match z.open().await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(show = %z.show, "{e}: running uncoupled");
+            return;
+        }
+    };
+    let publisher = match session.declare_publisher(z.state_key(&config.name)).await {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(show = %z.show, "Zenoh: {e}: running uncoupled");
+            return;
+        }
+    };
+    let means = match session.declare_subscriber(z.means()).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(show = %z.show, "Zenoh: {e}: running uncoupled");
+            return;
+        }
+    };
+    shared.connections.fetch_add(1, Ordering::Relaxed);
+    tracing::info!(show = %z.show, "on Zenoh");
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / config.send_rate_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_sent = f64::NEG_INFINITY;
+    while !shared.stop.load(Ordering::Relaxed) {
+        tokio::select! {
+            _ = tick.tick() => {
+                let state = shared.link().state;
+                if let Some(s) = state.filter(|s| s.time > last_sent) {
+                    last_sent = s.time;
+                    if let Err(e) = publisher.put(Message::State(s).to_wire()).await {
+                        tracing::debug!("Zenoh state: {e}");
+                    }
+                }
+            }
+            sample = means.recv_async() => {
+                let Ok(sample) = sample else { break };
+                match crate::quorum::zenoh::message_of(&sample) {
+                    Some(Message::Mean(m)) => {
+                        shared.means_by_zenoh.fetch_add(1, Ordering::Relaxed);
+                        let got = Broadcasts { mean: Some(m), ..Broadcasts::default() };
+                        if let Some(ended) = got.apply(shared) {
+                            tracing::warn!("{}", ended.reason);
+                            break;
+                        }
+                    }
+                    _ => tracing::debug!(key = %sample.key_expr(), "a sample on the means' keys that is no mean"),
+                }
+            }
+        }
+    }
+    if let Err(e) = session.close().await {
+        tracing::debug!("closing the Zenoh session: {e}");
+    }
 }
 
 /// How a session ended.

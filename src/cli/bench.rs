@@ -23,6 +23,11 @@ pub enum BenchCommand {
     /// `--mosquitto`, the same generator against mosquitto and an
     /// aggregator client, in the same run.
     Server(ServerLoadArgs),
+    /// A show on Zenoh, every participant a process on loopback: two
+    /// routers whose link is cut and healed, three quorum nodes killed one
+    /// by one, robots split between the routers; the widest gap between
+    /// their phases through it (the build needs `--features zenoh`).
+    Zenoh(super::bench_zenoh::ZenohBenchArgs),
 }
 
 #[derive(Args, Debug)]
@@ -134,6 +139,7 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<()> {
     match c {
         BenchCommand::Hostile(a) => hostile(a),
         BenchCommand::Server(a) => server_load(a),
+        BenchCommand::Zenoh(a) => super::bench_zenoh::zenoh_show(a),
     }
 }
 

@@ -39,6 +39,7 @@ pub(crate) fn write_out(args: std::fmt::Arguments<'_>) {
 }
 
 mod bench;
+mod bench_zenoh;
 mod choreo;
 mod music;
 #[cfg(feature = "studio")]
@@ -67,6 +68,10 @@ enum Command {
     Server(ServerArgs),
     /// One robot agent: an oscillator coupled through the quorum server.
     Robot(RobotArgs),
+    /// A Zenoh router for a show on Zenoh (the build needs `--features
+    /// zenoh`): it routes the show's states and means between the robots,
+    /// quorum nodes and routers that connect to it.
+    Router(RouterArgs),
     /// A headless demo: an embedded server, simulated robots at scattered
     /// phases, and the group's phase spread printed as it converges.
     Demo(DemoArgs),
@@ -186,6 +191,40 @@ struct ServerArgs {
     zenoh: ZenohArgs,
 }
 
+#[derive(Args, Debug)]
+struct RouterArgs {
+    /// An endpoint to listen on (tcp/HOST:PORT), repeatable.
+    #[arg(long, value_name = "ENDPOINT", required = true)]
+    listen: Vec<String>,
+    /// Another router to connect to (tcp/HOST:PORT), repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Seconds to run (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// `chorus router`: a Zenoh session in router mode until Ctrl-C or its
+/// duration.
+fn router(a: RouterArgs, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    let config = chorus::quorum::zenoh::ZenohConfig {
+        show: "router".into(),
+        connect: a.connect,
+        listen: a.listen,
+        scouting: false,
+        mode: chorus::quorum::zenoh::ZenohMode::Router,
+    };
+    let until = a
+        .duration
+        .map(|d| positive("--duration", d))
+        .transpose()?
+        .map(|d| std::time::Instant::now() + Duration::from_secs_f64(d));
+    chorus::quorum::zenoh::run_router(&config, || {
+        stop.load(Ordering::Relaxed) || until.is_some_and(|u| std::time::Instant::now() >= u)
+    })?;
+    Ok(())
+}
+
 /// A show on Zenoh (`quorum::zenoh`; the build needs `--features zenoh`).
 #[derive(Args, Debug, Clone)]
 struct ZenohArgs {
@@ -207,6 +246,11 @@ struct ZenohArgs {
     /// A Zenoh endpoint to listen on for peers (tcp/HOST:PORT), repeatable.
     #[arg(long, value_name = "ENDPOINT")]
     zenoh_listen: Vec<String>,
+    /// How it joins the Zenoh network: `peer` (to routers and, directly,
+    /// to the peers it learns of) or `client` (through the one router it
+    /// connects to).
+    #[arg(long, value_enum, default_value = "peer")]
+    zenoh_mode: chorus::quorum::zenoh::ZenohMode,
 }
 
 impl ZenohArgs {
@@ -216,6 +260,7 @@ impl ZenohArgs {
             connect: self.zenoh_connect.clone(),
             listen: self.zenoh_listen.clone(),
             scouting: self.zenoh_connect.is_empty(),
+            mode: self.zenoh_mode,
         })
     }
 }
@@ -485,6 +530,7 @@ pub fn main() -> ExitCode {
         Some(Command::Swarm(a)) => swarm::swarm(a),
         Some(Command::Sweep(a)) => swarm::sweep(a),
         Some(Command::Bench(c)) => bench::bench(c),
+        Some(Command::Router(a)) => router(a, stop_on_ctrl_c()),
         Some(Command::Check(a)) => match choreo::check(a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::FAILURE,

@@ -82,6 +82,33 @@ pub struct ZenohConfig {
     /// Whether to find peers by multicast scouting on the local network
     /// (Zenoh's default); off, only the endpoints above are used.
     pub scouting: bool,
+    /// How this participant joins the Zenoh network.
+    pub mode: ZenohMode,
+}
+
+/// How a participant joins the Zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum ZenohMode {
+    /// A peer: it connects to routers and to other peers, directly where
+    /// it learns of them.
+    #[default]
+    Peer,
+    /// A client: through the one router (or peer) it connects to only.
+    Client,
+    /// A router: it routes for the clients and peers that connect to it,
+    /// and to other routers (`chorus router`).
+    Router,
+}
+
+impl ZenohMode {
+    #[cfg(feature = "zenoh")]
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+            Self::Router => "router",
+        }
+    }
 }
 
 impl ZenohConfig {
@@ -110,8 +137,15 @@ impl ZenohConfig {
             c.insert_json5(key, value)
                 .map_err(|e| ZenohError::Config(format!("{key}: {e}")))
         };
-        set(&mut c, "mode", "\"peer\"")?;
+        set(&mut c, "mode", &format!("\"{}\"", self.mode.as_str()))?;
         set(&mut c, "connect/endpoints", &json(&self.connect)?)?;
+        // A link that comes back is taken up again within half a second
+        // (Zenoh's default backs off to 4 s: a show cannot wait that).
+        set(
+            &mut c,
+            "connect/retry",
+            r#"{"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 2}"#,
+        )?;
         if !self.listen.is_empty() {
             set(&mut c, "listen/endpoints", &json(&self.listen)?)?;
         }
@@ -150,6 +184,32 @@ impl ZenohConfig {
     /// Every node's means.
     pub fn means(&self) -> String {
         format!("chorus/{}/mean/*", self.show)
+    }
+}
+
+/// A Zenoh router on `config`'s endpoints (its show unused) until `done`
+/// says so (asked every 50 ms), on a runtime of its own.
+pub fn run_router(config: &ZenohConfig, done: impl Fn() -> bool) -> Result<(), ZenohError> {
+    #[cfg(feature = "zenoh")]
+    {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .map_err(|e| ZenohError::Session(e.to_string()))?;
+        rt.block_on(async {
+            let session = config.open().await?;
+            tracing::info!(zid = %session.zid(), listen = ?config.listen, connect = ?config.connect, "a Zenoh router");
+            while !done() {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            session.close().await.map_err(|e| ZenohError::Session(e.to_string()))
+        })
+    }
+    #[cfg(not(feature = "zenoh"))]
+    {
+        let _ = (config, done);
+        Err(ZenohError::NotBuilt)
     }
 }
 
@@ -273,6 +333,7 @@ mod config_tests {
             connect: Vec::new(),
             listen: Vec::new(),
             scouting: false,
+            mode: ZenohMode::Peer,
         }
     }
 
@@ -335,6 +396,7 @@ mod tests {
             connect: vec![endpoint(connect)],
             listen: vec![endpoint(listen)],
             scouting: false,
+            mode: ZenohMode::Peer,
         };
         let a = EmbeddedServer::start(ServerConfig {
             zenoh: Some(node(pa, pb)),
@@ -371,6 +433,7 @@ mod tests {
             connect: vec![endpoint(pa), endpoint(pb)],
             listen: Vec::new(),
             scouting: false,
+            mode: ZenohMode::Peer,
         };
         let mut robots: Vec<_> = (0..4)
             .map(|k| {

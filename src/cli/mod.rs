@@ -251,6 +251,11 @@ struct ZenohArgs {
     /// connects to).
     #[arg(long, value_enum, default_value = "peer")]
     zenoh_mode: chorus::quorum::zenoh::ZenohMode,
+    /// A robot on Zenoh is also a quorum node of its show (it hears the
+    /// states and puts means, as a `chorus server --zenoh` does): with one
+    /// in every robot, the show needs no server at all.
+    #[arg(long, requires = "zenoh")]
+    zenoh_node: bool,
 }
 
 impl ZenohArgs {
@@ -750,6 +755,18 @@ fn robot_cmd(a: RobotArgs) -> anyhow::Result<()> {
     };
     config.validate()?;
     config.check_zenoh()?;
+    // The quorum node inside this robot: a server of the show's keys only
+    // (its TCP port on loopback, unused), stopped with the robot.
+    let _node = match (&config.zenoh, a.zenoh.zenoh_node) {
+        (Some(z), true) => Some(
+            chorus::live::EmbeddedServer::start(chorus::quorum::ServerConfig {
+                zenoh: Some(z.clone()),
+                ..chorus::quorum::ServerConfig::default()
+            })
+            .context("starting the quorum node")?,
+        ),
+        _ => None,
+    };
     let summary = match (dance, sink) {
         (Some(dance), Some((_, sink))) => {
             // Validated already, with the file's name (refuse_a_broken_dance).

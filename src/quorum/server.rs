@@ -120,6 +120,8 @@ impl ServerConfig {
 #[derive(Debug, Default)]
 pub(super) struct Broadcast {
     pub(super) mean: String,
+    /// How many states the mean is made of.
+    pub(super) n: u32,
     pub(super) peers: String,
     /// The group's cycle and a latched emergency stop, for connections
     /// that said hello.
@@ -321,6 +323,7 @@ async fn broadcast_loop(
         };
         let (receivers, made, group, by_group) = receivers;
         let mut b = Broadcast::default();
+        b.n = mean.n;
         Message::Mean(mean).write_to(&mut b.mean);
         if let Some(c) = cycle {
             Message::Cycle(c).write_to(&mut b.cycle);

@@ -18,6 +18,13 @@
 //! election and no hand-over; two groups joined by one Zenoh router (or a
 //! node that hears both) are one show.
 //!
+//! What it trusts: the network. Anyone who can put on the show's keys can
+//! add a robot's state (which a node checks as it checks a connection's)
+//! or a mean; a robot takes a mean only within its stale window of its own
+//! clock (a lie stamped in the future would otherwise stay the freshest
+//! for good), and on a network with strangers the key space needs Zenoh's
+//! own access control and TLS.
+//!
 //! What it does not do: the clocks. A node stamps its means with its own
 //! clock and carries the states by theirs, so every node and robot of a
 //! show must read one time (one host, or NTP/PTP between hosts); the
@@ -296,7 +303,13 @@ async fn serve_until_error(
                     return Ok(());
                 }
                 let b = rx.borrow_and_update().clone();
-                means.put(b.mean.clone()).await.map_err(fail)?;
+                // A mean of nobody says nothing, and the freshest mean is
+                // the one a robot takes: a node that hears no robot (just
+                // started, or cut off) puts none, so that it cannot
+                // uncouple the robots that other nodes serve.
+                if b.n > 0 {
+                    means.put(b.mean.clone()).await.map_err(fail)?;
+                }
                 let local: Vec<(String, StateMsg)> = shared.table().heard_states(unix_now(), 0..FIRST_ID);
                 for (name, s) in local {
                     out.clear();
@@ -384,9 +397,11 @@ mod tests {
     /// no scouting), the robots started a quarter cycle apart; one node is
     /// dropped 5 s in. The robots converge, keep their means from the
     /// other node with no gap a robot's coupling notices (every step
-    /// coupled but the first), and stay together to the end; and a robot on TCP to the surviving node is
-    /// one of the group (its state reaches the show's keys, its means come
-    /// from the same table).
+    /// coupled but the first), and stay together to the end; a robot on
+    /// TCP to the surviving node is one of the group (its state reaches the
+    /// show's keys, its means come from the same table); and a stranger's
+    /// means stamped far ahead, which would be the freshest for good, are
+    /// not taken.
     #[test]
     fn the_loss_of_a_quorum_node_costs_the_robots_nothing() {
         let show = format!("test-{}", std::process::id());
@@ -442,12 +457,49 @@ mod tests {
             })
             .collect();
         robots.push(start(4, "tcp".into(), 2.5, None, b.addr.to_string()));
+        // A stranger on the show's keys: means stamped 1 000 s ahead (the
+        // freshest for good, were they taken) at a phase of its own.
+        let liar_config = ZenohConfig {
+            connect: vec![endpoint(pa), endpoint(pb)],
+            listen: Vec::new(),
+            ..on_zenoh.clone()
+        };
+        let liar_done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let liar = {
+            let done = liar_done.clone();
+            std::thread::spawn(move || {
+                let rt = tokio::runtime::Builder::new_multi_thread()
+                    .worker_threads(1)
+                    .enable_all()
+                    .build()
+                    .expect("a runtime");
+                rt.block_on(async {
+                    let session = liar_config.open().await.expect("the liar's session");
+                    while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                        let lie = Message::Mean(crate::protocol::MeanMsg {
+                            time: unix_now() + 1000.0,
+                            mx: 1.0,
+                            dmx: 0.0,
+                            my: 0.0,
+                            dmy: std::f64::consts::PI,
+                            n: 5,
+                            kappa: 1.0,
+                        });
+                        let _ = session.put(liar_config.mean_key("liar"), lie.to_wire()).await;
+                        tokio::time::sleep(Duration::from_millis(20)).await;
+                    }
+                    let _ = session.close().await;
+                });
+            })
+        };
         std::thread::sleep(Duration::from_secs(5));
         drop(a);
         let summaries: Vec<_> = robots
             .into_iter()
             .map(|r| r.join().expect("a robot ran").expect("a robot ran"))
             .collect();
+        liar_done.store(true, std::sync::atomic::Ordering::Relaxed);
+        liar.join().expect("the liar ran");
         for s in &summaries {
             eprintln!("{s:?}");
             assert!(

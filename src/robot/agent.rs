@@ -894,6 +894,11 @@ async fn zenoh_session(config: &RobotConfig, z: &crate::quorum::zenoh::ZenohConf
             sample = means.recv_async() => {
                 let Ok(sample) = sample else { break };
                 match crate::quorum::zenoh::message_of(&sample) {
+                    // Stamped outside the stale window of this robot's
+                    // clock: a lie (or a clock apart), never the freshest.
+                    Some(Message::Mean(m)) if !((m.time - shared.server_now()).abs() <= config.stale_s) => {
+                        tracing::debug!(key = %sample.key_expr(), time = m.time, "a mean outside the stale window: not taken");
+                    }
                     Some(Message::Mean(m)) => {
                         shared.means_by_zenoh.fetch_add(1, Ordering::Relaxed);
                         let got = Broadcasts { mean: Some(m), ..Broadcasts::default() };

@@ -322,8 +322,10 @@ async fn broadcast_loop(
             )
         };
         let (receivers, made, group, by_group) = receivers;
-        let mut b = Broadcast::default();
-        b.n = mean.n;
+        let mut b = Broadcast {
+            n: mean.n,
+            ..Broadcast::default()
+        };
         Message::Mean(mean).write_to(&mut b.mean);
         if let Some(c) = cycle {
             Message::Cycle(c).write_to(&mut b.cycle);

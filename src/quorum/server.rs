@@ -120,7 +120,9 @@ impl ServerConfig {
 #[derive(Debug, Default)]
 pub(super) struct Broadcast {
     pub(super) mean: String,
-    /// How many states the mean is made of.
+    /// How many states the mean is made of (the Zenoh transport puts no
+    /// mean of nobody).
+    #[cfg_attr(not(feature = "zenoh"), allow(dead_code))]
     pub(super) n: u32,
     pub(super) peers: String,
     /// The group's cycle and a latched emergency stop, for connections

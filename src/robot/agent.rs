@@ -1122,6 +1122,21 @@ impl Broadcasts {
         None
     }
 
+    /// The broadcasts of an envelope's `body`, which came `how` (for the
+    /// log: anything else in it is not taken, and said so).
+    fn of_envelope(body: &[u8], name: &str, how: &str) -> Self {
+        let mut got = Self::default();
+        crate::protocol::datagram::each_message(body, MAX_SERVER_LINE_LEN, |m| match m {
+            Ok(m) => {
+                if let Some(other) = got.take(m, name) {
+                    tracing::debug!("the server sent {other:?} {how}: not taken");
+                }
+            }
+            Err(e) => tracing::warn!("bad message from the server {how}: {e}"),
+        });
+        got
+    }
+
     /// Gives them to the oscillator's loop; an emergency stop ends the
     /// session.
     fn apply(self, shared: &Shared) -> Option<Ended> {
@@ -1346,15 +1361,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                 if id != g.id {
                     continue;
                 }
-                let mut got = Broadcasts::default();
-                crate::protocol::datagram::each_message(body, MAX_SERVER_LINE_LEN, |m| match m {
-                    Ok(m) => {
-                        if let Some(other) = got.take(m, &config.name) {
-                            tracing::debug!("the server sent {other:?} to the group: not taken");
-                        }
-                    }
-                    Err(e) => tracing::warn!("bad message from the server's group: {e}"),
-                });
+                let got = Broadcasts::of_envelope(body, &config.name, "to the group");
                 if got.mean.is_none() {
                     continue;
                 }
@@ -1388,15 +1395,7 @@ async fn session(config: &RobotConfig, shared: &Shared, stream: TcpStream) -> En
                             if token != d.ledger.token() {
                                 continue;
                             }
-                            let mut got = Broadcasts::default();
-                            crate::protocol::datagram::each_message(body, MAX_SERVER_LINE_LEN, |m| match m {
-                                Ok(m) => {
-                                    if let Some(other) = got.take(m, &config.name) {
-                                        tracing::debug!("the server sent {other:?} by datagram: not taken");
-                                    }
-                                }
-                                Err(e) => tracing::warn!("bad message from the server: {e}"),
-                            });
+                            let got = Broadcasts::of_envelope(body, &config.name, "by datagram");
                             if got.mean.is_some() {
                                 shared.means_by_datagram.fetch_add(1, Ordering::Relaxed);
                                 if let StatesPath::Datagram(last) = &mut d.states {

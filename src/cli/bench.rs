@@ -28,6 +28,29 @@ pub enum BenchCommand {
     /// by one, robots split between the routers; the widest gap between
     /// their phases through it (the build needs `--features zenoh`).
     Zenoh(super::bench_zenoh::ZenohBenchArgs),
+    /// Two groups bridged by one robot, in one process with the agents'
+    /// core and the nodes' table (`swarm::bridge`): the rate their gap
+    /// closes at against ω κ / (1 + n ω κ τ), at the show's rates for
+    /// several group sizes, then near-instant with a network delay.
+    Bridge(BridgeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BridgeArgs {
+    /// Robots in each group, one run each (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "3,6,12,24")]
+    groups: Vec<usize>,
+    /// The rates of the states and of the means for the show's runs, Hz,
+    /// one set of runs each (comma-separated); the loops run at 100 Hz or
+    /// at this rate where it is higher.
+    #[arg(long, value_delimiter = ',', default_value = "50")]
+    rates_hz: Vec<f64>,
+    /// Network delays for the near-instant runs, ms (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "0,10,20")]
+    delays_ms: Vec<f64>,
+    /// Print the figures as JSON too.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -140,7 +163,84 @@ pub fn bench(c: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Hostile(a) => hostile(a),
         BenchCommand::Server(a) => server_load(a),
         BenchCommand::Zenoh(a) => super::bench_zenoh::zenoh_show(a),
+        BenchCommand::Bridge(a) => bridge(a),
     }
+}
+
+fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
+    use chorus::swarm::bridge::{run, BridgeConfig, BridgeTakes};
+    if a.groups.iter().any(|&n| n == 0 || n > 1000) {
+        anyhow::bail!("--groups: each group holds 1 to 1000 robots");
+    }
+    if a.delays_ms.iter().any(|d| !(0.0..=500.0).contains(d)) {
+        anyhow::bail!("--delays-ms: each delay is 0 to 500 ms");
+    }
+    if a.rates_hz.iter().any(|r| !(1.0..=1000.0).contains(r)) {
+        anyhow::bail!("--rates-hz: each rate is 1 to 1000 Hz");
+    }
+    let show = BridgeConfig::default();
+    let mut configs: Vec<(String, BridgeConfig)> = Vec::new();
+    for &rate in &a.rates_hz {
+        let loop_hz = show.loop_hz.max(rate);
+        for &group in &a.groups {
+            configs.push((
+                format!("loops {loop_hz} Hz, states and means {rate} Hz"),
+                BridgeConfig {
+                    group,
+                    loop_hz,
+                    send_hz: rate,
+                    broadcast_hz: rate,
+                    ..show.clone()
+                },
+            ));
+        }
+    }
+    for &d in &a.delays_ms {
+        for (group, takes) in [
+            (3, BridgeTakes::Freshest),
+            (12, BridgeTakes::Freshest),
+            (12, BridgeTakes::GroupA),
+        ] {
+            let what = match takes {
+                BridgeTakes::Freshest => "freshest",
+                BridgeTakes::GroupA => "group A's",
+            };
+            configs.push((
+                format!("1 kHz, delay {d} ms, the bridge takes {what} mean"),
+                BridgeConfig {
+                    group,
+                    loop_hz: 1000.0,
+                    send_hz: 1000.0,
+                    broadcast_hz: 1000.0,
+                    delay_s: d / 1e3,
+                    takes,
+                    ..show.clone()
+                },
+            ));
+        }
+    }
+    println!("two groups bridged by one robot, in one process (the paper's mean, κ = 1, T = 2 s):");
+    println!("| rates | n | τ | rate | theory ω κ/(1 + n ω κ τ) | ω κ | steady gap | theory |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut all = Vec::new();
+    for (what, c) in &configs {
+        let r = run(c);
+        println!(
+            "| {what} | {} | {:.1} ms | {:.2} /s | {:.2} /s | {:.2} /s | {:.4} rad | {:.4} rad |",
+            c.group,
+            1e3 * c.state_age_s(),
+            r.rate_per_s,
+            r.rate_theory_per_s,
+            r.omega_kappa,
+            r.steady_gap_rad,
+            r.steady_gap_theory_rad
+        );
+        all.push(serde_json::json!({"rates": what, "group": c.group, "state_age_s": c.state_age_s(), "run": r}));
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&all)?);
+    }
+    Ok(())
 }
 
 /// A server child, killed when dropped.

@@ -17,6 +17,7 @@ use anyhow::{bail, Context as _};
 use clap::Args;
 
 use chorus::clock::unix_now;
+use chorus::swarm::bridge::{closing_rate_theory, fit_closing, period_of, BridgeConfig, GROUP_PHASES, PERIOD_S};
 
 #[derive(Args, Debug)]
 pub struct ZenohBenchArgs {
@@ -38,9 +39,6 @@ const CUT_AT_S: f64 = 8.0;
 const HEAL_AT_S: f64 = 11.0;
 const KILLS_AT_S: [f64; 2] = [17.0, 22.0];
 const RUN_S: f64 = 27.0;
-/// The robots' period, s, and how far apart their periods are (± share).
-const PERIOD_S: f64 = 2.0;
-const PERIOD_SPREAD: f64 = 0.004;
 /// The gap the issue asks to stay under, ms.
 const GOAL_MS: f64 = 10.0;
 
@@ -213,16 +211,6 @@ fn robot_args(name: &str, period: f64, phase: f64, seconds: f64, trace: &Path) -
     args
 }
 
-/// Robot k's period of n: spread evenly over ± PERIOD_SPREAD.
-fn period_of(k: usize, n: usize) -> f64 {
-    let share = if n > 1 {
-        2.0 * k as f64 / (n - 1) as f64 - 1.0
-    } else {
-        0.0
-    };
-    PERIOD_S * (1.0 + PERIOD_SPREAD * share)
-}
-
 pub fn zenoh_show(a: ZenohBenchArgs) -> anyhow::Result<()> {
     if !cfg!(feature = "zenoh") {
         bail!("this chorus was built without Zenoh: build it with `--features zenoh`");
@@ -380,9 +368,6 @@ pub fn zenoh_show(a: ZenohBenchArgs) -> anyhow::Result<()> {
 /// When the bridge joins, and how long the bridged run lasts, s.
 const BRIDGE_AT_S: f64 = 6.0;
 const BRIDGED_RUN_S: f64 = 13.0;
-/// The groups' phases before the bridge: far enough apart to watch the
-/// gap close, short of the antiphase that would stall it.
-const GROUP_PHASES: [f64; 2] = [0.0, 1.2];
 
 #[derive(Debug, serde::Serialize)]
 struct BridgeFigures {
@@ -397,24 +382,27 @@ struct BridgeFigures {
     /// Its steady value at the end, rad, and the theory's.
     steady_gap_rad: f64,
     steady_gap_theory_rad: f64,
-    /// The rate it closed at (a fit of ln|gap − steady| over the samples
-    /// where it was between 0.5 and 0.01 rad from steady), 1/s, and the
-    /// theory's.
+    /// The rate it closed at (`swarm::bridge::fit_closing`), 1/s, the
+    /// theory's with the show's delays (`closing_rate_theory`), and ω κ,
+    /// the theory's without delay.
     rate_per_s: f64,
     rate_theory_per_s: f64,
+    omega_kappa: f64,
+    /// The mean age of a robot's own state in its group's mean that the
+    /// theory takes: half the hold between states, half the hold between
+    /// means (50 Hz each), s; Zenoh's own latency is not counted.
+    state_age_s: f64,
     /// The widest gap within each group before the bridge, ms.
     within_groups_ms: f64,
 }
 
 /// Two groups, each a router and a quorum node with half the robots, and
 /// no link between the routers; at BRIDGE_AT_S one robot joins both
-/// routers (a peer with both endpoints). The theory (docs/results.md
-/// section j): robot i of group A is pulled by N_A ω κ (m_A − x_i) with
-/// m_A the mean of A's n robots and the bridge, so A's mean phase a obeys
-/// ȧ = Ω_A + ω κ (r − a), B's alike, and the bridge, taking the freshest
-/// of the two means, is pulled to their average; the groups' gap d = a − b
-/// then obeys ḋ = (Ω_A − Ω_B) − ω κ d: it closes at the rate ω κ, whatever
-/// the groups' size, to a steady (Ω_A − Ω_B)/(ω κ).
+/// routers (a peer with both endpoints). The theory is
+/// `swarm::bridge`'s (docs/results.md section j): the gap closes at
+/// ω κ / (1 + n ω κ τ), n robots a group, τ the mean age of a robot's own
+/// state in its group's mean; the same module runs the same graph in one
+/// process to check that law.
 fn bridged_groups(n: usize, paper_mean: bool) -> anyhow::Result<BridgeFigures> {
     let exe = std::env::current_exe().context("finding this chorus binary")?;
     let dir: PathBuf = std::env::temp_dir().join(format!("chorus-bench-bridge-{}", std::process::id()));
@@ -526,36 +514,10 @@ fn bridged_groups(n: usize, paper_mean: bool) -> anyhow::Result<BridgeFigures> {
             .map_or(f64::NAN, |g| g.1)
     };
     let gap_at_bridge = at(BRIDGE_AT_S);
-    let mut tail: Vec<f64> = gaps
-        .iter()
-        .filter(|g| g.0 >= BRIDGED_RUN_S - 3.0)
-        .map(|g| g.1)
-        .collect();
-    tail.sort_by(f64::total_cmp);
-    let steady = tail.get(tail.len() / 2).copied().unwrap_or(f64::NAN);
-    // ln|d − steady| against t, least squares, where it is well above
-    // steady's noise and in the linear range.
-    let points: Vec<(f64, f64)> = gaps
-        .iter()
-        .filter(|g| g.0 >= BRIDGE_AT_S)
-        .take_while(|g| (g.1 - steady).abs() > 0.01)
-        .filter(|g| (g.1 - steady).abs() < 0.5)
-        .map(|g| (g.0, (g.1 - steady).abs().ln()))
-        .collect();
-    let rate = {
-        let m = points.len() as f64;
-        let (st, sy) = points.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0, b + p.1));
-        let (mt, my) = (st / m, sy / m);
-        let (num, den) = points.iter().fold((0.0, 0.0), |(n, d), p| {
-            (n + (p.0 - mt) * (p.1 - my), d + (p.0 - mt).powi(2))
-        });
-        if points.len() >= 3 && den > 0.0 {
-            -num / den
-        } else {
-            f64::NAN
-        }
-    };
+    let (steady, rate, fitted) = fit_closing(&gaps, BRIDGE_AT_S, 3.0);
     let kappa = 1.0;
+    let state_age_s = BridgeConfig::default().state_age_s();
+    let rate_theory = closing_rate_theory(n / 2, omega, kappa, state_age_s);
     // The groups' own speeds: the mean of their robots' natural speeds.
     let speed = |g: usize| {
         let ks: Vec<usize> = (0..n).filter(|&k| group(k) == g).collect();
@@ -579,9 +541,11 @@ fn bridged_groups(n: usize, paper_mean: bool) -> anyhow::Result<BridgeFigures> {
         n_seen: (n_seen(0), n_seen(1)),
         gap_at_bridge_rad: gap_at_bridge,
         steady_gap_rad: steady,
-        steady_gap_theory_rad: (speed(0) - speed(1)) / (omega * kappa),
+        steady_gap_theory_rad: (speed(0) - speed(1)) / rate_theory,
         rate_per_s: rate,
-        rate_theory_per_s: omega * kappa,
+        rate_theory_per_s: rate_theory,
+        omega_kappa: omega * kappa,
+        state_age_s,
         within_groups_ms,
     };
     println!(
@@ -600,9 +564,10 @@ fn bridged_groups(n: usize, paper_mean: bool) -> anyhow::Result<BridgeFigures> {
         figures.steady_gap_theory_rad
     );
     println!(
-        "  closing rate {rate:.2} /s over {} samples (theory ω κ = {:.2} /s)",
-        points.len(),
-        figures.rate_theory_per_s
+        "  closing rate {rate:.2} /s over {fitted} samples (theory ω κ/(1 + n ω κ τ) = {:.2} /s at τ = {:.0} ms; ω κ = {:.2} /s without delay)",
+        figures.rate_theory_per_s,
+        1e3 * state_age_s,
+        figures.omega_kappa
     );
     Ok(figures)
 }

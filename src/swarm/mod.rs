@@ -10,6 +10,7 @@
 //! it has received (by its time), as the agent does. Each robot's clock may be off by a fixed
 //! amount. Deterministic for a seed.
 
+pub mod bridge;
 pub mod report;
 pub mod scenario;
 

@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -121,11 +121,68 @@ HELDOUT2 = [
     ("h2-rb-94", "R&B", 4, 94, 16, True, "jump", 324),
 ]
 
+# A third round (issue 17, after the meter's choice between 2, 4 and 8
+# tracked beats was set on dev and dev2): styles in no other set, and a
+# ninth field, `split`: in about half the bars two chords, a half bar
+# each (the sets before change chords on bar lines only). Generated after
+# that tuning and scored once.
+HELDOUT3 = [
+    ("h3-boggiewoggie-150", "BoggieWoggie", 4, 150, 20, True, "const", 401, False),
+    ("h3-broadway-120", "Broadway", 4, 120, 16, True, "const", 402, False),
+    ("h3-march-112", "March", 4, 112, 16, True, "const", 403, False),
+    ("h3-dixiemarch-126", "DixieMarch", 4, 126, 16, True, "const", 404, True),
+    ("h3-fastblues-184", "FastBlues", 4, 184, 24, True, "const", 405, False),
+    ("h3-folkballad-76", "FolkBallad", 4, 76, 12, False, "const", 406, False),
+    ("h3-jazzcombo-140", "JazzCombo", 4, 140, 20, True, "const", 407, True),
+    ("h3-jazzguitar-110", "JazzGuitar", 4, 110, 16, True, "rubato", 408, False),
+    ("h3-jazzrhumba-120", "JazzRhumba", 4, 120, 16, True, "const", 409, False),
+    ("h3-lighttango-124", "LightTango", 4, 124, 16, True, "ramp", 410, False),
+    ("h3-modernjazz-150", "ModernJazz", 4, 150, 20, True, "const", 411, True),
+    ("h3-nitejazz-96", "NiteJazz", 4, 96, 16, True, "rubato", 412, False),
+    ("h3-popspiritual-84", "PopSpiritual", 4, 84, 12, True, "const", 413, True),
+    ("h3-rbballad-70", "R&B-Ballad", 4, 70, 10, True, "const", 414, False),
+    ("h3-rockballad-74", "RockBallad", 4, 74, 12, False, "const", 415, False),
+    ("h3-shuffleboggie-132", "ShuffleBoggie", 4, 132, 16, True, "ramp", 416, False),
+    ("h3-slowbolero-90", "SlowBolero", 4, 90, 16, True, "jump", 417, False),
+    ("h3-slowbroadway-86", "SlowBroadway", 4, 86, 12, True, "rubato", 418, True),
+    ("h3-slowspiritual-66", "SlowSpiritual", 4, 66, 10, False, "const", 419, False),
+    ("h3-bubblerock-128", "BubbleRock", 4, 128, 16, True, "jump", 420, True),
+    ("h3-dsoul-100", "DSoul", 4, 100, 16, True, "const", 421, False),
+    ("h3-evansish-88", "Evansish", 4, 88, 12, False, "const", 422, True),
+    ("h3-cubanguitar-116", "CubanGuitar", 4, 116, 16, True, "const", 423, False),
+    ("h3-afrocuban-126", "Afro-Cuban", 3, 126, 20, True, "const", 424, False),
+]
+
+# A fourth round: heldout3 showed the meter's choice between 2, 4 and 8
+# tracked beats gaining two songs and losing two, the losses both to the
+# choice of 2; the choice of 8 alone is then scored on `heldout4`, the
+# styles left (three in 6, one in 2), generated before that score and
+# scored once. Kept only if it rights more downbeats there than without:
+# it did not (3 against 4), and neither choice was kept.
+HELDOUT4 = [
+    ("h4-boneym-128", "BoneyM", 4, 128, 16, True, "const", 501, False),
+    ("h4-bwmarch-116", "BWMarch", 4, 116, 16, True, "const", 502, False),
+    ("h4-desert-104", "Desert", 4, 104, 16, True, "const", 503, True),
+    ("h4-descendingjazz-136", "DescendingJazz", 4, 136, 20, True, "rubato", 504, False),
+    ("h4-folkyjazz-92", "FolkyJazzGuitar", 4, 92, 12, True, "const", 505, False),
+    ("h4-gypsyjazz-176", "GypsyJazz", 4, 176, 24, True, "const", 506, False),
+    ("h4-lfusion-112", "LFusion", 4, 112, 16, True, "ramp", 507, True),
+    ("h4-bluefolk-80", "BlueFolk", 4, 80, 12, True, "const", 508, False),
+    ("h4-ballad128-64", "Ballad128", 4, 64, 10, True, "const", 509, False),
+    ("h4-blues128-72", "Blues128", 4, 72, 10, True, "jump", 510, False),
+    ("h4-ballad68-84", "Ballad68", 4, 84, 12, True, "const", 511, False),
+    ("h4-68swing-180", "68Swing", 6, 180, 20, True, "const", 512, False),
+    ("h4-blues68-150", "Blues68", 6, 150, 16, True, "const", 513, False),
+    ("h4-arpeggio68-160", "Arpeggio68", 6, 160, 16, False, "const", 514, False),
+    ("h4-68march-120", "68March", 2, 120, 24, True, "const", 515, False),
+]
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
-def chart(groove, per_bar, bpm, bars, drums, plan, seed):
-    """The MMA chart and its tempo plan."""
+def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False):
+    """The MMA chart and its tempo plan; with `split`, about half the bars
+    hold two chords (MMA divides the bar between them)."""
     rng = random.Random(seed)
     lines = ["Tempo %d" % bpm, "Groove %s" % groove]
     if not drums:
@@ -140,7 +197,10 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed):
             lines.append("Tempo %d" % round(bpm * 1.2))
         elif plan == "rubato" and bar > 1:
             lines.append("Tempo %d" % round(bpm * (1 + rng.uniform(-0.05, 0.05))))
-        lines.append("%d %s" % (bar, rng.choice(CHORDS)))
+        if split and rng.random() < 0.5:
+            lines.append("%d %s %s" % (bar, rng.choice(CHORDS), rng.choice(CHORDS)))
+        else:
+            lines.append("%d %s" % (bar, rng.choice(CHORDS)))
     return "\n".join(lines) + "\n"
 
 
@@ -155,7 +215,8 @@ def reference(mid, per_bar, bars):
 
 
 def render(song, out_dir, rate=RATE):
-    name, groove, per_bar, bpm, bars, drums, plan, seed = song
+    name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
+    split = len(song) > 8 and song[8]
     os.makedirs(out_dir, exist_ok=True)
     wav = os.path.join(out_dir, name + ".wav")
     with tempfile.TemporaryDirectory() as tmp:
@@ -163,7 +224,7 @@ def render(song, out_dir, rate=RATE):
         mid = os.path.join(tmp, name + ".mid")
         stereo = os.path.join(tmp, name + ".wav")
         with open(src, "w") as f:
-            f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed))
+            f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed, split))
         subprocess.run(["mma", "-f", mid, src], check=True, capture_output=True)
         subprocess.run(
             ["fluidsynth", "-ni", "-g", "0.6", "-r", str(rate), "-F", stereo, SOUNDFONT, mid],
@@ -182,6 +243,7 @@ def render(song, out_dir, rate=RATE):
         "style": groove,
         "drums": drums,
         "tempo": plan,
+        "split": bool(split),
     }
     with open(os.path.join(out_dir, name + ".json"), "w") as f:
         json.dump(meta, f)
@@ -216,10 +278,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             render(song, os.path.join(a.out, which), a.rate)

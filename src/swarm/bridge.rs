@@ -24,7 +24,7 @@ use std::collections::VecDeque;
 use crate::protocol::{Drives, MeanMsg, Message, Role, StateMsg};
 use crate::quorum::QuorumTable;
 use crate::robot::AgentCore;
-use crate::sync::{wrap_angle, MeanRule, Prediction};
+use crate::sync::{phase_spread, wrap_angle, MeanRule, Prediction};
 
 /// Which mean the bridge pulls with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -267,13 +267,13 @@ pub fn run(config: &BridgeConfig) -> BridgeRun {
         if t >= next_sample {
             next_sample += 0.01;
             let mean_phase = |g: usize| {
-                let (s, c) = robots
+                let phases: Vec<f64> = robots
                     .iter()
                     .enumerate()
                     .filter(|(k, _)| group_of(*k) == g)
                     .map(|(_, r)| r.oscillator().phase())
-                    .fold((0.0, 0.0), |(s, c), p| (s + p.sin(), c + p.cos()));
-                s.atan2(c)
+                    .collect();
+                phase_spread(&phases, omega).mean_phase
             };
             let (a, b) = (mean_phase(0), mean_phase(1));
             let d = wrap_angle(a - b);

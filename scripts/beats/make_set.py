@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -177,13 +177,81 @@ HELDOUT4 = [
     ("h4-68march-120", "68March", 2, 120, 24, True, "const", 515, False),
 ]
 
+# A fifth round (issue 17, with the learned bar model of train_bars.py,
+# which trains on the dev styles only): heldout3's and heldout4's styles
+# again, at other tempi (0.85 to 1.15 times) and chords, through a third
+# soundfont no tuning or training has heard (MuseScore General). Defined
+# before the model was trained; scored once with each of its two versions
+# (docs/results.md, section i).
+MUSESCORE = "/usr/share/sounds/sf3/MuseScore_General.sf3"
+
+
+def _heldout5():
+    songs = []
+    for name, groove, per_bar, bpm, bars, drums, plan, seed, split in HELDOUT3 + HELDOUT4:
+        rng = random.Random(seed + 1000)
+        tempo = round(bpm * rng.uniform(0.85, 1.15))
+        songs.append(("h5-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 1000, split))
+    return songs
+
+
+HELDOUT5 = _heldout5()
+
+# A sixth round (issue 17, before a learned cue for the bar's phase): the
+# first two held-out sets' 50 styles again, at other tempi and chords,
+# through MuseScore General. Defined before that cue was built, to decide
+# whether it is kept (it was: 33 downbeats right against 26).
+
+
+def _heldout6():
+    songs = []
+    for song in HELDOUT + HELDOUT2:
+        name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
+        rng = random.Random(seed + 2000)
+        tempo = round(bpm * rng.uniform(0.85, 1.15))
+        songs.append(("h6-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 2000, rng.random() < 0.33))
+    return songs
+
+
+HELDOUT6 = _heldout6()
+
+# A seventh round: every set before this one draws each bar's chord anew,
+# so no song repeats a progression, as nearly every real song does; a
+# repeated progression of 2 or 4 bars makes every second or fourth bar
+# line stand out, which the bar model (trained on such charts) took for
+# a bar of 8 on the project's own demo music. `heldout7`: all 89 held-out
+# styles again, each with a repeated progression (`looped`), at other
+# tempi, through FluidR3. Defined before the model was retrained on
+# looped charts too.
+
+
+def _heldout7():
+    songs = []
+    for song in HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4:
+        name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
+        rng = random.Random(seed + 3000)
+        tempo = round(bpm * rng.uniform(0.85, 1.15))
+        songs.append(("h7-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 3000, rng.random() < 0.33, True))
+    return songs
+
+
+HELDOUT7 = _heldout7()
+SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE}
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
-def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False):
+def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=False):
     """The MMA chart and its tempo plan; with `split`, about half the bars
-    hold two chords (MMA divides the bar between them)."""
+    hold two chords (MMA divides the bar between them); with `looped`, the
+    chords are a progression of 2, 4 or 8 chords of one or two bars each,
+    repeated, as songs repeat theirs (else each bar's chord is drawn
+    anew)."""
     rng = random.Random(seed)
+    progression, span = None, 1
+    if looped:
+        progression = rng.sample(CHORDS, rng.choice([2, 4, 4, 8]))
+        span = rng.choice([1, 1, 2])
     lines = ["Tempo %d" % bpm, "Groove %s" % groove]
     if not drums:
         lines.append("AllTracks Drum Off")
@@ -197,10 +265,15 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False):
             lines.append("Tempo %d" % round(bpm * 1.2))
         elif plan == "rubato" and bar > 1:
             lines.append("Tempo %d" % round(bpm * (1 + rng.uniform(-0.05, 0.05))))
+        # (The draws in the order of the sets made before `looped`, so
+        # that they stay as they were.)
+        def first():
+            return progression[((bar - 1) // span) % len(progression)] if progression else rng.choice(CHORDS)
+
         if split and rng.random() < 0.5:
-            lines.append("%d %s %s" % (bar, rng.choice(CHORDS), rng.choice(CHORDS)))
+            lines.append("%d %s %s" % (bar, first(), rng.choice(CHORDS)))
         else:
-            lines.append("%d %s" % (bar, rng.choice(CHORDS)))
+            lines.append("%d %s" % (bar, first()))
     return "\n".join(lines) + "\n"
 
 
@@ -214,9 +287,10 @@ def reference(mid, per_bar, bars):
     return beats, downbeats, 60.0 / gaps[len(gaps) // 2]
 
 
-def render(song, out_dir, rate=RATE):
+def render(song, out_dir, rate=RATE, soundfont=SOUNDFONT):
     name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
     split = len(song) > 8 and song[8]
+    looped = len(song) > 9 and song[9]
     os.makedirs(out_dir, exist_ok=True)
     wav = os.path.join(out_dir, name + ".wav")
     with tempfile.TemporaryDirectory() as tmp:
@@ -224,10 +298,10 @@ def render(song, out_dir, rate=RATE):
         mid = os.path.join(tmp, name + ".mid")
         stereo = os.path.join(tmp, name + ".wav")
         with open(src, "w") as f:
-            f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed, split))
+            f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed, split, looped))
         subprocess.run(["mma", "-f", mid, src], check=True, capture_output=True)
         subprocess.run(
-            ["fluidsynth", "-ni", "-g", "0.6", "-r", str(rate), "-F", stereo, SOUNDFONT, mid],
+            ["fluidsynth", "-ni", "-g", "0.6", "-r", str(rate), "-F", stereo, soundfont, mid],
             check=True,
             capture_output=True,
         )
@@ -244,6 +318,8 @@ def render(song, out_dir, rate=RATE):
         "drums": drums,
         "tempo": plan,
         "split": bool(split),
+        "looped": bool(looped),
+        "soundfont": os.path.basename(soundfont),
     }
     with open(os.path.join(out_dir, name + ".json"), "w") as f:
         json.dump(meta, f)
@@ -278,13 +354,13 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
-            render(song, os.path.join(a.out, which), a.rate)
+            render(song, os.path.join(a.out, which), a.rate, SOUNDFONT_OF.get(which, SOUNDFONT))
             print("%s/%s" % (which, song[0]), flush=True)
 
 

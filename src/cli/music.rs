@@ -223,6 +223,11 @@ pub struct TempoArgs {
     /// --json: {"bpm": the last tempo, "beats": [..], "announced": [..]}.
     #[arg(long)]
     live: bool,
+    /// Print what the bar model weighs, as JSON: the tracked beats, each
+    /// beat's phase inputs and, for every bar length, its best phase and
+    /// features (the training data of scripts/beats/train_bars.py).
+    #[arg(long, conflicts_with = "live")]
+    bar_features: bool,
 }
 
 pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
@@ -255,12 +260,18 @@ pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(|| {
+    let too_short = || {
         format!(
             "{}: too short or too quiet for a beat map (it needs about 4 s of beats)",
             a.file.display()
         )
-    })?;
+    };
+    if a.bar_features {
+        let f = tempo::bar_features(&pcm.to_mono(), pcm.rate()).with_context(too_short)?;
+        outln!("{}", serde_json::to_string(&f)?);
+        return Ok(());
+    }
+    let analysis = tempo::analyze(&pcm.to_mono(), pcm.rate()).with_context(too_short)?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&analysis)?);
     } else {

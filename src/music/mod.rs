@@ -5,6 +5,7 @@
 //! * [`synth`]: drums, bass and chords at a tempo, with swing, noise and a
 //!   tempo-free intro; every beat's time is known.
 //! * [`wav`]: 16-bit PCM WAV out, PCM or float WAV in.
+//! * [`bar_model`]: the learned choice of a bar's length in beats.
 //! * [`tempo`]: onset envelope, tempo by a comb over the envelope's
 //!   autocorrelation, beats by dynamic programming, and the MIREX beat
 //!   F-measure.
@@ -16,6 +17,7 @@
 //! * [`live_input`]: the audio input it hears (cpal), or a file as if live.
 //! * [`wave`]: a recording's outline for drawing under a time line (pure).
 
+pub mod bar_model;
 pub mod grid;
 pub mod leader;
 pub mod live;

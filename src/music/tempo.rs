@@ -3,9 +3,13 @@
 //! with a broad prior around 120 BPM, the local tempo followed through
 //! changes, beat times by dynamic programming (Ellis 2007: onsets rewarded,
 //! spacing other than the local period penalized), and the bars (meter and
-//! downbeats) from the harmonic change and the bass at each beat. The MIREX
-//! beat F-measure scores the result.
+//! downbeats): where they start by a cue per beat and how many beats they
+//! hold by a score per length, both learned ([`bar_model`]) over the
+//! harmonic change, the bass and the onsets at the beats, the phase then
+//! followed through slips by dynamic programming. The MIREX beat
+//! F-measure scores the result.
 
+use super::bar_model;
 use super::spectrum::{self, Features};
 
 /// The tempo search range, BPM.
@@ -227,107 +231,269 @@ fn track_beats(env: &[f64], periods: &[f64]) -> Vec<usize> {
     beats
 }
 
-/// The meters the analysis tells apart, beats per bar.
-pub const METERS: [usize; 5] = [2, 3, 4, 5, 6];
+/// The bar lengths the analysis chooses between, in tracked beats. (A bar
+/// of 8, four beats whose eighths were tracked, was tried and dropped: a
+/// progression repeated every two bars passes for it; docs/results.md,
+/// section i.)
+pub const BAR_LENGTHS: [usize; 5] = [2, 3, 4, 5, 6];
 
-/// The bar: its length in beats and the beat each bar starts on. Each
-/// beat gets a downbeat cue, the harmonic change into it (chroma of the
-/// beat against the beat before) plus half its bass onset, as z-scores;
-/// the meter is the one whose best phase stands out most over the other
-/// beats; the phase is then followed by dynamic programming (a beat is
-/// the next beat of the bar, or, at a price, it takes any place in the
-/// bar: a beat missed or added), so that a slip costs a few bars, not the
-/// song.
-fn bars(features: &Features, frames: &[usize]) -> (usize, Vec<usize>) {
+/// What each tracked beat says of a bar starting on it, as z-scores over
+/// the song: the harmonic change into it (chroma of the beat against the
+/// beat before), its bass onset and its onset.
+struct BeatCues {
+    change: Vec<f64>,
+    bass: Vec<f64>,
+    onset: Vec<f64>,
+    /// The chroma of each beat (summed over its frames).
+    chroma: Vec<[f64; 12]>,
+    /// log of the mean onset halfway between beats over the mean onset
+    /// at them: high when the beat heard is half the played one.
+    between: f64,
+}
+
+impl BeatCues {
+    fn new(features: &Features, frames: &[usize]) -> Self {
+        let n = frames.len();
+        let segment = |i: usize| {
+            let (a, b) = (frames[i], frames.get(i + 1).copied().unwrap_or(features.chroma.len()));
+            let mut c = [0.0f64; 12];
+            for f in &features.chroma[a.min(features.chroma.len())..b.min(features.chroma.len())] {
+                for (x, v) in c.iter_mut().zip(f) {
+                    *x += v;
+                }
+            }
+            c
+        };
+        let chroma: Vec<[f64; 12]> = (0..n).map(segment).collect();
+        let change: Vec<f64> = (0..n)
+            .map(|i| {
+                if i == 0 {
+                    0.0
+                } else {
+                    1.0 - cosine(&chroma[i - 1], &chroma[i])
+                }
+            })
+            .collect();
+        let peak = |x: &[f64], k: usize| {
+            x[k.saturating_sub(2).min(x.len())..(k + 3).min(x.len())]
+                .iter()
+                .fold(0.0f64, |m, v| m.max(*v))
+        };
+        let bass: Vec<f64> = frames.iter().map(|&k| peak(&features.low, k)).collect();
+        let onset: Vec<f64> = frames.iter().map(|&k| peak(&features.onset, k)).collect();
+        let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len().max(1) as f64;
+        let mids: Vec<f64> = frames
+            .windows(2)
+            .map(|w| peak(&features.onset, (w[0] + w[1]) / 2))
+            .collect();
+        let log_ratio = |a: f64, b: f64| if a > 0.0 && b > 0.0 { (a / b).ln() } else { 0.0 };
+        let between = log_ratio(mean(&mids), mean(&onset));
+        BeatCues {
+            chroma,
+            change: z_scores(&change),
+            bass: z_scores(&bass),
+            onset: z_scores(&onset),
+            between,
+        }
+    }
+
+    /// The harmonic change into each beat at the scale of `w` beats: the
+    /// chroma of the `w` beats before it against that of the `w` from it,
+    /// as z-scores (0 where either side is short).
+    fn novelty(&self, w: usize) -> Vec<f64> {
+        let n = self.chroma.len();
+        let sum = |a: usize, b: usize| {
+            let mut c = [0.0f64; 12];
+            for f in &self.chroma[a..b] {
+                for (x, v) in c.iter_mut().zip(f) {
+                    *x += v;
+                }
+            }
+            c
+        };
+        let raw: Vec<f64> = (0..n)
+            .map(|i| {
+                if i < w || i + w > n {
+                    0.0
+                } else {
+                    1.0 - cosine(&sum(i - w, i), &sum(i, i + w))
+                }
+            })
+            .collect();
+        z_scores(&raw)
+    }
+
+    /// The cue the bar's phase is followed by.
+    fn phase_cue(&self) -> Vec<f64> {
+        let novelty = self.novelty(2);
+        let cue: Vec<f64> = (0..self.change.len())
+            .map(|i| bar_model::phase_score(&self.phase_inputs(i, &novelty)))
+            .collect();
+        z_scores(&cue)
+    }
+
+    /// What the phase cue weighs at beat `i` (see
+    /// [`bar_model::PHASE_INPUT_NAMES`]): the three cues at the beat and
+    /// at its two neighbours (a chord pushed ahead of the bar changes on
+    /// the beat before it), and the harmonic change over two beats.
+    fn phase_inputs(&self, i: usize, novelty2: &[f64]) -> [f64; bar_model::PHASE_INPUTS] {
+        let at = |x: &[f64], j: Option<usize>| j.and_then(|j| x.get(j)).copied().unwrap_or(0.0);
+        let mut f = [0.0; bar_model::PHASE_INPUTS];
+        for (k, j) in [i.checked_sub(1), Some(i), Some(i + 1)].into_iter().enumerate() {
+            f[3 * k] = at(&self.change, j);
+            f[3 * k + 1] = at(&self.bass, j);
+            f[3 * k + 2] = at(&self.onset, j);
+        }
+        f[9] = at(novelty2, Some(i));
+        f
+    }
+}
+
+fn cosine(a: &[f64; 12], b: &[f64; 12]) -> f64 {
+    let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let na: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let nb: f64 = b.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if na > 0.0 && nb > 0.0 {
+        dot / (na * nb)
+    } else {
+        1.0
+    }
+}
+
+fn z_scores(x: &[f64]) -> Vec<f64> {
+    let m = x.iter().sum::<f64>() / x.len().max(1) as f64;
+    let sd = (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len().max(1) as f64).sqrt();
+    x.iter().map(|v| if sd > 0.0 { (v - m) / sd } else { 0.0 }).collect()
+}
+
+/// The mean of `x` at every `length`-th beat from `phase`, less its mean
+/// at the other beats.
+fn contrast(x: &[f64], length: usize, phase: usize) -> f64 {
+    let (mut on, mut non, mut off, mut noff) = (0.0, 0usize, 0.0, 0usize);
+    for (i, v) in x.iter().enumerate() {
+        if i % length == phase {
+            on += v;
+            non += 1;
+        } else {
+            off += v;
+            noff += 1;
+        }
+    }
+    on / non.max(1) as f64 - off / noff.max(1) as f64
+}
+
+/// The share of whole bars (of `length` beats from `phase`) in which the
+/// bar's first beat has the largest `x` of the bar.
+fn leads(x: &[f64], length: usize, phase: usize) -> f64 {
+    let bars: Vec<&[f64]> = x.get(phase..).unwrap_or(&[]).chunks_exact(length).collect();
+    let led = bars.iter().filter(|b| b.iter().skip(1).all(|v| *v < b[0])).count();
+    led as f64 / bars.len().max(1) as f64
+}
+
+/// One bar length considered: its best phase (by the phase cue) and what
+/// [`bar_model`] weighs (see [`bar_model::FEATURES`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BarCandidate {
+    /// Tracked beats per bar, one of [`BAR_LENGTHS`].
+    pub beats: usize,
+    /// The beat (0-based) the first whole bar starts on, at that length.
+    pub phase: usize,
+    /// The features, in the order of [`bar_model::FEATURE_NAMES`].
+    pub features: [f64; bar_model::FEATURES],
+}
+
+/// Every bar length of [`BAR_LENGTHS`], at its best phase by `cue` (the
+/// phase cue of `cues`), with its features.
+fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
+    BAR_LENGTHS
+        .iter()
+        .map(|&length| {
+            let means: Vec<f64> = (0..length)
+                .map(|ph| {
+                    let v: Vec<f64> = cue.iter().skip(ph).step_by(length).copied().collect();
+                    v.iter().sum::<f64>() / v.len().max(1) as f64
+                })
+                .collect();
+            let phase = (0..length).max_by(|a, b| means[*a].total_cmp(&means[*b])).unwrap_or(0);
+            // For an even length, how far the beat half a bar on rises
+            // towards the bar's start: a bar that is two bars.
+            let half_share = if length % 2 == 0 {
+                let half = (phase + length / 2) % length;
+                let rest: Vec<f64> = (0..length)
+                    .filter(|&q| q != phase && q != half)
+                    .map(|q| means[q])
+                    .collect();
+                let base = if rest.is_empty() {
+                    means.iter().sum::<f64>() / length as f64
+                } else {
+                    rest.iter().sum::<f64>() / rest.len() as f64
+                };
+                let top = means[phase] - base;
+                if top > 1e-9 {
+                    ((means[half] - base) / top).clamp(-1.0, 1.5)
+                } else {
+                    0.0
+                }
+            } else {
+                0.0
+            };
+            let bar = (length as f64 * beat_s / 2.0).log2();
+            let beat = (beat_s / 0.5).log2();
+            let mut f = [0.0; bar_model::FEATURES];
+            f[0] = contrast(&cues.change, length, phase);
+            f[1] = contrast(&cues.bass, length, phase);
+            f[2] = contrast(&cues.onset, length, phase);
+            f[3] = half_share;
+            f[4] = bar;
+            f[5] = bar * bar;
+            for (k, l) in BAR_LENGTHS.iter().enumerate() {
+                f[6 + k] = if *l == length { 1.0 } else { 0.0 };
+            }
+            f[11] = if length == 2 { beat } else { 0.0 };
+            f[12] = if length == 2 { cues.between } else { 0.0 };
+            f[13] = leads(&cues.change, length, phase);
+            f[14] = leads(&cues.bass, length, phase);
+            let novelty = cues.novelty((length / 2).max(1));
+            f[15] = contrast(&novelty, length, phase);
+            f[16] = (0..length)
+                .map(|ph| contrast(&novelty, length, ph))
+                .fold(f64::NEG_INFINITY, f64::max);
+            BarCandidate {
+                beats: length,
+                phase,
+                features: f,
+            }
+        })
+        .collect()
+}
+
+/// The bar: its length in tracked beats, chosen among [`candidates`] by
+/// [`bar_model`] (a linear score learned on generated
+/// songs, scripts/beats/train_bars.py), and the beat each bar starts on,
+/// followed by dynamic programming (a beat is the next beat of the bar,
+/// or, at a price, it takes any place in the bar: a beat missed or added),
+/// so that a slip costs a few bars, not the song.
+fn bars(features: &Features, frames: &[usize], beat_s: f64) -> (usize, Vec<usize>) {
     let n = frames.len();
     if n < 8 {
         return (4, (0..n).step_by(4).collect());
     }
-    let segment = |i: usize| {
-        let (a, b) = (frames[i], frames.get(i + 1).copied().unwrap_or(features.chroma.len()));
-        let mut c = [0.0f64; 12];
-        for f in &features.chroma[a..b.min(features.chroma.len())] {
-            for (x, v) in c.iter_mut().zip(f) {
-                *x += v;
-            }
-        }
-        c
-    };
-    let chroma: Vec<[f64; 12]> = (0..n).map(segment).collect();
-    let cosine = |a: &[f64; 12], b: &[f64; 12]| {
-        let dot: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
-        let na: f64 = a.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let nb: f64 = b.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if na > 0.0 && nb > 0.0 {
-            dot / (na * nb)
-        } else {
-            1.0
-        }
-    };
-    let change: Vec<f64> = (0..n)
-        .map(|i| {
-            if i == 0 {
-                0.0
-            } else {
-                1.0 - cosine(&chroma[i - 1], &chroma[i])
-            }
-        })
-        .collect();
-    let bass: Vec<f64> = frames
+    let cues = BeatCues::new(features, frames);
+    let cue = cues.phase_cue();
+    let meter = candidates(&cues, &cue, beat_s)
         .iter()
-        .map(|&k| {
-            features.low[k.saturating_sub(2)..(k + 3).min(features.low.len())]
-                .iter()
-                .fold(0.0f64, |m, v| m.max(*v))
-        })
-        .collect();
-    let z = |x: &[f64]| {
-        let m = x.iter().sum::<f64>() / x.len() as f64;
-        let sd = (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-        x.iter()
-            .map(|v| if sd > 0.0 { (v - m) / sd } else { 0.0 })
-            .collect::<Vec<f64>>()
-    };
-    let (zc, zb) = (z(&change), z(&bass));
-    let cue: Vec<f64> = zc.iter().zip(&zb).map(|(c, b)| c + 0.5 * b).collect();
-    // The meter: the contrast of the best phase, with a slight preference
-    // for the common meters.
-    let prior = |m: usize| match m {
-        4 => 1.15,
-        3 => 1.0,
-        2 => 0.8,
-        _ => 0.9,
-    };
-    let contrast = |m: usize| {
-        (0..m)
-            .map(|phase| {
-                let (mut on, mut non, mut off, mut noff) = (0.0, 0, 0.0, 0);
-                for (i, c) in cue.iter().enumerate() {
-                    if i % m == phase {
-                        on += c;
-                        non += 1;
-                    } else {
-                        off += c;
-                        noff += 1;
-                    }
-                }
-                on / non.max(1) as f64 - off / noff.max(1) as f64
-            })
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    let meter = METERS
-        .iter()
-        .copied()
-        .max_by(|a, b| (contrast(*a) * prior(*a)).total_cmp(&(contrast(*b) * prior(*b))))
-        .unwrap_or(4);
-    // Six beats whose fourth also stands out are two bars of three (a
-    // groove with a two-bar pattern makes every other bar louder).
-    let meter = if meter == 6 && half_bar_stands_out(&cue, 6) {
-        3
-    } else {
-        meter
-    };
-    // The phase along the song: state = the beat's place in the bar.
+        .max_by(|a, b| bar_model::score(&a.features).total_cmp(&bar_model::score(&b.features)))
+        .map_or(4, |c| c.beats);
+    (meter, follow_phase(&cue, meter))
+}
+
+/// The beats that start a bar of `meter` beats, by dynamic programming over
+/// the cue: state = the beat's place in the bar.
+fn follow_phase(cue: &[f64], meter: usize) -> Vec<usize> {
+    let n = cue.len();
+    if n == 0 {
+        return Vec::new();
+    }
     let slip = 4.0;
     let mut score = vec![vec![f64::NEG_INFINITY; meter]; n];
     let mut back = vec![vec![0usize; meter]; n];
@@ -358,33 +524,32 @@ fn bars(features: &Features, frames: &[usize]) -> (usize, Vec<usize>) {
         places[i] = p;
         p = back[i][p];
     }
-    let downbeats = (0..n).filter(|&i| places[i] == 0).collect();
-    (meter, downbeats)
+    (0..n).filter(|&i| places[i] == 0).collect()
 }
 
-/// Whether, at the best phase p of bars of `m` beats, the beat half a bar
-/// on (p + m/2) rises above the other beats by at least
-/// [`HALF_BAR_SHARE`] of what p does.
-fn half_bar_stands_out(cue: &[f64], m: usize) -> bool {
-    let mean_at = |ph: usize| {
-        let v: Vec<f64> = cue.iter().skip(ph).step_by(m).copied().collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
-    };
-    let means: Vec<f64> = (0..m).map(mean_at).collect();
-    let Some(p) = (0..m).max_by(|a, b| means[*a].total_cmp(&means[*b])) else {
-        return false;
-    };
-    let half = (p + m / 2) % m;
-    let rest: Vec<f64> = (0..m).filter(|&q| q != p && q != half).map(|q| means[q]).collect();
-    let base = rest.iter().sum::<f64>() / rest.len().max(1) as f64;
-    means[p] > base && (means[half] - base) >= HALF_BAR_SHARE * (means[p] - base)
+/// What the bar model weighs in a recording: its tracked beats and every
+/// bar length considered (`chorus tempo --bar-features`, the training
+/// data of scripts/beats/train_bars.py).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BarFeatures {
+    /// The tracked beats, s.
+    pub beats: Vec<f64>,
+    /// One per [`BAR_LENGTHS`].
+    pub candidates: Vec<BarCandidate>,
+    /// What the phase cue weighs at each beat (see
+    /// [`bar_model::PHASE_INPUT_NAMES`]).
+    pub phase_inputs: Vec<[f64; bar_model::PHASE_INPUTS]>,
 }
 
-/// See [`half_bar_stands_out`].
-const HALF_BAR_SHARE: f64 = 0.3;
+/// The tracked beats of a recording: beat frames, the features and the
+/// envelope's frame rate.
+struct Tracked {
+    features: Features,
+    frames: Vec<usize>,
+    period: f64,
+}
 
-/// The beat map of a recording: beats, bars and the tempo along it.
-pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
+fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     let features = spectrum::features(samples, sample_rate);
     let env = &features.onset;
     let rate = features.rate;
@@ -407,21 +572,57 @@ pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
     while frames.last().is_some_and(|&k| strength(k) < 0.25 * median) {
         frames.pop();
     }
-    let time = |k: usize| k as f64 / rate + features.offset_s - ONSET_LAG_S;
-    let beats: Vec<f64> = frames.iter().map(|&k| time(k)).collect();
-    if beats.len() < 2 {
-        // Silence, or one onset: no beat to keep.
-        return None;
+    // Silence, or one onset: no beat to keep.
+    (frames.len() >= 2).then_some(Tracked {
+        features,
+        frames,
+        period,
+    })
+}
+
+impl Tracked {
+    fn time(&self, k: usize) -> f64 {
+        k as f64 / self.features.rate + self.features.offset_s - ONSET_LAG_S
     }
-    let (meter, bar_starts) = bars(&features, &frames);
-    let downbeats = bar_starts.iter().map(|&i| beats[i]).collect();
-    let tempo = tempo_curve(&beats);
+
+    fn beats(&self) -> Vec<f64> {
+        self.frames.iter().map(|&k| self.time(k)).collect()
+    }
+
+    /// The median spacing of the beats, s.
+    fn beat_s(&self) -> f64 {
+        median_gap(&self.beats()).unwrap_or(self.period / self.features.rate)
+    }
+}
+
+fn median_gap(beats: &[f64]) -> Option<f64> {
     let mut gaps: Vec<f64> = beats.windows(2).map(|w| w[1] - w[0]).collect();
     gaps.sort_by(f64::total_cmp);
-    let bpm = gaps
-        .get(gaps.len() / 2)
-        .filter(|g| **g > 0.0)
-        .map_or(60.0 * rate / period, |g| 60.0 / g);
+    gaps.get(gaps.len() / 2).copied().filter(|g| *g > 0.0)
+}
+
+/// What the bar model weighs in a recording (see [`BarFeatures`]).
+pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
+    let t = track(samples, sample_rate)?;
+    let cues = BeatCues::new(&t.features, &t.frames);
+    Some(BarFeatures {
+        beats: t.beats(),
+        candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
+        phase_inputs: {
+            let novelty = cues.novelty(2);
+            (0..cues.change.len()).map(|i| cues.phase_inputs(i, &novelty)).collect()
+        },
+    })
+}
+
+/// The beat map of a recording: beats, bars and the tempo along it.
+pub fn analyze(samples: &[f32], sample_rate: u32) -> Option<Analysis> {
+    let t = track(samples, sample_rate)?;
+    let (meter, bar_starts) = bars(&t.features, &t.frames, t.beat_s());
+    let beats = t.beats();
+    let downbeats = bar_starts.iter().map(|&i| beats[i]).collect();
+    let tempo = tempo_curve(&beats);
+    let bpm = median_gap(&beats).map_or(60.0 * t.features.rate / t.period, |g| 60.0 / g);
     Some(Analysis {
         bpm,
         beats,
@@ -543,6 +744,23 @@ mod tests {
         assert_eq!(bars, [0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3]);
         assert_eq!(counts, [7, 8, 1, 2, 3, 4, 5, 6, 7, 8, 1, 2]);
         assert_eq!(m.iter().filter(|m| m.downbeat).count(), 3);
+    }
+
+    /// The bar's phase is followed through a slip: bars of four from beat
+    /// 1, then a beat missed after the fifth bar (the cue's peaks come one
+    /// beat early from there), and the bars follow it within a bar.
+    #[test]
+    fn the_phase_follows_a_missed_beat() {
+        let peaks: Vec<usize> = (0..5).map(|k| 1 + 4 * k).chain((0..6).map(|k| 20 + 4 * k)).collect();
+        let cue: Vec<f64> = (0..44).map(|i| if peaks.contains(&i) { 2.0 } else { -0.5 }).collect();
+        let starts = follow_phase(&cue, 4);
+        assert_eq!(&starts[..5], &[1, 5, 9, 13, 17]);
+        assert_eq!(&starts[starts.len() - 5..], &[24, 28, 32, 36, 40]);
+        // The contrast of the peaks' own phase is the largest.
+        let best = (0..4).max_by(|a, b| contrast(&cue[..20], 4, *a).total_cmp(&contrast(&cue[..20], 4, *b)));
+        assert_eq!(best, Some(1));
+        assert!((leads(&cue[..20], 4, 1) - 1.0).abs() < 1e-12);
+        assert_eq!(leads(&cue[..20], 4, 2), 0.0);
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

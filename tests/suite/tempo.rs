@@ -78,6 +78,24 @@ fn the_demo_music() {
     );
     assert!((a.bpm / 120.0 - 1.0).abs() < 0.01, "{} BPM", a.bpm);
     assert!(f_measure(&r.beats, &a.beats, 0.07) >= 0.9);
+    // Its chords change every four beats and repeat every four bars: the
+    // bar model must find bars of four, not of two, nor the progression's
+    // two or four bars taken for one. (Where they start is another
+    // matter: the bass's fifth on beat 3 outweighs the quiet chords in
+    // the chroma, and the bars are found starting there, as before the
+    // bar model; docs/results.md, section i.)
+    assert_eq!(a.meter, 4, "downbeats {:?}", &a.downbeats[..4.min(a.downbeats.len())]);
+    let bar_s = 4.0 * 0.5;
+    let apart = a
+        .downbeats
+        .windows(2)
+        .filter(|w| (w[1] - w[0] - bar_s).abs() < 0.07)
+        .count();
+    assert!(
+        apart + 1 >= a.downbeats.len() && a.downbeats.len() >= 14,
+        "{} downbeats, {apart} of their spacings a bar of four",
+        a.downbeats.len()
+    );
 }
 
 /// The shipped demo music is what the synthesizer makes, and `chorus tempo`

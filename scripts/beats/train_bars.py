@@ -1,0 +1,339 @@
+#!/usr/bin/env python3
+"""Trains the bar model (src/music/bar_model.rs): where a song's bars
+start (the phase cue) and how many tracked beats (2 to 6)
+they hold.
+
+    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--write]
+
+1. Generates the training songs into OUT_DIR/train: the styles of the dev
+   sets only (`dev`, `dev2` of make_set.py; never a held-out style), each
+   K times (default 14), cycling through its variants in MMA's library
+   (Sus, Plus, Walk, ...), at its own tempo times 0.75 to 1.3, with a random
+   tempo plan (steady, ramp, jump, rubato), chords changing on bar lines
+   or, in about a third of the songs, twice in half the bars; in half the
+   songs a progression of 2, 4 or 8 chords repeats (make_set.chart's
+   `looped`: a repeated progression makes every second or fourth bar line
+   stand out, which must not pass for a longer bar), through two
+   soundfonts (FluidR3 and TimGM6mb; MuseScore General is left for the
+   held-out sets). Deterministic: every song has its own seed. Songs
+   already there are kept.
+2. Asks `chorus tempo --bar-features` for each song's tracked beats, the
+   phase cue's inputs at every beat and the features of every bar length
+   (the same Rust code that analyzes). Each song is labelled with the bar
+   length and phase whose downbeats match the notated ones best (songs
+   where none reaches F 0.8, i.e. the beats themselves are wrong, are
+   left out), each beat with whether a notated downbeat falls on it.
+3. Stage 1, the phase cue: a logistic regression of "a bar starts here"
+   on the beat's inputs. With --write its weights go into the source and
+   the binary is rebuilt (each length's phase, where its features are
+   read, follows the cue), and the features are read again.
+4. Stage 2, the length: a softmax over the five lengths (a linear score per
+   length, L2-penalized). Both fits are gradient descent in pure Python,
+   no dependency. Reports the accuracy with 4 folds of styles left out;
+   with --write, writes the weights and rebuilds.
+"""
+
+import argparse
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import make_set  # noqa: E402
+from evaluate import f_measure  # noqa: E402
+
+BAR_LENGTHS = [2, 3, 4, 5, 6]
+SOUNDFONTS = ["/usr/share/sounds/sf2/FluidR3_GM.sf2", "/usr/share/sounds/sf2/TimGM6mb.sf2"]
+PLANS = ["const", "const", "const", "ramp", "jump", "rubato"]
+MODEL = os.path.join(HERE, "..", "..", "src", "music", "bar_model.rs")
+L2 = 0.01
+STEPS = 3000
+PHASE_STEPS = 300
+RATE = 0.1
+ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
+
+
+STYLES_DIR = "/usr/share/mma/lib/stdlib"
+
+
+def variants(groove):
+    """The groove and its variants in MMA's library (Sus, Plus, Walk, ...;
+    not the intros, endings and fills), the groove first."""
+    found = [groove]
+    for name in sorted(os.listdir(STYLES_DIR)):
+        if not name.endswith(".mma"):
+            continue
+        with open(os.path.join(STYLES_DIR, name), errors="replace") as f:
+            defined = [line.split()[1] for line in f if line.strip().lower().startswith("defgroove") and len(line.split()) > 1]
+        if any(d.lower() == groove.lower() for d in defined):
+            found += [d for d in defined if d.lower() != groove.lower() and not any(x in d.lower() for x in ("intro", "end", "fill"))]
+            break
+    return found
+
+
+def training_songs(per_style):
+    songs = []
+    for style_index, (name, groove, per_bar, bpm, _bars, drums, _plan, seed) in enumerate(make_set.DEV + make_set.DEV2):
+        kinds = variants(groove)
+        for k in range(per_style):
+            variant = kinds[k % len(kinds)]
+            rng = random.Random(10_000 + 100 * style_index + k)
+            tempo = round(min(220, max(56, bpm * rng.uniform(0.75, 1.3))))
+            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+            plan = rng.choice(PLANS)
+            split = rng.random() < 0.33
+            soundfont = SOUNDFONTS[k % len(SOUNDFONTS)]
+            seed = rng.randrange(1 << 30)
+            looped = rng.random() < 0.5
+            name = "tr-%s-%d-%d%s" % (variant.lower(), tempo, k, "-looped" if looped else "")
+            song = (name, variant, per_bar, tempo, bars, drums, plan, seed, split, looped)
+            songs.append((groove, song, soundfont))
+    return songs
+
+
+def label(meta, beats):
+    """The bar length whose downbeats at the best constant phase match the
+    notated ones best: (that F, the length, the phase)."""
+    best = (0.0, None, None)
+    for length in BAR_LENGTHS:
+        for phase in range(length):
+            f = f_measure(meta["downbeats"], beats[phase::length])
+            if f > best[0]:
+                best = (f, length, phase)
+    return best
+
+
+def downbeat_labels(meta, beats):
+    """1 for each tracked beat within the F-measure's window of a notated
+    downbeat, else 0."""
+    down = meta["downbeats"]
+    return [1.0 if any(abs(b - d) <= 0.07 for d in down) else 0.0 for b in beats]
+
+
+def fit_logistic(rows):
+    """rows: [(inputs, 0 or 1)]: weights of a logistic regression with no
+    intercept (the cue is compared within a song), L2-penalized, by Adam."""
+    n = len(rows[0][0])
+    w = [0.0] * n
+    m, v = [0.0] * n, [0.0] * n
+    for step in range(1, PHASE_STEPS + 1):
+        g = [2 * L2 * x for x in w]
+        for x, y in rows:
+            z = sum(a * b for a, b in zip(w, x))
+            p = 1 / (1 + math.exp(-max(-30.0, min(30.0, z))))
+            d = (p - y) / len(rows)
+            for i, xi in enumerate(x):
+                g[i] += d * xi
+        for i in range(n):
+            m[i] = 0.9 * m[i] + 0.1 * g[i]
+            v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i]
+            mh, vh = m[i] / (1 - 0.9**step), v[i] / (1 - 0.999**step)
+            w[i] -= RATE * mh / (math.sqrt(vh) + 1e-8) / math.sqrt(step)
+    return w
+
+
+def bars_led(w, songs):
+    """The share of whole bars (at each song's labelled length and phase)
+    whose first beat has the highest cue of the bar."""
+    led = total = 0
+    for s in songs:
+        cue = [sum(a * b for a, b in zip(w, x)) for x in s["phase_inputs"]]
+        length, start = s["length"], s["phase"]
+        for a in range(start, len(cue) - length + 1, length):
+            bar = cue[a : a + length]
+            led += bar.index(max(bar)) == 0
+            total += 1
+    return led / max(1, total)
+
+
+def softmax_scores(w, cands):
+    s = [sum(a * b for a, b in zip(w, c)) for c in cands]
+    m = max(s)
+    e = [math.exp(x - m) for x in s]
+    z = sum(e)
+    return [x / z for x in e]
+
+
+def fit(data, n_features):
+    """data: [(candidate feature lists, index of the right one)]."""
+    w = [0.0] * n_features
+    # Adam on the mean cross-entropy plus L2.
+    m, v = [0.0] * n_features, [0.0] * n_features
+    for step in range(1, STEPS + 1):
+        g = [2 * L2 * x for x in w]
+        for cands, right in data:
+            p = softmax_scores(w, cands)
+            for j, c in enumerate(cands):
+                d = (p[j] - (1.0 if j == right else 0.0)) / len(data)
+                for i, x in enumerate(c):
+                    g[i] += d * x
+        for i in range(n_features):
+            m[i] = 0.9 * m[i] + 0.1 * g[i]
+            v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i]
+            mh, vh = m[i] / (1 - 0.9**step), v[i] / (1 - 0.999**step)
+            w[i] -= RATE * mh / (math.sqrt(vh) + 1e-8) / math.sqrt(step)
+    return w
+
+
+def accuracy(w, data):
+    right = 0
+    for cands, r in data:
+        s = [sum(a * b for a, b in zip(w, c)) for c in cands]
+        right += s.index(max(s)) == r
+    return right / max(1, len(data))
+
+
+def write_weights(name, w, names, report=None):
+    """Rewrites `pub const NAME` (and, with a report, the TRAINED lines)
+    in src/music/bar_model.rs, atomically."""
+    with open(MODEL) as f:
+        text = f.read()
+    start = text.index("pub const %s:" % name)
+    end = text.index("];", start) + 2
+    decl = text[start : text.index("= [", start)]
+    body = decl + "= [\n" + "".join("    %.6f, // %s\n" % (x, n) for x, n in zip(w, names)) + "];"
+    text = text[:start] + body + text[end:]
+    if report:
+        start = text.index("//! TRAINED:")
+        end = text.index("\n\n", start)
+        text = text[:start] + "\n".join("//! TRAINED: " + line for line in report) + text[end:]
+    tmp = MODEL + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, MODEL)
+
+
+def names_of(const):
+    text = open(MODEL).read().split("pub const %s:" % const)[1]
+    body = text.split("= [", 1)[1].split("];", 1)[0]
+    return [line.strip().strip('",') for line in body.splitlines() if line.strip()]
+
+
+def build():
+    """Formats the written model as `cargo fmt` would and rebuilds the
+    headless binary."""
+    subprocess.run(["cargo", "fmt", "--", MODEL], cwd=ROOT, check=True)
+    subprocess.run(["cargo", "build", "--release", "--no-default-features"], cwd=ROOT, check=True)
+
+
+def collect(chorus, out, songs):
+    """Each song's tracked beats, bar candidates and phase inputs, with
+    its labels; songs whose beats allow no bar at F 0.8 are left out."""
+    kept, skipped = [], 0
+    for groove, song, _ in songs:
+        wav = os.path.join(out, song[0] + ".wav")
+        meta = json.load(open(os.path.join(out, song[0] + ".json")))
+        run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
+        if run.returncode != 0:
+            skipped += 1
+            continue
+        found = json.loads(run.stdout)
+        f, length, phase = label(meta, found["beats"])
+        if length is None or f < 0.8:
+            skipped += 1
+            continue
+        lengths = [c["beats"] for c in found["candidates"]]
+        kept.append({
+            "style": groove,
+            "candidates": [c["features"] for c in found["candidates"]],
+            "right": lengths.index(length),
+            "length": length,
+            "phase": phase,
+            "phase_inputs": found["phase_inputs"],
+            "is_downbeat": downbeat_labels(meta, found["beats"]),
+        })
+    return kept, skipped
+
+
+def folds(songs):
+    distinct = sorted(set(s["style"] for s in songs))
+    for k in range(4):
+        held = set(distinct[k::4])
+        yield [s for s in songs if s["style"] not in held], [s for s in songs if s["style"] in held]
+
+
+def train_phase(songs):
+    rows = lambda part: [(x, y) for s in part for x, y in zip(s["phase_inputs"], s["is_downbeat"])]
+    base = [0.0, 0.0, 0.0, 1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0]
+    cv = []
+    for train, test in folds(songs):
+        w = fit_logistic(rows(train))
+        cv.append((bars_led(w, test), bars_led(base, test)))
+        print("phase fold: bars led by their first beat %.3f (the hand-set cue %.3f)" % cv[-1], flush=True)
+    w = fit_logistic(rows(songs))
+    report = "phase cue: the bar's first beat leads %.3f of bars with styles left out (the hand-set cue %.3f)" % (
+        sum(a for a, _ in cv) / len(cv),
+        sum(b for _, b in cv) / len(cv),
+    )
+    return w, report
+
+
+def train_lengths(songs):
+    data = lambda part: [(s["candidates"], s["right"]) for s in part]
+    n_features = len(songs[0]["candidates"][0])
+    right = total = 0
+    for train, test in folds(songs):
+        w = fit(data(train), n_features)
+        acc = accuracy(w, data(test))
+        print("length fold: right on %.3f of %d songs" % (acc, len(test)), flush=True)
+        right += acc * len(test)
+        total += len(test)
+    w = fit(data(songs), n_features)
+    return w, right / total, accuracy(w, data(songs))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("out")
+    p.add_argument("--chorus", default=os.path.join(ROOT, "target", "release", "chorus"))
+    p.add_argument("--songs-per-style", type=int, default=14)
+    p.add_argument(
+        "--write",
+        action="store_true",
+        help="write the weights into src/music/bar_model.rs, rebuilding --chorus (target/release/chorus) after each stage",
+    )
+    a = p.parse_args()
+    out = os.path.join(a.out, "train")
+    songs = training_songs(a.songs_per_style)
+    for groove, song, soundfont in songs:
+        if not os.path.exists(os.path.join(out, song[0] + ".json")):
+            make_set.render(song, out, soundfont=soundfont)
+            print("rendered", song[0], flush=True)
+    # Stage 1: the phase cue (it picks each length's phase, which the
+    # length's features are read at).
+    data, skipped = collect(a.chorus, out, songs)
+    phase_w, phase_report = train_phase(data)
+    print(phase_report)
+    if a.write:
+        write_weights("PHASE_WEIGHTS", phase_w, names_of("PHASE_INPUT_NAMES"))
+        build()
+        data, skipped = collect(a.chorus, out, songs)
+    # Stage 2: the bar's length.
+    w, cv, fitted = train_lengths(data)
+    counts = {}
+    for s in data:
+        counts[s["length"]] = counts.get(s["length"], 0) + 1
+    report = [
+        "%d training songs (%d styles of dev and dev2, %d left out: no bar length reaches F 0.8)," % (len(data), len(set(s["style"] for s in data)), skipped),
+        "labels %s;" % ", ".join("%d beats: %d" % kv for kv in sorted(counts.items())),
+        "bar length right on %.3f after fitting, %.3f with 4 folds of styles left out;" % (fitted, cv),
+        phase_report + ".",
+    ]
+    for line in report:
+        print(line)
+    for x, n in zip(w, names_of("FEATURE_NAMES")):
+        print("  %+.4f  %s" % (x, n))
+    for x, n in zip(phase_w, names_of("PHASE_INPUT_NAMES")):
+        print("  %+.4f  %s (phase)" % (x, n))
+    if a.write:
+        write_weights("WEIGHTS", w, names_of("FEATURE_NAMES"), report)
+        build()
+        print("wrote", os.path.normpath(MODEL))
+
+
+if __name__ == "__main__":
+    main()

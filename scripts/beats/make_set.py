@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|heldout8|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -236,7 +236,26 @@ def _heldout7():
 
 
 HELDOUT7 = _heldout7()
-SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE}
+
+# An eighth round: the bar model's errors on the seven held-out sets (read
+# after their final scoring) were mostly a bar of 2 taken for one of 4;
+# `heldout8` decides whether a retraining against that is kept: all 89
+# held-out styles again, each with a repeated progression, at other tempi
+# and chords, through MuseScore General. Defined before the retraining.
+
+
+def _heldout8():
+    songs = []
+    for song in HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4:
+        name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
+        rng = random.Random(seed + 4000)
+        tempo = round(bpm * rng.uniform(0.85, 1.15))
+        songs.append(("h8-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 4000, rng.random() < 0.33, True))
+    return songs
+
+
+HELDOUT8 = _heldout8()
+SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE, "heldout8": MUSESCORE}
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
@@ -354,10 +373,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             render(song, os.path.join(a.out, which), a.rate, SOUNDFONT_OF.get(which, SOUNDFONT))

@@ -8,7 +8,8 @@ they hold.
 1. Generates the training songs into OUT_DIR/train: the styles of the dev
    sets only (`dev`, `dev2` of make_set.py; never a held-out style), each
    K times (default 14), cycling through its variants in MMA's library
-   (Sus, Plus, Walk, ...), at its own tempo times 0.75 to 1.3, with a random
+   (Sus, Plus, Walk, ...), at its own tempo times 0.75 to 1.3 (with
+   --fast-per-style N, N more at 1.4 to 1.8 times, up to 250 BPM), with a random
    tempo plan (steady, ramp, jump, rubato), chords changing on bar lines
    or, in about a third of the songs, twice in half the bars; in half the
    songs a progression of 2, 4 or 8 chords repeats (make_set.chart's
@@ -53,6 +54,9 @@ MODEL = os.path.join(HERE, "..", "..", "src", "music", "bar_model.rs")
 L2 = 0.01
 STEPS = 3000
 PHASE_STEPS = 300
+# Songs per style at 1.4 to 1.8 times its tempo: 4 was tried and tied
+# (docs/results.md, section i), so none by default.
+FAST_PER_STYLE = 0
 RATE = 0.1
 ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
 
@@ -75,14 +79,19 @@ def variants(groove):
     return found
 
 
-def training_songs(per_style):
+def training_songs(per_style, fast_per_style=FAST_PER_STYLE):
+    """The training songs: (style, make_set song, soundfont). The last
+    `fast_per_style` of each style are played at 1.4 to 1.8 times its
+    tempo (up to 250 BPM), where the beat is often tracked at half notes:
+    without them only the four fast dev styles show a bar of 2."""
     songs = []
     for style_index, (name, groove, per_bar, bpm, _bars, drums, _plan, seed) in enumerate(make_set.DEV + make_set.DEV2):
         kinds = variants(groove)
-        for k in range(per_style):
+        for k in range(per_style + fast_per_style):
             variant = kinds[k % len(kinds)]
             rng = random.Random(10_000 + 100 * style_index + k)
-            tempo = round(min(220, max(56, bpm * rng.uniform(0.75, 1.3))))
+            factor = rng.uniform(0.75, 1.3) if k < per_style else rng.uniform(1.4, 1.8)
+            tempo = round(min(220 if k < per_style else 250, max(56, bpm * factor)))
             bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
             plan = rng.choice(PLANS)
             split = rng.random() < 0.33
@@ -291,6 +300,7 @@ def main():
     p.add_argument("out")
     p.add_argument("--chorus", default=os.path.join(ROOT, "target", "release", "chorus"))
     p.add_argument("--songs-per-style", type=int, default=14)
+    p.add_argument("--fast-per-style", type=int, default=FAST_PER_STYLE, help="more per style at 1.4-1.8 times its tempo (default 0; 4 was tried)")
     p.add_argument(
         "--write",
         action="store_true",
@@ -298,7 +308,7 @@ def main():
     )
     a = p.parse_args()
     out = os.path.join(a.out, "train")
-    songs = training_songs(a.songs_per_style)
+    songs = training_songs(a.songs_per_style, a.fast_per_style)
     for groove, song, soundfont in songs:
         if not os.path.exists(os.path.join(out, song[0] + ".json")):
             make_set.render(song, out, soundfont=soundfont)

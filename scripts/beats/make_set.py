@@ -203,17 +203,22 @@ HELDOUT5 = _heldout5()
 # whether it is kept (it was: 33 downbeats right against 26).
 
 
-def _heldout6():
+def again(sets, round_, looped=False):
+    """Every song of `sets` again as round `round_`: the tempo 0.85 to 1.15
+    times, the seed (so the chords) moved by 1000 a round, two chords in
+    half the bars of about a third, and, with `looped`, a repeated
+    progression."""
     songs = []
-    for song in HELDOUT + HELDOUT2:
+    for song in sets:
         name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
-        rng = random.Random(seed + 2000)
+        rng = random.Random(seed + 1000 * (round_ - 4))
         tempo = round(bpm * rng.uniform(0.85, 1.15))
-        songs.append(("h6-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 2000, rng.random() < 0.33))
+        split = rng.random() < 0.33
+        songs.append(("h%d-%s-%d" % (round_, name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 1000 * (round_ - 4), split, looped))
     return songs
 
 
-HELDOUT6 = _heldout6()
+HELDOUT6 = again(HELDOUT + HELDOUT2, 6)
 
 # A seventh round: every set before this one draws each bar's chord anew,
 # so no song repeats a progression, as nearly every real song does; a
@@ -223,38 +228,14 @@ HELDOUT6 = _heldout6()
 # styles again, each with a repeated progression (`looped`), at other
 # tempi, through FluidR3. Defined before the model was retrained on
 # looped charts too.
-
-
-def _heldout7():
-    songs = []
-    for song in HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4:
-        name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
-        rng = random.Random(seed + 3000)
-        tempo = round(bpm * rng.uniform(0.85, 1.15))
-        songs.append(("h7-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 3000, rng.random() < 0.33, True))
-    return songs
-
-
-HELDOUT7 = _heldout7()
+HELDOUT7 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 7, looped=True)
 
 # An eighth round: the bar model's errors on the seven held-out sets (read
 # after their final scoring) were mostly a bar of 2 taken for one of 4;
 # `heldout8` decides whether a retraining against that is kept: all 89
 # held-out styles again, each with a repeated progression, at other tempi
 # and chords, through MuseScore General. Defined before the retraining.
-
-
-def _heldout8():
-    songs = []
-    for song in HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4:
-        name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
-        rng = random.Random(seed + 4000)
-        tempo = round(bpm * rng.uniform(0.85, 1.15))
-        songs.append(("h8-%s-%d" % (name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 4000, rng.random() < 0.33, True))
-    return songs
-
-
-HELDOUT8 = _heldout8()
+HELDOUT8 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 8, looped=True)
 SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE, "heldout8": MUSESCORE}
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]

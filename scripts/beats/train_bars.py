@@ -123,6 +123,16 @@ def downbeat_labels(meta, beats):
     return [1.0 if any(abs(b - d) <= 0.07 for d in down) else 0.0 for b in beats]
 
 
+def adam_step(w, g, m, v, step):
+    """One step of Adam (its usual moments, the rate decaying as
+    1/sqrt(step)) on the weights `w` along the gradient `g`, in place."""
+    for i in range(len(w)):
+        m[i] = 0.9 * m[i] + 0.1 * g[i]
+        v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i]
+        mh, vh = m[i] / (1 - 0.9**step), v[i] / (1 - 0.999**step)
+        w[i] -= RATE * mh / (math.sqrt(vh) + 1e-8) / math.sqrt(step)
+
+
 def fit_logistic(rows):
     """rows: [(inputs, 0 or 1)]: weights of a logistic regression with no
     intercept (the cue is compared within a song), L2-penalized, by Adam."""
@@ -137,11 +147,7 @@ def fit_logistic(rows):
             d = (p - y) / len(rows)
             for i, xi in enumerate(x):
                 g[i] += d * xi
-        for i in range(n):
-            m[i] = 0.9 * m[i] + 0.1 * g[i]
-            v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i]
-            mh, vh = m[i] / (1 - 0.9**step), v[i] / (1 - 0.999**step)
-            w[i] -= RATE * mh / (math.sqrt(vh) + 1e-8) / math.sqrt(step)
+        adam_step(w, g, m, v, step)
     return w
 
 
@@ -180,11 +186,7 @@ def fit(data, n_features):
                 d = (p[j] - (1.0 if j == right else 0.0)) / len(data)
                 for i, x in enumerate(c):
                     g[i] += d * x
-        for i in range(n_features):
-            m[i] = 0.9 * m[i] + 0.1 * g[i]
-            v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i]
-            mh, vh = m[i] / (1 - 0.9**step), v[i] / (1 - 0.999**step)
-            w[i] -= RATE * mh / (math.sqrt(vh) + 1e-8) / math.sqrt(step)
+        adam_step(w, g, m, v, step)
     return w
 
 

@@ -16,8 +16,9 @@ they hold.
    `looped`: a repeated progression makes every second or fourth bar line
    stand out, which must not pass for a longer bar), through two
    soundfonts (FluidR3 and TimGM6mb; MuseScore General is left for the
-   held-out sets). Deterministic: every song has its own seed. Songs
-   already there are kept.
+   held-out sets; Debian's fluid-soundfont-gm and timgm6mb-soundfont).
+   Deterministic: every song has its own seed. Songs already there are
+   kept.
 2. Asks `chorus tempo --bar-features` for each song's tracked beats, the
    phase cue's inputs at every beat and the features of every bar length
    (the same Rust code that analyzes). Each song is labelled with the bar

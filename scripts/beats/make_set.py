@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|heldout8|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|heldout8|heldout9|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -207,14 +207,16 @@ def again(sets, round_, looped=False):
     """Every song of `sets` again as round `round_`: the tempo 0.85 to 1.15
     times, the seed (so the chords) moved by 1000 a round, two chords in
     half the bars of about a third, and, with `looped`, a repeated
-    progression."""
+    progression ("half": in about half the songs, drawn after the rest so
+    that the earlier rounds' draws stay as they were)."""
     songs = []
     for song in sets:
         name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
         rng = random.Random(seed + 1000 * (round_ - 4))
         tempo = round(bpm * rng.uniform(0.85, 1.15))
         split = rng.random() < 0.33
-        songs.append(("h%d-%s-%d" % (round_, name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 1000 * (round_ - 4), split, looped))
+        loops = rng.random() < 0.5 if looped == "half" else looped
+        songs.append(("h%d-%s-%d" % (round_, name.split("-")[1], tempo), groove, per_bar, tempo, bars, drums, plan, seed + 1000 * (round_ - 4), split, loops))
     return songs
 
 
@@ -236,7 +238,15 @@ HELDOUT7 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 7, looped=True)
 # held-out styles again, each with a repeated progression, at other tempi
 # and chords, through MuseScore General. Defined before the retraining.
 HELDOUT8 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 8, looped=True)
-SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE, "heldout8": MUSESCORE}
+
+# A ninth round, fresh because all eight sets before it have steered the
+# bar model (their failures were read): all 89 held-out styles again at
+# other tempi and chords, a repeated progression in about half the songs,
+# through MuseScore General. Defined before the next change to the bar
+# model (a bar of 4 told from one of 2, eighths told from quarters), and
+# the one its figure is reported on.
+HELDOUT9 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 9, looped="half")
+SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE, "heldout8": MUSESCORE, "heldout9": MUSESCORE}
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
@@ -354,10 +364,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             render(song, os.path.join(a.out, which), a.rate, SOUNDFONT_OF.get(which, SOUNDFONT))

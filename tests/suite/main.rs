@@ -11,6 +11,7 @@ mod music;
 mod nao;
 mod procs;
 mod protocol_doc;
+#[cfg(feature = "studio")]
 mod shaders;
 mod show;
 #[cfg(feature = "studio")]

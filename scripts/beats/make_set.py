@@ -7,7 +7,7 @@ Two sets that share no style: `dev`, the songs the tracker may be tuned
 on, and `heldout`, the songs it is measured on and never tuned on (other
 styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 
-    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|heldout8|heldout9|all]
+    scripts/beats/make_set.py OUT_DIR [--set dev|heldout|dev2|heldout2|heldout3|heldout4|heldout5|heldout6|heldout7|heldout8|heldout9|heldout10|all]
 
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import random
+import re
 import subprocess
 import sys
 import tempfile
@@ -248,6 +249,98 @@ HELDOUT8 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 8, looped=True)
 HELDOUT9 = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 9, looped="half")
 SOUNDFONT_OF = {"heldout5": MUSESCORE, "heldout6": MUSESCORE, "heldout8": MUSESCORE, "heldout9": MUSESCORE}
 
+
+# MMA's other libraries: grooves by other authors, many converted from
+# keyboards (Casio, Yamaha, Zoom), that no set above uses. Each file's main
+# groove in 4/4 or 3/4 whose name the standard library does not define too
+# (a name both define would be ambiguous); every fourth of them, in order,
+# is held out (`heldout10`: styles from libraries nothing was tuned or
+# trained on), the rest may train the bar model (train_bars.py).
+LIBRARY_ROOT = "/usr/share/mma/lib"
+LIBRARIES = ["casio", "zoom", "pflib", "yamaha", "kara", "alexis"]
+
+
+def _grooves_in(path):
+    with open(path, errors="replace") as f:
+        text = f.read()
+    grooves = [line.split()[1] for line in text.splitlines() if len(line.split()) > 1 and line.split()[0].lower() == "defgroove"]
+    times = set(re.findall(r"^\s*time(?:sig)?\s+(\d+)", text, re.I | re.M))
+    return grooves, times
+
+
+def library_grooves():
+    """(groove as LIBRARY/FILE:NAME, beats per bar) for every usable groove
+    of LIBRARIES, in order; [] where MMA's libraries are not installed."""
+    std = set()
+    stdlib = os.path.join(LIBRARY_ROOT, "stdlib")
+    if not os.path.isdir(stdlib):
+        return []
+    for name in os.listdir(stdlib):
+        if name.endswith(".mma"):
+            std.update(g.lower() for g in _grooves_in(os.path.join(stdlib, name))[0])
+    found = []
+    for lib in LIBRARIES:
+        d = os.path.join(LIBRARY_ROOT, lib)
+        for name in sorted(os.listdir(d)) if os.path.isdir(d) else []:
+            if not name.endswith(".mma"):
+                continue
+            grooves, times = _grooves_in(os.path.join(d, name))
+            if not grooves or grooves[0].lower() in std or len(times) != 1 or times <= {"6"}:
+                continue
+            per_bar = int(next(iter(times)))
+            if per_bar in (3, 4):
+                found.append(("%s/%s:%s" % (lib, name[:-4], grooves[0]), per_bar))
+    return found
+
+
+def drums_only(groove):
+    """Whether a library groove (LIBRARY/FILE:NAME) plays drums alone (the
+    Zoom library's drum machine patterns): such a song keeps its drums."""
+    path = os.path.join(LIBRARY_ROOT, groove.split(":")[0] + ".mma")
+    with open(path, errors="replace") as f:
+        text = f.read().lower()
+    return not re.search(r"^\s*begin\s+(chord|bass|walk|arpeggio|plectrum|scale|aria)", text, re.M)
+
+
+def library_split():
+    """The library grooves to train on and those held out (every fourth)."""
+    grooves = library_grooves()
+    return [g for i, g in enumerate(grooves) if i % 4 != 3], [g for i, g in enumerate(grooves) if i % 4 == 3]
+
+
+def library_tempo(groove, per_bar, rng):
+    """A tempo for a library groove: slow for a ballad, else a common range."""
+    name = groove.lower()
+    if per_bar == 3:
+        return round(rng.uniform(90, 170))
+    if "ballad" in name or "slow" in name:
+        return round(rng.uniform(60, 88))
+    return round(rng.uniform(80, 160))
+
+
+def _heldout10():
+    songs = []
+    for i, (groove, per_bar) in enumerate(library_split()[1]):
+        for k in range(2):
+            seed = 6000 + 10 * i + k
+            rng = random.Random(seed)
+            tempo = library_tempo(groove, per_bar, rng)
+            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+            plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
+            split = rng.random() < 0.33
+            drums = rng.random() > 0.15 or drums_only(groove)
+            short = groove.split(":")[1].lower().replace("&", "n")
+            songs.append(("h10-%s-%d%s" % (short, tempo, "-looped" if k else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, k == 1))
+    return songs
+
+
+# `heldout10`: the held-out library grooves, twice each (the second with a
+# repeated progression), at their own tempo plans, through MuseScore
+# General. Defined with heldout9, before the bar model trained on the
+# other library grooves.
+HELDOUT10 = _heldout10()
+SOUNDFONT_OF["heldout10"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
@@ -262,7 +355,12 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=Fal
     if looped:
         progression = rng.sample(CHORDS, rng.choice([2, 4, 4, 8]))
         span = rng.choice([1, 1, 2])
-    lines = ["Tempo %d" % bpm, "Groove %s" % groove]
+    lines = ["Tempo %d" % bpm]
+    if ":" in groove:
+        # A groove of another library: loaded by its file, then named.
+        path, groove = groove.split(":")
+        lines.append("Use %s" % path)
+    lines.append("Groove %s" % groove)
     if not drums:
         lines.append("AllTracks Drum Off")
     for bar in range(1, bars + 1):
@@ -297,6 +395,10 @@ def reference(mid, per_bar, bars):
     return beats, downbeats, 60.0 / gaps[len(gaps) // 2]
 
 
+class NoMusic(Exception):
+    """MMA made nothing of a song's chart."""
+
+
 def render(song, out_dir, rate=RATE, soundfont=SOUNDFONT):
     name, groove, per_bar, bpm, bars, drums, plan, seed = song[:8]
     split = len(song) > 8 and song[8]
@@ -309,7 +411,11 @@ def render(song, out_dir, rate=RATE, soundfont=SOUNDFONT):
         stereo = os.path.join(tmp, name + ".wav")
         with open(src, "w") as f:
             f.write(chart(groove, per_bar, bpm, bars, drums, plan, seed, split, looped))
-        subprocess.run(["mma", "-f", mid, src], check=True, capture_output=True)
+        made = subprocess.run(["mma", "-f", mid, src], capture_output=True, text=True)
+        if made.returncode != 0:
+            # A chart MMA plays nothing of (a drum-free song on a groove
+            # whose only tracks are drums): the song does not exist.
+            raise NoMusic("%s: MMA made no music of %s (%s)" % (name, groove, (made.stdout + made.stderr).strip().splitlines()[-1:]))
         subprocess.run(
             ["fluidsynth", "-ni", "-g", "0.6", "-r", str(rate), "-F", stereo, soundfont, mid],
             check=True,
@@ -364,13 +470,17 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
-            render(song, os.path.join(a.out, which), a.rate, SOUNDFONT_OF.get(which, SOUNDFONT))
+            try:
+                render(song, os.path.join(a.out, which), a.rate, SOUNDFONT_OF.get(which, SOUNDFONT))
+            except NoMusic as e:
+                print("skipped", e, flush=True)
+                continue
             print("%s/%s" % (which, song[0]), flush=True)
 
 

@@ -3,10 +3,10 @@
 start (the phase cue) and how many tracked beats (2 to 6)
 they hold.
 
-    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--write]
+    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write]
 
 1. Generates the training songs into OUT_DIR/train: the styles of the dev
-   sets only (`dev`, `dev2` of make_set.py; never a held-out style), each
+   sets (`dev`, `dev2` of make_set.py; never a held-out style), each
    K times (default 14), cycling through its variants in MMA's library
    (Sus, Plus, Walk, ...), at its own tempo times 0.75 to 1.3 (with
    --fast-per-style N, N more at 1.4 to 1.8 times, up to 250 BPM), with a random
@@ -16,7 +16,12 @@ they hold.
    `looped`: a repeated progression makes every second or fourth bar line
    stand out, which must not pass for a longer bar), through two
    soundfonts (FluidR3 and TimGM6mb; MuseScore General is left for the
-   held-out sets; Debian's fluid-soundfont-gm and timgm6mb-soundfont).
+   held-out sets; Debian's fluid-soundfont-gm and timgm6mb-soundfont);
+   and the grooves of MMA's other libraries (casio, zoom, ...; other
+   authors) that make_set.library_split does not hold out, L times each
+   (--library-per-style, default 3), the same way at a tempo of their
+   kind: 24 dev styles alone did not teach the bar a style they lack
+   (a bass on beats 1 and 3 of a bar of 4 passed for a bar of 2).
    Deterministic: every song has its own seed. Songs already there are
    kept.
 2. Asks `chorus tempo --bar-features` for each song's tracked beats, the
@@ -59,6 +64,9 @@ PHASE_STEPS = 300
 # (docs/results.md, section i), so none by default.
 FAST_PER_STYLE = 0
 RATE = 0.1
+# Songs per groove of MMA's other libraries (make_set.library_split's
+# training part: 105 grooves by other authors, where the dev sets have 24).
+LIBRARY_PER_STYLE = 3
 ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
 
 
@@ -80,7 +88,7 @@ def variants(groove):
     return found
 
 
-def training_songs(per_style, fast_per_style=FAST_PER_STYLE):
+def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=LIBRARY_PER_STYLE):
     """The training songs: (style, make_set song, soundfont). The last
     `fast_per_style` of each style are played at 1.4 to 1.8 times its
     tempo (up to 250 BPM), where the beat is often tracked at half notes:
@@ -102,7 +110,31 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE):
             name = "tr-%s-%d-%d%s" % (variant.lower(), tempo, k, "-looped" if looped else "")
             song = (name, variant, per_bar, tempo, bars, drums, plan, seed, split, looped)
             songs.append((groove, song, soundfont))
+    for style_index, (groove, per_bar) in enumerate(make_set.library_split()[0]):
+        path, main = groove.split(":")
+        kinds = library_variants(path, main)
+        for k in range(library_per_style):
+            variant = kinds[k % len(kinds)]
+            rng = random.Random(20_000 + 100 * style_index + k)
+            tempo = make_set.library_tempo(main, per_bar, rng)
+            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+            plan = rng.choice(PLANS)
+            split = rng.random() < 0.33
+            soundfont = SOUNDFONTS[(style_index + k) % len(SOUNDFONTS)]
+            seed = rng.randrange(1 << 30)
+            looped = rng.random() < 0.5
+            drums = rng.random() > 0.15 or make_set.drums_only(groove)
+            name = "tl-%s-%d-%d%s" % (variant.lower().replace("&", "n"), tempo, k, "-looped" if looped else "")
+            song = (name, "%s:%s" % (path, variant), per_bar, tempo, bars, drums, plan, seed, split, looped)
+            songs.append((groove, song, soundfont))
     return songs
+
+
+def library_variants(path, groove):
+    """The groove and its variants in its own library file (not the intros,
+    endings and fills), the groove first."""
+    defined, _ = make_set._grooves_in(os.path.join(make_set.LIBRARY_ROOT, path + ".mma"))
+    return [groove] + [d for d in defined if d.lower() != groove.lower() and not any(x in d.lower() for x in ("intro", "end", "fill"))]
 
 
 def label(meta, beats):
@@ -166,26 +198,24 @@ def bars_led(w, songs):
     return led / max(1, total)
 
 
-def softmax_scores(w, cands):
-    s = [sum(a * b for a, b in zip(w, c)) for c in cands]
-    m = max(s)
-    e = [math.exp(x - m) for x in s]
-    z = sum(e)
-    return [x / z for x in e]
-
-
 def fit(data, n_features):
     """data: [(candidate feature lists, index of the right one)]."""
     w = [0.0] * n_features
+    # Most features are zero for most lengths (those of one length only):
+    # each candidate as its nonzero (index, value) pairs.
+    sparse = [([[(i, x) for i, x in enumerate(c) if x != 0.0] for c in cands], right) for cands, right in data]
     # Adam on the mean cross-entropy plus L2.
     m, v = [0.0] * n_features, [0.0] * n_features
     for step in range(1, STEPS + 1):
         g = [2 * L2 * x for x in w]
-        for cands, right in data:
-            p = softmax_scores(w, cands)
+        for cands, right in sparse:
+            s = [sum(w[i] * x for i, x in c) for c in cands]
+            top = max(s)
+            e = [math.exp(x - top) for x in s]
+            z = sum(e)
             for j, c in enumerate(cands):
-                d = (p[j] - (1.0 if j == right else 0.0)) / len(data)
-                for i, x in enumerate(c):
+                d = (e[j] / z - (1.0 if j == right else 0.0)) / len(data)
+                for i, x in c:
                     g[i] += d * x
         adam_step(w, g, m, v, step)
     return w
@@ -304,6 +334,7 @@ def main():
     p.add_argument("--chorus", default=os.path.join(ROOT, "target", "release", "chorus"))
     p.add_argument("--songs-per-style", type=int, default=14)
     p.add_argument("--fast-per-style", type=int, default=FAST_PER_STYLE, help="more per style at 1.4-1.8 times its tempo (default 0; 4 was tried)")
+    p.add_argument("--library-per-style", type=int, default=LIBRARY_PER_STYLE, help="songs per groove of MMA's other libraries (default %d; 0: the dev styles alone)" % LIBRARY_PER_STYLE)
     p.add_argument(
         "--write",
         action="store_true",
@@ -311,11 +342,16 @@ def main():
     )
     a = p.parse_args()
     out = os.path.join(a.out, "train")
-    songs = training_songs(a.songs_per_style, a.fast_per_style)
+    songs = training_songs(a.songs_per_style, a.fast_per_style, a.library_per_style)
     for groove, song, soundfont in songs:
         if not os.path.exists(os.path.join(out, song[0] + ".json")):
-            make_set.render(song, out, soundfont=soundfont)
+            try:
+                make_set.render(song, out, soundfont=soundfont)
+            except make_set.NoMusic as e:
+                print("skipped", e, flush=True)
+                continue
             print("rendered", song[0], flush=True)
+    songs = [s for s in songs if os.path.exists(os.path.join(out, s[1][0] + ".json"))]
     # Stage 1: the phase cue (it picks each length's phase, which the
     # length's features are read at).
     data, skipped = collect(a.chorus, out, songs)
@@ -331,7 +367,7 @@ def main():
     for s in data:
         counts[s["length"]] = counts.get(s["length"], 0) + 1
     report = [
-        "%d training songs (%d styles of dev and dev2, %d left out: no bar length reaches F 0.8)," % (len(data), len(set(s["style"] for s in data)), skipped),
+        "%d training songs (%d styles of dev, dev2 and the library grooves, %d left out: no bar length reaches F 0.8)," % (len(data), len(set(s["style"] for s in data)), skipped),
         "labels %s;" % ", ".join("%d beats: %d" % kv for kv in sorted(counts.items())),
         "bar length right on %.3f after fitting, %.3f with 4 folds of styles left out;" % (fitted, cv),
         phase_report + ".",

@@ -4,13 +4,13 @@
 //! scripts/beats/train_bars.py (`--write` rewrites [`PHASE_WEIGHTS`],
 //! [`WEIGHTS`] and the lines below).
 //!
-//! TRAINED: 272 training songs (23 styles of dev and dev2, 64 left out: no bar length reaches F 0.8),
-//! TRAINED: labels 2 beats: 46, 3 beats: 56, 4 beats: 170;
-//! TRAINED: bar length right on 0.860 after fitting, 0.816 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.747 of bars with styles left out (the hand-set cue 0.687).
+//! TRAINED: 469 training songs (110 styles of dev, dev2 and the library grooves, 182 left out: no bar length reaches F 0.8),
+//! TRAINED: labels 2 beats: 50, 3 beats: 64, 4 beats: 352, 6 beats: 3;
+//! TRAINED: bar length right on 0.896 after fitting, 0.868 with 4 folds of styles left out;
+//! TRAINED: phase cue: the bar's first beat leads 0.665 of bars with styles left out (the hand-set cue 0.628).
 
 /// Features per bar length.
-pub const FEATURES: usize = 17;
+pub const FEATURES: usize = 27;
 
 /// What each feature is (see `tempo::candidates`).
 pub const FEATURE_NAMES: [&str; FEATURES] = [
@@ -31,27 +31,47 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
     "bars led by their bass onset",
     "harmonic change over half a bar, contrast",
     "harmonic change over half a bar, best phase's contrast",
+    "bar of 2: alternate bars' harmonic change",
+    "bar of 2: alternate bars' bass onset",
+    "bar of 2: alternate bars' onset",
+    "bar of 2: alternate bars' phase cue",
+    "bar of 2: alternate bars' harmonic change over two beats",
+    "bar of 3: alternate bars' harmonic change",
+    "bar of 3: alternate bars' bass onset",
+    "bar of 3: alternate bars' onset",
+    "bar of 3: alternate bars' phase cue",
+    "bar of 3: alternate bars' harmonic change over two beats",
 ];
 
 /// The learned weights, in the order of [`FEATURE_NAMES`].
 pub const WEIGHTS: [f64; FEATURES] = [
-    0.395711,  // harmonic change contrast
-    0.618593,  // bass onset contrast
-    0.764678,  // onset contrast
-    -0.033683, // half-bar share
-    -1.156951, // log2(bar s / 2)
-    -0.422540, // log2(bar s / 2)^2
-    0.250955,  // bar of 2
-    0.241132,  // bar of 3
-    1.126373,  // bar of 4
-    -0.535371, // bar of 5
-    -1.083089, // bar of 6
-    0.556783,  // log2(beat s / 0.5) at a bar of 2
-    0.483928,  // onset between beats (log ratio) at a bar of 2
-    0.555815,  // bars led by their harmonic change
-    0.886771,  // bars led by their bass onset
-    0.771552,  // harmonic change over half a bar, contrast
-    1.237191,  // harmonic change over half a bar, best phase's contrast
+    0.657538,  // harmonic change contrast
+    1.035992,  // bass onset contrast
+    0.428887,  // onset contrast
+    0.321657,  // half-bar share
+    -0.872980, // log2(bar s / 2)
+    -0.546474, // log2(bar s / 2)^2
+    0.011242,  // bar of 2
+    0.230680,  // bar of 3
+    1.306062,  // bar of 4
+    -0.530410, // bar of 5
+    -1.017574, // bar of 6
+    0.507522,  // log2(beat s / 0.5) at a bar of 2
+    0.267690,  // onset between beats (log ratio) at a bar of 2
+    0.534793,  // bars led by their harmonic change
+    0.661533,  // bars led by their bass onset
+    0.640684,  // harmonic change over half a bar, contrast
+    1.225489,  // harmonic change over half a bar, best phase's contrast
+    -0.343627, // bar of 2: alternate bars' harmonic change
+    0.231632,  // bar of 2: alternate bars' bass onset
+    0.218595,  // bar of 2: alternate bars' onset
+    0.337783,  // bar of 2: alternate bars' phase cue
+    0.053851,  // bar of 2: alternate bars' harmonic change over two beats
+    -0.049951, // bar of 3: alternate bars' harmonic change
+    0.381165,  // bar of 3: alternate bars' bass onset
+    -0.192024, // bar of 3: alternate bars' onset
+    -0.123483, // bar of 3: alternate bars' phase cue
+    -0.055255, // bar of 3: alternate bars' harmonic change over two beats
 ];
 
 /// Inputs of the phase cue per beat.
@@ -75,16 +95,16 @@ pub const PHASE_INPUT_NAMES: [&str; PHASE_INPUTS] = [
 /// The learned weights of the phase cue, in the order of
 /// [`PHASE_INPUT_NAMES`].
 pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
-    -0.381625, // harmonic change, beat before
-    -0.107656, // bass onset, beat before
-    0.051433,  // onset, beat before
-    0.398670,  // harmonic change
-    0.413172,  // bass onset
-    0.332697,  // onset
-    -0.174662, // harmonic change, beat after
-    -0.352146, // bass onset, beat after
-    -0.299101, // onset, beat after
-    0.487327,  // harmonic change over two beats
+    -0.250613, // harmonic change, beat before
+    -0.255022, // bass onset, beat before
+    0.166805,  // onset, beat before
+    0.333016,  // harmonic change
+    0.415061,  // bass onset
+    0.154732,  // onset
+    -0.208148, // harmonic change, beat after
+    -0.276896, // bass onset, beat after
+    -0.057516, // onset, beat after
+    0.444076,  // harmonic change over two beats
 ];
 
 /// How much a beat's cues say that a bar starts on it.

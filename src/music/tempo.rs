@@ -232,8 +232,8 @@ fn track_beats(env: &[f64], periods: &[f64]) -> Vec<usize> {
 }
 
 /// The bar lengths the analysis chooses between, in tracked beats. (A bar
-/// of 8, four beats whose eighths were tracked, was tried and dropped: a
-/// progression repeated every two bars passes for it; docs/results.md,
+/// of 8, four beats whose eighths were tracked, was tried twice and
+/// dropped: both times it halved the demo music; docs/results.md,
 /// section i.)
 pub const BAR_LENGTHS: [usize; 5] = [2, 3, 4, 5, 6];
 
@@ -390,6 +390,25 @@ fn leads(x: &[f64], length: usize, phase: usize) -> f64 {
     led as f64 / bars.len().max(1) as f64
 }
 
+/// How much alternate bars (of `length` beats from `phase`) differ in `x`:
+/// the mean of `x` at every other bar's first beat less its mean at the
+/// others' first beats, in size. A bar half the played one alternates a
+/// strong start (the bar's) and a weak one (its middle).
+fn alternation(x: &[f64], length: usize, phase: usize) -> f64 {
+    let starts: Vec<f64> = x.iter().skip(phase).step_by(length.max(1)).copied().collect();
+    let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    if starts.len() < 2 {
+        return 0.0;
+    }
+    let even = mean(starts.iter().step_by(2).copied().collect());
+    let odd = mean(starts.iter().skip(1).step_by(2).copied().collect());
+    (even - odd).abs()
+}
+
+/// The lengths whose [`alternation`] is weighed: a bar of 2 that is one
+/// of 4, a bar of 3 that is one of 6.
+const HALVED_LENGTHS: [usize; 2] = [2, 3];
+
 /// One bar length considered: its best phase (by the phase cue) and what
 /// [`bar_model`] weighs (see [`bar_model::FEATURES`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -405,6 +424,7 @@ pub struct BarCandidate {
 /// Every bar length of [`BAR_LENGTHS`], at its best phase by `cue` (the
 /// phase cue of `cues`), with its features.
 fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
+    let novelty2 = &cues.novelty(2);
     BAR_LENGTHS
         .iter()
         .map(|&length| {
@@ -439,29 +459,45 @@ fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
             };
             let bar = (length as f64 * beat_s / 2.0).log2();
             let beat = (beat_s / 0.5).log2();
-            let mut f = [0.0; bar_model::FEATURES];
-            f[0] = contrast(&cues.change, length, phase);
-            f[1] = contrast(&cues.bass, length, phase);
-            f[2] = contrast(&cues.onset, length, phase);
-            f[3] = half_share;
-            f[4] = bar;
-            f[5] = bar * bar;
-            for (k, l) in BAR_LENGTHS.iter().enumerate() {
-                f[6 + k] = if *l == length { 1.0 } else { 0.0 };
-            }
-            f[11] = if length == 2 { beat } else { 0.0 };
-            f[12] = if length == 2 { cues.between } else { 0.0 };
-            f[13] = leads(&cues.change, length, phase);
-            f[14] = leads(&cues.bass, length, phase);
+            let only = |l: usize, x: f64| if l == length { x } else { 0.0 };
+            let mut f = vec![
+                contrast(&cues.change, length, phase),
+                contrast(&cues.bass, length, phase),
+                contrast(&cues.onset, length, phase),
+                half_share,
+                bar,
+                bar * bar,
+            ];
+            f.extend(BAR_LENGTHS.iter().map(|&l| only(l, 1.0)));
+            f.push(only(2, beat));
+            f.push(only(2, cues.between));
+            f.push(leads(&cues.change, length, phase));
+            f.push(leads(&cues.bass, length, phase));
             let novelty = cues.novelty((length / 2).max(1));
-            f[15] = contrast(&novelty, length, phase);
-            f[16] = (0..length)
-                .map(|ph| contrast(&novelty, length, ph))
-                .fold(f64::NEG_INFINITY, f64::max);
+            f.push(contrast(&novelty, length, phase));
+            f.push(
+                (0..length)
+                    .map(|ph| contrast(&novelty, length, ph))
+                    .fold(f64::NEG_INFINITY, f64::max),
+            );
+            for halved in HALVED_LENGTHS {
+                for x in [&cues.change, &cues.bass, &cues.onset, cue, novelty2] {
+                    f.push(only(halved, alternation(x, length, phase)));
+                }
+            }
+            debug_assert_eq!(
+                f.len(),
+                bar_model::FEATURES,
+                "bar_model::FEATURE_NAMES and the features disagree"
+            );
+            let mut features = [0.0; bar_model::FEATURES];
+            for (a, b) in features.iter_mut().zip(&f) {
+                *a = *b;
+            }
             BarCandidate {
                 beats: length,
                 phase,
-                features: f,
+                features,
             }
         })
         .collect()
@@ -764,6 +800,16 @@ mod tests {
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).
+    #[test]
+    fn alternate_bars_of_half_the_bar_differ() {
+        // Strong on every fourth beat, medium two beats on, weak between:
+        // bars of 2 alternate strong and medium starts, bars of 4 do not.
+        let cue: Vec<f64> = (0..32).map(|i| [2.0, -1.0, 0.5, -1.0][i % 4]).collect();
+        assert!((alternation(&cue, 2, 0) - 1.5).abs() < 1e-12);
+        assert_eq!(alternation(&cue, 4, 0), 0.0);
+        assert_eq!(alternation(&cue[..3], 4, 0), 0.0, "one bar: nothing to alternate");
+    }
+
     #[test]
     fn silence_has_no_beats() {
         assert!(analyze(&vec![0.0; 22_050 * 6], 22_050).is_none());

@@ -76,16 +76,20 @@ STYLES_DIR = "/usr/share/mma/lib/stdlib"
 def variants(groove):
     """The groove and its variants in MMA's library (Sus, Plus, Walk, ...;
     not the intros, endings and fills), the groove first."""
-    found = [groove]
     for name in sorted(os.listdir(STYLES_DIR)):
         if not name.endswith(".mma"):
             continue
         with open(os.path.join(STYLES_DIR, name), errors="replace") as f:
             defined = [line.split()[1] for line in f if line.strip().lower().startswith("defgroove") and len(line.split()) > 1]
         if any(d.lower() == groove.lower() for d in defined):
-            found += [d for d in defined if d.lower() != groove.lower() and not any(x in d.lower() for x in ("intro", "end", "fill"))]
-            break
-    return found
+            return playable(groove, defined)
+    return [groove]
+
+
+def playable(groove, defined):
+    """`groove`, then the other grooves `defined` beside it that are not
+    intros, endings or fills."""
+    return [groove] + [d for d in defined if d.lower() != groove.lower() and not any(x in d.lower() for x in ("intro", "end", "fill"))]
 
 
 def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=LIBRARY_PER_STYLE):
@@ -133,8 +137,7 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=L
 def library_variants(path, groove):
     """The groove and its variants in its own library file (not the intros,
     endings and fills), the groove first."""
-    defined, _ = make_set._grooves_in(os.path.join(make_set.LIBRARY_ROOT, path + ".mma"))
-    return [groove] + [d for d in defined if d.lower() != groove.lower() and not any(x in d.lower() for x in ("intro", "end", "fill"))]
+    return playable(groove, make_set._grooves_in(os.path.join(make_set.LIBRARY_ROOT, path + ".mma"))[0])
 
 
 def label(meta, beats):

@@ -260,7 +260,8 @@ LIBRARY_ROOT = "/usr/share/mma/lib"
 LIBRARIES = ["casio", "zoom", "pflib", "yamaha", "kara", "alexis"]
 
 
-def _grooves_in(path):
+def grooves_in(path):
+    """The grooves an MMA file defines, in order, and the meters it sets."""
     with open(path, errors="replace") as f:
         text = f.read()
     grooves = [line.split()[1] for line in text.splitlines() if len(line.split()) > 1 and line.split()[0].lower() == "defgroove"]
@@ -277,15 +278,15 @@ def library_grooves():
         return []
     for name in os.listdir(stdlib):
         if name.endswith(".mma"):
-            std.update(g.lower() for g in _grooves_in(os.path.join(stdlib, name))[0])
+            std.update(g.lower() for g in grooves_in(os.path.join(stdlib, name))[0])
     found = []
     for lib in LIBRARIES:
         d = os.path.join(LIBRARY_ROOT, lib)
         for name in sorted(os.listdir(d)) if os.path.isdir(d) else []:
             if not name.endswith(".mma"):
                 continue
-            grooves, times = _grooves_in(os.path.join(d, name))
-            if not grooves or grooves[0].lower() in std or len(times) != 1 or times <= {"6"}:
+            grooves, times = grooves_in(os.path.join(d, name))
+            if not grooves or grooves[0].lower() in std or len(times) != 1:
                 continue
             per_bar = int(next(iter(times)))
             if per_bar in (3, 4):

@@ -137,7 +137,7 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=L
 def library_variants(path, groove):
     """The groove and its variants in its own library file (not the intros,
     endings and fills), the groove first."""
-    return playable(groove, make_set._grooves_in(os.path.join(make_set.LIBRARY_ROOT, path + ".mma"))[0])
+    return playable(groove, make_set.grooves_in(os.path.join(make_set.LIBRARY_ROOT, path + ".mma"))[0])
 
 
 def label(meta, beats):

@@ -342,6 +342,33 @@ def _heldout10():
 HELDOUT10 = _heldout10()
 SOUNDFONT_OF["heldout10"] = MUSESCORE
 
+
+def _heldout11():
+    songs = []
+    for i, (groove, per_bar) in enumerate(library_split()[1]):
+        seed = 7000 + 10 * i
+        rng = random.Random(seed)
+        tempo = library_tempo(groove, per_bar, rng)
+        bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+        plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
+        split = rng.random() < 0.33
+        drums = rng.random() > 0.15 or drums_only(groove)
+        looped = rng.random() < 0.5
+        short = groove.split(":")[1].lower().replace("&", "n")
+        songs.append(("h11-%s-%d%s" % (short, tempo, "-looped" if looped else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, looped))
+    styles = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 11, looped="half")
+    return songs + styles[0::2]
+
+
+# An eleventh round, fresh because all ten sets before it have steered the
+# work: each held-out library groove once more and every other held-out
+# style, at new tempi and chords (a repeated progression in about half),
+# through MuseScore General. Defined before the beat's level was chosen
+# by a model (eighths or half notes tracked: halve or double the beats),
+# and the set that decides whether it is kept.
+HELDOUT11 = _heldout11()
+SOUNDFONT_OF["heldout11"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
@@ -471,10 +498,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

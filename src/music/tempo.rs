@@ -799,7 +799,6 @@ mod tests {
         assert_eq!(leads(&cue[..20], 4, 2), 0.0);
     }
 
-    /// Silence has no beat map (it used to give one beat at 120 BPM).
     #[test]
     fn alternate_bars_of_half_the_bar_differ() {
         // Strong on every fourth beat, medium two beats on, weak between:
@@ -810,6 +809,7 @@ mod tests {
         assert_eq!(alternation(&cue[..3], 4, 0), 0.0, "one bar: nothing to alternate");
     }
 
+    /// Silence has no beat map (it used to give one beat at 120 BPM).
     #[test]
     fn silence_has_no_beats() {
         assert!(analyze(&vec![0.0; 22_050 * 6], 22_050).is_none());

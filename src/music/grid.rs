@@ -1,6 +1,7 @@
 //! Corrections a choreographer makes to a beat grid (pure): the meter,
-//! where bar 1 starts, a tapped tempo, one beat moved. Each gives a new
-//! grid; the studio saves it with the dance (`choreo::Music::grid`).
+//! where bar 1 starts, a tapped tempo, the tempo halved or doubled, one
+//! beat moved. Each gives a new grid; the studio saves it with the dance
+//! (`choreo::Music::grid`).
 
 use crate::choreo::BeatGrid;
 
@@ -96,6 +97,46 @@ pub fn tapped(taps: &[f64], duration_s: f64, meter: usize) -> Option<BeatGrid> {
     Some(bar_starts_at(&grid, t0, meter))
 }
 
+/// Half the tempo, for a grid whose eighths were taken for the beat: every
+/// other beat, from the one nearest `t` (the playhead on a beat heard as
+/// one), each kept where it was (a tempo change stays), and the bars
+/// re-fitted at `meter` from the kept beat nearest bar 1.
+pub fn halved(g: &BeatGrid, t: f64, meter: usize) -> BeatGrid {
+    let Some(keep) = nearest(&g.beats, t) else {
+        return g.clone();
+    };
+    let beats: Vec<f64> = g.beats.iter().skip(keep % 2).step_by(2).copied().collect();
+    refit(g, beats, meter)
+}
+
+/// Double the tempo, for a grid whose half notes were taken for the beat:
+/// a beat halfway between each two (a tempo change stays), and the bars
+/// re-fitted at `meter` from bar 1.
+pub fn doubled(g: &BeatGrid, meter: usize) -> BeatGrid {
+    let mut beats = Vec::with_capacity(g.beats.len() * 2);
+    for w in g.beats.windows(2) {
+        beats.extend([w[0], (w[0] + w[1]) / 2.0]);
+    }
+    beats.extend(g.beats.last());
+    refit(g, beats, meter)
+}
+
+/// `beats` in place of `g`'s, in bars of `meter` from the beat nearest
+/// `g`'s bar 1 (its first downbeat, or its first beat).
+fn refit(g: &BeatGrid, beats: Vec<f64>, meter: usize) -> BeatGrid {
+    let first = g.downbeats.first().or(g.beats.first()).copied().unwrap_or(0.0);
+    let grid = BeatGrid {
+        beats,
+        downbeats: Vec::new(),
+    };
+    bar_starts_at(&grid, first, meter)
+}
+
+/// The median spacing of the beats, s (`None` for fewer than two).
+pub fn beat_s(g: &BeatGrid) -> Option<f64> {
+    super::tempo::median_gap(&g.beats)
+}
+
 /// Beat `index` moved to `t`, kept between its neighbours; a downbeat on
 /// it moves with it.
 pub fn moved(g: &BeatGrid, index: usize, t: f64) -> BeatGrid {
@@ -166,6 +207,53 @@ mod tests {
         );
         assert!(tapped(&taps[..3], 10.0, 4).is_none());
         assert!(tapped(&[1.0, 1.0, 2.0, 3.0], 10.0, 4).is_none());
+    }
+
+    /// Eighths taken for the beat (a ballad at 66 BPM read at 132, bars of
+    /// four eighths from 0.3 s) and slowing down: halved from the
+    /// playhead's beat, the quarters stay where they were, the tempo change
+    /// with them, and the bars of 4 start on the old bar 1.
+    #[test]
+    fn the_tempo_halved_keeps_every_other_beat_where_it_was() {
+        let mut beats = vec![0.3];
+        for k in 0..40 {
+            let last = beats[beats.len() - 1];
+            beats.push(last + 60.0 / 132.0 * (1.0 + 0.005 * f64::from(k)));
+        }
+        let g = BeatGrid {
+            downbeats: beats.iter().copied().step_by(4).collect(),
+            beats: beats.clone(),
+        };
+        // The playhead on beat 5 (odd): the odd beats are kept.
+        let h = halved(&g, beats[5] + 0.01, 4);
+        assert_eq!(h.beats, beats.iter().copied().skip(1).step_by(2).collect::<Vec<_>>());
+        // The playhead on beat 6: the even ones, bar 1 (0.3 s) among them.
+        let h = halved(&g, beats[6] - 0.01, 4);
+        assert_eq!(h.beats, beats.iter().copied().step_by(2).collect::<Vec<_>>());
+        assert_eq!(h.downbeats[..3], [beats[0], beats[8], beats[16]]);
+        assert_eq!(meter(&h), 4);
+        let (first, last) = (h.beats[1] - h.beats[0], h.beats[20] - h.beats[19]);
+        assert!(last > first * 1.15, "the slowing down stays: {first} then {last}");
+        assert!((beat_s(&h).expect("beats") / beat_s(&g).expect("beats") - 2.0).abs() < 0.01);
+        let empty = BeatGrid {
+            beats: Vec::new(),
+            downbeats: Vec::new(),
+        };
+        assert_eq!(halved(&empty, 1.0, 4), empty);
+    }
+
+    /// Half notes taken for the beat: doubled, a beat halfway between each
+    /// two, and bars of 4 of the new beats from bar 1.
+    #[test]
+    fn the_tempo_doubled_adds_a_beat_between_each_two() {
+        let g = grid(9, 2);
+        let d = doubled(&g, 4);
+        assert_eq!(d.beats.len(), 17);
+        assert_eq!(d.beats[..4], [0.0, 0.25, 0.5, 0.75]);
+        assert_eq!(d.downbeats, [0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(beat_s(&d), Some(0.25));
+        // And halved again from bar 1: the grid as it was, in bars of 2.
+        assert_eq!(halved(&d, 0.0, 2), g);
     }
 
     #[test]

@@ -631,7 +631,9 @@ impl Tracked {
     }
 }
 
-fn median_gap(beats: &[f64]) -> Option<f64> {
+/// The median spacing of `beats`, s (`None` for fewer than two, or a
+/// spacing that is not positive).
+pub(crate) fn median_gap(beats: &[f64]) -> Option<f64> {
     let mut gaps: Vec<f64> = beats.windows(2).map(|w| w[1] - w[0]).collect();
     gaps.sort_by(f64::total_cmp);
     gaps.get(gaps.len() / 2).copied().filter(|g| *g > 0.0)

@@ -775,10 +775,6 @@ fn phases_are_read_on_the_servers_clock() {
     }
 }
 
-/// The beat grid corrected by hand (issue 17, item 4): "Bar 1 here" at the
-/// playhead (5 s) makes the beat there a downbeat, every fourth beat either
-/// side too; the correction is an edit of the dance, saved in its music
-/// section, shown on the strip, and undone like any other.
 /// The author's panel on a new dance saved in a temporary folder (`name`),
 /// with the paused demo music: the harness, the folder and the dance's
 /// file.
@@ -805,6 +801,10 @@ fn dance_grid(h: &mut Harness<'static, Studio>) -> chorus::choreo::BeatGrid {
         .expect("a grid in the dance")
 }
 
+/// The beat grid corrected by hand (issue 17, item 4): "Bar 1 here" at the
+/// playhead (5.5 s) makes the beat there a downbeat, every fourth beat either
+/// side too; the correction is an edit of the dance, saved in its music
+/// section, shown on the strip, and undone like any other.
 #[test]
 fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     let (mut h, dir, path) = grid_harness("grid");
@@ -828,6 +828,44 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     let saved = chorus::choreo::load(&path).expect("load");
     assert_eq!(saved.music.and_then(|m| m.grid), Some(grid));
     // And undone like any edit: the dance's own grid again.
+    h.state_mut().author().doc.undo();
+    h.run();
+    h.run();
+    h.get_by_label("beats: 120.0 BPM from the dance");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The tempo halved and doubled by hand, for a grid at the wrong level
+/// (the analysis misses it on one held-out song in six, docs/results.md
+/// i): "½ tempo" with the playhead on beat 11 keeps the odd beats of the
+/// dance's 120 BPM grid, each where it was, in bars of 4 from the kept
+/// beat nearest bar 1; "2× tempo" puts a beat between each two again.
+/// Both are edits saved with the dance and undone like any other.
+#[test]
+fn the_tempo_is_halved_and_doubled_by_hand() {
+    let (mut h, dir, path) = grid_harness("halve");
+    h.get_by_label("beats: 120.0 BPM from the dance");
+    h.state_mut().music().expect("music").transport().seek(5.5);
+    h.run();
+    h.get_by_label("½ tempo").click();
+    h.run();
+    h.get_by_label("tempo halved: 60.0 BPM");
+    let halved = dance_grid(&mut h);
+    assert_eq!(halved.beats[..3], [0.5, 1.5, 2.5]);
+    assert!(halved.beats.contains(&5.5) && !halved.beats.contains(&5.0));
+    assert_eq!(halved.downbeats[..3], [0.5, 4.5, 8.5]);
+    h.get_by_label("2× tempo").click();
+    h.run();
+    h.get_by_label("tempo doubled: 120.0 BPM");
+    let doubled = dance_grid(&mut h);
+    assert_eq!(doubled.beats[..3], [0.5, 1.0, 1.5]);
+    assert_eq!(doubled.downbeats[..3], [0.5, 2.5, 4.5]);
+    h.state_mut().author().doc.save().expect("save");
+    let saved = chorus::choreo::load(&path).expect("load");
+    assert_eq!(saved.music.and_then(|m| m.grid), Some(doubled));
+    h.state_mut().author().doc.undo();
+    h.run();
+    assert_eq!(dance_grid(&mut h), halved);
     h.state_mut().author().doc.undo();
     h.run();
     h.run();

@@ -343,10 +343,13 @@ HELDOUT10 = _heldout10()
 SOUNDFONT_OF["heldout10"] = MUSESCORE
 
 
-def _heldout11():
+def _heldout11(base, round_, half):
+    """Each held-out library groove once (seeds from `base`) and every
+    other held-out style again as round `round_`, from the first
+    (`half` 0) or the second (1)."""
     songs = []
     for i, (groove, per_bar) in enumerate(library_split()[1]):
-        seed = 7000 + 10 * i
+        seed = base + 10 * i
         rng = random.Random(seed)
         tempo = library_tempo(groove, per_bar, rng)
         bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
@@ -355,9 +358,9 @@ def _heldout11():
         drums = rng.random() > 0.15 or drums_only(groove)
         looped = rng.random() < 0.5
         short = groove.split(":")[1].lower().replace("&", "n")
-        songs.append(("h11-%s-%d%s" % (short, tempo, "-looped" if looped else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, looped))
-    styles = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, 11, looped="half")
-    return songs + styles[0::2]
+        songs.append(("h%d-%s-%d%s" % (round_, short, tempo, "-looped" if looped else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, looped))
+    styles = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, round_, looped="half")
+    return songs + styles[half::2]
 
 
 # An eleventh round, fresh because all ten sets before it have steered the
@@ -366,8 +369,17 @@ def _heldout11():
 # through MuseScore General. Defined before the beat's level was chosen
 # by a model (eighths or half notes tracked: halve or double the beats),
 # and the set that decides whether it is kept.
-HELDOUT11 = _heldout11()
+HELDOUT11 = _heldout11(7000, 11, 0)
 SOUNDFONT_OF["heldout11"] = MUSESCORE
+
+# A twelfth round, fresh because heldout11 decided the round before: the
+# same kinds of song as heldout11 (each held-out library groove, the other
+# half of the held-out styles), new tempi and chords, through MuseScore
+# General. Defined for a level chosen by a small network, which the
+# training's cross-validation did not favour over the linear score, so it
+# was not built: heldout12 is unscored, left for the next change.
+HELDOUT12 = _heldout11(8000, 12, 1)
+SOUNDFONT_OF["heldout12"] = MUSESCORE
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
@@ -498,10 +510,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

@@ -249,6 +249,8 @@ struct BeatCues {
     /// log of the mean onset halfway between beats over the mean onset
     /// at them: high when the beat heard is half the played one.
     between: f64,
+    /// The harmonic change over two beats ([`BeatCues::novelty`]).
+    novelty2: Vec<f64>,
 }
 
 impl BeatCues {
@@ -288,13 +290,16 @@ impl BeatCues {
             .collect();
         let log_ratio = |a: f64, b: f64| if a > 0.0 && b > 0.0 { (a / b).ln() } else { 0.0 };
         let between = log_ratio(mean(&mids), mean(&onset));
-        BeatCues {
+        let mut cues = BeatCues {
             chroma,
             change: z_scores(&change),
             bass: z_scores(&bass),
             onset: z_scores(&onset),
             between,
-        }
+            novelty2: Vec::new(),
+        };
+        cues.novelty2 = cues.novelty(2);
+        cues
     }
 
     /// The harmonic change into each beat at the scale of `w` beats: the
@@ -325,9 +330,8 @@ impl BeatCues {
 
     /// The cue the bar's phase is followed by.
     fn phase_cue(&self) -> Vec<f64> {
-        let novelty = self.novelty(2);
         let cue: Vec<f64> = (0..self.change.len())
-            .map(|i| bar_model::phase_score(&self.phase_inputs(i, &novelty)))
+            .map(|i| bar_model::phase_score(&self.phase_inputs(i)))
             .collect();
         z_scores(&cue)
     }
@@ -336,7 +340,7 @@ impl BeatCues {
     /// [`bar_model::PHASE_INPUT_NAMES`]): the three cues at the beat and
     /// at its two neighbours (a chord pushed ahead of the bar changes on
     /// the beat before it), and the harmonic change over two beats.
-    fn phase_inputs(&self, i: usize, novelty2: &[f64]) -> [f64; bar_model::PHASE_INPUTS] {
+    fn phase_inputs(&self, i: usize) -> [f64; bar_model::PHASE_INPUTS] {
         let at = |x: &[f64], j: Option<usize>| j.and_then(|j| x.get(j)).copied().unwrap_or(0.0);
         let mut f = [0.0; bar_model::PHASE_INPUTS];
         for (k, j) in [i.checked_sub(1), Some(i), Some(i + 1)].into_iter().enumerate() {
@@ -344,7 +348,7 @@ impl BeatCues {
             f[3 * k + 1] = at(&self.bass, j);
             f[3 * k + 2] = at(&self.onset, j);
         }
-        f[9] = at(novelty2, Some(i));
+        f[9] = at(&self.novelty2, Some(i));
         f
     }
 }
@@ -424,7 +428,7 @@ pub struct BarCandidate {
 /// Every bar length of [`BAR_LENGTHS`], at its best phase by `cue` (the
 /// phase cue of `cues`), with its features.
 fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
-    let novelty2 = &cues.novelty(2);
+    let novelty2 = &cues.novelty2;
     BAR_LENGTHS
         .iter()
         .map(|&length| {
@@ -646,10 +650,7 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
     Some(BarFeatures {
         beats: t.beats(),
         candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
-        phase_inputs: {
-            let novelty = cues.novelty(2);
-            (0..cues.change.len()).map(|i| cues.phase_inputs(i, &novelty)).collect()
-        },
+        phase_inputs: (0..cues.change.len()).map(|i| cues.phase_inputs(i)).collect(),
     })
 }
 

@@ -319,20 +319,24 @@ def library_tempo(groove, per_bar, rng):
     return round(rng.uniform(80, 160))
 
 
+def library_song(groove, per_bar, seed, round_, looped=None):
+    """A song of a library groove as round `round_`, its tempo, length,
+    plan, split and drums drawn from `seed`; a repeated progression where
+    `looped` says, drawn too where it is None."""
+    rng = random.Random(seed)
+    tempo = library_tempo(groove, per_bar, rng)
+    bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+    plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
+    split = rng.random() < 0.33
+    drums = rng.random() > 0.15 or drums_only(groove)
+    if looped is None:
+        looped = rng.random() < 0.5
+    short = groove.split(":")[1].lower().replace("&", "n")
+    return ("h%d-%s-%d%s" % (round_, short, tempo, "-looped" if looped else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, looped)
+
+
 def _heldout10():
-    songs = []
-    for i, (groove, per_bar) in enumerate(library_split()[1]):
-        for k in range(2):
-            seed = 6000 + 10 * i + k
-            rng = random.Random(seed)
-            tempo = library_tempo(groove, per_bar, rng)
-            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
-            plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
-            split = rng.random() < 0.33
-            drums = rng.random() > 0.15 or drums_only(groove)
-            short = groove.split(":")[1].lower().replace("&", "n")
-            songs.append(("h10-%s-%d%s" % (short, tempo, "-looped" if k else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, k == 1))
-    return songs
+    return [library_song(g, per_bar, 6000 + 10 * i + k, 10, k == 1) for i, (g, per_bar) in enumerate(library_split()[1]) for k in range(2)]
 
 
 # `heldout10`: the held-out library grooves, twice each (the second with a
@@ -343,22 +347,11 @@ HELDOUT10 = _heldout10()
 SOUNDFONT_OF["heldout10"] = MUSESCORE
 
 
-def _heldout11(base, round_, half):
+def library_and_styles(base, round_, half):
     """Each held-out library groove once (seeds from `base`) and every
     other held-out style again as round `round_`, from the first
     (`half` 0) or the second (1)."""
-    songs = []
-    for i, (groove, per_bar) in enumerate(library_split()[1]):
-        seed = base + 10 * i
-        rng = random.Random(seed)
-        tempo = library_tempo(groove, per_bar, rng)
-        bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
-        plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
-        split = rng.random() < 0.33
-        drums = rng.random() > 0.15 or drums_only(groove)
-        looped = rng.random() < 0.5
-        short = groove.split(":")[1].lower().replace("&", "n")
-        songs.append(("h%d-%s-%d%s" % (round_, short, tempo, "-looped" if looped else ""), groove, per_bar, tempo, bars, drums, plan, seed, split, looped))
+    songs = [library_song(g, per_bar, base + 10 * i, round_) for i, (g, per_bar) in enumerate(library_split()[1])]
     styles = again(HELDOUT + HELDOUT2 + HELDOUT3 + HELDOUT4, round_, looped="half")
     return songs + styles[half::2]
 
@@ -369,7 +362,7 @@ def _heldout11(base, round_, half):
 # through MuseScore General. Defined before the beat's level was chosen
 # by a model (eighths or half notes tracked: halve or double the beats),
 # and the set that decides whether it is kept.
-HELDOUT11 = _heldout11(7000, 11, 0)
+HELDOUT11 = library_and_styles(7000, 11, 0)
 SOUNDFONT_OF["heldout11"] = MUSESCORE
 
 # A twelfth round, fresh because heldout11 decided the round before: the
@@ -378,7 +371,7 @@ SOUNDFONT_OF["heldout11"] = MUSESCORE
 # General. Defined for a level chosen by a small network, which the
 # training's cross-validation did not favour over the linear score, so it
 # was not built: heldout12 is unscored, left for the next change.
-HELDOUT12 = _heldout11(8000, 12, 1)
+HELDOUT12 = library_and_styles(8000, 12, 1)
 SOUNDFONT_OF["heldout12"] = MUSESCORE
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]

@@ -264,8 +264,8 @@ impl Music {
     }
 
     /// The grid tools: tap the tempo, set the meter, put bar 1 at the
-    /// playhead, halve or double the tempo, go back to the analysis. A correction to save with the
-    /// dance, if one was made.
+    /// playhead, halve or double the tempo, go back to the analysis. A
+    /// correction to save with the dance, if one was made.
     fn grid_tools(&mut self, ui: &mut egui::Ui, position: f64, duration: f64) -> Option<GridEdit> {
         let current = self.beats().grid(duration)?;
         let mut edit = None;
@@ -305,14 +305,17 @@ impl Music {
                 let g = grid::bar_starts_at(&current, position, meter);
                 edit = Some(GridEdit::Set(g, format!("bar 1 at {position:.2} s")));
             }
-            let bpm = |g: &BeatGrid| grid::beat_s(g).map_or(0.0, |s| 60.0 / s);
+            let with_bpm = |what: &str, g: &BeatGrid| match grid::beat_s(g) {
+                Some(s) => format!("{what}: {:.1} BPM", 60.0 / s),
+                None => what.to_string(),
+            };
             if ui
                 .button("½ tempo")
                 .on_hover_text("Every other beat is the beat (eighths were taken for it): the beat nearest the playhead stays, the bars re-fit from bar 1")
                 .clicked()
             {
                 let g = grid::halved(&current, position, meter);
-                let what = format!("tempo halved: {:.1} BPM", bpm(&g));
+                let what = with_bpm("tempo halved", &g);
                 edit = Some(GridEdit::Set(g, what));
             }
             if ui
@@ -321,7 +324,7 @@ impl Music {
                 .clicked()
             {
                 let g = grid::doubled(&current, meter);
-                let what = format!("tempo doubled: {:.1} BPM", bpm(&g));
+                let what = with_bpm("tempo doubled", &g);
                 edit = Some(GridEdit::Set(g, what));
             }
             let corrected = matches!(self.beats, Beats::Corrected(_));

@@ -319,13 +319,18 @@ def library_tempo(groove, per_bar, rng):
     return round(rng.uniform(80, 160))
 
 
+def song_bars(tempo, per_bar):
+    """Bars for about 30 s of music, 10 to 24 of them."""
+    return max(10, min(24, round(30 * tempo / 60 / per_bar)))
+
+
 def library_song(groove, per_bar, seed, round_, looped=None):
     """A song of a library groove as round `round_`, its tempo, length,
     plan, split and drums drawn from `seed`; a repeated progression where
     `looped` says, drawn too where it is None."""
     rng = random.Random(seed)
     tempo = library_tempo(groove, per_bar, rng)
-    bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+    bars = song_bars(tempo, per_bar)
     plan = rng.choice(["const", "const", "const", "ramp", "jump", "rubato"])
     split = rng.random() < 0.33
     drums = rng.random() > 0.15 or drums_only(groove)

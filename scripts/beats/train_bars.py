@@ -105,7 +105,7 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=L
             rng = random.Random(10_000 + 100 * style_index + k)
             factor = rng.uniform(0.75, 1.3) if k < per_style else rng.uniform(1.4, 1.8)
             tempo = round(min(220 if k < per_style else 250, max(56, bpm * factor)))
-            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+            bars = make_set.song_bars(tempo, per_bar)
             plan = rng.choice(PLANS)
             split = rng.random() < 0.33
             soundfont = SOUNDFONTS[k % len(SOUNDFONTS)]
@@ -121,7 +121,7 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=L
             variant = kinds[k % len(kinds)]
             rng = random.Random(20_000 + 100 * style_index + k)
             tempo = make_set.library_tempo(main, per_bar, rng)
-            bars = max(10, min(24, round(30 * tempo / 60 / per_bar)))
+            bars = make_set.song_bars(tempo, per_bar)
             plan = rng.choice(PLANS)
             split = rng.random() < 0.33
             soundfont = SOUNDFONTS[(style_index + k) % len(SOUNDFONTS)]

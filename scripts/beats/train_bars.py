@@ -34,6 +34,14 @@ they hold.
    on the beat's inputs. With --write its weights go into the source and
    the binary is rebuilt (each length's phase, where its features are
    read, follows the cue), and the features are read again.
+   Stage 1b, the bar kernel: the phase of a bar of four, from a kernel
+   over the beats -2 to +3 around each beat (bar_model.rs's
+   KERNEL_OFFSETS; five inputs each), fitted as a softmax over each
+   song's four phases on the songs labelled with a bar of four, the
+   score of a phase being the mean kernel cue over its beats. With
+   --write its weights go into the source. It phases the bars once the
+   length is chosen; the length's features are read at the phase cue's
+   phase.
 4. Stage 2, the length: a softmax over the five lengths (a linear score per
    length, L2-penalized). Both fits are gradient descent in pure Python,
    no dependency. Reports the accuracy with 4 folds of styles left out;
@@ -58,6 +66,14 @@ SOUNDFONTS = ["/usr/share/sounds/sf2/FluidR3_GM.sf2", "/usr/share/sounds/sf2/Tim
 PLANS = ["const", "const", "const", "ramp", "jump", "rubato"]
 MODEL = os.path.join(HERE, "..", "..", "src", "music", "bar_model.rs")
 L2 = 0.01
+# The bar kernel's fit (its length and offsets are bar_model.rs's). The
+# phase means differ by little, so the features are scaled by
+# KERNEL_SCALE for Adam's steps (the weights written are scaled back) and
+# hardly penalized: the style cross-validation of the prototype (L-BFGS)
+# rose from 293 to 346 of 352 songs as the penalty fell from 0.01 to
+# 1e-5 (here 1e-3 on the scaled features).
+KERNEL_SCALE = 10.0
+KERNEL_L2 = 1e-3
 STEPS = 3000
 PHASE_STEPS = 300
 # Songs per style at 1.4 to 1.8 times its tempo: 4 was tried and tied
@@ -201,8 +217,10 @@ def bars_led(w, songs):
     return led / max(1, total)
 
 
-def fit(data, n_features):
-    """data: [(candidate feature lists, index of the right one)]."""
+def fit(data, n_features, l2=L2):
+    """data: [(candidate feature lists, index of the right one)]: the
+    weights of a softmax over each item's candidates (a linear score per
+    candidate), L2-penalized by `l2`, by Adam."""
     w = [0.0] * n_features
     # Most features are zero for most lengths (those of one length only):
     # each candidate as its nonzero (index, value) pairs.
@@ -210,7 +228,7 @@ def fit(data, n_features):
     # Adam on the mean cross-entropy plus L2.
     m, v = [0.0] * n_features, [0.0] * n_features
     for step in range(1, STEPS + 1):
-        g = [2 * L2 * x for x in w]
+        g = [2 * l2 * x for x in w]
         for cands, right in sparse:
             s = [sum(w[i] * x for i, x in c) for c in cands]
             top = max(s)
@@ -290,6 +308,7 @@ def collect(chorus, out, songs):
             "phase": phase,
             "phase_inputs": found["phase_inputs"],
             "is_downbeat": downbeat_labels(meta, found["beats"]),
+            "kernel_inputs": found["kernel_inputs"],
         })
     return kept, skipped
 
@@ -315,6 +334,76 @@ def train_phase(songs):
         sum(b for _, b in cv) / len(cv),
     )
     return w, report
+
+
+def kernel_rows(inputs):
+    """Each beat's window for the bar kernel: the inputs at every offset
+    of KERNEL_OFFSETS in turn, zeros past either end (as
+    tempo::BeatCues::cue_for reads them)."""
+    n = len(inputs)
+    width = len(inputs[0]) if inputs else 0
+    return [[x for o in KERNEL_OFFSETS for x in (inputs[i + o] if 0 <= i + o < n else [0.0] * width)] for i in range(n)]
+
+
+def phase_means(rows, length, scale=1.0):
+    """The mean of `rows` over the beats of each phase of a bar of
+    `length`, times `scale`."""
+    out = []
+    for p in range(length):
+        part = rows[p::length]
+        out.append([scale * sum(col) / max(1, len(part)) for col in zip(*part)])
+    return out
+
+
+def train_kernel(songs):
+    """The bar kernel (bar_model::KERNEL_WEIGHTS): a softmax over the
+    phases of each song labelled with a bar of KERNEL_LENGTH, the score of
+    a phase being the mean kernel cue over its beats. Reports how often
+    the right phase wins with 4 folds of styles left out, beside the
+    per-beat cue as shipped (trained on every song, which favours it)."""
+    songs = [s for s in songs if s["length"] == KERNEL_LENGTH]
+    data = lambda part: [(phase_means(kernel_rows(s["kernel_inputs"]), KERNEL_LENGTH, KERNEL_SCALE), s["phase"]) for s in part]
+    n_features = len(KERNEL_OFFSETS) * len(songs[0]["kernel_inputs"][0])
+    right = 0
+    for train, test in folds(songs):
+        w = fit(data(train), n_features, KERNEL_L2)
+        right += accuracy(w, data(test)) * len(test)
+    shipped = current_weights("PHASE_WEIGHTS")
+    per_beat = 0
+    for s in songs:
+        means = [m[0] for m in phase_means([[sum(a * b for a, b in zip(shipped, x))] for x in s["phase_inputs"]], KERNEL_LENGTH)]
+        per_beat += means.index(max(means)) == s["phase"]
+    w = [KERNEL_SCALE * x for x in fit(data(songs), n_features, KERNEL_L2)]
+    report = "bar kernel: the phase of a bar of %d right on %.3f of %d songs with styles left out (the per-beat cue %.3f)" % (
+        KERNEL_LENGTH,
+        right / len(songs),
+        len(songs),
+        per_beat / len(songs),
+    )
+    return w, report
+
+
+def model_constant(const):
+    """The value of a one-line `pub const CONST: ... = VALUE;` of
+    bar_model.rs, as Python reads it (a number or a list of numbers)."""
+    line = open(MODEL).read().split("pub const %s:" % const)[1].split(";\n", 1)[0]
+    return json.loads(line.rsplit("=", 1)[1].strip())
+
+
+KERNEL_LENGTH = model_constant("KERNEL_LENGTH")
+KERNEL_OFFSETS = model_constant("KERNEL_OFFSETS")
+
+
+def kernel_names():
+    """The name of each kernel weight, as bar_model.rs comments it."""
+    return ["%s: %s" % ("beat %+d" % o if o else "beat", n) for o in KERNEL_OFFSETS for n in names_of("KERNEL_INPUT_NAMES")]
+
+
+def current_weights(const):
+    """The weights of `pub const CONST` as src/music/bar_model.rs has them."""
+    text = open(MODEL).read().split("pub const %s:" % const)[1]
+    body = text.split("= [", 1)[1].split("];", 1)[0]
+    return [float(line.split(",")[0]) for line in body.splitlines() if line.strip()]
 
 
 def train_lengths(songs):
@@ -362,6 +451,12 @@ def main():
     print(phase_report)
     if a.write:
         write_weights("PHASE_WEIGHTS", phase_w, names_of("PHASE_INPUT_NAMES"))
+    # Stage 1b: the bar kernel, the phase of a bar of four (its inputs do
+    # not depend on the phase cue).
+    kernel_w, kernel_report = train_kernel(data)
+    print(kernel_report)
+    if a.write:
+        write_weights("KERNEL_WEIGHTS", kernel_w, kernel_names())
         build()
         data, skipped = collect(a.chorus, out, songs)
     # Stage 2: the bar's length.
@@ -373,7 +468,8 @@ def main():
         "%d training songs (%d styles of dev, dev2 and the library grooves, %d left out: no bar length reaches F 0.8)," % (len(data), len(set(s["style"] for s in data)), skipped),
         "labels %s;" % ", ".join("%d beats: %d" % kv for kv in sorted(counts.items())),
         "bar length right on %.3f after fitting, %.3f with 4 folds of styles left out;" % (fitted, cv),
-        phase_report + ".",
+        phase_report + ";",
+        kernel_report + ".",
     ]
     for line in report:
         print(line)
@@ -381,6 +477,8 @@ def main():
         print("  %+.4f  %s" % (x, n))
     for x, n in zip(phase_w, names_of("PHASE_INPUT_NAMES")):
         print("  %+.4f  %s (phase)" % (x, n))
+    for x, n in zip(kernel_w, kernel_names()):
+        print("  %+.4f  %s (bar kernel)" % (x, n))
     if a.write:
         write_weights("WEIGHTS", w, names_of("FEATURE_NAMES"), report)
         build()

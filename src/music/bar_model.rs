@@ -1,13 +1,15 @@
-//! The bar model: where a song's bars start (a cue per beat) and how many
-//! tracked beats, 2 to 6, they hold (a score per length), both linear
-//! over features of the song's beats, the weights learned by
-//! scripts/beats/train_bars.py (`--write` rewrites [`PHASE_WEIGHTS`],
-//! [`WEIGHTS`] and the lines below).
+//! The bar model: where a song's bars start (a cue per beat, and for a
+//! bar of four a kernel over the bar) and how many tracked beats, 2 to 6,
+//! they hold (a score per length), all linear over features of the song's
+//! beats, the weights learned by scripts/beats/train_bars.py (`--write`
+//! rewrites [`PHASE_WEIGHTS`], [`KERNEL_WEIGHTS`], [`WEIGHTS`] and the
+//! lines below).
 //!
 //! TRAINED: 469 training songs (110 styles of dev, dev2 and the library grooves, 182 left out: no bar length reaches F 0.8),
 //! TRAINED: labels 2 beats: 50, 3 beats: 64, 4 beats: 352, 6 beats: 3;
 //! TRAINED: bar length right on 0.896 after fitting, 0.868 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.665 of bars with styles left out (the hand-set cue 0.628).
+//! TRAINED: phase cue: the bar's first beat leads 0.665 of bars with styles left out (the hand-set cue 0.628);
+//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.974 of 352 songs with styles left out (the per-beat cue 0.761).
 
 /// Features per bar length.
 pub const FEATURES: usize = 27;
@@ -106,6 +108,73 @@ pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
     -0.057516, // onset, beat after
     0.444076,  // harmonic change over two beats
 ];
+
+/// The bar length whose phase has its own cue, a kernel over the whole
+/// bar and its neighbours ([`KERNEL_WEIGHTS`]): the bar of four, where the
+/// per-beat cue most often started the bar on beat 3 (34 of its 60 misses
+/// of the phase at the right length on the held-out sets; docs/results.md,
+/// section i).
+pub const KERNEL_LENGTH: usize = 4;
+
+/// The beats the kernel reads, relative to the beat it scores.
+pub const KERNEL_OFFSETS: [isize; 6] = [-2, -1, 0, 1, 2, 3];
+
+/// Inputs of the kernel per beat read.
+pub const KERNEL_INPUTS: usize = 5;
+
+/// What each kernel input is (z-scores over the song; see
+/// `tempo::BeatCues::kernel_inputs`).
+pub const KERNEL_INPUT_NAMES: [&str; KERNEL_INPUTS] = [
+    "harmonic change",
+    "bass onset",
+    "onset",
+    "harmonic change over two beats",
+    "harmonic change over a bar",
+];
+
+/// The learned weights of the kernel, offset by offset (in the order of
+/// [`KERNEL_OFFSETS`]), each offset's inputs in the order of
+/// [`KERNEL_INPUT_NAMES`]. Fitted as a choice among the bar's phases (a
+/// softmax over the mean kernel cue at each phase), not beat by beat.
+pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
+    5.013457,   // beat -2: harmonic change
+    1.171510,   // beat -2: bass onset
+    1.345503,   // beat -2: onset
+    -4.783408,  // beat -2: harmonic change over two beats
+    6.533731,   // beat -2: harmonic change over a bar
+    3.318820,   // beat -1: harmonic change
+    1.267993,   // beat -1: bass onset
+    -0.898245,  // beat -1: onset
+    16.617901,  // beat -1: harmonic change over two beats
+    13.471119,  // beat -1: harmonic change over a bar
+    6.134680,   // beat: harmonic change
+    -0.778686,  // beat: bass onset
+    -3.409870,  // beat: onset
+    7.857187,   // beat: harmonic change over two beats
+    9.757094,   // beat: harmonic change over a bar
+    2.924726,   // beat +1: harmonic change
+    -2.265982,  // beat +1: bass onset
+    -3.232439,  // beat +1: onset
+    7.032251,   // beat +1: harmonic change over two beats
+    11.302599,  // beat +1: harmonic change over a bar
+    -0.081778,  // beat +2: harmonic change
+    -1.522274,  // beat +2: bass onset
+    -5.650996,  // beat +2: onset
+    8.318003,   // beat +2: harmonic change over two beats
+    4.201860,   // beat +2: harmonic change over a bar
+    -0.436303,  // beat +3: harmonic change
+    -3.408578,  // beat +3: bass onset
+    -1.959606,  // beat +3: onset
+    -10.568751, // beat +3: harmonic change over two beats
+    -2.872712,  // beat +3: harmonic change over a bar
+];
+
+/// How much the kernel says that a bar of [`KERNEL_LENGTH`] starts at the
+/// beat whose neighbourhood is `window` (one row per [`KERNEL_OFFSETS`],
+/// zeros past either end of the song).
+pub fn kernel_score(window: &[[f64; KERNEL_INPUTS]; KERNEL_OFFSETS.len()]) -> f64 {
+    window.iter().flatten().zip(&KERNEL_WEIGHTS).map(|(f, w)| f * w).sum()
+}
 
 /// How much a beat's cues say that a bar starts on it.
 pub fn phase_score(inputs: &[f64; PHASE_INPUTS]) -> f64 {

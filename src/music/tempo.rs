@@ -336,6 +336,46 @@ impl BeatCues {
         z_scores(&cue)
     }
 
+    /// The cue a bar of `length` beats is phased by: the bar kernel's
+    /// at [`bar_model::KERNEL_LENGTH`], the per-beat `cue` at any other.
+    fn cue_for<'a>(&self, length: usize, cue: &'a [f64]) -> std::borrow::Cow<'a, [f64]> {
+        if length != bar_model::KERNEL_LENGTH {
+            return cue.into();
+        }
+        let inputs = self.kernel_inputs(length);
+        let n = inputs.len();
+        let raw: Vec<f64> = (0..n)
+            .map(|i| {
+                let mut window = [[0.0; bar_model::KERNEL_INPUTS]; bar_model::KERNEL_OFFSETS.len()];
+                for (row, o) in window.iter_mut().zip(bar_model::KERNEL_OFFSETS) {
+                    if let Some(x) = i.checked_add_signed(o).and_then(|j| inputs.get(j)) {
+                        *row = *x;
+                    }
+                }
+                bar_model::kernel_score(&window)
+            })
+            .collect();
+        z_scores(&raw).into()
+    }
+
+    /// What the bar kernel weighs at each beat (see
+    /// [`bar_model::KERNEL_INPUT_NAMES`]) for a bar of `length`: the
+    /// three cues, the harmonic change over two beats and over the bar.
+    fn kernel_inputs(&self, length: usize) -> Vec<[f64; bar_model::KERNEL_INPUTS]> {
+        let over_bar = self.novelty(length);
+        (0..self.change.len())
+            .map(|i| {
+                [
+                    self.change[i],
+                    self.bass[i],
+                    self.onset[i],
+                    self.novelty2[i],
+                    over_bar[i],
+                ]
+            })
+            .collect()
+    }
+
     /// What the phase cue weighs at beat `i` (see
     /// [`bar_model::PHASE_INPUT_NAMES`]): the three cues at the beat and
     /// at its two neighbours (a chord pushed ahead of the bar changes on
@@ -426,7 +466,11 @@ pub struct BarCandidate {
 }
 
 /// Every bar length of [`BAR_LENGTHS`], at its best phase by `cue` (the
-/// phase cue of `cues`), with its features.
+/// per-beat phase cue of `cues`), with its features. (Read at the bar
+/// kernel's phase for a bar of four, the features chose the length worse:
+/// right on 0.832 of the training songs with styles left out, against
+/// 0.868; so the kernel phases the bars only once the length is chosen,
+/// in [`bars`].)
 fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
     let novelty2 = &cues.novelty2;
     BAR_LENGTHS
@@ -524,7 +568,7 @@ fn bars(features: &Features, frames: &[usize], beat_s: f64) -> (usize, Vec<usize
         .iter()
         .max_by(|a, b| bar_model::score(&a.features).total_cmp(&bar_model::score(&b.features)))
         .map_or(4, |c| c.beats);
-    (meter, follow_phase(&cue, meter))
+    (meter, follow_phase(&cues.cue_for(meter, &cue), meter))
 }
 
 /// The beats that start a bar of `meter` beats, by dynamic programming over
@@ -579,6 +623,9 @@ pub struct BarFeatures {
     /// What the phase cue weighs at each beat (see
     /// [`bar_model::PHASE_INPUT_NAMES`]).
     pub phase_inputs: Vec<[f64; bar_model::PHASE_INPUTS]>,
+    /// What the bar kernel weighs at each beat, for a bar of
+    /// [`bar_model::KERNEL_LENGTH`] (see [`bar_model::KERNEL_INPUT_NAMES`]).
+    pub kernel_inputs: Vec<[f64; bar_model::KERNEL_INPUTS]>,
 }
 
 /// The tracked beats of a recording: beat frames, the features and the
@@ -651,6 +698,7 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
         beats: t.beats(),
         candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
         phase_inputs: (0..cues.change.len()).map(|i| cues.phase_inputs(i)).collect(),
+        kernel_inputs: cues.kernel_inputs(bar_model::KERNEL_LENGTH),
     })
 }
 

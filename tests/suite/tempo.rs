@@ -80,12 +80,23 @@ fn the_demo_music() {
     assert!(f_measure(&r.beats, &a.beats, 0.07) >= 0.9);
     // Its chords change every four beats and repeat every four bars: the
     // bar model must find bars of four, not of two, nor the progression's
-    // two or four bars taken for one. (Where they start is another
-    // matter: the bass's fifth on beat 3 outweighs the quiet chords in
-    // the chroma, and the bars are found starting there, as before the
-    // bar model; docs/results.md, section i.)
+    // two or four bars taken for one.
     assert_eq!(a.meter, 4, "downbeats {:?}", &a.downbeats[..4.min(a.downbeats.len())]);
     let bar_s = 4.0 * 0.5;
+    // And they start on its bar lines (every 2 s from 0), not on beat 3,
+    // where its bass plays the fifth: the per-beat phase cue took beat 3
+    // (downbeats at 1, 3, 5 s); the bar kernel, which reads the harmonic
+    // change over the whole bar, finds beat 1. This music is none of the
+    // training songs' kind (the project's own synthesizer, not MMA).
+    let off_bar = |t: f64| {
+        let r = t.rem_euclid(bar_s);
+        r.min(bar_s - r)
+    };
+    assert!(
+        a.downbeats.iter().all(|&t| off_bar(t) < 0.07),
+        "downbeats off the bar lines: {:?}",
+        &a.downbeats[..4.min(a.downbeats.len())]
+    );
     let apart = a
         .downbeats
         .windows(2)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Trains the bar model (src/music/bar_model.rs): where a song's bars
-start (the phase cue) and how many tracked beats (2 to 6)
-they hold.
+"""Trains the bar model (src/music/bar_model.rs): the beats' level
+(the tracked beats kept, halved or doubled), where a song's bars start
+(the phase cue) and how many of those beats (2 to 6) they hold.
 
     scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write]
 
@@ -30,7 +30,14 @@ they hold.
    length and phase whose downbeats match the notated ones best (songs
    where none reaches F 0.8, i.e. the beats themselves are wrong, are
    left out), each beat with whether a notated downbeat falls on it.
-3. Stage 1, the phase cue: a logistic regression of "a bar starts here"
+3. Stage 0, the level: each song whose tracked beats (before the level
+   is chosen) have a median spacing within 5 % of the notated beat's, of
+   half of it (eighths tracked: halve) or of twice it (half notes
+   tracked: double) is labelled so; a softmax over the three levels
+   (keeping scores 0), and the margin a change must win by, chosen among
+   LEVEL_MARGINS by the 4 folds of styles left out. With --write its
+   weights go into the source and the binary is rebuilt.
+4. Stage 1, the phase cue: a logistic regression of "a bar starts here"
    on the beat's inputs. With --write its weights go into the source and
    the binary is rebuilt (each length's phase, where its features are
    read, follows the cue), and the features are read again.
@@ -42,7 +49,7 @@ they hold.
    --write its weights go into the source. It phases the bars once the
    length is chosen; the length's features are read at the phase cue's
    phase.
-4. Stage 2, the length: a softmax over the five lengths (a linear score per
+5. Stage 2, the length: a softmax over the five lengths (a linear score per
    length, L2-penalized). Both fits are gradient descent in pure Python,
    no dependency. Reports the accuracy with 4 folds of styles left out;
    with --write, writes the weights and rebuilds.
@@ -59,7 +66,7 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import make_set  # noqa: E402
-from evaluate import f_measure  # noqa: E402
+from evaluate import f_measure, median_period  # noqa: E402
 
 BAR_LENGTHS = [2, 3, 4, 5, 6]
 SOUNDFONTS = ["/usr/share/sounds/sf2/FluidR3_GM.sf2", "/usr/share/sounds/sf2/TimGM6mb.sf2"]
@@ -84,6 +91,12 @@ RATE = 0.1
 # training part: 105 grooves by other authors, where the dev sets have 24).
 LIBRARY_PER_STYLE = 3
 ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
+# The beats' level: what a song's tracked beats become (bar_model::Level),
+# and the ratio of their spacing to the notated beat's that asks for it.
+LEVELS = [("keep", 1.0), ("halve", 0.5), ("double", 2.0)]
+# The margins a change of level must win by that the cross-validation
+# chooses between (the largest of the best, on a tie).
+LEVEL_MARGINS = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0]
 
 
 STYLES_DIR = "/usr/share/mma/lib/stdlib"
@@ -313,6 +326,104 @@ def collect(chorus, out, songs):
     return kept, skipped
 
 
+def level_label(meta, found):
+    """The index in LEVELS of the level the tracked beats `found` need to
+    be at the notated one, or None (neither: a 3:2 error, a tempo lost)."""
+    ratio = median_period(found) / median_period(meta["beats"])
+    for i, (_, r) in enumerate(LEVELS):
+        if abs(ratio / r - 1) < 0.05:
+            return i
+    return None
+
+
+def collect_levels(chorus, out, songs):
+    """Each song's level features and label (songs whose tracked beats no
+    level puts right, or too few to weigh, are left out)."""
+    kept = []
+    for groove, song, _ in songs:
+        wav = os.path.join(out, song[0] + ".wav")
+        meta = json.load(open(os.path.join(out, song[0] + ".json")))
+        run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
+        if run.returncode != 0:
+            continue
+        found = json.loads(run.stdout)
+        right = level_label(meta, found["found"])
+        if right is None or found["level_features"] is None:
+            continue
+        kept.append({"style": groove, "features": found["level_features"], "right": right})
+    return kept
+
+
+def level_candidates(x):
+    """The softmax's candidates for one song: keeping scores 0, halving
+    and doubling each have their own weights (two blocks)."""
+    n = len(x)
+    return [[0.0] * (2 * n), list(x) + [0.0] * n, [0.0] * n + list(x)]
+
+
+def choose_level(w, x, margin):
+    """bar_model::level: keep unless a change scores above `margin`."""
+    n = len(x)
+    halve = sum(a * b for a, b in zip(w[:n], x))
+    double = sum(a * b for a, b in zip(w[n:], x))
+    if max(halve, double) <= margin:
+        return 0
+    return 1 if halve >= double else 2
+
+
+def standardized_fit(part):
+    """The softmax's weights over `part`, fitted on its features as
+    z-scores (the features' scales differ tenfold; the last, the bias, is
+    left as it is) and given back as weights of the raw features."""
+    n = len(part[0]["features"])
+    cols = list(zip(*(s["features"] for s in part)))
+    mu = [sum(c) / len(c) for c in cols[:-1]]
+    sd = [math.sqrt(sum((x - m) ** 2 for x in c) / len(c)) or 1.0 for c, m in zip(cols[:-1], mu)]
+    z = lambda x: [(a - m) / d for a, m, d in zip(x, mu, sd)] + [x[-1]]
+    w = fit([(level_candidates(z(s["features"])), s["right"]) for s in part], 2 * n)
+    raw = []
+    for block in (w[:n], w[n:]):
+        scaled = [a / d for a, d in zip(block, sd)]
+        raw += scaled + [block[-1] - sum(a * m for a, m in zip(scaled, mu))]
+    return raw
+
+
+def train_level(songs):
+    """Weights for halving and doubling, the margin, and the report."""
+    n = len(songs[0]["features"])
+    right = [0] * len(LEVEL_MARGINS)
+    for train, test in folds(songs):
+        w = standardized_fit(train)
+        fold = [sum(choose_level(w, s["features"], margin) == s["right"] for s in test) for margin in LEVEL_MARGINS]
+        right = [a + b for a, b in zip(right, fold)]
+        print("level fold: right on %s of %d songs at the margins %s (kept: %d)" % (fold, len(test), LEVEL_MARGINS, sum(s["right"] == 0 for s in test)), flush=True)
+    best = max(right)
+    margin = max(m for m, r in zip(LEVEL_MARGINS, right) if r == best)
+    w = standardized_fit(songs)
+    counts = [sum(s["right"] == i for s in songs) for i in range(len(LEVELS))]
+    report = "level: %d songs (%s), right on %d with 4 folds of styles left out (kept as tracked: %d), margin %.1f" % (
+        len(songs),
+        ", ".join("%s %d" % (name, c) for (name, _), c in zip(LEVELS, counts)),
+        best,
+        counts[0],
+        margin,
+    )
+    return w[:n], w[n:], margin, report
+
+
+def write_margin(margin):
+    """Rewrites `pub const LEVEL_MARGIN` in src/music/bar_model.rs, atomically."""
+    with open(MODEL) as f:
+        text = f.read()
+    start = text.index("pub const LEVEL_MARGIN: f64 = ")
+    end = text.index(";", start)
+    text = text[:start] + "pub const LEVEL_MARGIN: f64 = %.1f" % margin + text[end:]
+    tmp = MODEL + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, MODEL)
+
+
 def folds(songs):
     distinct = sorted(set(s["style"] for s in songs))
     for k in range(4):
@@ -444,6 +555,14 @@ def main():
                 continue
             print("rendered", song[0], flush=True)
     songs = [s for s in songs if os.path.exists(os.path.join(out, s[1][0] + ".json"))]
+    # Stage 0: the beats' level (the bars are read from the beats it gives).
+    halve_w, double_w, margin, level_report = train_level(collect_levels(a.chorus, out, songs))
+    print(level_report, flush=True)
+    if a.write:
+        write_weights("HALVE_WEIGHTS", halve_w, names_of("LEVEL_FEATURE_NAMES"))
+        write_weights("DOUBLE_WEIGHTS", double_w, names_of("LEVEL_FEATURE_NAMES"))
+        write_margin(margin)
+        build()
     # Stage 1: the phase cue (it picks each length's phase, which the
     # length's features are read at).
     data, skipped = collect(a.chorus, out, songs)
@@ -469,7 +588,8 @@ def main():
         "labels %s;" % ", ".join("%d beats: %d" % kv for kv in sorted(counts.items())),
         "bar length right on %.3f after fitting, %.3f with 4 folds of styles left out;" % (fitted, cv),
         phase_report + ";",
-        kernel_report + ".",
+        kernel_report + ";",
+        level_report + ".",
     ]
     for line in report:
         print(line)
@@ -479,6 +599,9 @@ def main():
         print("  %+.4f  %s (phase)" % (x, n))
     for x, n in zip(kernel_w, kernel_names()):
         print("  %+.4f  %s (bar kernel)" % (x, n))
+    for name, ws in (("halve", halve_w), ("double", double_w)):
+        for x, n in zip(ws, names_of("LEVEL_FEATURE_NAMES")):
+            print("  %+.4f  %s (%s)" % (x, n, name))
     if a.write:
         write_weights("WEIGHTS", w, names_of("FEATURE_NAMES"), report)
         build()

@@ -2,12 +2,15 @@
 //! [`spectrum`]), the tempo from a comb over the envelope's autocorrelation
 //! with a broad prior around 120 BPM, the local tempo followed through
 //! changes, beat times by dynamic programming (Ellis 2007: onsets rewarded,
-//! spacing other than the local period penalized), and the bars (meter and
-//! downbeats): where they start by a cue per beat and how many beats they
-//! hold by a score per length, both learned ([`bar_model`]) over the
-//! harmonic change, the bass and the onsets at the beats, the phase then
-//! followed through slips by dynamic programming. The MIREX beat
-//! F-measure scores the result.
+//! spacing other than the local period penalized), the beats' level
+//! (kept, halved where eighths were tracked or doubled where half notes
+//! were, by a learned score over the harmony's periodicity, how alternate
+//! beats differ and the tempo: [`bar_model::level`]), and the bars (meter
+//! and downbeats): where they start by a cue per beat (for a bar of four,
+//! a kernel over the bar) and how many beats they hold by a score per
+//! length, all learned ([`bar_model`]) over the harmonic change, the bass
+//! and the onsets at the beats, the phase then followed through slips by
+//! dynamic programming. The MIREX beat F-measure scores the result.
 
 use super::bar_model;
 use super::spectrum::{self, Features};
@@ -328,6 +331,13 @@ impl BeatCues {
         z_scores(&raw)
     }
 
+    /// The three cues summed at each beat.
+    fn strength(&self) -> Vec<f64> {
+        (0..self.change.len())
+            .map(|i| self.change[i] + self.bass[i] + self.onset[i])
+            .collect()
+    }
+
     /// The cue the bar's phase is followed by.
     fn phase_cue(&self) -> Vec<f64> {
         let cue: Vec<f64> = (0..self.change.len())
@@ -452,6 +462,69 @@ fn alternation(x: &[f64], length: usize, phase: usize) -> f64 {
 /// The lengths whose [`alternation`] is weighed: a bar of 2 that is one
 /// of 4, a bar of 3 that is one of 6.
 const HALVED_LENGTHS: [usize; 2] = [2, 3];
+
+/// Every other beat from the phase where the sum of `x` is larger (the
+/// first on a tie).
+fn stronger_phase(x: &[f64]) -> usize {
+    usize::from(contrast(x, 2, 1) > contrast(x, 2, 0))
+}
+
+/// What [`bar_model::level`] weighs (see
+/// [`bar_model::LEVEL_FEATURE_NAMES`]): the harmony's periodicity (for
+/// each span of 2 to 8 beats, the harmonic change at that scale at its
+/// best phase: chords held for four tracked beats at a bar of four
+/// quarters, for eight at a bar of eighths), how the alternate beats
+/// differ in each cue, and the tempo.
+fn level_features(cues: &BeatCues, beat_s: f64) -> [f64; bar_model::LEVEL_FEATURES] {
+    let mut f = [0.0; bar_model::LEVEL_FEATURES];
+    for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
+        let novelty = cues.novelty(w);
+        f[k] = (0..w)
+            .map(|p| {
+                let v: Vec<f64> = novelty.iter().skip(p).step_by(w).copied().collect();
+                v.iter().sum::<f64>() / v.len().max(1) as f64
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+    }
+    let spans = LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1;
+    for (k, x) in [&cues.change, &cues.bass, &cues.onset].into_iter().enumerate() {
+        f[spans + k] = contrast(x, 2, 0).abs();
+    }
+    f[spans + 3] = (beat_s / 0.5).log2();
+    f[spans + 4] = 1.0;
+    f
+}
+
+/// The spans of beats, first and last, whose harmonic change
+/// [`level_features`] reads.
+const LEVEL_SPANS: (usize, usize) = (2, 8);
+
+// The spans, the three contrasts, the tempo and the bias are the level's
+// features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 5 == bar_model::LEVEL_FEATURES);
+
+/// The beat frames at `level`: every other one from the stronger phase
+/// (by the three cues), or with a frame halfway between each two added.
+fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<usize> {
+    match level {
+        bar_model::Level::Keep => frames.to_vec(),
+        bar_model::Level::Halve => frames
+            .iter()
+            .skip(stronger_phase(&cues.strength()))
+            .step_by(2)
+            .copied()
+            .collect(),
+        bar_model::Level::Double => {
+            let mut out = Vec::with_capacity(frames.len() * 2);
+            for w in frames.windows(2) {
+                out.push(w[0]);
+                out.push((w[0] + w[1]) / 2);
+            }
+            out.extend(frames.last());
+            out
+        }
+    }
+}
 
 /// One bar length considered: its best phase (by the phase cue) and what
 /// [`bar_model`] weighs (see [`bar_model::FEATURES`]).
@@ -626,13 +699,25 @@ pub struct BarFeatures {
     /// What the bar kernel weighs at each beat, for a bar of
     /// [`bar_model::KERNEL_LENGTH`] (see [`bar_model::KERNEL_INPUT_NAMES`]).
     pub kernel_inputs: Vec<[f64; bar_model::KERNEL_INPUTS]>,
+    /// The beats as tracked, before their level was chosen, s.
+    pub found: Vec<f64>,
+    /// What the level was chosen by (see
+    /// [`bar_model::LEVEL_FEATURE_NAMES`]; none for too few beats).
+    pub level_features: Option<[f64; bar_model::LEVEL_FEATURES]>,
+    /// The level chosen: `beats` are `found` kept, halved or doubled.
+    pub level: bar_model::Level,
 }
 
 /// The tracked beats of a recording: beat frames, the features and the
 /// envelope's frame rate.
 struct Tracked {
     features: Features,
+    /// The beat frames at the level chosen ([`Tracked::leveled`]).
     frames: Vec<usize>,
+    /// The frames the beat tracker found, before the level was chosen.
+    found: Vec<usize>,
+    /// What the level was chosen by, and the level.
+    level: Option<([f64; bar_model::LEVEL_FEATURES], bar_model::Level)>,
     period: f64,
 }
 
@@ -660,14 +745,35 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
         frames.pop();
     }
     // Silence, or one onset: no beat to keep.
-    (frames.len() >= 2).then_some(Tracked {
-        features,
-        frames,
-        period,
+    (frames.len() >= 2).then(|| {
+        Tracked {
+            features,
+            found: frames.clone(),
+            frames,
+            level: None,
+            period,
+        }
+        .leveled()
     })
 }
 
+/// Fewer tracked beats than this keep their level (too few to weigh).
+const LEVEL_MIN_BEATS: usize = 8;
+
 impl Tracked {
+    /// The beats at the level [`bar_model::level`] chooses for them.
+    fn leveled(mut self) -> Self {
+        if self.found.len() < LEVEL_MIN_BEATS {
+            return self;
+        }
+        let cues = BeatCues::new(&self.features, &self.found);
+        let features = level_features(&cues, self.beat_s());
+        let level = bar_model::level(&features);
+        self.frames = at_level(&cues, &self.found, level);
+        self.level = Some((features, level));
+        self
+    }
+
     fn time(&self, k: usize) -> f64 {
         k as f64 / self.features.rate + self.features.offset_s - ONSET_LAG_S
     }
@@ -695,6 +801,9 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
     let t = track(samples, sample_rate)?;
     let cues = BeatCues::new(&t.features, &t.frames);
     Some(BarFeatures {
+        found: t.found.iter().map(|&k| t.time(k)).collect(),
+        level_features: t.level.map(|(f, _)| f),
+        level: t.level.map_or(bar_model::Level::Keep, |(_, l)| l),
         beats: t.beats(),
         candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
         phase_inputs: (0..cues.change.len()).map(|i| cues.phase_inputs(i)).collect(),
@@ -858,6 +967,41 @@ mod tests {
         assert!((alternation(&cue, 2, 0) - 1.5).abs() < 1e-12);
         assert_eq!(alternation(&cue, 4, 0), 0.0);
         assert_eq!(alternation(&cue[..3], 4, 0), 0.0, "one bar: nothing to alternate");
+    }
+
+    /// Halving keeps every other beat from the phase whose cues are
+    /// stronger; doubling adds a beat halfway between each two; the
+    /// level's features read how the alternate beats differ.
+    #[test]
+    fn a_change_of_level_keeps_the_stronger_beats_or_adds_the_middles() {
+        let n = 12;
+        // The odd beats carry the bass and the chord changes.
+        let odd = |i: usize| if i % 2 == 1 { 1.0 } else { -1.0 };
+        let cues = BeatCues {
+            change: (0..n).map(|i| 0.5 * odd(i)).collect(),
+            bass: (0..n).map(odd).collect(),
+            onset: vec![0.0; n],
+            chroma: vec![[0.0; 12]; n],
+            between: -2.0,
+            novelty2: vec![0.0; n],
+        };
+        let frames: Vec<usize> = (0..n).map(|i| 10 + 20 * i).collect();
+        assert_eq!(
+            at_level(&cues, &frames, bar_model::Level::Halve),
+            [30, 70, 110, 150, 190, 230]
+        );
+        assert_eq!(
+            at_level(&cues, &frames[..3], bar_model::Level::Double),
+            [10, 20, 30, 40, 50]
+        );
+        assert_eq!(at_level(&cues, &frames, bar_model::Level::Keep), frames);
+        let f = level_features(&cues, 0.25);
+        assert_eq!(
+            (f[7], f[8], f[9]),
+            (1.0, 2.0, 0.0),
+            "the alternate beats' contrasts, in size"
+        );
+        assert_eq!((f[10], f[11]), (-1.0, 1.0), "tempo, bias");
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

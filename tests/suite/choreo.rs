@@ -813,16 +813,23 @@ fn the_agent_holds_each_command_to_the_motor_s_speed() {
         .collect();
     assert!(rows.len() > 200, "{} commands", rows.len());
     let max_speed = Joint::HeadYaw.spec().max_speed;
+    // Each step within the motor's speed, up to the trace's own rounding
+    // (times to the µs, angles to the µrad, each side of a step). A loop
+    // that overran sends its next command after a short gap, where the
+    // rounding of the times alone is most of a percent of the step (a
+    // 0.4 % excess was seen under the whole suite's load).
+    let over = rows
+        .windows(2)
+        .map(|w| (w[1].1 - w[0].1).abs() - (max_speed * ((w[1].0 - w[0].0).abs() + 2e-6) + 2e-6))
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(over <= 0.0, "a step {over} rad past the motor's {max_speed} rad/s");
+    // And the fast part is danced at the motor's speed, not slower.
     let fastest = rows
         .windows(2)
-        .filter(|w| w[1].0 > w[0].0)
+        .filter(|w| w[1].0 - w[0].0 > 5e-3)
         .map(|w| (w[1].1 - w[0].1).abs() / (w[1].0 - w[0].0))
         .fold(0.0, f64::max);
-    // Within the trace's own rounding of times (µs in 10 ms steps).
-    assert!(
-        fastest <= max_speed * (1.0 + 1e-3),
-        "{fastest} rad/s against {max_speed}"
-    );
+    assert!(fastest > 0.9 * max_speed, "{fastest} rad/s against {max_speed}");
     // And it did cross the range: the limit slows the move, it does not stop it.
     let (lo, hi) = rows
         .iter()

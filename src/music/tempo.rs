@@ -463,6 +463,17 @@ fn alternation(x: &[f64], length: usize, phase: usize) -> f64 {
 /// of 4, a bar of 3 that is one of 6.
 const HALVED_LENGTHS: [usize; 2] = [2, 3];
 
+/// The mean of `x` over the beats of each phase of a bar of `length`
+/// (0 for a phase with no beat).
+fn phase_means(x: &[f64], length: usize) -> Vec<f64> {
+    (0..length)
+        .map(|p| {
+            let v: Vec<f64> = x.iter().skip(p).step_by(length).copied().collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        })
+        .collect()
+}
+
 /// Every other beat from the phase where the sum of `x` is larger (the
 /// first on a tie).
 fn stronger_phase(x: &[f64]) -> usize {
@@ -479,12 +490,7 @@ fn level_features(cues: &BeatCues, beat_s: f64) -> [f64; bar_model::LEVEL_FEATUR
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
         let novelty = cues.novelty(w);
-        f[k] = (0..w)
-            .map(|p| {
-                let v: Vec<f64> = novelty.iter().skip(p).step_by(w).copied().collect();
-                v.iter().sum::<f64>() / v.len().max(1) as f64
-            })
-            .fold(f64::NEG_INFINITY, f64::max);
+        f[k] = phase_means(&novelty, w).into_iter().fold(f64::NEG_INFINITY, f64::max);
     }
     let spans = LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1;
     for (k, x) in [&cues.change, &cues.bass, &cues.onset].into_iter().enumerate() {
@@ -549,12 +555,7 @@ fn candidates(cues: &BeatCues, cue: &[f64], beat_s: f64) -> Vec<BarCandidate> {
     BAR_LENGTHS
         .iter()
         .map(|&length| {
-            let means: Vec<f64> = (0..length)
-                .map(|ph| {
-                    let v: Vec<f64> = cue.iter().skip(ph).step_by(length).copied().collect();
-                    v.iter().sum::<f64>() / v.len().max(1) as f64
-                })
-                .collect();
+            let means = phase_means(cue, length);
             let phase = (0..length).max_by(|a, b| means[*a].total_cmp(&means[*b])).unwrap_or(0);
             // For an even length, how far the beat half a bar on rises
             // towards the bar's start: a bar that is two bars.

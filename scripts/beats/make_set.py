@@ -387,6 +387,15 @@ SOUNDFONT_OF["heldout12"] = MUSESCORE
 HELDOUT13 = library_and_styles(9000, 13, 0)
 SOUNDFONT_OF["heldout13"] = MUSESCORE
 
+# A fourteenth round, fresh because heldout13 decided the beats' level:
+# the same kinds of song (each held-out library groove once more, the
+# second half of the held-out styles again), new tempi and chords, through
+# MuseScore General. Defined before the half of the beats a halving keeps
+# was chosen by a learned score, and the set that decides whether it is
+# kept.
+HELDOUT14 = library_and_styles(10000, 14, 1)
+SOUNDFONT_OF["heldout14"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
@@ -516,10 +525,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

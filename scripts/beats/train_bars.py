@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Trains the bar model (src/music/bar_model.rs): the beats' level
-(the tracked beats kept, halved or doubled), where a song's bars start
+(the tracked beats kept, halved or doubled), their place (left, or moved
+onto the off-beats where they were tracked between), where a song's bars start
 (the phase cue) and how many of those beats (2 to 6) they hold.
 
     scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write]
@@ -37,6 +38,16 @@
    (keeping scores 0), and the margin a change must win by, chosen among
    LEVEL_MARGINS by the 4 folds of styles left out. With --write its
    weights go into the source and the binary is rebuilt.
+   Stage 0b, the off-beats: each song whose beats at that level miss the
+   notated ones (F under 0.5) while the points halfway between them hit
+   them (F 0.8) is labelled "move", each song whose beats hit them
+   "leave"; a softmax over the two (leaving scores 0; the moves repeated
+   to weigh as much as the rest), and the margin the move must win by,
+   chosen among OFFBEAT_MARGINS by the same folds as the one with the
+   most right moves less wrong ones. Its features read how bar-like each
+   grid is to the bar model as it stands when the stage runs (trained by
+   the run before). With --write its weights go into the source and the
+   binary is rebuilt.
 4. Stage 1, the phase cue: a logistic regression of "a bar starts here"
    on the beat's inputs. With --write its weights go into the source and
    the binary is rebuilt (each length's phase, where its features are
@@ -97,6 +108,14 @@ LEVELS = [("keep", 1.0), ("halve", 0.5), ("double", 2.0)]
 # The margins a change of level must win by that the cross-validation
 # chooses between (the largest of the best, on a tie).
 LEVEL_MARGINS = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0]
+# The move onto the off-beats: the margins the cross-validation chooses
+# between (the largest of the best, on a tie; a margin is judged by the
+# songs it moves rightly less those it moves wrongly), and the penalty of
+# its fit (its prototype, scikit-learn with the classes balanced, moved 10
+# of 25 songs rightly and none wrongly with styles left out at a weak
+# penalty and a high margin).
+OFFBEAT_MARGINS = [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0]
+OFFBEAT_L2 = 1e-3
 
 
 STYLES_DIR = "/usr/share/mma/lib/stdlib"
@@ -354,11 +373,12 @@ def collect_levels(chorus, out, songs):
     return kept
 
 
-def level_candidates(x):
-    """The softmax's candidates for one song: keeping scores 0, halving
-    and doubling each have their own weights (two blocks)."""
+def choice_candidates(x, blocks):
+    """The softmax's candidates for one song: leaving the beats as they
+    are scores 0, each change (halving and doubling for the level; the
+    move onto the off-beats) has its own weights, a block each."""
     n = len(x)
-    return [[0.0] * (2 * n), list(x) + [0.0] * n, [0.0] * n + list(x)]
+    return [[0.0] * (blocks * n)] + [[0.0] * (b * n) + list(x) + [0.0] * ((blocks - 1 - b) * n) for b in range(blocks)]
 
 
 def choose_level(w, x, margin):
@@ -371,18 +391,26 @@ def choose_level(w, x, margin):
     return 1 if halve >= double else 2
 
 
-def standardized_fit(part):
-    """The softmax's weights over `part`, fitted on its features as
-    z-scores (the features' scales differ tenfold; the last, the bias, is
-    left as it is) and given back as weights of the raw features."""
+def standardized_fit(part, blocks=2, l2=L2, balanced=False):
+    """The softmax's weights over `part` (each song's change as one of
+    `blocks`), fitted on its features as z-scores (the features' scales
+    differ tenfold; the last, the bias, is left as it is) and given back
+    as weights of the raw features. `balanced`: each change counts as
+    much in all as the songs left as they are (its songs repeated)."""
     n = len(part[0]["features"])
     cols = list(zip(*(s["features"] for s in part)))
     mu = [sum(c) / len(c) for c in cols[:-1]]
     sd = [math.sqrt(sum((x - m) ** 2 for x in c) / len(c)) or 1.0 for c, m in zip(cols[:-1], mu)]
     z = lambda x: [(a - m) / d for a, m, d in zip(x, mu, sd)] + [x[-1]]
-    w = fit([(level_candidates(z(s["features"])), s["right"]) for s in part], 2 * n)
+    repeat = [1] * (blocks + 1)
+    if balanced:
+        counts = [sum(s["right"] == i for s in part) for i in range(blocks + 1)]
+        repeat = [1] + [max(1, round(counts[0] / c)) if c else 1 for c in counts[1:]]
+    data = [(choice_candidates(z(s["features"]), blocks), s["right"]) for s in part for _ in range(repeat[s["right"]])]
+    w = fit(data, blocks * n, l2)
     raw = []
-    for block in (w[:n], w[n:]):
+    for b in range(blocks):
+        block = w[b * n : (b + 1) * n]
         scaled = [a / d for a, d in zip(block, sd)]
         raw += scaled + [block[-1] - sum(a * m for a, m in zip(scaled, mu))]
     return raw
@@ -411,13 +439,73 @@ def train_level(songs):
     return w[:n], w[n:], margin, report
 
 
-def write_margin(margin):
-    """Rewrites `pub const LEVEL_MARGIN` in src/music/bar_model.rs, atomically."""
+def offbeat_label(meta, found):
+    """1 where the beats at their level miss the notated ones (F under
+    0.5) and the points halfway between them hit them (F 0.8 or more), 0
+    where the beats hit them (F 0.8 or more), else None (the beats are
+    wrong some other way)."""
+    leveled = found["leveled"]
+    on = f_measure(meta["beats"], leveled)
+    off = f_measure(meta["beats"], [(a + b) / 2 for a, b in zip(leveled, leveled[1:])])
+    if on >= 0.8:
+        return 0
+    return 1 if on < 0.5 and off >= 0.8 else None
+
+
+def collect_offbeats(chorus, out, songs):
+    """Each song's off-beat features and label, at the level the binary
+    chooses (songs labelled None, or too short to weigh, left out)."""
+    kept = []
+    for groove, song, _ in songs:
+        wav = os.path.join(out, song[0] + ".wav")
+        meta = json.load(open(os.path.join(out, song[0] + ".json")))
+        run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
+        if run.returncode != 0:
+            continue
+        found = json.loads(run.stdout)
+        right = offbeat_label(meta, found)
+        if right is None or found["offbeat_features"] is None:
+            continue
+        kept.append({"style": groove, "features": found["offbeat_features"], "right": right})
+    return kept
+
+
+def train_offbeat(songs):
+    """Weights for the move onto the off-beats, its margin, and the
+    report: a balanced softmax (leave or move) with styles left out, the
+    margin the one whose moves are most often right."""
+    n = len(songs[0]["features"])
+    net = [0] * len(OFFBEAT_MARGINS)
+    moved = [[0, 0] for _ in OFFBEAT_MARGINS]
+    for train, test in folds(songs):
+        w = standardized_fit(train, 1, OFFBEAT_L2, balanced=True)
+        for k, margin in enumerate(OFFBEAT_MARGINS):
+            for s in test:
+                if sum(a * b for a, b in zip(w, s["features"])) > margin:
+                    moved[k][s["right"] == 0] += 1
+            net[k] = moved[k][0] - moved[k][1]
+    best = max(net)
+    k = max(i for i, v in enumerate(net) if v == best)
+    w = standardized_fit(songs, 1, OFFBEAT_L2, balanced=True)
+    report = "off-beats: %d songs (%d tracked on the off-beats), %d moved rightly and %d wrongly with 4 folds of styles left out, margin %.1f" % (
+        len(songs),
+        sum(s["right"] for s in songs),
+        moved[k][0],
+        moved[k][1],
+        OFFBEAT_MARGINS[k],
+    )
+    for margin, (right, wrong) in zip(OFFBEAT_MARGINS, moved):
+        print("off-beat margin %.1f: %d moved rightly, %d wrongly" % (margin, right, wrong), flush=True)
+    return w[:n], OFFBEAT_MARGINS[k], report
+
+
+def write_margin(margin, const="LEVEL_MARGIN"):
+    """Rewrites `pub const CONST: f64` in src/music/bar_model.rs, atomically."""
     with open(MODEL) as f:
         text = f.read()
-    start = text.index("pub const LEVEL_MARGIN: f64 = ")
+    start = text.index("pub const %s: f64 = " % const)
     end = text.index(";", start)
-    text = text[:start] + "pub const LEVEL_MARGIN: f64 = %.1f" % margin + text[end:]
+    text = text[:start] + "pub const %s: f64 = %.1f" % (const, margin) + text[end:]
     tmp = MODEL + ".tmp"
     with open(tmp, "w") as f:
         f.write(text)
@@ -563,6 +651,15 @@ def main():
         write_weights("DOUBLE_WEIGHTS", double_w, names_of("LEVEL_FEATURE_NAMES"))
         write_margin(margin)
         build()
+    # Stage 0b: the beats moved onto the off-beats (read at the level
+    # stage 0 gives, and by the bar model as it stands: how bar-like each
+    # grid is).
+    offbeat_w, offbeat_margin, offbeat_report = train_offbeat(collect_offbeats(a.chorus, out, songs))
+    print(offbeat_report, flush=True)
+    if a.write:
+        write_weights("OFFBEAT_WEIGHTS", offbeat_w, names_of("OFFBEAT_FEATURE_NAMES"))
+        write_margin(offbeat_margin, "OFFBEAT_MARGIN")
+        build()
     # Stage 1: the phase cue (it picks each length's phase, which the
     # length's features are read at).
     data, skipped = collect(a.chorus, out, songs)
@@ -589,7 +686,8 @@ def main():
         "bar length right on %.3f after fitting, %.3f with 4 folds of styles left out;" % (fitted, cv),
         phase_report + ";",
         kernel_report + ";",
-        level_report + ".",
+        level_report + ";",
+        offbeat_report + ".",
     ]
     for line in report:
         print(line)
@@ -602,6 +700,8 @@ def main():
     for name, ws in (("halve", halve_w), ("double", double_w)):
         for x, n in zip(ws, names_of("LEVEL_FEATURE_NAMES")):
             print("  %+.4f  %s (%s)" % (x, n, name))
+    for x, n in zip(offbeat_w, names_of("OFFBEAT_FEATURE_NAMES")):
+        print("  %+.4f  %s (off-beats)" % (x, n))
     if a.write:
         write_weights("WEIGHTS", w, names_of("FEATURE_NAMES"), report)
         build()

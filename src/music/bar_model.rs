@@ -1,18 +1,21 @@
 //! The bar model: the beats' level (the tracked beats kept, halved or
-//! doubled: a score per change, [`level`]), where a song's bars start (a
-//! cue per beat, and for a bar of four a kernel over the bar) and how many
-//! of those beats, 2 to 6, they hold (a score per length), all linear over
-//! features of the song's beats, the weights learned by
-//! scripts/beats/train_bars.py (`--write` rewrites [`HALVE_WEIGHTS`],
-//! [`DOUBLE_WEIGHTS`], [`LEVEL_MARGIN`], [`PHASE_WEIGHTS`],
+//! doubled: a score per change, [`level`]), their place (left, or moved
+//! onto the points between them where they were tracked on the off-beats:
+//! [`offbeat`]), where a song's bars start (a cue per beat, and for a bar
+//! of four a kernel over the bar) and how many of those beats, 2 to 6,
+//! they hold (a score per length), all linear over features of the song's
+//! beats, the weights learned by scripts/beats/train_bars.py (`--write`
+//! rewrites [`HALVE_WEIGHTS`], [`DOUBLE_WEIGHTS`], [`LEVEL_MARGIN`],
+//! [`OFFBEAT_WEIGHTS`], [`OFFBEAT_MARGIN`], [`PHASE_WEIGHTS`],
 //! [`KERNEL_WEIGHTS`], [`WEIGHTS`] and the lines below).
 //!
-//! TRAINED: 516 training songs (116 styles of dev, dev2 and the library grooves, 135 left out: no bar length reaches F 0.8),
-//! TRAINED: labels 2 beats: 38, 3 beats: 65, 4 beats: 410, 6 beats: 3;
-//! TRAINED: bar length right on 0.907 after fitting, 0.886 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.677 of bars with styles left out (the hand-set cue 0.618);
-//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.954 of 410 songs with styles left out (the per-beat cue 0.773);
-//! TRAINED: level: 586 songs (keep 445, halve 84, double 57), right on 485 with 4 folds of styles left out (kept as tracked: 445), margin 0.0.
+//! TRAINED: 528 training songs (120 styles of dev, dev2 and the library grooves, 123 left out: no bar length reaches F 0.8),
+//! TRAINED: labels 2 beats: 41, 3 beats: 64, 4 beats: 419, 6 beats: 4;
+//! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
+//! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
+//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
+//! TRAINED: level: 585 songs (keep 444, halve 84, double 57), right on 477 with 4 folds of styles left out (kept as tracked: 444), margin 0.0;
+//! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
 pub const FEATURES: usize = 27;
@@ -50,33 +53,33 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
 
 /// The learned weights, in the order of [`FEATURE_NAMES`].
 pub const WEIGHTS: [f64; FEATURES] = [
-    0.547065,  // harmonic change contrast
-    1.093304,  // bass onset contrast
-    0.435393,  // onset contrast
-    0.445936,  // half-bar share
-    -0.644794, // log2(bar s / 2)
-    -0.255044, // log2(bar s / 2)^2
-    -0.240116, // bar of 2
-    0.283433,  // bar of 3
-    1.503928,  // bar of 4
-    -0.523910, // bar of 5
-    -1.023336, // bar of 6
-    0.207188,  // log2(beat s / 0.5) at a bar of 2
-    0.165379,  // onset between beats (log ratio) at a bar of 2
-    0.471333,  // bars led by their harmonic change
-    0.492998,  // bars led by their bass onset
-    0.632954,  // harmonic change over half a bar, contrast
-    1.010997,  // harmonic change over half a bar, best phase's contrast
-    -0.178953, // bar of 2: alternate bars' harmonic change
-    0.074291,  // bar of 2: alternate bars' bass onset
-    0.108848,  // bar of 2: alternate bars' onset
-    0.176343,  // bar of 2: alternate bars' phase cue
-    0.327097,  // bar of 2: alternate bars' harmonic change over two beats
-    -0.019710, // bar of 3: alternate bars' harmonic change
-    0.391254,  // bar of 3: alternate bars' bass onset
-    -0.132630, // bar of 3: alternate bars' onset
-    -0.147495, // bar of 3: alternate bars' phase cue
-    -0.027443, // bar of 3: alternate bars' harmonic change over two beats
+    0.770778,  // harmonic change contrast
+    1.185346,  // bass onset contrast
+    0.403817,  // onset contrast
+    0.327595,  // half-bar share
+    -0.669619, // log2(bar s / 2)
+    -0.250964, // log2(bar s / 2)^2
+    -0.185686, // bar of 2
+    0.243546,  // bar of 3
+    1.457687,  // bar of 4
+    -0.503029, // bar of 5
+    -1.012519, // bar of 6
+    0.234959,  // log2(beat s / 0.5) at a bar of 2
+    0.248729,  // onset between beats (log ratio) at a bar of 2
+    0.458901,  // bars led by their harmonic change
+    0.457354,  // bars led by their bass onset
+    0.607435,  // harmonic change over half a bar, contrast
+    0.953489,  // harmonic change over half a bar, best phase's contrast
+    -0.376842, // bar of 2: alternate bars' harmonic change
+    0.125491,  // bar of 2: alternate bars' bass onset
+    0.241082,  // bar of 2: alternate bars' onset
+    0.271509,  // bar of 2: alternate bars' phase cue
+    0.211647,  // bar of 2: alternate bars' harmonic change over two beats
+    -0.059161, // bar of 3: alternate bars' harmonic change
+    0.379646,  // bar of 3: alternate bars' bass onset
+    -0.140217, // bar of 3: alternate bars' onset
+    -0.134182, // bar of 3: alternate bars' phase cue
+    0.003489,  // bar of 3: alternate bars' harmonic change over two beats
 ];
 
 /// Inputs of the phase cue per beat.
@@ -100,16 +103,16 @@ pub const PHASE_INPUT_NAMES: [&str; PHASE_INPUTS] = [
 /// The learned weights of the phase cue, in the order of
 /// [`PHASE_INPUT_NAMES`].
 pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
-    -0.210021, // harmonic change, beat before
-    -0.236959, // bass onset, beat before
-    0.158725,  // onset, beat before
-    0.326690,  // harmonic change
-    0.407943,  // bass onset
-    0.163011,  // onset
-    -0.178322, // harmonic change, beat after
-    -0.338590, // bass onset, beat after
-    -0.065472, // onset, beat after
-    0.452780,  // harmonic change over two beats
+    -0.192073, // harmonic change, beat before
+    -0.262736, // bass onset, beat before
+    0.165450,  // onset, beat before
+    0.339907,  // harmonic change
+    0.420247,  // bass onset
+    0.157771,  // onset
+    -0.197977, // harmonic change, beat after
+    -0.314094, // bass onset, beat after
+    -0.047909, // onset, beat after
+    0.435019,  // harmonic change over two beats
 ];
 
 /// The bar length whose phase has its own cue, a kernel over the whole
@@ -140,36 +143,36 @@ pub const KERNEL_INPUT_NAMES: [&str; KERNEL_INPUTS] = [
 /// [`KERNEL_INPUT_NAMES`]. Fitted as a choice among the bar's phases (a
 /// softmax over the mean kernel cue at each phase), not beat by beat.
 pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
-    4.985076,  // beat -2: harmonic change
-    0.531668,  // beat -2: bass onset
-    -0.385092, // beat -2: onset
-    -4.693328, // beat -2: harmonic change over two beats
-    2.836640,  // beat -2: harmonic change over a bar
-    6.724962,  // beat -1: harmonic change
-    -0.173517, // beat -1: bass onset
-    -4.476128, // beat -1: onset
-    11.639557, // beat -1: harmonic change over two beats
-    12.885879, // beat -1: harmonic change over a bar
-    5.282036,  // beat: harmonic change
-    -2.672348, // beat: bass onset
-    -5.254807, // beat: onset
-    7.100488,  // beat: harmonic change over two beats
-    8.825741,  // beat: harmonic change over a bar
-    3.391946,  // beat +1: harmonic change
-    -4.294803, // beat +1: bass onset
-    -5.475236, // beat +1: onset
-    6.518868,  // beat +1: harmonic change over two beats
-    9.064106,  // beat +1: harmonic change over a bar
-    -1.136818, // beat +2: harmonic change
-    -3.346381, // beat +2: bass onset
-    -6.097371, // beat +2: onset
-    8.733012,  // beat +2: harmonic change over two beats
-    6.058032,  // beat +2: harmonic change over a bar
-    -3.395623, // beat +3: harmonic change
-    -3.547552, // beat +3: bass onset
-    -1.055127, // beat +3: onset
-    -5.795370, // beat +3: harmonic change over two beats
-    -4.078524, // beat +3: harmonic change over a bar
+    6.213250,  // beat -2: harmonic change
+    0.744279,  // beat -2: bass onset
+    0.425091,  // beat -2: onset
+    -3.867020, // beat -2: harmonic change over two beats
+    4.209049,  // beat -2: harmonic change over a bar
+    6.155229,  // beat -1: harmonic change
+    -1.771942, // beat -1: bass onset
+    -3.591097, // beat -1: onset
+    12.566165, // beat -1: harmonic change over two beats
+    8.446861,  // beat -1: harmonic change over a bar
+    6.524183,  // beat: harmonic change
+    -2.649023, // beat: bass onset
+    -5.667101, // beat: onset
+    7.369961,  // beat: harmonic change over two beats
+    11.008824, // beat: harmonic change over a bar
+    4.928534,  // beat +1: harmonic change
+    -4.554294, // beat +1: bass onset
+    -5.944718, // beat +1: onset
+    6.273352,  // beat +1: harmonic change over two beats
+    11.975734, // beat +1: harmonic change over a bar
+    -0.646894, // beat +2: harmonic change
+    -4.051291, // beat +2: bass onset
+    -7.129491, // beat +2: onset
+    7.960293,  // beat +2: harmonic change over two beats
+    7.460284,  // beat +2: harmonic change over a bar
+    -1.109692, // beat +3: harmonic change
+    -2.433158, // beat +3: bass onset
+    -2.251175, // beat +3: onset
+    -6.281425, // beat +3: harmonic change over two beats
+    3.061708,  // beat +3: harmonic change over a bar
 ];
 
 /// How much the kernel says that a bar of [`KERNEL_LENGTH`] starts at the
@@ -216,35 +219,35 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    -0.203527, // harmonic change over 2 beats, best phase
-    -2.469511, // harmonic change over 3 beats, best phase
-    -1.578211, // harmonic change over 4 beats, best phase
-    -3.290160, // harmonic change over 5 beats, best phase
-    -1.983326, // harmonic change over 6 beats, best phase
-    -1.589899, // harmonic change over 7 beats, best phase
-    0.294447,  // harmonic change over 8 beats, best phase
-    1.163069,  // harmonic change, alternate beats' contrast (size)
-    -0.779588, // bass onset, alternate beats' contrast (size)
-    0.253304,  // onset, alternate beats' contrast (size)
-    -2.164697, // log2(beat s / 0.5)
-    0.778268,  // bias
+    -0.237730, // harmonic change over 2 beats, best phase
+    -2.293474, // harmonic change over 3 beats, best phase
+    -1.429475, // harmonic change over 4 beats, best phase
+    -3.165931, // harmonic change over 5 beats, best phase
+    -1.831269, // harmonic change over 6 beats, best phase
+    -1.127213, // harmonic change over 7 beats, best phase
+    0.302417,  // harmonic change over 8 beats, best phase
+    1.236818,  // harmonic change, alternate beats' contrast (size)
+    -0.799349, // bass onset, alternate beats' contrast (size)
+    0.308296,  // onset, alternate beats' contrast (size)
+    -2.266120, // log2(beat s / 0.5)
+    0.408331,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    1.807264,  // harmonic change over 2 beats, best phase
-    0.461443,  // harmonic change over 3 beats, best phase
-    -0.983190, // harmonic change over 4 beats, best phase
-    2.505536,  // harmonic change over 5 beats, best phase
-    -0.431147, // harmonic change over 6 beats, best phase
-    1.307342,  // harmonic change over 7 beats, best phase
-    0.002383,  // harmonic change over 8 beats, best phase
-    1.374052,  // harmonic change, alternate beats' contrast (size)
-    -0.235486, // bass onset, alternate beats' contrast (size)
-    0.184099,  // onset, alternate beats' contrast (size)
-    1.225432,  // log2(beat s / 0.5)
-    -3.349865, // bias
+    1.605708,  // harmonic change over 2 beats, best phase
+    -0.076223, // harmonic change over 3 beats, best phase
+    -1.182380, // harmonic change over 4 beats, best phase
+    3.110330,  // harmonic change over 5 beats, best phase
+    0.029246,  // harmonic change over 6 beats, best phase
+    1.046996,  // harmonic change over 7 beats, best phase
+    -0.031855, // harmonic change over 8 beats, best phase
+    1.436183,  // harmonic change, alternate beats' contrast (size)
+    -0.337065, // bass onset, alternate beats' contrast (size)
+    0.071871,  // onset, alternate beats' contrast (size)
+    1.046455,  // log2(beat s / 0.5)
+    -3.187402, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must
@@ -275,4 +278,39 @@ pub fn level(features: &[f64; LEVEL_FEATURES]) -> Level {
     } else {
         Level::Double
     }
+}
+
+/// Features of the beats' place, weighed once per song after the level
+/// (see `tempo::offbeat_features`).
+pub const OFFBEAT_FEATURES: usize = 5;
+
+/// What each feature of the beats' place is: the points halfway between
+/// the beats against the beats.
+pub const OFFBEAT_FEATURE_NAMES: [&str; OFFBEAT_FEATURES] = [
+    "share of beats the point after has the stronger bass onset",
+    "share of beats the point after has the stronger onset",
+    "bar model's best score, points between less beats",
+    "bar kernel's best phase, points between less beats",
+    "bias",
+];
+
+/// The learned score of moving the beats onto the points halfway between
+/// them (they were tracked on the off-beats), against 0 for leaving them,
+/// in the order of [`OFFBEAT_FEATURE_NAMES`].
+pub const OFFBEAT_WEIGHTS: [f64; OFFBEAT_FEATURES] = [
+    3.872152,  // share of beats the point after has the stronger bass onset
+    3.923856,  // share of beats the point after has the stronger onset
+    0.808027,  // bar model's best score, points between less beats
+    0.600670,  // bar kernel's best phase, points between less beats
+    -2.406120, // bias
+];
+
+/// How much the move must score (chosen by the training's
+/// cross-validation).
+pub const OFFBEAT_MARGIN: f64 = 3.0;
+
+/// Whether the beats were tracked on the off-beats: the move onto the
+/// points between them scores above [`OFFBEAT_MARGIN`].
+pub fn offbeat(features: &[f64; OFFBEAT_FEATURES]) -> bool {
+    features.iter().zip(&OFFBEAT_WEIGHTS).map(|(f, w)| f * w).sum::<f64>() > OFFBEAT_MARGIN
 }

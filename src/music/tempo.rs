@@ -5,7 +5,10 @@
 //! spacing other than the local period penalized), the beats' level
 //! (kept, halved where eighths were tracked or doubled where half notes
 //! were, by a learned score over the harmony's periodicity, how alternate
-//! beats differ and the tempo: [`bar_model::level`]), and the bars (meter
+//! beats differ and the tempo: [`bar_model::level`]), their place (moved
+//! onto the points between them where they were tracked on the off-beats,
+//! by a learned score over the bass and the onsets between and how
+//! bar-like each grid is: [`bar_model::offbeat`]), and the bars (meter
 //! and downbeats): where they start by a cue per beat (for a bar of four,
 //! a kernel over the bar) and how many beats they hold by a score per
 //! length, all learned ([`bar_model`]) over the harmonic change, the bass
@@ -279,11 +282,6 @@ impl BeatCues {
                 }
             })
             .collect();
-        let peak = |x: &[f64], k: usize| {
-            x[k.saturating_sub(2).min(x.len())..(k + 3).min(x.len())]
-                .iter()
-                .fold(0.0f64, |m, v| m.max(*v))
-        };
         let bass: Vec<f64> = frames.iter().map(|&k| peak(&features.low, k)).collect();
         let onset: Vec<f64> = frames.iter().map(|&k| peak(&features.onset, k)).collect();
         let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len().max(1) as f64;
@@ -352,9 +350,14 @@ impl BeatCues {
         if length != bar_model::KERNEL_LENGTH {
             return cue.into();
         }
-        let inputs = self.kernel_inputs(length);
-        let n = inputs.len();
-        let raw: Vec<f64> = (0..n)
+        z_scores(&self.kernel_cue()).into()
+    }
+
+    /// The bar kernel's score at each beat (how much it says that a bar
+    /// of [`bar_model::KERNEL_LENGTH`] starts there).
+    fn kernel_cue(&self) -> Vec<f64> {
+        let inputs = self.kernel_inputs(bar_model::KERNEL_LENGTH);
+        (0..inputs.len())
             .map(|i| {
                 let mut window = [[0.0; bar_model::KERNEL_INPUTS]; bar_model::KERNEL_OFFSETS.len()];
                 for (row, o) in window.iter_mut().zip(bar_model::KERNEL_OFFSETS) {
@@ -364,8 +367,20 @@ impl BeatCues {
                 }
                 bar_model::kernel_score(&window)
             })
-            .collect();
-        z_scores(&raw).into()
+            .collect()
+    }
+
+    /// How much these beats look like the beats of bars: the bar model's
+    /// best length's score, and the bar kernel's mean at its best phase.
+    fn bar_likeness(&self, beat_s: f64) -> (f64, f64) {
+        let best_length = candidates(self, &self.phase_cue(), beat_s)
+            .iter()
+            .map(|c| bar_model::score(&c.features))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let best_phase = phase_means(&self.kernel_cue(), bar_model::KERNEL_LENGTH)
+            .into_iter()
+            .fold(f64::NEG_INFINITY, f64::max);
+        (best_length, best_phase)
     }
 
     /// What the bar kernel weighs at each beat (see
@@ -401,6 +416,14 @@ impl BeatCues {
         f[9] = at(&self.novelty2, Some(i));
         f
     }
+}
+
+/// The largest of `x` within two frames of frame `k` (an onset's peak
+/// near a beat; 0 past the end).
+fn peak(x: &[f64], k: usize) -> f64 {
+    x[k.saturating_sub(2).min(x.len())..(k + 3).min(x.len())]
+        .iter()
+        .fold(0.0f64, |m, v| m.max(*v))
 }
 
 fn cosine(a: &[f64; 12], b: &[f64; 12]) -> f64 {
@@ -499,6 +522,39 @@ fn level_features(cues: &BeatCues, beat_s: f64) -> [f64; bar_model::LEVEL_FEATUR
     f[spans + 3] = (beat_s / 0.5).log2();
     f[spans + 4] = 1.0;
     f
+}
+
+/// The frames halfway between each two of `frames`.
+fn midpoints(frames: &[usize]) -> Vec<usize> {
+    frames.windows(2).map(|w| (w[0] + w[1]) / 2).collect()
+}
+
+/// What [`bar_model::offbeat`] weighs (see
+/// [`bar_model::OFFBEAT_FEATURE_NAMES`]): how often the point halfway
+/// after a beat has the stronger bass onset and the stronger onset, and
+/// how much more bar-like the points halfway are than the beats, to the
+/// bar model and to the bar kernel. A hi-hat or a bass between the kicks
+/// can carry the tracker onto the off-beats; the chords and the bars stay
+/// on the beats.
+fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64; bar_model::OFFBEAT_FEATURES] {
+    let mids = midpoints(frames);
+    let share = |x: &[f64]| {
+        let after = mids
+            .iter()
+            .zip(frames)
+            .filter(|(&m, &b)| peak(x, m) > peak(x, b))
+            .count();
+        after as f64 / mids.len().max(1) as f64
+    };
+    let (on_length, on_phase) = BeatCues::new(features, frames).bar_likeness(beat_s);
+    let (off_length, off_phase) = BeatCues::new(features, &mids).bar_likeness(beat_s);
+    [
+        share(&features.low),
+        share(&features.onset),
+        off_length - on_length,
+        off_phase - on_phase,
+        1.0,
+    ]
 }
 
 /// The spans of beats, first and last, whose harmonic change
@@ -705,20 +761,34 @@ pub struct BarFeatures {
     /// What the level was chosen by (see
     /// [`bar_model::LEVEL_FEATURE_NAMES`]; none for too few beats).
     pub level_features: Option<[f64; bar_model::LEVEL_FEATURES]>,
-    /// The level chosen: `beats` are `found` kept, halved or doubled.
+    /// The level chosen: `leveled` are `found` kept, halved or doubled.
     pub level: bar_model::Level,
+    /// The beats at that level, s.
+    pub leveled: Vec<f64>,
+    /// What the move onto the off-beats was chosen by (see
+    /// [`bar_model::OFFBEAT_FEATURE_NAMES`]; none for too few beats).
+    pub offbeat_features: Option<[f64; bar_model::OFFBEAT_FEATURES]>,
+    /// Whether `beats` are the points halfway between the `leveled` ones.
+    pub moved: bool,
 }
 
 /// The tracked beats of a recording: beat frames, the features and the
 /// envelope's frame rate.
 struct Tracked {
     features: Features,
-    /// The beat frames at the level chosen ([`Tracked::leveled`]).
+    /// The beat frames at the level chosen ([`Tracked::leveled`]), moved
+    /// halfway on where they were tracked on the off-beats
+    /// ([`Tracked::placed`]).
     frames: Vec<usize>,
     /// The frames the beat tracker found, before the level was chosen.
     found: Vec<usize>,
     /// What the level was chosen by, and the level.
     level: Option<([f64; bar_model::LEVEL_FEATURES], bar_model::Level)>,
+    /// The frames at that level.
+    leveled: Vec<usize>,
+    /// What the move onto the off-beats was chosen by, and whether the
+    /// beats were moved.
+    offbeat: Option<([f64; bar_model::OFFBEAT_FEATURES], bool)>,
     period: f64,
 }
 
@@ -731,11 +801,7 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     let mut frames = track_beats(env, &periods);
     // Beats placed where nothing happens (a tempo-free intro, a fade): drop
     // those at either end whose onset is under a quarter of the median beat's.
-    let strength = |k: usize| {
-        env[k.saturating_sub(2)..(k + 3).min(env.len())]
-            .iter()
-            .fold(0.0f64, |m, v| m.max(*v))
-    };
+    let strength = |k: usize| peak(env, k);
     let mut values: Vec<f64> = frames.iter().map(|&k| strength(k)).collect();
     values.sort_by(|a, b| a.total_cmp(b));
     let median = values.get(values.len() / 2).copied().unwrap_or(0.0);
@@ -750,11 +816,14 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
         Tracked {
             features,
             found: frames.clone(),
+            leveled: frames.clone(),
             frames,
             level: None,
+            offbeat: None,
             period,
         }
         .leveled()
+        .placed()
     })
 }
 
@@ -771,7 +840,23 @@ impl Tracked {
         let features = level_features(&cues, self.beat_s());
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
+        self.leveled = self.frames.clone();
         self.level = Some((features, level));
+        self
+    }
+
+    /// The beats moved onto the points halfway between them where
+    /// [`bar_model::offbeat`] says they were tracked on the off-beats.
+    fn placed(mut self) -> Self {
+        if self.frames.len() < LEVEL_MIN_BEATS {
+            return self;
+        }
+        let features = offbeat_features(&self.features, &self.frames, self.beat_s());
+        let moved = bar_model::offbeat(&features);
+        if moved {
+            self.frames = midpoints(&self.frames);
+        }
+        self.offbeat = Some((features, moved));
         self
     }
 
@@ -805,6 +890,9 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
         found: t.found.iter().map(|&k| t.time(k)).collect(),
         level_features: t.level.map(|(f, _)| f),
         level: t.level.map_or(bar_model::Level::Keep, |(_, l)| l),
+        leveled: t.leveled.iter().map(|&k| t.time(k)).collect(),
+        offbeat_features: t.offbeat.map(|(f, _)| f),
+        moved: t.offbeat.is_some_and(|(_, m)| m),
         beats: t.beats(),
         candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
         phase_inputs: (0..cues.change.len()).map(|i| cues.phase_inputs(i)).collect(),

@@ -160,3 +160,85 @@ fn the_shipped_demo_music_and_the_tempo_command() {
         "{err}"
     );
 }
+
+/// A groove whose loudest onsets are between the beats: a kick on each
+/// beat, a hi-hat much louder on each off-beat, chords changing on the
+/// bar lines (C, F, G, Am, repeated). The tracker follows the hi-hats;
+/// the analysis must move its beats onto the kicks, where the bars are.
+fn offbeat_groove(bpm: f64, bars: usize) -> (Vec<f32>, Vec<f64>) {
+    let rate = f64::from(SR);
+    let beat_s = 60.0 / bpm;
+    let beats: Vec<f64> = (0..4 * bars).map(|i| 0.5 + i as f64 * beat_s).collect();
+    let len = ((0.5 + (4 * bars) as f64 * beat_s + 1.0) * rate) as usize;
+    let mut x = vec![0.0f64; len];
+    // MIDI notes of each bar's triad.
+    let chords = [[60, 64, 67], [65, 69, 72], [67, 71, 74], [69, 72, 76]];
+    let mut noise = 0x2545_f491_4f6c_dd1du64;
+    for (i, &t) in beats.iter().enumerate() {
+        let start = (t * rate) as usize;
+        // Kick: 55 Hz, falling off over 120 ms.
+        for k in 0..(0.3 * rate) as usize {
+            let s = k as f64 / rate;
+            if let Some(v) = x.get_mut(start + k) {
+                *v += 0.15 * (std::f64::consts::TAU * 55.0 * s).sin() * (-s / 0.12).exp();
+            }
+        }
+        // Hi-hat half a beat later: white noise over 40 ms, loud.
+        let hat = ((t + beat_s / 2.0) * rate) as usize;
+        for k in 0..(0.08 * rate) as usize {
+            noise ^= noise << 13;
+            noise ^= noise >> 7;
+            noise ^= noise << 17;
+            let white = (noise >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            if let Some(v) = x.get_mut(hat + k) {
+                *v += 1.0 * white * (-(k as f64 / rate) / 0.04).exp();
+            }
+        }
+        // The bar's chord, held for the bar from its first beat.
+        if i % 4 == 0 {
+            let chord = chords[(i / 4) % chords.len()];
+            for k in 0..(4.0 * beat_s * rate) as usize {
+                let s = k as f64 / rate;
+                if let Some(v) = x.get_mut(start + k) {
+                    for n in chord {
+                        let f = 440.0 * 2f64.powf((f64::from(n) - 69.0) / 12.0);
+                        *v += 0.06 * (std::f64::consts::TAU * f * s).sin();
+                    }
+                }
+            }
+        }
+    }
+    (x.into_iter().map(|v| v as f32).collect(), beats)
+}
+
+#[test]
+fn beats_tracked_between_the_kicks_are_moved_onto_them() {
+    use chorus::music::tempo::bar_features;
+    for bpm in [96.0, 112.0] {
+        let (samples, notated) = offbeat_groove(bpm, 16);
+        let f = bar_features(&samples, SR).expect("beats");
+        let on_leveled = f_measure(&notated, &f.leveled, 0.07);
+        let a = analyze(&samples, SR).expect("a beat map");
+        let on_beats = f_measure(&notated, &a.beats, 0.07);
+        println!(
+            "{bpm} BPM: F {on_leveled:.3} as tracked, {on_beats:.3} placed (moved: {})",
+            f.moved
+        );
+        assert!(
+            on_leveled < 0.2,
+            "the groove is meant to carry the tracker onto the hi-hats: F {on_leveled:.3}"
+        );
+        assert!(
+            f.moved && on_beats >= 0.9,
+            "beats left on the off-beats: F {on_beats:.3}"
+        );
+        // And the bars, read from the moved beats, start on the chords.
+        let bar_lines: Vec<f64> = notated.iter().step_by(4).copied().collect();
+        let down = f_measure(&bar_lines, &a.downbeats, 0.07);
+        assert!(
+            a.meter == 4 && down >= 0.9,
+            "bars of {} beats, downbeat F {down:.3}",
+            a.meter
+        );
+    }
+}

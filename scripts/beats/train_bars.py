@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Trains the bar model (src/music/bar_model.rs): the beats' level
 (the tracked beats kept, halved or doubled), their place (left, or moved
-onto the off-beats where they were tracked between), where a song's bars start
+halfway on where they were tracked on the off-beats), where a song's bars start
 (the phase cue) and how many of those beats (2 to 6) they hold.
 
     scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write]
@@ -45,9 +45,13 @@ onto the off-beats where they were tracked between), where a song's bars start
    to weigh as much as the rest), and the margin the move must win by,
    chosen among OFFBEAT_MARGINS by the same folds as the one with the
    most right moves less wrong ones. Its features read how bar-like each
-   grid is to the bar model as it stands when the stage runs (trained by
-   the run before). With --write its weights go into the source and the
-   binary is rebuilt.
+   grid is to the bar model as the file holds it when the stage runs,
+   which stages 1 to 2 then refit: the move then runs with bar scores it
+   was not fitted to, and a second run gives other weights (the shipped
+   ones are one run from the weights before the move; running this stage
+   last instead was tried: docs/results.md, section i, the tenth round).
+   With --write its weights go into the source and the binary is
+   rebuilt.
 4. Stage 1, the phase cue: a logistic regression of "a bar starts here"
    on the beat's inputs. With --write its weights go into the source and
    the binary is rebuilt (each length's phase, where its features are

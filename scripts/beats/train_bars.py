@@ -322,18 +322,10 @@ def build():
 def collect(chorus, out, songs):
     """Each song's tracked beats, bar candidates and phase inputs, with
     its labels; songs whose beats allow no bar at F 0.8 are left out."""
-    kept, skipped = [], 0
-    for groove, song, _ in songs:
-        wav = os.path.join(out, song[0] + ".wav")
-        meta = json.load(open(os.path.join(out, song[0] + ".json")))
-        run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
-        if run.returncode != 0:
-            skipped += 1
-            continue
-        found = json.loads(run.stdout)
+    kept = []
+    for groove, meta, found in analyzed(chorus, out, songs):
         f, length, phase = label(meta, found["beats"])
         if length is None or f < 0.8:
-            skipped += 1
             continue
         lengths = [c["beats"] for c in found["candidates"]]
         kept.append({
@@ -346,7 +338,7 @@ def collect(chorus, out, songs):
             "is_downbeat": downbeat_labels(meta, found["beats"]),
             "kernel_inputs": found["kernel_inputs"],
         })
-    return kept, skipped
+    return kept, len(songs) - len(kept)
 
 
 def level_label(meta, found):
@@ -359,17 +351,22 @@ def level_label(meta, found):
     return None
 
 
-def collect_levels(chorus, out, songs):
-    """Each song's level features and label (songs whose tracked beats no
-    level puts right, or too few to weigh, are left out)."""
-    kept = []
+def analyzed(chorus, out, songs):
+    """(style, notated beats and bars, `chorus tempo --bar-features`) for
+    each song the binary finds beats in."""
     for groove, song, _ in songs:
         wav = os.path.join(out, song[0] + ".wav")
         meta = json.load(open(os.path.join(out, song[0] + ".json")))
         run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
-        if run.returncode != 0:
-            continue
-        found = json.loads(run.stdout)
+        if run.returncode == 0:
+            yield groove, meta, json.loads(run.stdout)
+
+
+def collect_levels(chorus, out, songs):
+    """Each song's level features and label (songs whose tracked beats no
+    level puts right, or too few to weigh, are left out)."""
+    kept = []
+    for groove, meta, found in analyzed(chorus, out, songs):
         right = level_label(meta, found["found"])
         if right is None or found["level_features"] is None:
             continue
@@ -460,13 +457,7 @@ def collect_offbeats(chorus, out, songs):
     """Each song's off-beat features and label, at the level the binary
     chooses (songs labelled None, or too short to weigh, left out)."""
     kept = []
-    for groove, song, _ in songs:
-        wav = os.path.join(out, song[0] + ".wav")
-        meta = json.load(open(os.path.join(out, song[0] + ".json")))
-        run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
-        if run.returncode != 0:
-            continue
-        found = json.loads(run.stdout)
+    for groove, meta, found in analyzed(chorus, out, songs):
         right = offbeat_label(meta, found)
         if right is None or found["offbeat_features"] is None:
             continue

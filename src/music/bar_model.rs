@@ -179,17 +179,22 @@ pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
 /// beat whose neighbourhood is `window` (one row per [`KERNEL_OFFSETS`],
 /// zeros past either end of the song).
 pub fn kernel_score(window: &[[f64; KERNEL_INPUTS]; KERNEL_OFFSETS.len()]) -> f64 {
-    window.iter().flatten().zip(&KERNEL_WEIGHTS).map(|(f, w)| f * w).sum()
+    dot(window.as_flattened(), &KERNEL_WEIGHTS)
 }
 
 /// How much a beat's cues say that a bar starts on it.
 pub fn phase_score(inputs: &[f64; PHASE_INPUTS]) -> f64 {
-    inputs.iter().zip(&PHASE_WEIGHTS).map(|(f, w)| f * w).sum()
+    dot(inputs, &PHASE_WEIGHTS)
 }
 
 /// A candidate's score: the higher, the likelier its bar length.
 pub fn score(features: &[f64; FEATURES]) -> f64 {
-    features.iter().zip(&WEIGHTS).map(|(f, w)| f * w).sum()
+    dot(features, &WEIGHTS)
+}
+
+/// The linear score of `features` under `weights`.
+fn dot(features: &[f64], weights: &[f64]) -> f64 {
+    features.iter().zip(weights).map(|(f, w)| f * w).sum()
 }
 
 /// Features of the beats' level, weighed once per song before the bars
@@ -269,8 +274,7 @@ pub enum Level {
 /// The level scored highest, keeping the tracked beats unless a change
 /// beats them by [`LEVEL_MARGIN`].
 pub fn level(features: &[f64; LEVEL_FEATURES]) -> Level {
-    let dot = |w: &[f64; LEVEL_FEATURES]| features.iter().zip(w).map(|(f, w)| f * w).sum::<f64>();
-    let (halve, double) = (dot(&HALVE_WEIGHTS), dot(&DOUBLE_WEIGHTS));
+    let (halve, double) = (dot(features, &HALVE_WEIGHTS), dot(features, &DOUBLE_WEIGHTS));
     if halve.max(double) <= LEVEL_MARGIN {
         Level::Keep
     } else if halve >= double {
@@ -312,5 +316,5 @@ pub const OFFBEAT_MARGIN: f64 = 3.0;
 /// Whether the beats were tracked on the off-beats: the move onto the
 /// points between them scores above [`OFFBEAT_MARGIN`].
 pub fn offbeat(features: &[f64; OFFBEAT_FEATURES]) -> bool {
-    features.iter().zip(&OFFBEAT_WEIGHTS).map(|(f, w)| f * w).sum::<f64>() > OFFBEAT_MARGIN
+    dot(features, &OFFBEAT_WEIGHTS) > OFFBEAT_MARGIN
 }

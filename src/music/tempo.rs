@@ -285,9 +285,9 @@ impl BeatCues {
         let bass: Vec<f64> = frames.iter().map(|&k| peak(&features.low, k)).collect();
         let onset: Vec<f64> = frames.iter().map(|&k| peak(&features.onset, k)).collect();
         let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len().max(1) as f64;
-        let mids: Vec<f64> = frames
-            .windows(2)
-            .map(|w| peak(&features.onset, (w[0] + w[1]) / 2))
+        let mids: Vec<f64> = midpoints(frames)
+            .into_iter()
+            .map(|k| peak(&features.onset, k))
             .collect();
         let log_ratio = |a: f64, b: f64| if a > 0.0 && b > 0.0 { (a / b).ln() } else { 0.0 };
         let between = log_ratio(mean(&mids), mean(&onset));
@@ -578,9 +578,9 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
             .collect(),
         bar_model::Level::Double => {
             let mut out = Vec::with_capacity(frames.len() * 2);
-            for w in frames.windows(2) {
-                out.push(w[0]);
-                out.push((w[0] + w[1]) / 2);
+            for (&beat, mid) in frames.iter().zip(midpoints(frames)) {
+                out.push(beat);
+                out.push(mid);
             }
             out.extend(frames.last());
             out
@@ -801,14 +801,13 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     let mut frames = track_beats(env, &periods);
     // Beats placed where nothing happens (a tempo-free intro, a fade): drop
     // those at either end whose onset is under a quarter of the median beat's.
-    let strength = |k: usize| peak(env, k);
-    let mut values: Vec<f64> = frames.iter().map(|&k| strength(k)).collect();
+    let mut values: Vec<f64> = frames.iter().map(|&k| peak(env, k)).collect();
     values.sort_by(|a, b| a.total_cmp(b));
     let median = values.get(values.len() / 2).copied().unwrap_or(0.0);
-    while frames.first().is_some_and(|&k| strength(k) < 0.25 * median) {
+    while frames.first().is_some_and(|&k| peak(env, k) < 0.25 * median) {
         frames.remove(0);
     }
-    while frames.last().is_some_and(|&k| strength(k) < 0.25 * median) {
+    while frames.last().is_some_and(|&k| peak(env, k) < 0.25 * median) {
         frames.pop();
     }
     // Silence, or one onset: no beat to keep.

@@ -4,7 +4,7 @@
 halfway on where they were tracked on the off-beats), where a song's bars start
 (the phase cue) and how many of those beats (2 to 6) they hold.
 
-    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write]
+    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write] [--only-level]
 
 1. Generates the training songs into OUT_DIR/train: the styles of the dev
    sets (`dev`, `dev2` of make_set.py; never a held-out style), each
@@ -37,7 +37,11 @@ halfway on where they were tracked on the off-beats), where a song's bars start
    tracked: double) is labelled so; a softmax over the three levels
    (keeping scores 0), and the margin a change must win by, chosen among
    LEVEL_MARGINS by the 4 folds of styles left out. With --write its
-   weights go into the source and the binary is rebuilt.
+   weights go into the source and the binary is rebuilt. Its features
+   include how bar-like the beats are kept, halved and doubled, read by
+   the bar model as the file holds it; with --only-level this stage alone
+   runs (its TRAINED line rewritten), so that the level is fitted reading
+   the bar model it will run with.
    Stage 0b, the off-beats: each song whose beats at that level miss the
    notated ones (F under 0.5) while the points halfway between them hit
    them (F 0.8) is labelled "move", each song whose beats hit them
@@ -494,6 +498,21 @@ def train_offbeat(songs):
     return w[:n], OFFBEAT_MARGINS[k], report
 
 
+def write_report_line(line):
+    """Rewrites the one TRAINED line in src/music/bar_model.rs that starts
+    as `line` does (up to its colon), atomically."""
+    with open(MODEL) as f:
+        text = f.read()
+    head = "//! TRAINED: " + line.split(":", 1)[0] + ":"
+    start = text.index(head)
+    end = text.index("\n", start)
+    text = text[:start] + "//! TRAINED: " + line + text[end:]
+    tmp = MODEL + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, MODEL)
+
+
 def write_margin(margin, const="LEVEL_MARGIN"):
     """Rewrites `pub const CONST: f64` in src/music/bar_model.rs, atomically."""
     with open(MODEL) as f:
@@ -626,6 +645,7 @@ def main():
         action="store_true",
         help="write the weights into src/music/bar_model.rs, rebuilding --chorus (target/release/chorus) after each stage",
     )
+    p.add_argument("--only-level", action="store_true", help="run stage 0 (the level) alone, reading the bar model the file holds")
     a = p.parse_args()
     out = os.path.join(a.out, "train")
     songs = training_songs(a.songs_per_style, a.fast_per_style, a.library_per_style)
@@ -646,6 +666,10 @@ def main():
         write_weights("DOUBLE_WEIGHTS", double_w, names_of("LEVEL_FEATURE_NAMES"))
         write_margin(margin)
         build()
+    if a.only_level:
+        if a.write:
+            write_report_line(level_report + ";")
+        return
     # Stage 0b: the beats moved onto the off-beats (read at the level
     # stage 0 gives, and by the bar model as it stands: how bar-like each
     # grid is).

@@ -508,8 +508,9 @@ fn stronger_phase(x: &[f64]) -> usize {
 /// each span of 2 to 8 beats, the harmonic change at that scale at its
 /// best phase: chords held for four tracked beats at a bar of four
 /// quarters, for eight at a bar of eighths), how the alternate beats
-/// differ in each cue, and the tempo.
-fn level_features(cues: &BeatCues, beat_s: f64) -> [f64; bar_model::LEVEL_FEATURES] {
+/// differ in each cue, how bar-like the beats are at each level
+/// ([`level_likeness`]), and the tempo.
+fn level_features(cues: &BeatCues, beat_s: f64, likeness: [(f64, f64); 3]) -> [f64; bar_model::LEVEL_FEATURES] {
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
         let novelty = cues.novelty(w);
@@ -519,9 +520,27 @@ fn level_features(cues: &BeatCues, beat_s: f64) -> [f64; bar_model::LEVEL_FEATUR
     for (k, x) in [&cues.change, &cues.bass, &cues.onset].into_iter().enumerate() {
         f[spans + k] = contrast(x, 2, 0).abs();
     }
-    f[spans + 3] = (beat_s / 0.5).log2();
-    f[spans + 4] = 1.0;
+    for (k, (length, phase)) in likeness.into_iter().enumerate() {
+        f[spans + 3 + 2 * k] = length;
+        f[spans + 4 + 2 * k] = phase;
+    }
+    f[spans + 9] = (beat_s / 0.5).log2();
+    f[spans + 10] = 1.0;
     f
+}
+
+/// How bar-like the tracked `frames` are kept, halved and doubled
+/// ([`BeatCues::bar_likeness`]: the bar model's best length's score, the
+/// bar kernel's best phase). Chords change on the beats of a bar: where
+/// eighths were tracked, the halved beats make the better bars; where half
+/// notes were, the doubled ones.
+fn level_likeness(features: &Features, cues: &BeatCues, frames: &[usize], beat_s: f64) -> [(f64, f64); 3] {
+    [
+        (bar_model::Level::Keep, 1.0),
+        (bar_model::Level::Halve, 2.0),
+        (bar_model::Level::Double, 0.5),
+    ]
+    .map(|(level, spacing)| BeatCues::new(features, &at_level(cues, frames, level)).bar_likeness(spacing * beat_s))
 }
 
 /// The frames halfway between each two of `frames`.
@@ -561,9 +580,9 @@ fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64;
 /// [`level_features`] reads.
 const LEVEL_SPANS: (usize, usize) = (2, 8);
 
-// The spans, the three contrasts, the tempo and the bias are the level's
-// features, in that order.
-const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 5 == bar_model::LEVEL_FEATURES);
+// The spans, the three contrasts, the three levels' bar likeness (two
+// each), the tempo and the bias are the level's features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 3 + 6 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
 /// (by the three cues), or with a frame halfway between each two added.
@@ -836,7 +855,9 @@ impl Tracked {
             return self;
         }
         let cues = BeatCues::new(&self.features, &self.found);
-        let features = level_features(&cues, self.beat_s());
+        let beat_s = self.beat_s();
+        let likeness = level_likeness(&self.features, &cues, &self.found, beat_s);
+        let features = level_features(&cues, beat_s, likeness);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
@@ -1083,13 +1104,14 @@ mod tests {
             [10, 20, 30, 40, 50]
         );
         assert_eq!(at_level(&cues, &frames, bar_model::Level::Keep), frames);
-        let f = level_features(&cues, 0.25);
+        let f = level_features(&cues, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
         assert_eq!(
             (f[7], f[8], f[9]),
             (1.0, 2.0, 0.0),
             "the alternate beats' contrasts, in size"
         );
-        assert_eq!((f[10], f[11]), (-1.0, 1.0), "tempo, bias");
+        assert_eq!(f[10..16], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
+        assert_eq!((f[16], f[17]), (-1.0, 1.0), "tempo, bias");
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

@@ -161,54 +161,113 @@ fn the_shipped_demo_music_and_the_tempo_command() {
     );
 }
 
+/// The voices the grooves below are mixed from, added into `x` at `rate`
+/// Hz.
+struct Mix {
+    x: Vec<f64>,
+    rate: f64,
+    noise: u64,
+}
+
+impl Mix {
+    fn new(seconds: f64) -> Self {
+        let rate = f64::from(SR);
+        Mix {
+            x: vec![0.0; (seconds * rate) as usize],
+            rate,
+            noise: 0x2545_f491_4f6c_dd1d,
+        }
+    }
+
+    /// `f(s)` added from `t` s for `length` s.
+    fn add(&mut self, t: f64, length: f64, mut f: impl FnMut(f64) -> f64) {
+        let start = (t * self.rate) as usize;
+        for k in 0..(length * self.rate) as usize {
+            let v = f(k as f64 / self.rate);
+            if let Some(x) = self.x.get_mut(start + k) {
+                *x += v;
+            }
+        }
+    }
+
+    /// A kick: 55 Hz, falling off over 120 ms.
+    fn kick(&mut self, t: f64, gain: f64) {
+        self.add(t, 0.3, |s| {
+            gain * (std::f64::consts::TAU * 55.0 * s).sin() * (-s / 0.12).exp()
+        });
+    }
+
+    /// White noise falling off over `decay` s: a hi-hat (40 ms), a snare (100 ms).
+    fn noise(&mut self, t: f64, gain: f64, decay: f64) {
+        let mut n = self.noise;
+        self.add(t, 2.0 * decay, |s| {
+            n ^= n << 13;
+            n ^= n >> 7;
+            n ^= n << 17;
+            let white = (n >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            gain * white * (-s / decay).exp()
+        });
+        self.noise = n;
+    }
+
+    /// A triad of MIDI notes held for `length` s.
+    fn chord(&mut self, t: f64, length: f64, notes: [i32; 3], gain: f64) {
+        self.add(t, length, |s| {
+            notes
+                .iter()
+                .map(|&n| gain * (std::f64::consts::TAU * 440.0 * 2f64.powf((f64::from(n) - 69.0) / 12.0) * s).sin())
+                .sum()
+        });
+    }
+
+    fn samples(self) -> Vec<f32> {
+        self.x.into_iter().map(|v| v as f32).collect()
+    }
+}
+
+/// Each bar's triad (C, F, G, Am), repeated.
+const CHORDS: [[i32; 3]; 4] = [[60, 64, 67], [65, 69, 72], [67, 71, 74], [69, 72, 76]];
+
 /// A groove whose loudest onsets are between the beats: a kick on each
 /// beat, a hi-hat much louder on each off-beat, chords changing on the
 /// bar lines (C, F, G, Am, repeated). The tracker follows the hi-hats;
 /// the analysis must move its beats onto the kicks, where the bars are.
 fn offbeat_groove(bpm: f64, bars: usize) -> (Vec<f32>, Vec<f64>) {
-    let rate = f64::from(SR);
     let beat_s = 60.0 / bpm;
     let beats: Vec<f64> = (0..4 * bars).map(|i| 0.5 + i as f64 * beat_s).collect();
-    let len = ((0.5 + (4 * bars) as f64 * beat_s + 1.0) * rate) as usize;
-    let mut x = vec![0.0f64; len];
-    // MIDI notes of each bar's triad.
-    let chords = [[60, 64, 67], [65, 69, 72], [67, 71, 74], [69, 72, 76]];
-    let mut noise = 0x2545_f491_4f6c_dd1du64;
+    let mut mix = Mix::new(0.5 + (4 * bars) as f64 * beat_s + 1.0);
     for (i, &t) in beats.iter().enumerate() {
-        let start = (t * rate) as usize;
-        // Kick: 55 Hz, falling off over 120 ms.
-        for k in 0..(0.3 * rate) as usize {
-            let s = k as f64 / rate;
-            if let Some(v) = x.get_mut(start + k) {
-                *v += 0.15 * (std::f64::consts::TAU * 55.0 * s).sin() * (-s / 0.12).exp();
-            }
-        }
-        // Hi-hat half a beat later: white noise over 40 ms, loud.
-        let hat = ((t + beat_s / 2.0) * rate) as usize;
-        for k in 0..(0.08 * rate) as usize {
-            noise ^= noise << 13;
-            noise ^= noise >> 7;
-            noise ^= noise << 17;
-            let white = (noise >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-            if let Some(v) = x.get_mut(hat + k) {
-                *v += 1.0 * white * (-(k as f64 / rate) / 0.04).exp();
-            }
-        }
-        // The bar's chord, held for the bar from its first beat.
+        mix.kick(t, 0.15);
+        mix.noise(t + beat_s / 2.0, 1.0, 0.04);
         if i % 4 == 0 {
-            let chord = chords[(i / 4) % chords.len()];
-            for k in 0..(4.0 * beat_s * rate) as usize {
-                let s = k as f64 / rate;
-                if let Some(v) = x.get_mut(start + k) {
-                    for n in chord {
-                        let f = 440.0 * 2f64.powf((f64::from(n) - 69.0) / 12.0);
-                        *v += 0.06 * (std::f64::consts::TAU * f * s).sin();
-                    }
-                }
-            }
+            mix.chord(t, 4.0 * beat_s, CHORDS[(i / 4) % CHORDS.len()], 0.06);
         }
     }
-    (x.into_iter().map(|v| v as f32).collect(), beats)
+    (mix.samples(), beats)
+}
+
+/// A slow ballad: bars of four quarter notes, a kick on beats 1 and 3, a
+/// snare on 2 and 4, a hi-hat on every eighth as loud as the drums and a
+/// chord on each eighth (the piano's repeated eighths), the chords
+/// changing on the bar lines. The eighths are what the onsets say; the
+/// bars say the quarters.
+fn ballad(bpm: f64, bars: usize) -> (Vec<f32>, Vec<f64>) {
+    let beat_s = 60.0 / bpm;
+    let beats: Vec<f64> = (0..4 * bars).map(|i| 0.5 + i as f64 * beat_s).collect();
+    let mut mix = Mix::new(0.5 + (4 * bars) as f64 * beat_s + 1.0);
+    for (i, &t) in beats.iter().enumerate() {
+        if i % 2 == 0 {
+            mix.kick(t, 0.3);
+        } else {
+            mix.noise(t, 0.3, 0.1);
+        }
+        let chord = CHORDS[(i / 4) % CHORDS.len()];
+        for half in [0.0, beat_s / 2.0] {
+            mix.noise(t + half, 0.3, 0.04);
+            mix.chord(t + half, beat_s / 2.0, chord, 0.05);
+        }
+    }
+    (mix.samples(), beats)
 }
 
 #[test]
@@ -240,5 +299,37 @@ fn beats_tracked_between_the_kicks_are_moved_onto_them() {
             "bars of {} beats, downbeat F {down:.3}",
             a.meter
         );
+    }
+}
+
+/// The landed level (before it asked how bar-like each grid is) kept the
+/// eighths at 52 and 56 BPM and halved them from 60; both keep them at 48.
+#[test]
+fn a_ballad_tracked_in_eighths_is_halved_onto_its_quarters() {
+    use chorus::music::tempo::bar_features;
+    for bpm in [52.0, 56.0, 64.0, 72.0] {
+        let (samples, notated) = ballad(bpm, 16);
+        let f = bar_features(&samples, SR).expect("beats");
+        let mut gaps: Vec<f64> = f.found.windows(2).map(|w| w[1] - w[0]).collect();
+        gaps.sort_by(f64::total_cmp);
+        let tracked = gaps[gaps.len() / 2] * bpm / 60.0;
+        let a = analyze(&samples, SR).expect("a beat map");
+        let on_beats = f_measure(&notated, &a.beats, 0.07);
+        let bar_lines: Vec<f64> = notated.iter().step_by(4).copied().collect();
+        let down = f_measure(&bar_lines, &a.downbeats, 0.07);
+        println!(
+            "{bpm} BPM: tracked {tracked:.3} beats apart, level {:?}, beat F {on_beats:.3}, bars of {}, downbeat F {down:.3}",
+            f.level, a.meter
+        );
+        assert!(
+            (tracked - 0.5).abs() < 0.025,
+            "the ballad is meant to carry the tracker onto its eighths: {tracked:.3} beats apart"
+        );
+        assert!(
+            f.level == chorus::music::bar_model::Level::Halve && on_beats >= 0.9,
+            "the eighths kept: level {:?}, beat F {on_beats:.3}",
+            f.level
+        );
+        assert!(a.meter == 4 && down >= 0.9, "bars of {}, downbeat F {down:.3}", a.meter);
     }
 }

@@ -413,6 +413,15 @@ SOUNDFONT_OF["heldout15"] = MUSESCORE
 HELDOUT16 = library_and_styles(12000, 16, 1)
 SOUNDFONT_OF["heldout16"] = MUSESCORE
 
+# A seventeenth round, fresh because heldout16 decided the level's bar
+# likeness: the same kinds of song (each held-out library groove once
+# more, the first half of the held-out styles again), new tempi and
+# chords, through MuseScore General. Defined before the beat period was
+# checked for a faster level at two thirds of it, before anything scored
+# it, and the set that decides that check.
+HELDOUT17 = library_and_styles(13000, 17, 0)
+SOUNDFONT_OF["heldout17"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
@@ -542,10 +551,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "heldout15", "heldout16", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14, "heldout15": HELDOUT15, "heldout16": HELDOUT16}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14, "heldout15": HELDOUT15, "heldout16": HELDOUT16, "heldout17": HELDOUT17}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

@@ -76,70 +76,140 @@ fn at(ac: &[f64], x: f64) -> f64 {
     ac[i] * (1.0 - f) + ac[i + 1] * f
 }
 
-/// The beat period in envelope frames: the lag whose multiples (1 to 4)
-/// the autocorrelation favours most, weighted by a broad prior (one octave
-/// standard deviation around 120 BPM), refined to a hundredth of a frame.
-pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
-    let (min_lag, max_lag) = (
-        (60.0 / BPM_RANGE.1 * rate).floor() as usize,
-        (60.0 / BPM_RANGE.0 * rate).ceil() as usize,
-    );
-    if env.len() < max_lag * 4 {
-        return None;
-    }
-    // Onset peaks are a frame or two wide while a period is rarely a whole
-    // number of frames: smooth (triangle, ±3 frames = ±15 ms) so every beat
-    // pair counts at the nearest lags.
-    let smooth: Vec<f64> = (0..env.len())
-        .map(|i| {
-            let (mut sum, mut w) = (0.0, 0.0);
-            for d in -3i64..=3 {
-                let j = i as i64 + d;
-                if j >= 0 && (j as usize) < env.len() {
-                    let k = 4.0 - d.abs() as f64;
-                    sum += k * env[j as usize];
-                    w += k;
-                }
-            }
-            sum / w
-        })
-        .collect();
-    let ac = autocorrelation(&smooth, max_lag * 4 + 2);
-    // The mean over every multiple within the same span, so that a lag and
-    // its double are compared on equal terms.
-    let span = (max_lag * 4) as f64;
-    let comb = |lag: f64| {
-        let k = (span / lag).floor().max(1.0) as usize;
-        (1..=k).map(|i| at(&ac, lag * i as f64)).sum::<f64>() / k as f64
-    };
-    let prior = |lag: f64| {
-        let bpm = 60.0 * rate / lag;
-        (-0.5 * (bpm / 120.0).log2().powi(2)).exp()
-    };
-    // A fine grid: a period is rarely a whole number of frames, and a
-    // multiple's drift would otherwise leave the comb behind.
-    let best = (min_lag * 4..=max_lag * 4)
-        .map(|l| l as f64 / 4.0)
-        .max_by(|a, b| (comb(*a) * prior(*a)).total_cmp(&(comb(*b) * prior(*b))))?;
-    // The beat is the fastest strong level: when the double tempo's comb is
-    // nearly as strong (its odd multiples, the off-beats, are as strong as
-    // the beats), the prior's preference for a slower level was a tie.
-    let half = best / 2.0;
-    let best = if half >= min_lag as f64 && comb(half) >= 0.8 * comb(best) {
-        half
-    } else {
-        best
-    };
-    // Refine without the prior: the comb's peak near the chosen lag.
-    let mut fine = best;
-    let mut x = best - 0.25;
-    while x <= best + 0.25 {
-        if comb(x) > comb(fine) {
-            fine = x;
+/// How much an onset envelope repeats at a lag and at its multiples: the
+/// mean of its autocorrelation over every multiple of the lag within the
+/// same span (4 times the longest beat), so that a lag and its double are
+/// compared on equal terms.
+struct Comb {
+    ac: Vec<f64>,
+    span: f64,
+    /// The shortest and the longest lag a beat may have, frames
+    /// ([`BPM_RANGE`]).
+    lags: (usize, usize),
+    rate: f64,
+}
+
+impl Comb {
+    fn new(env: &[f64], rate: f64) -> Option<Self> {
+        let lags = (
+            (60.0 / BPM_RANGE.1 * rate).floor() as usize,
+            (60.0 / BPM_RANGE.0 * rate).ceil() as usize,
+        );
+        if env.len() < lags.1 * 4 {
+            return None;
         }
-        x += 0.01;
+        // Onset peaks are a frame or two wide while a period is rarely a
+        // whole number of frames: smooth (triangle, ±3 frames = ±15 ms) so
+        // every beat pair counts at the nearest lags.
+        let smooth: Vec<f64> = (0..env.len())
+            .map(|i| {
+                let (mut sum, mut w) = (0.0, 0.0);
+                for d in -3i64..=3 {
+                    let j = i as i64 + d;
+                    if j >= 0 && (j as usize) < env.len() {
+                        let k = 4.0 - d.abs() as f64;
+                        sum += k * env[j as usize];
+                        w += k;
+                    }
+                }
+                sum / w
+            })
+            .collect();
+        Some(Comb {
+            ac: autocorrelation(&smooth, lags.1 * 4 + 2),
+            span: (lags.1 * 4) as f64,
+            lags,
+            rate,
+        })
     }
-    Some(fine)
+
+    fn at(&self, lag: f64) -> f64 {
+        let k = (self.span / lag).floor().max(1.0) as usize;
+        (1..=k).map(|i| at(&self.ac, lag * i as f64)).sum::<f64>() / k as f64
+    }
+
+    /// The lag whose multiples the comb favours most, weighted by a broad
+    /// prior (one octave standard deviation around 120 BPM), taken at the
+    /// double tempo where that is nearly as strong, refined.
+    fn period(&self) -> f64 {
+        let prior = |lag: f64| {
+            let bpm = 60.0 * self.rate / lag;
+            (-0.5 * (bpm / 120.0).log2().powi(2)).exp()
+        };
+        // A fine grid: a period is rarely a whole number of frames, and a
+        // multiple's drift would otherwise leave the comb behind.
+        let best = (self.lags.0 * 4..=self.lags.1 * 4)
+            .map(|l| l as f64 / 4.0)
+            .max_by(|a, b| (self.at(*a) * prior(*a)).total_cmp(&(self.at(*b) * prior(*b))))
+            .unwrap_or(self.lags.1 as f64);
+        // The beat is the fastest strong level: when the double tempo's comb
+        // is nearly as strong (its odd multiples, the off-beats, are as
+        // strong as the beats), the prior's preference for a slower level
+        // was a tie.
+        let half = best / 2.0;
+        let best = if half >= self.lags.0 as f64 && self.at(half) >= 0.8 * self.at(best) {
+            half
+        } else {
+            best
+        };
+        self.refined(best)
+    }
+
+    /// The comb's peak within ±0.25 frames of `lag`, without the prior.
+    fn refined(&self, lag: f64) -> f64 {
+        let mut fine = lag;
+        let mut x = lag - 0.25;
+        while x <= lag + 0.25 {
+            if self.at(x) > self.at(fine) {
+                fine = x;
+            }
+            x += 0.01;
+        }
+        fine
+    }
+
+    /// The comb's highest value within ±3 % of `lag`, and its lag.
+    fn peak_near(&self, lag: f64) -> (f64, f64) {
+        let mut best = (lag, self.at(lag));
+        let mut x = 0.97 * lag;
+        while x <= 1.03 * lag {
+            let v = self.at(x);
+            if v > best.1 {
+                best = (x, v);
+            }
+            x += 0.05;
+        }
+        best
+    }
+
+    /// `period`, or two thirds of it where the comb there is nearly as
+    /// strong ([`TRIPLE_TIE`]): the prior around 120 BPM can settle on a
+    /// period of three halves of the beat (a salsa at 180 BPM heard at
+    /// 120, its three-three-two accents repeating at the dotted quarter),
+    /// where the beat itself repeats as strongly.
+    fn with_faster_triple(&self, period: f64) -> f64 {
+        let (lag, value) = self.peak_near(period * 2.0 / 3.0);
+        if lag >= self.lags.0 as f64 && value >= TRIPLE_TIE * self.peak_near(period).1 {
+            self.refined(lag)
+        } else {
+            period
+        }
+    }
+}
+
+/// How strong the comb at two thirds of the period must be, against the
+/// period's, to take it. Chosen on the training songs: at 0.85, 17 of the
+/// 27 tracked at three halves (or three quarters, or three times) of the
+/// notated beat pass it, and none of the 585 tracked at a right level (at
+/// 0.8, 18 and 3; at 0.9, 15 and none).
+const TRIPLE_TIE: f64 = 0.85;
+
+/// The beat period in envelope frames ([`Comb::period`]): the lag whose
+/// multiples (1 to 4) the autocorrelation favours most, weighted by a
+/// broad prior (one octave standard deviation around 120 BPM), refined to
+/// a hundredth of a frame. The live tracker's.
+pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
+    Some(Comb::new(env, rate)?.period())
 }
 
 /// The local beat period in frames at every frame: the global `period`
@@ -815,7 +885,10 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     let features = spectrum::features(samples, sample_rate);
     let env = &features.onset;
     let rate = features.rate;
-    let period = beat_period(env, rate)?;
+    // The whole song is heard: the period is checked for a faster level
+    // at two thirds of it (the live tracker does not check).
+    let comb = Comb::new(env, rate)?;
+    let period = comb.with_faster_triple(comb.period());
     let periods = local_periods(env, rate, period);
     let mut frames = track_beats(env, &periods);
     // Beats placed where nothing happens (a tempo-free intro, a fade): drop
@@ -1076,6 +1149,43 @@ mod tests {
         assert!((alternation(&cue, 2, 0) - 1.5).abs() < 1e-12);
         assert_eq!(alternation(&cue, 4, 0), 0.0);
         assert_eq!(alternation(&cue[..3], 4, 0), 0.0, "one bar: nothing to alternate");
+    }
+
+    /// Beats at 180 BPM, 60 frames a second (an onset every 20 frames),
+    /// under louder accents every dotted quarter (every 30 frames, 120
+    /// BPM), as a salsa's three-three-two accents make them. The prior
+    /// around 120 BPM settles on the accents; two thirds of that, the beat,
+    /// repeats nearly as strongly and is taken.
+    #[test]
+    fn a_period_of_three_halves_of_the_beat_is_taken_at_the_beat() {
+        let rate = 60.0;
+        let env: Vec<f64> = (0..2000)
+            .map(|k| match k {
+                k if k % 30 == 0 => 1.0,
+                k if k % 20 == 0 => 0.75,
+                _ => 0.0,
+            })
+            .collect();
+        let comb = Comb::new(&env, rate).expect("long enough");
+        let prior_pick = comb.period();
+        let period = comb.with_faster_triple(prior_pick);
+        println!("prior's pick {prior_pick:.2} frames, checked {period:.2}");
+        assert!((prior_pick - 30.0).abs() < 0.3, "the prior's pick: {prior_pick:.2}");
+        assert!((period - 20.0).abs() < 0.3, "the beat: {period:.2}");
+        // A plain beat at 120 BPM (every 30 frames) with a louder one every
+        // 60: two thirds of it (180 BPM) is in range but repeats weakly,
+        // so the period stays.
+        let duple: Vec<f64> = (0..2000)
+            .map(|k| match k % 60 {
+                0 => 1.0,
+                30 => 0.6,
+                _ => 0.0,
+            })
+            .collect();
+        let comb = Comb::new(&duple, rate).expect("long enough");
+        let period = comb.period();
+        assert!((period - 30.0).abs() < 0.3, "the duple beat: {period:.2}");
+        assert_eq!(comb.with_faster_triple(period), period);
     }
 
     /// Halving keeps every other beat from the phase whose cues are

@@ -422,6 +422,15 @@ SOUNDFONT_OF["heldout16"] = MUSESCORE
 HELDOUT17 = library_and_styles(13000, 17, 0)
 SOUNDFONT_OF["heldout17"] = MUSESCORE
 
+# An eighteenth round, fresh because heldout17 decided the check of the
+# period at two thirds: the same kinds of song (each held-out library
+# groove once more, the second half of the held-out styles again), new
+# tempi and chords, through MuseScore General. Defined before the level
+# was refitted on the training songs' beats as that check gives them,
+# before anything scored it, and the set that decides the refit.
+HELDOUT18 = library_and_styles(14000, 18, 1)
+SOUNDFONT_OF["heldout18"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 
@@ -551,10 +560,10 @@ def mono(stereo, out):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "all"], default="all")
+    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18", "all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14, "heldout15": HELDOUT15, "heldout16": HELDOUT16, "heldout17": HELDOUT17}
+    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14, "heldout15": HELDOUT15, "heldout16": HELDOUT16, "heldout17": HELDOUT17, "heldout18": HELDOUT18}
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

@@ -123,7 +123,8 @@ impl Comb {
         })
     }
 
-    fn at(&self, lag: f64) -> f64 {
+    /// The comb at `lag` (frames).
+    fn at_lag(&self, lag: f64) -> f64 {
         let k = (self.span / lag).floor().max(1.0) as usize;
         (1..=k).map(|i| at(&self.ac, lag * i as f64)).sum::<f64>() / k as f64
     }
@@ -140,14 +141,14 @@ impl Comb {
         // multiple's drift would otherwise leave the comb behind.
         let best = (self.lags.0 * 4..=self.lags.1 * 4)
             .map(|l| l as f64 / 4.0)
-            .max_by(|a, b| (self.at(*a) * prior(*a)).total_cmp(&(self.at(*b) * prior(*b))))
+            .max_by(|a, b| (self.at_lag(*a) * prior(*a)).total_cmp(&(self.at_lag(*b) * prior(*b))))
             .unwrap_or(self.lags.1 as f64);
         // The beat is the fastest strong level: when the double tempo's comb
         // is nearly as strong (its odd multiples, the off-beats, are as
         // strong as the beats), the prior's preference for a slower level
         // was a tie.
         let half = best / 2.0;
-        let best = if half >= self.lags.0 as f64 && self.at(half) >= 0.8 * self.at(best) {
+        let best = if half >= self.lags.0 as f64 && self.at_lag(half) >= 0.8 * self.at_lag(best) {
             half
         } else {
             best
@@ -160,7 +161,7 @@ impl Comb {
         let mut fine = lag;
         let mut x = lag - 0.25;
         while x <= lag + 0.25 {
-            if self.at(x) > self.at(fine) {
+            if self.at_lag(x) > self.at_lag(fine) {
                 fine = x;
             }
             x += 0.01;
@@ -170,10 +171,10 @@ impl Comb {
 
     /// The comb's highest value within ±3 % of `lag`, and its lag.
     fn peak_near(&self, lag: f64) -> (f64, f64) {
-        let mut best = (lag, self.at(lag));
+        let mut best = (lag, self.at_lag(lag));
         let mut x = 0.97 * lag;
         while x <= 1.03 * lag {
-            let v = self.at(x);
+            let v = self.at_lag(x);
             if v > best.1 {
                 best = (x, v);
             }

@@ -557,13 +557,18 @@ def mono(stereo, out):
         w.writeframes(m.tobytes())
 
 
+# Every set by its name ("dev", "heldout", "dev2", "heldout2", ...), in the
+# order they are defined above.
+SETS = {name.lower(): songs for name, songs in list(globals().items()) if re.fullmatch(r"(DEV|HELDOUT)\d*", name)}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("out")
-    p.add_argument("--set", choices=["dev", "heldout", "dev2", "heldout2", "heldout3", "heldout4", "heldout5", "heldout6", "heldout7", "heldout8", "heldout9", "heldout10", "heldout11", "heldout12", "heldout13", "heldout14", "heldout15", "heldout16", "heldout17", "heldout18", "all"], default="all")
+    p.add_argument("--set", choices=list(SETS) + ["all"], default="all")
     p.add_argument("--rate", type=int, default=RATE, help="sample rate, Hz (default 22050)")
     a = p.parse_args()
-    sets = {"dev": DEV, "heldout": HELDOUT, "dev2": DEV2, "heldout2": HELDOUT2, "heldout3": HELDOUT3, "heldout4": HELDOUT4, "heldout5": HELDOUT5, "heldout6": HELDOUT6, "heldout7": HELDOUT7, "heldout8": HELDOUT8, "heldout9": HELDOUT9, "heldout10": HELDOUT10, "heldout11": HELDOUT11, "heldout12": HELDOUT12, "heldout13": HELDOUT13, "heldout14": HELDOUT14, "heldout15": HELDOUT15, "heldout16": HELDOUT16, "heldout17": HELDOUT17, "heldout18": HELDOUT18}
+    sets = SETS
     for which in (list(sets) if a.set == "all" else [a.set]):
         for song in sets[which]:
             try:

@@ -41,7 +41,10 @@ halfway on where they were tracked on the off-beats), where a song's bars start
    include how bar-like the beats are kept, halved and doubled, read by
    the bar model as the file holds it; with --only-level this stage alone
    runs (its TRAINED line rewritten), so that the level is fitted reading
-   the bar model it will run with.
+   the bar model it will run with. The shipped level weights are that run
+   at commit 978b578, before the tracker checked its period at two thirds
+   (docs/results.md, section i, the twelfth round); run since, it reads
+   some songs' beats otherwise and gives other weights.
    Stage 0b, the off-beats: each song whose beats at that level miss the
    notated ones (F under 0.5) while the points halfway between them hit
    them (F 0.8) is labelled "move", each song whose beats hit them

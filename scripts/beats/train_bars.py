@@ -293,11 +293,23 @@ def accuracy(w, data):
     return right / max(1, len(data))
 
 
+def read_model():
+    with open(MODEL) as f:
+        return f.read()
+
+
+def write_model(text):
+    """Replaces src/music/bar_model.rs with `text`, atomically."""
+    tmp = MODEL + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, MODEL)
+
+
 def write_weights(name, w, names, report=None):
     """Rewrites `pub const NAME` (and, with a report, the TRAINED lines)
     in src/music/bar_model.rs, atomically."""
-    with open(MODEL) as f:
-        text = f.read()
+    text = read_model()
     start = text.index("pub const %s:" % name)
     end = text.index("];", start) + 2
     decl = text[start : text.index("= [", start)]
@@ -307,10 +319,7 @@ def write_weights(name, w, names, report=None):
         start = text.index("//! TRAINED:")
         end = text.index("\n\n", start)
         text = text[:start] + "\n".join("//! TRAINED: " + line for line in report) + text[end:]
-    tmp = MODEL + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, MODEL)
+    write_model(text)
 
 
 def names_of(const):
@@ -504,29 +513,21 @@ def train_offbeat(songs):
 def write_report_line(line):
     """Rewrites the one TRAINED line in src/music/bar_model.rs that starts
     as `line` does (up to its colon), atomically."""
-    with open(MODEL) as f:
-        text = f.read()
+    text = read_model()
     head = "//! TRAINED: " + line.split(":", 1)[0] + ":"
     start = text.index(head)
     end = text.index("\n", start)
     text = text[:start] + "//! TRAINED: " + line + text[end:]
-    tmp = MODEL + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, MODEL)
+    write_model(text)
 
 
 def write_margin(margin, const="LEVEL_MARGIN"):
     """Rewrites `pub const CONST: f64` in src/music/bar_model.rs, atomically."""
-    with open(MODEL) as f:
-        text = f.read()
+    text = read_model()
     start = text.index("pub const %s: f64 = " % const)
     end = text.index(";", start)
     text = text[:start] + "pub const %s: f64 = %.1f" % (const, margin) + text[end:]
-    tmp = MODEL + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, MODEL)
+    write_model(text)
 
 
 def folds(songs):

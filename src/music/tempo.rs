@@ -208,9 +208,11 @@ const TRIPLE_TIE: f64 = 0.85;
 /// The beat period in envelope frames ([`Comb::period`]): the lag whose
 /// multiples (1 to 4) the autocorrelation favours most, weighted by a
 /// broad prior (one octave standard deviation around 120 BPM), refined to
-/// a hundredth of a frame. The live tracker's.
+/// a hundredth of a frame, and taken at two thirds where that is nearly as
+/// strong ([`Comb::with_faster_triple`]).
 pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
-    Some(Comb::new(env, rate)?.period())
+    let comb = Comb::new(env, rate)?;
+    Some(comb.with_faster_triple(comb.period()))
 }
 
 /// The local beat period in frames at every frame: the global `period`
@@ -886,10 +888,7 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     let features = spectrum::features(samples, sample_rate);
     let env = &features.onset;
     let rate = features.rate;
-    // The whole song is heard: the period is checked for a faster level
-    // at two thirds of it (the live tracker does not check).
-    let comb = Comb::new(env, rate)?;
-    let period = comb.with_faster_triple(comb.period());
+    let period = beat_period(env, rate)?;
     let periods = local_periods(env, rate, period);
     let mut frames = track_beats(env, &periods);
     // Beats placed where nothing happens (a tempo-free intro, a fade): drop

@@ -156,31 +156,29 @@ impl Comb {
         self.refined(best)
     }
 
-    /// The comb's peak within ±0.25 frames of `lag`, without the prior.
-    fn refined(&self, lag: f64) -> f64 {
-        let mut fine = lag;
-        let mut x = lag - 0.25;
-        while x <= lag + 0.25 {
-            if self.at_lag(x) > self.at_lag(fine) {
-                fine = x;
-            }
-            x += 0.01;
-        }
-        fine
-    }
-
-    /// The comb's highest value within ±3 % of `lag`, and its lag.
-    fn peak_near(&self, lag: f64) -> (f64, f64) {
+    /// The lag of the comb's highest value from `from` to `to` in steps of
+    /// `step` frames (`lag` itself unless one is higher), and that value.
+    fn peak_between(&self, lag: f64, (from, to): (f64, f64), step: f64) -> (f64, f64) {
         let mut best = (lag, self.at_lag(lag));
-        let mut x = 0.97 * lag;
-        while x <= 1.03 * lag {
+        let mut x = from;
+        while x <= to {
             let v = self.at_lag(x);
             if v > best.1 {
                 best = (x, v);
             }
-            x += 0.05;
+            x += step;
         }
         best
+    }
+
+    /// The comb's peak within ±0.25 frames of `lag`, without the prior.
+    fn refined(&self, lag: f64) -> f64 {
+        self.peak_between(lag, (lag - 0.25, lag + 0.25), 0.01).0
+    }
+
+    /// The comb's highest value within ±3 % of `lag`, and its lag.
+    fn peak_near(&self, lag: f64) -> (f64, f64) {
+        self.peak_between(lag, (0.97 * lag, 1.03 * lag), 0.05)
     }
 
     /// `period`, or two thirds of it where the comb there is nearly as
@@ -608,12 +606,13 @@ fn level_features(cues: &BeatCues, beat_s: f64, likeness: [(f64, f64); 3]) -> [f
 /// eighths were tracked, the halved beats make the better bars; where half
 /// notes were, the doubled ones.
 fn level_likeness(features: &Features, cues: &BeatCues, frames: &[usize], beat_s: f64) -> [(f64, f64); 3] {
+    let changed =
+        |level, spacing: f64| BeatCues::new(features, &at_level(cues, frames, level)).bar_likeness(spacing * beat_s);
     [
-        (bar_model::Level::Keep, 1.0),
-        (bar_model::Level::Halve, 2.0),
-        (bar_model::Level::Double, 0.5),
+        cues.bar_likeness(beat_s),
+        changed(bar_model::Level::Halve, 2.0),
+        changed(bar_model::Level::Double, 0.5),
     ]
-    .map(|(level, spacing)| BeatCues::new(features, &at_level(cues, frames, level)).bar_likeness(spacing * beat_s))
 }
 
 /// The frames halfway between each two of `frames`.

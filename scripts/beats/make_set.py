@@ -431,6 +431,15 @@ SOUNDFONT_OF["heldout17"] = MUSESCORE
 HELDOUT18 = library_and_styles(14000, 18, 1)
 SOUNDFONT_OF["heldout18"] = MUSESCORE
 
+# A nineteenth round, fresh because heldout18 decided the refit (not
+# kept): the same kinds of song (each held-out library groove once more,
+# the first half of the held-out styles again), new tempi and chords,
+# through MuseScore General. Defined at the start of the session that
+# makes the next change to the analysis, before that change was chosen
+# and before anything scored the set, and the set that decides it.
+HELDOUT19 = library_and_styles(15000, 19, 0)
+SOUNDFONT_OF["heldout19"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -14,7 +14,7 @@
 //! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
 //! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
 //! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
-//! TRAINED: level: 585 songs (keep 444, halve 84, double 57), right on 488 with 4 folds of styles left out (kept as tracked: 444), margin 0.0;
+//! TRAINED: level: 607 songs (keep 457, halve 91, double 59), right on 506 with 4 folds of styles left out (kept as tracked: 457), margin 0.0;
 //! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
@@ -199,13 +199,14 @@ fn dot(features: &[f64], weights: &[f64]) -> f64 {
 
 /// Features of the beats' level, weighed once per song before the bars
 /// (see `tempo::level_features`).
-pub const LEVEL_FEATURES: usize = 18;
+pub const LEVEL_FEATURES: usize = 21;
 
 /// What each level feature is: the harmony's periodicity (the harmonic
 /// change over each span of beats at the span's best phase), how every
-/// other tracked beat differs from the beats between in each cue, how
-/// bar-like the beats are at each level (the bar model's best score, the
-/// bar kernel's best phase), the tempo.
+/// other tracked beat differs from the beats between in each cue (and
+/// every other beat of the halved beats), how bar-like the beats are at
+/// each level (the bar model's best score, the bar kernel's best phase),
+/// the tempo.
 pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "harmonic change over 2 beats, best phase",
     "harmonic change over 3 beats, best phase",
@@ -217,6 +218,9 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "harmonic change, alternate beats' contrast (size)",
     "bass onset, alternate beats' contrast (size)",
     "onset, alternate beats' contrast (size)",
+    "harmonic change, halved beats' alternate contrast (size)",
+    "bass onset, halved beats' alternate contrast (size)",
+    "onset, halved beats' alternate contrast (size)",
     "bar model's best score, kept",
     "bar kernel's best phase, kept",
     "bar model's best score, halved",
@@ -231,47 +235,53 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    -0.080844, // harmonic change over 2 beats, best phase
-    -2.337346, // harmonic change over 3 beats, best phase
-    -0.900051, // harmonic change over 4 beats, best phase
-    -3.037769, // harmonic change over 5 beats, best phase
-    -2.012083, // harmonic change over 6 beats, best phase
-    -0.926709, // harmonic change over 7 beats, best phase
-    0.309261,  // harmonic change over 8 beats, best phase
-    1.234707,  // harmonic change, alternate beats' contrast (size)
-    -0.445139, // bass onset, alternate beats' contrast (size)
-    0.396703,  // onset, alternate beats' contrast (size)
-    -0.150395, // bar model's best score, kept
-    -0.237356, // bar kernel's best phase, kept
-    0.087132,  // bar model's best score, halved
-    0.052655,  // bar kernel's best phase, halved
-    0.063618,  // bar model's best score, doubled
-    -0.024393, // bar kernel's best phase, doubled
-    -1.689613, // log2(beat s / 0.5)
-    1.040280,  // bias
+    -0.212885, // harmonic change over 2 beats, best phase
+    -3.081213, // harmonic change over 3 beats, best phase
+    -1.036158, // harmonic change over 4 beats, best phase
+    -2.682773, // harmonic change over 5 beats, best phase
+    -1.836355, // harmonic change over 6 beats, best phase
+    -1.824478, // harmonic change over 7 beats, best phase
+    0.268048,  // harmonic change over 8 beats, best phase
+    1.075747,  // harmonic change, alternate beats' contrast (size)
+    -0.388123, // bass onset, alternate beats' contrast (size)
+    0.387849,  // onset, alternate beats' contrast (size)
+    -0.208140, // harmonic change, halved beats' alternate contrast (size)
+    -0.137725, // bass onset, halved beats' alternate contrast (size)
+    0.130867,  // onset, halved beats' alternate contrast (size)
+    -0.166753, // bar model's best score, kept
+    -0.225824, // bar kernel's best phase, kept
+    0.115982,  // bar model's best score, halved
+    0.051115,  // bar kernel's best phase, halved
+    0.087121,  // bar model's best score, doubled
+    -0.053984, // bar kernel's best phase, doubled
+    -1.462532, // log2(beat s / 0.5)
+    1.438419,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    1.415577,  // harmonic change over 2 beats, best phase
-    0.369384,  // harmonic change over 3 beats, best phase
-    -0.869765, // harmonic change over 4 beats, best phase
-    2.982196,  // harmonic change over 5 beats, best phase
-    -0.001613, // harmonic change over 6 beats, best phase
-    0.829149,  // harmonic change over 7 beats, best phase
-    -0.033870, // harmonic change over 8 beats, best phase
-    1.294737,  // harmonic change, alternate beats' contrast (size)
-    -0.066068, // bass onset, alternate beats' contrast (size)
-    0.075826,  // onset, alternate beats' contrast (size)
-    -0.186289, // bar model's best score, kept
-    -0.031426, // bar kernel's best phase, kept
-    -0.123956, // bar model's best score, halved
-    0.065066,  // bar kernel's best phase, halved
-    -0.393301, // bar model's best score, doubled
-    0.404994,  // bar kernel's best phase, doubled
-    0.294377,  // log2(beat s / 0.5)
-    -1.688838, // bias
+    1.212292,  // harmonic change over 2 beats, best phase
+    0.028074,  // harmonic change over 3 beats, best phase
+    -0.632618, // harmonic change over 4 beats, best phase
+    2.435716,  // harmonic change over 5 beats, best phase
+    -0.070248, // harmonic change over 6 beats, best phase
+    0.188116,  // harmonic change over 7 beats, best phase
+    -0.183333, // harmonic change over 8 beats, best phase
+    1.247160,  // harmonic change, alternate beats' contrast (size)
+    -0.028334, // bass onset, alternate beats' contrast (size)
+    0.046074,  // onset, alternate beats' contrast (size)
+    -0.455121, // harmonic change, halved beats' alternate contrast (size)
+    -0.127914, // bass onset, halved beats' alternate contrast (size)
+    -0.153859, // onset, halved beats' alternate contrast (size)
+    -0.101710, // bar model's best score, kept
+    -0.015926, // bar kernel's best phase, kept
+    -0.071668, // bar model's best score, halved
+    0.075647,  // bar kernel's best phase, halved
+    -0.404586, // bar model's best score, doubled
+    0.406995,  // bar kernel's best phase, doubled
+    0.609686,  // log2(beat s / 0.5)
+    -1.505103, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must

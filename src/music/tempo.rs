@@ -407,6 +407,15 @@ impl BeatCues {
             .collect()
     }
 
+    /// How every other beat differs from the beats between, in size: in
+    /// the harmonic change, the bass onset and the onset. The level reads
+    /// it on the tracked beats and on the halved ones (a backbeat's
+    /// eighths halved are its quarters, which still alternate, kick and
+    /// snare; its quarters halved are its half notes).
+    fn alternation_sizes(&self) -> [f64; 3] {
+        [&self.change, &self.bass, &self.onset].map(|x| contrast(x, 2, 0).abs())
+    }
+
     /// The cue the bar's phase is followed by.
     fn phase_cue(&self) -> Vec<f64> {
         let cue: Vec<f64> = (0..self.change.len())
@@ -579,39 +588,51 @@ fn stronger_phase(x: &[f64]) -> usize {
 /// each span of 2 to 8 beats, the harmonic change at that scale at its
 /// best phase: chords held for four tracked beats at a bar of four
 /// quarters, for eight at a bar of eighths), how the alternate beats
-/// differ in each cue, how bar-like the beats are at each level
+/// differ in each cue, tracked and `halved` (the cues of the halved
+/// beats), how bar-like the beats are at each level
 /// ([`level_likeness`]), and the tempo.
-fn level_features(cues: &BeatCues, beat_s: f64, likeness: [(f64, f64); 3]) -> [f64; bar_model::LEVEL_FEATURES] {
+fn level_features(
+    cues: &BeatCues,
+    halved: &BeatCues,
+    beat_s: f64,
+    likeness: [(f64, f64); 3],
+) -> [f64; bar_model::LEVEL_FEATURES] {
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
         let novelty = cues.novelty(w);
         f[k] = phase_means(&novelty, w).into_iter().fold(f64::NEG_INFINITY, f64::max);
     }
     let spans = LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1;
-    for (k, x) in [&cues.change, &cues.bass, &cues.onset].into_iter().enumerate() {
-        f[spans + k] = contrast(x, 2, 0).abs();
+    let alternations = cues.alternation_sizes().into_iter().chain(halved.alternation_sizes());
+    for (k, x) in alternations.enumerate() {
+        f[spans + k] = x;
     }
     for (k, (length, phase)) in likeness.into_iter().enumerate() {
-        f[spans + 3 + 2 * k] = length;
-        f[spans + 4 + 2 * k] = phase;
+        f[spans + 6 + 2 * k] = length;
+        f[spans + 7 + 2 * k] = phase;
     }
-    f[spans + 9] = (beat_s / 0.5).log2();
-    f[spans + 10] = 1.0;
+    f[spans + 12] = (beat_s / 0.5).log2();
+    f[spans + 13] = 1.0;
     f
 }
 
-/// How bar-like the tracked `frames` are kept, halved and doubled
-/// ([`BeatCues::bar_likeness`]: the bar model's best length's score, the
-/// bar kernel's best phase). Chords change on the beats of a bar: where
-/// eighths were tracked, the halved beats make the better bars; where half
-/// notes were, the doubled ones.
-fn level_likeness(features: &Features, cues: &BeatCues, frames: &[usize], beat_s: f64) -> [(f64, f64); 3] {
-    let changed =
-        |level, spacing: f64| BeatCues::new(features, &at_level(cues, frames, level)).bar_likeness(spacing * beat_s);
+/// How bar-like the tracked `frames` are kept, halved (their cues
+/// `halved`) and doubled ([`BeatCues::bar_likeness`]: the bar model's
+/// best length's score, the bar kernel's best phase). Chords change on the
+/// beats of a bar: where eighths were tracked, the halved beats make the
+/// better bars; where half notes were, the doubled ones.
+fn level_likeness(
+    features: &Features,
+    cues: &BeatCues,
+    halved: &BeatCues,
+    frames: &[usize],
+    beat_s: f64,
+) -> [(f64, f64); 3] {
+    let doubled = BeatCues::new(features, &at_level(cues, frames, bar_model::Level::Double));
     [
         cues.bar_likeness(beat_s),
-        changed(bar_model::Level::Halve, 2.0),
-        changed(bar_model::Level::Double, 0.5),
+        halved.bar_likeness(2.0 * beat_s),
+        doubled.bar_likeness(0.5 * beat_s),
     ]
 }
 
@@ -652,9 +673,10 @@ fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64;
 /// [`level_features`] reads.
 const LEVEL_SPANS: (usize, usize) = (2, 8);
 
-// The spans, the three contrasts, the three levels' bar likeness (two
-// each), the tempo and the bias are the level's features, in that order.
-const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 3 + 6 + 2 == bar_model::LEVEL_FEATURES);
+// The spans, the three contrasts tracked and halved, the three levels'
+// bar likeness (two each), the tempo and the bias are the level's
+// features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
 /// (by the three cues), or with a frame halfway between each two added.
@@ -927,9 +949,10 @@ impl Tracked {
             return self;
         }
         let cues = BeatCues::new(&self.features, &self.found);
+        let halved = BeatCues::new(&self.features, &at_level(&cues, &self.found, bar_model::Level::Halve));
         let beat_s = self.beat_s();
-        let likeness = level_likeness(&self.features, &cues, &self.found, beat_s);
-        let features = level_features(&cues, beat_s, likeness);
+        let likeness = level_likeness(&self.features, &cues, &halved, &self.found, beat_s);
+        let features = level_features(&cues, &halved, beat_s, likeness);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
@@ -1213,14 +1236,29 @@ mod tests {
             [10, 20, 30, 40, 50]
         );
         assert_eq!(at_level(&cues, &frames, bar_model::Level::Keep), frames);
-        let f = level_features(&cues, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
+        // Halved, the kept beats alternate in the bass and not in the
+        // harmonic change.
+        let halved = BeatCues {
+            change: vec![1.0; 6],
+            bass: (0..6).map(odd).collect(),
+            onset: vec![0.0; 6],
+            chroma: vec![[0.0; 12]; 6],
+            between: 0.0,
+            novelty2: vec![0.0; 6],
+        };
+        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
         assert_eq!(
             (f[7], f[8], f[9]),
             (1.0, 2.0, 0.0),
             "the alternate beats' contrasts, in size"
         );
-        assert_eq!(f[10..16], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
-        assert_eq!((f[16], f[17]), (-1.0, 1.0), "tempo, bias");
+        assert_eq!(
+            (f[10], f[11], f[12]),
+            (0.0, 2.0, 0.0),
+            "the halved beats' alternate contrasts, in size"
+        );
+        assert_eq!(f[13..19], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
+        assert_eq!((f[19], f[20]), (-1.0, 1.0), "tempo, bias");
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

@@ -440,6 +440,15 @@ SOUNDFONT_OF["heldout18"] = MUSESCORE
 HELDOUT19 = library_and_styles(15000, 19, 0)
 SOUNDFONT_OF["heldout19"] = MUSESCORE
 
+# A twentieth round, fresh because heldout19 decided the level's halved
+# beats: the same kinds of song (each held-out library groove once more,
+# the second half of the held-out styles again), new tempi and chords,
+# through MuseScore General. Defined before the next change to the
+# analysis was chosen, before anything scored it, and the set that
+# decides that change.
+HELDOUT20 = library_and_styles(16000, 20, 1)
+SOUNDFONT_OF["heldout20"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

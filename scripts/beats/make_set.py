@@ -449,6 +449,16 @@ SOUNDFONT_OF["heldout19"] = MUSESCORE
 HELDOUT20 = library_and_styles(16000, 20, 1)
 SOUNDFONT_OF["heldout20"] = MUSESCORE
 
+# A twenty-first round, fresh because heldout20 decided the bass between
+# the beats (not kept): the same kinds of song (each held-out library
+# groove once more, the first half of the held-out styles again), new
+# tempi and chords, through MuseScore General. Defined at the start of the
+# session that makes the next change to the analysis, before that change
+# was chosen and before anything scored the set, and the set that decides
+# it.
+HELDOUT21 = library_and_styles(17000, 21, 0)
+SOUNDFONT_OF["heldout21"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -616,19 +616,12 @@ fn level_features(
     f
 }
 
-/// How bar-like the tracked `frames` are kept, halved (their cues
-/// `halved`) and doubled ([`BeatCues::bar_likeness`]: the bar model's
-/// best length's score, the bar kernel's best phase). Chords change on the
-/// beats of a bar: where eighths were tracked, the halved beats make the
-/// better bars; where half notes were, the doubled ones.
-fn level_likeness(
-    features: &Features,
-    cues: &BeatCues,
-    halved: &BeatCues,
-    frames: &[usize],
-    beat_s: f64,
-) -> [(f64, f64); 3] {
-    let doubled = BeatCues::new(features, &at_level(cues, frames, bar_model::Level::Double));
+/// How bar-like the tracked beats are kept (their cues `cues`), halved
+/// and doubled ([`BeatCues::bar_likeness`]: the bar model's best length's
+/// score, the bar kernel's best phase), `beat_s` apart as tracked. Chords
+/// change on the beats of a bar: where eighths were tracked, the halved
+/// beats make the better bars; where half notes were, the doubled ones.
+fn level_likeness(cues: &BeatCues, halved: &BeatCues, doubled: &BeatCues, beat_s: f64) -> [(f64, f64); 3] {
     [
         cues.bar_likeness(beat_s),
         halved.bar_likeness(2.0 * beat_s),
@@ -949,9 +942,10 @@ impl Tracked {
             return self;
         }
         let cues = BeatCues::new(&self.features, &self.found);
-        let halved = BeatCues::new(&self.features, &at_level(&cues, &self.found, bar_model::Level::Halve));
+        let [halved, doubled] = [bar_model::Level::Halve, bar_model::Level::Double]
+            .map(|level| BeatCues::new(&self.features, &at_level(&cues, &self.found, level)));
         let beat_s = self.beat_s();
-        let likeness = level_likeness(&self.features, &cues, &halved, &self.found, beat_s);
+        let likeness = level_likeness(&cues, &halved, &doubled, beat_s);
         let features = level_features(&cues, &halved, beat_s, likeness);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);

@@ -460,11 +460,12 @@ HELDOUT21 = library_and_styles(17000, 21, 0)
 SOUNDFONT_OF["heldout21"] = MUSESCORE
 
 # A twenty-second round, because heldout21 could not decide the off-beat
-# move's mean ratios: the move left and moved the same five songs of it
-# as before, so every score was the same. The same kinds of song (each
-# held-out library groove once more, the second half of the held-out
-# styles again), new tempi and chords, through MuseScore General. Defined
-# before anything scored it, to decide that change by the same rule.
+# move's mean ratios (the fifteenth round): the move left and moved the
+# same five songs of it as before, so every score was the same. The same
+# kinds of song (each held-out library groove once more, the second half
+# of the held-out styles again), new tempi and chords, through MuseScore
+# General. Defined before anything scored it. The suite then decided that
+# round (not kept) before this set was scored, so it is still fresh.
 HELDOUT22 = library_and_styles(18000, 22, 1)
 SOUNDFONT_OF["heldout22"] = MUSESCORE
 

@@ -4,7 +4,7 @@
 halfway on where they were tracked on the off-beats), where a song's bars start
 (the phase cue) and how many of those beats (2 to 6) they hold.
 
-    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write] [--only-level]
+    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write] [--only-level | --only-offbeat]
 
 1. Generates the training songs into OUT_DIR/train: the styles of the dev
    sets (`dev`, `dev2` of make_set.py; never a held-out style), each
@@ -58,7 +58,8 @@ halfway on where they were tracked on the off-beats), where a song's bars start
    ones are one run from the weights before the move; running this stage
    last instead was tried: docs/results.md, section i, the tenth round).
    With --write its weights go into the source and the binary is
-   rebuilt.
+   rebuilt. With --only-offbeat this stage alone runs, at the level the
+   file holds (its TRAINED line rewritten).
 4. Stage 1, the phase cue: a logistic regression of "a bar starts here"
    on the beat's inputs. With --write its weights go into the source and
    the binary is rebuilt (each length's phase, where its features are
@@ -650,7 +651,10 @@ def main():
         help="write the weights into src/music/bar_model.rs, rebuilding --chorus (target/release/chorus) after each stage",
     )
     p.add_argument("--only-level", action="store_true", help="run stage 0 (the level) alone, reading the bar model the file holds")
+    p.add_argument("--only-offbeat", action="store_true", help="run stage 0b (the off-beats) alone, at the level the file holds")
     a = p.parse_args()
+    if a.only_level and a.only_offbeat:
+        p.error("--only-level and --only-offbeat run one stage each: give one")
     out = os.path.join(a.out, "train")
     songs = training_songs(a.songs_per_style, a.fast_per_style, a.library_per_style)
     for groove, song, soundfont in songs:
@@ -663,6 +667,17 @@ def main():
             print("rendered", song[0], flush=True)
     songs = [s for s in songs if os.path.exists(os.path.join(out, s[1][0] + ".json"))]
     # Stage 0: the beats' level (the bars are read from the beats it gives).
+    if a.only_offbeat:
+        offbeat_w, offbeat_margin, offbeat_report = train_offbeat(collect_offbeats(a.chorus, out, songs))
+        print(offbeat_report, flush=True)
+        for x, n in zip(offbeat_w, names_of("OFFBEAT_FEATURE_NAMES")):
+            print("  %+.4f  %s (off-beats)" % (x, n))
+        if a.write:
+            write_weights("OFFBEAT_WEIGHTS", offbeat_w, names_of("OFFBEAT_FEATURE_NAMES"))
+            write_margin(offbeat_margin, "OFFBEAT_MARGIN")
+            write_report_line(offbeat_report + ".")
+            build()
+        return
     halve_w, double_w, margin, level_report = train_level(collect_levels(a.chorus, out, songs))
     print(level_report, flush=True)
     if a.write:

@@ -469,6 +469,16 @@ SOUNDFONT_OF["heldout21"] = MUSESCORE
 HELDOUT22 = library_and_styles(18000, 22, 1)
 SOUNDFONT_OF["heldout22"] = MUSESCORE
 
+# A twenty-third round, of tempo jumps alone: heldout22 has 7 jumps in 79
+# songs, and the sixteenth round's change (the local comb's fourth
+# multiple) moved one song of it. Each held-out library groove once more
+# and the first half of the held-out styles again, new tempi and chords,
+# every song's tempo jumping by +20 % halfway (make_set.chart's "jump"),
+# through MuseScore General. Defined, and its rule written, before
+# anything scored it; the set that decides that change.
+HELDOUT23 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(19000, 23, 0)]
+SOUNDFONT_OF["heldout23"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -215,9 +215,9 @@ pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
 
 /// The local beat period in frames at every frame: the global `period`
 /// followed through tempo changes. Every second, the lag within −22 % to
-/// +28 % of the period whose multiples the autocorrelation of the surrounding
-/// [`LOCAL_WINDOW_S`] favours most; a median over five of those, held
-/// between them.
+/// +28 % of the period whose multiples (1 to [`LOCAL_MULTIPLES`]) the
+/// autocorrelation of the surrounding [`LOCAL_WINDOW_S`] favours most; a
+/// median over five of those, held between them.
 fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
     let n = env.len();
     let step = rate.round().max(1.0) as usize;
@@ -229,10 +229,10 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
     while c < n {
         let (a, b) = (c.saturating_sub(half), (c + half).min(n));
         let w = &env[a..b];
-        let max_lag = (hi * 3.0).ceil() as usize + 2;
+        let max_lag = (hi * LOCAL_MULTIPLES as f64).ceil() as usize + 2;
         let pick = if w.len() > max_lag + step {
             let ac = autocorrelation(w, max_lag);
-            let comb = |lag: f64| (1..=3).map(|i| at(&ac, lag * i as f64)).sum::<f64>();
+            let comb = |lag: f64| (1..=LOCAL_MULTIPLES).map(|i| at(&ac, lag * i as f64)).sum::<f64>();
             let mut best = period;
             let mut lag = lo;
             while lag <= hi {
@@ -263,6 +263,18 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
 
 /// Seconds of music each local period is read from.
 const LOCAL_WINDOW_S: f64 = 8.0;
+
+/// How many multiples of a lag the local comb sums. With three, a groove
+/// of eighths can repeat about as well at one and a half beats (its
+/// multiples 1.5, 3 and 4.5 beats) as at the beat (1, 2 and 3): after a
+/// jump to 119 BPM one song settled at 80, two thirds of the new tempo.
+/// With four, the beat's comb reaches the bar of four beats and the slower
+/// lag's six beats, and that song follows the jump. Chosen on the
+/// training songs (scripts/beats/train_bars.py's, one machine's
+/// rendering): the tempo right on 623 of 651 with four, 613 with three
+/// (624 with five, 622 with six, tried after); docs/results.md, section i,
+/// the sixteenth round.
+const LOCAL_MULTIPLES: usize = 4;
 
 /// Beat frames by dynamic programming over the envelope (Ellis 2007): each
 /// frame's score is its onset plus the best predecessor's score less a

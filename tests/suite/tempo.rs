@@ -333,3 +333,67 @@ fn a_ballad_tracked_in_eighths_is_halved_onto_its_quarters() {
         assert!(a.meter == 4 && down >= 0.9, "bars of {}, downbeat F {down:.3}", a.meter);
     }
 }
+
+/// A dance groove whose tempo jumps by a fifth halfway (the held-out
+/// sets' jump, +20 %): the kick on the tresillo (eighths 1, 4 and 7 of
+/// the bar, 3 + 3 + 2), a snare on 2 and 4, a hi-hat on every eighth, the
+/// chords changing on the bar lines. The notated beats, and the time of
+/// the jump.
+fn jump_groove(bpm: f64, bars: usize) -> (Vec<f32>, Vec<f64>, f64) {
+    let mut beats = Vec::new();
+    let mut bar_starts = Vec::new();
+    let mut t = 0.5;
+    let mut jump = t;
+    for bar in 0..bars {
+        if bar == bars / 2 {
+            jump = t;
+        }
+        let beat_s = 60.0 / if bar < bars / 2 { bpm } else { 1.2 * bpm };
+        bar_starts.push((t, beat_s, CHORDS[bar % CHORDS.len()]));
+        beats.extend((0..4).map(|k| t + k as f64 * beat_s));
+        t += 4.0 * beat_s;
+    }
+    let mut mix = Mix::new(t + 1.0);
+    for (start, beat_s, chord) in bar_starts {
+        mix.chord(start, 4.0 * beat_s, chord, 0.04);
+        for eighth in 0..8 {
+            let at = start + eighth as f64 * beat_s / 2.0;
+            if [0, 3, 6].contains(&eighth) {
+                mix.kick(at, 0.3);
+            }
+            if [2, 6].contains(&eighth) {
+                mix.noise(at, 0.2, 0.1);
+            }
+            mix.noise(at, 0.06, 0.03);
+        }
+    }
+    (mix.samples(), beats, jump)
+}
+
+/// The beat map follows a jump at the beat's level (issue 17, item 1).
+/// This groove is followed with the local comb's three multiples too: the
+/// songs that three multiples lost after a jump were MMA grooves
+/// (docs/results.md, section i, the sixteenth round), and this test guards
+/// the following, not the fourth multiple.
+#[test]
+fn a_tempo_jump_of_a_fifth_is_followed_at_the_beat() {
+    for bpm in [96.0, 110.0, 124.0] {
+        let (samples, notated, jump) = jump_groove(bpm, 24);
+        let a = analyze(&samples, SR).expect("a beat map");
+        // From 4 s after the jump (the local tempo is read over 8 s).
+        let after = |beats: &[f64]| -> Vec<f64> { beats.iter().copied().filter(|&t| t >= jump + 4.0).collect() };
+        let f = f_measure(&after(&notated), &after(&a.beats), 0.07);
+        let mut gaps: Vec<f64> = after(&a.beats).windows(2).map(|w| w[1] - w[0]).collect();
+        gaps.sort_by(f64::total_cmp);
+        let found_bpm = gaps.get(gaps.len() / 2).map_or(0.0, |g| 60.0 / g);
+        println!(
+            "{bpm} BPM jumping to {:.1}: after the jump F {f:.3}, {found_bpm:.1} BPM",
+            1.2 * bpm
+        );
+        assert!(
+            f >= 0.9 && (found_bpm / (1.2 * bpm) - 1.0).abs() < 0.04,
+            "{bpm} BPM jumping to {:.1}: after the jump F {f:.3} at {found_bpm:.1} BPM",
+            1.2 * bpm
+        );
+    }
+}

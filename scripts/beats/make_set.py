@@ -479,6 +479,16 @@ SOUNDFONT_OF["heldout22"] = MUSESCORE
 HELDOUT23 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(19000, 23, 0)]
 SOUNDFONT_OF["heldout23"] = MUSESCORE
 
+# A twenty-fourth round, fresh because heldout22 and heldout23 decided the
+# sixteenth round: the same kinds of song as heldout22 (each held-out
+# library groove once more, the second half of the held-out styles again),
+# new tempi and chords, through MuseScore General. Defined at the start of
+# the session that makes the next change to the analysis, before that
+# change was chosen and before anything scored the set; the set that
+# decides it.
+HELDOUT24 = library_and_styles(20000, 24, 1)
+SOUNDFONT_OF["heldout24"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

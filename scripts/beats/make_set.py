@@ -489,6 +489,16 @@ SOUNDFONT_OF["heldout23"] = MUSESCORE
 HELDOUT24 = library_and_styles(20000, 24, 1)
 SOUNDFONT_OF["heldout24"] = MUSESCORE
 
+# A twenty-fifth round, of tempo jumps alone, because heldout24 left the
+# eighteenth round (two thirds of the local period after a jump) undecided:
+# it changed one song of heldout24's 11 jumps. Like heldout23 (each
+# held-out library groove once more, the other half of the held-out styles
+# again, every tempo jumping by +20 % halfway), new tempi and chords,
+# through MuseScore General. Defined, and its rule written, before
+# anything scored it; the set that decides that round.
+HELDOUT25 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(21000, 25, 1)]
+SOUNDFONT_OF["heldout25"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

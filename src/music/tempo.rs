@@ -216,8 +216,10 @@ pub fn beat_period(env: &[f64], rate: f64) -> Option<f64> {
 /// The local beat period in frames at every frame: the global `period`
 /// followed through tempo changes. Every second, the lag within −22 % to
 /// +28 % of the period whose multiples (1 to [`LOCAL_MULTIPLES`]) the
-/// autocorrelation of the surrounding [`LOCAL_WINDOW_S`] favours most; a
-/// median over five of those, held between them.
+/// autocorrelation of the surrounding [`LOCAL_WINDOW_S`] favours most
+/// (taken at two thirds where that is nearly as strong:
+/// [`with_faster_local_triple`]); a median over five of those, held
+/// between them.
 fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
     let n = env.len();
     let step = rate.round().max(1.0) as usize;
@@ -241,7 +243,7 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
                 }
                 lag += 0.25;
             }
-            best
+            with_faster_local_triple(best, lo, comb)
         } else {
             period
         };
@@ -260,6 +262,43 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
         .map(|k| smooth.get(k / step).copied().unwrap_or(period))
         .collect()
 }
+
+/// `pick`, or two thirds of it where that (±3 %) is still at least `lo` and the
+/// local `comb` there (its peak within ±3 %) is nearly as strong
+/// ([`LOCAL_TRIPLE_TIE`]). After a tempo jump of +20 %, one and a half of
+/// the new beat lies inside the window around the global period (at
+/// 1.25 of it) and a groove of eighths repeats there about as well as at
+/// the beat: the local period settled on it, two thirds of the new
+/// tempo. Where the pick is the global period or near it, two thirds of
+/// it lies below the window and nothing changes.
+fn with_faster_local_triple(pick: f64, lo: f64, comb: impl Fn(f64) -> f64) -> f64 {
+    let faster = pick * 2.0 / 3.0;
+    if faster * 0.97 < lo {
+        return pick;
+    }
+    let mut best = (faster, comb(faster));
+    let mut lag = faster * 0.97;
+    while lag <= faster * 1.03 {
+        let v = comb(lag);
+        if v > best.1 {
+            best = (lag, v);
+        }
+        lag += 0.25;
+    }
+    if best.1 >= LOCAL_TRIPLE_TIE * comb(pick) {
+        best.0
+    } else {
+        pick
+    }
+}
+
+/// How strong the local comb at two thirds of the pick must be, against
+/// the pick's, to take it ([`with_faster_local_triple`]). Chosen on the
+/// training songs between two values named before either was built: the
+/// tempo right on 628 of 651 at 0.75, 625 at 0.85 (the global check's
+/// [`TRIPLE_TIE`]), 624 without the check; only songs with a tempo jump
+/// changed. docs/results.md, section i, the eighteenth round.
+const LOCAL_TRIPLE_TIE: f64 = 0.75;
 
 /// Seconds of music each local period is read from.
 const LOCAL_WINDOW_S: f64 = 8.0;
@@ -1214,6 +1253,32 @@ mod tests {
         let period = comb.period();
         assert!((period - 30.0).abs() < 0.3, "the duple beat: {period:.2}");
         assert_eq!(comb.with_faster_triple(period), period);
+    }
+
+    /// After a jump the local pick may sit at one and a half of the new
+    /// beat: two thirds of it is taken where the comb there is nearly as
+    /// strong, not where it is weak, and never below the window.
+    #[test]
+    fn a_local_pick_at_three_halves_of_the_beat_is_taken_at_two_thirds() {
+        // A comb peaked at lags 40 (the beat) and 60 (one and a half).
+        let comb = |strength_at_beat: f64| {
+            move |lag: f64| {
+                let bump = |c: f64| (1.0 - ((lag - c) / 1.5).powi(2)).max(0.0);
+                strength_at_beat * bump(40.0) + bump(60.0)
+            }
+        };
+        let taken = with_faster_local_triple(60.0, 37.0, comb(0.8));
+        assert!((taken - 40.0).abs() < 0.3, "nearly as strong: {taken}");
+        assert_eq!(
+            with_faster_local_triple(60.0, 37.0, comb(0.5)),
+            60.0,
+            "weak at the beat"
+        );
+        assert_eq!(
+            with_faster_local_triple(60.0, 41.0, comb(0.8)),
+            60.0,
+            "below the window"
+        );
     }
 
     /// Halving keeps every other beat from the phase whose cues are

@@ -263,14 +263,17 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
         .collect()
 }
 
-/// `pick`, or two thirds of it where that (±3 %) is still at least `lo` and the
-/// local `comb` there (its peak within ±3 %) is nearly as strong
+/// `pick`, or two thirds of it where that (±3 %) is still at least `lo`
+/// and the local `comb` there (its peak within ±3 %) is nearly as strong
 /// ([`LOCAL_TRIPLE_TIE`]). After a tempo jump of +20 %, one and a half of
 /// the new beat lies inside the window around the global period (at
 /// 1.25 of it) and a groove of eighths repeats there about as well as at
 /// the beat: the local period settled on it, two thirds of the new
-/// tempo. Where the pick is the global period or near it, two thirds of
-/// it lies below the window and nothing changes.
+/// tempo. The check can act only where the pick is at least 1.21 times
+/// the global period (a local tempo 17 % or more below the global one);
+/// near the global period two thirds of the pick lies below the window
+/// and nothing changes. A slowing of that size whose comb at two thirds
+/// is nearly as strong would be read at 3/2 of its tempo.
 fn with_faster_local_triple(pick: f64, lo: f64, comb: impl Fn(f64) -> f64) -> f64 {
     let faster = pick * 2.0 / 3.0;
     if faster * 0.97 < lo {

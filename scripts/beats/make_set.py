@@ -361,141 +361,94 @@ def library_and_styles(base, round_, half):
     return songs + styles[half::2]
 
 
-# An eleventh round, fresh because all ten sets before it have steered the
-# work: each held-out library groove once more and every other held-out
-# style, at new tempi and chords (a repeated progression in about half),
-# through MuseScore General. Defined before the beat's level was chosen
-# by a model (eighths or half notes tracked: halve or double the beats),
-# and the set that decides whether it is kept.
+# The sets from heldout11 on: each held-out library groove once more and
+# half of the held-out styles again (the first half and the second in turn),
+# new tempi and chords (a repeated progression in about half), through
+# MuseScore General (`library_and_styles`); heldout23 and heldout25 with
+# every song's tempo jumping by +20 % halfway (chart's "jump"). Each was
+# defined, and the rule that it decides by written, before anything scored
+# it. A set that has decided a change has steered the work, so the next
+# change gets a new one. What each was defined for and what it decided
+# follow (the figures: docs/results.md, section i; the rounds named there
+# are the analysis's, not the sets').
+
+# heldout11: fresh after ten sets that had all steered the work; defined for
+# the beats' level chosen by a model (halve or double the tracked beats),
+# and decided it.
 HELDOUT11 = library_and_styles(7000, 11, 0)
 SOUNDFONT_OF["heldout11"] = MUSESCORE
 
-# A twelfth round, fresh because heldout11 decided the round before: the
-# same kinds of song as heldout11 (each held-out library groove, the other
-# half of the held-out styles), new tempi and chords, through MuseScore
-# General. Defined for a level chosen by a small network, which the
-# training's cross-validation did not favour over the linear score, so it
-# was not built; it then decided the bar kernel (the eighth round).
+# heldout12: defined for a level chosen by a small network, not built (the
+# training's cross-validation did not favour it over the linear score);
+# decided the bar kernel (the eighth round).
 HELDOUT12 = library_and_styles(8000, 12, 1)
 SOUNDFONT_OF["heldout12"] = MUSESCORE
 
-# A thirteenth round, fresh because heldout12 decided the bar kernel: the
-# same kinds of song (each held-out library groove once more, the first
-# half of the held-out styles again), new tempi and chords, through
-# MuseScore General. Defined before the beats' level was chosen by the
-# harmony's periodicity, and the set that decides whether it is kept.
+# heldout13: defined for the level chosen by the harmony's periodicity, and
+# decided it.
 HELDOUT13 = library_and_styles(9000, 13, 0)
 SOUNDFONT_OF["heldout13"] = MUSESCORE
 
-# A fourteenth round, fresh because heldout13 decided the beats' level:
-# the same kinds of song (each held-out library groove once more, the
-# second half of the held-out styles again), new tempi and chords, through
-# MuseScore General. Defined before the half of the beats a halving keeps
-# was chosen by a learned score, and the set that decides whether it is
-# kept.
+# heldout14: defined for the half of the beats a halving keeps, chosen by a
+# learned score; decided the move onto the off-beats.
 HELDOUT14 = library_and_styles(10000, 14, 1)
 SOUNDFONT_OF["heldout14"] = MUSESCORE
 
-# A fifteenth round, fresh because heldout14 decided the move onto the
-# off-beats: the same kinds of song (each held-out library groove once
-# more, the first half of the held-out styles again), new tempi and
-# chords, through MuseScore General. Defined before the training's stages
-# were put in the order their inputs need (the move's fit last, reading
-# the bar model it will run with), and the set that decides it.
+# heldout15: defined for the training's stages in the order their inputs
+# need (the move's fit last), and decided it.
 HELDOUT15 = library_and_styles(11000, 15, 0)
 SOUNDFONT_OF["heldout15"] = MUSESCORE
 
-# A sixteenth round, fresh because heldout15 decided the order of the
-# training's stages: the same kinds of song (each held-out library groove
-# once more, the second half of the held-out styles again), new tempi and
-# chords, through MuseScore General. Defined before the next change to the
-# analysis, before anything scored it, and the set that decides that change.
+# heldout16: defined before the next change was chosen; decided the level's
+# bar likeness.
 HELDOUT16 = library_and_styles(12000, 16, 1)
 SOUNDFONT_OF["heldout16"] = MUSESCORE
 
-# A seventeenth round, fresh because heldout16 decided the level's bar
-# likeness: the same kinds of song (each held-out library groove once
-# more, the first half of the held-out styles again), new tempi and
-# chords, through MuseScore General. Defined before the beat period was
-# checked for a faster level at two thirds of it, before anything scored
-# it, and the set that decides that check.
+# heldout17: defined for the check of the beat period at two thirds, and
+# decided it.
 HELDOUT17 = library_and_styles(13000, 17, 0)
 SOUNDFONT_OF["heldout17"] = MUSESCORE
 
-# An eighteenth round, fresh because heldout17 decided the check of the
-# period at two thirds: the same kinds of song (each held-out library
-# groove once more, the second half of the held-out styles again), new
-# tempi and chords, through MuseScore General. Defined before the level
-# was refitted on the training songs' beats as that check gives them,
-# before anything scored it, and the set that decides the refit.
+# heldout18: defined for the level refitted on the beats that check gives;
+# decided the refit (not kept).
 HELDOUT18 = library_and_styles(14000, 18, 1)
 SOUNDFONT_OF["heldout18"] = MUSESCORE
 
-# A nineteenth round, fresh because heldout18 decided the refit (not
-# kept): the same kinds of song (each held-out library groove once more,
-# the first half of the held-out styles again), new tempi and chords,
-# through MuseScore General. Defined at the start of the session that
-# makes the next change to the analysis, before that change was chosen
-# and before anything scored the set, and the set that decides it.
+# heldout19: defined at a session's start, before its change was chosen;
+# decided the level's halved beats.
 HELDOUT19 = library_and_styles(15000, 19, 0)
 SOUNDFONT_OF["heldout19"] = MUSESCORE
 
-# A twentieth round, fresh because heldout19 decided the level's halved
-# beats: the same kinds of song (each held-out library groove once more,
-# the second half of the held-out styles again), new tempi and chords,
-# through MuseScore General. Defined before the next change to the
-# analysis was chosen, before anything scored it, and the set that
-# decides that change.
+# heldout20: defined before the next change was chosen; decided the bass
+# between the beats (not kept).
 HELDOUT20 = library_and_styles(16000, 20, 1)
 SOUNDFONT_OF["heldout20"] = MUSESCORE
 
-# A twenty-first round, fresh because heldout20 decided the bass between
-# the beats (not kept): the same kinds of song (each held-out library
-# groove once more, the first half of the held-out styles again), new
-# tempi and chords, through MuseScore General. Defined at the start of the
-# session that makes the next change to the analysis, before that change
-# was chosen and before anything scored the set, and the set that decides
-# it.
+# heldout21: defined at a session's start; could not decide the off-beat
+# move's mean ratios (the fifteenth round): it moved the same five songs as
+# before.
 HELDOUT21 = library_and_styles(17000, 21, 0)
 SOUNDFONT_OF["heldout21"] = MUSESCORE
 
-# A twenty-second round, because heldout21 could not decide the off-beat
-# move's mean ratios (the fifteenth round): the move left and moved the
-# same five songs of it as before, so every score was the same. The same
-# kinds of song (each held-out library groove once more, the second half
-# of the held-out styles again), new tempi and chords, through MuseScore
-# General. Defined before anything scored it. The suite then decided that
-# round (not kept) before this set was scored, so it is still fresh.
+# heldout22: defined because heldout21 could not decide; the suite decided
+# that round (not kept) before this set was scored, so it stayed fresh, and
+# it then left the sixteenth round undecided (one song changed).
 HELDOUT22 = library_and_styles(18000, 22, 1)
 SOUNDFONT_OF["heldout22"] = MUSESCORE
 
-# A twenty-third round, of tempo jumps alone: heldout22 has 7 jumps in 79
-# songs, and the sixteenth round's change (the local comb's fourth
-# multiple) moved one song of it. Each held-out library groove once more
-# and the first half of the held-out styles again, new tempi and chords,
-# every song's tempo jumping by +20 % halfway (make_set.chart's "jump"),
-# through MuseScore General. Defined, and its rule written, before
-# anything scored it; the set that decides that change.
+# heldout23: tempo jumps alone (7 of heldout22's 79 songs were jumps);
+# decided the sixteenth round (the local comb's fourth multiple).
 HELDOUT23 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(19000, 23, 0)]
 SOUNDFONT_OF["heldout23"] = MUSESCORE
 
-# A twenty-fourth round, fresh because heldout22 and heldout23 decided the
-# sixteenth round: the same kinds of song as heldout22 (each held-out
-# library groove once more, the second half of the held-out styles again),
-# new tempi and chords, through MuseScore General. Defined at the start of
-# the session that makes the next change to the analysis, before that
-# change was chosen and before anything scored the set; the set that
-# decides it.
+# heldout24: defined at a session's start, before its change was chosen; the
+# seventeenth round failed its gate before reaching it, and it left the
+# eighteenth undecided (one of its 11 jumps changed).
 HELDOUT24 = library_and_styles(20000, 24, 1)
 SOUNDFONT_OF["heldout24"] = MUSESCORE
 
-# A twenty-fifth round, of tempo jumps alone, because heldout24 left the
-# eighteenth round (two thirds of the local period after a jump) undecided:
-# it changed one song of heldout24's 11 jumps. Like heldout23 (each
-# held-out library groove once more, the other half of the held-out styles
-# again, every tempo jumping by +20 % halfway), new tempi and chords,
-# through MuseScore General. Defined, and its rule written, before
-# anything scored it; the set that decides that round.
+# heldout25: tempo jumps alone, because heldout24 left the eighteenth round
+# (two thirds of the local period after a jump) undecided; decided it.
 HELDOUT25 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(21000, 25, 1)]
 SOUNDFONT_OF["heldout25"] = MUSESCORE
 

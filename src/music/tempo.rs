@@ -158,17 +158,8 @@ impl Comb {
 
     /// The lag of the comb's highest value from `from` to `to` in steps of
     /// `step` frames (`lag` itself unless one is higher), and that value.
-    fn peak_between(&self, lag: f64, (from, to): (f64, f64), step: f64) -> (f64, f64) {
-        let mut best = (lag, self.at_lag(lag));
-        let mut x = from;
-        while x <= to {
-            let v = self.at_lag(x);
-            if v > best.1 {
-                best = (x, v);
-            }
-            x += step;
-        }
-        best
+    fn peak_between(&self, lag: f64, range: (f64, f64), step: f64) -> (f64, f64) {
+        peak_between(|x| self.at_lag(x), lag, range, step)
     }
 
     /// The comb's peak within ±0.25 frames of `lag`, without the prior.
@@ -194,6 +185,22 @@ impl Comb {
             period
         }
     }
+}
+
+/// The lag of `comb`'s highest value from `from` to `to` in steps of
+/// `step` frames (`lag` itself unless one is higher), and that value: the
+/// scan the global comb and the local one share.
+fn peak_between(comb: impl Fn(f64) -> f64, lag: f64, (from, to): (f64, f64), step: f64) -> (f64, f64) {
+    let mut best = (lag, comb(lag));
+    let mut x = from;
+    while x <= to {
+        let v = comb(x);
+        if v > best.1 {
+            best = (x, v);
+        }
+        x += step;
+    }
+    best
 }
 
 /// How strong the comb at two thirds of the period must be, against the
@@ -235,14 +242,7 @@ fn local_periods(env: &[f64], rate: f64, period: f64) -> Vec<f64> {
         let pick = if w.len() > max_lag + step {
             let ac = autocorrelation(w, max_lag);
             let comb = |lag: f64| (1..=LOCAL_MULTIPLES).map(|i| at(&ac, lag * i as f64)).sum::<f64>();
-            let mut best = period;
-            let mut lag = lo;
-            while lag <= hi {
-                if comb(lag) > comb(best) {
-                    best = lag;
-                }
-                lag += 0.25;
-            }
+            let best = peak_between(comb, period, (lo, hi), 0.25).0;
             with_faster_local_triple(best, lo, comb)
         } else {
             period
@@ -279,17 +279,9 @@ fn with_faster_local_triple(pick: f64, lo: f64, comb: impl Fn(f64) -> f64) -> f6
     if faster * 0.97 < lo {
         return pick;
     }
-    let mut best = (faster, comb(faster));
-    let mut lag = faster * 0.97;
-    while lag <= faster * 1.03 {
-        let v = comb(lag);
-        if v > best.1 {
-            best = (lag, v);
-        }
-        lag += 0.25;
-    }
-    if best.1 >= LOCAL_TRIPLE_TIE * comb(pick) {
-        best.0
+    let (lag, value) = peak_between(&comb, faster, (faster * 0.97, faster * 1.03), 0.25);
+    if value >= LOCAL_TRIPLE_TIE * comb(pick) {
+        lag
     } else {
         pick
     }

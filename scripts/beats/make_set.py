@@ -452,6 +452,12 @@ SOUNDFONT_OF["heldout24"] = MUSESCORE
 HELDOUT25 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(21000, 25, 1)]
 SOUNDFONT_OF["heldout25"] = MUSESCORE
 
+# heldout26: defined at a session's start, before its change was chosen
+# (the level reading the onsets inside the beat, diagnosed on the training
+# songs alone).
+HELDOUT26 = library_and_styles(22000, 26, 0)
+SOUNDFONT_OF["heldout26"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -458,6 +458,12 @@ SOUNDFONT_OF["heldout25"] = MUSESCORE
 HELDOUT26 = library_and_styles(22000, 26, 0)
 SOUNDFONT_OF["heldout26"] = MUSESCORE
 
+# heldout27: defined because the nineteenth round, which heldout26 was
+# scored on, failed the suite; defined before the next variant (the
+# attacks' beat profile with a higher floor) is built or scored.
+HELDOUT27 = library_and_styles(23000, 27, 1)
+SOUNDFONT_OF["heldout27"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

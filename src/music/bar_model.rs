@@ -14,7 +14,7 @@
 //! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
 //! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
 //! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
-//! TRAINED: level: 604 songs (keep 462, halve 86, double 56), right on 537 with 4 folds of styles left out (kept as tracked: 462), margin 0.5;
+//! TRAINED: level: 607 songs (keep 457, halve 91, double 59), right on 506 with 4 folds of styles left out (kept as tracked: 457), margin 0.0;
 //! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
@@ -199,15 +199,14 @@ fn dot(features: &[f64], weights: &[f64]) -> f64 {
 
 /// Features of the beats' level, weighed once per song before the bars
 /// (see `tempo::level_features`).
-pub const LEVEL_FEATURES: usize = 32;
+pub const LEVEL_FEATURES: usize = 21;
 
 /// What each level feature is: the harmony's periodicity (the harmonic
 /// change over each span of beats at the span's best phase), how every
 /// other tracked beat differs from the beats between in each cue (and
 /// every other beat of the halved beats), how bar-like the beats are at
 /// each level (the bar model's best score, the bar kernel's best phase),
-/// where the attacks fall inside the beat (at each twelfth of the way to
-/// the next, against at the beat), the tempo.
+/// the tempo.
 pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "harmonic change over 2 beats, best phase",
     "harmonic change over 3 beats, best phase",
@@ -228,17 +227,6 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "bar kernel's best phase, halved",
     "bar model's best score, doubled",
     "bar kernel's best phase, doubled",
-    "attack at 1/12 of the beat, against at the beat (log)",
-    "attack at 2/12 of the beat, against at the beat (log)",
-    "attack at 3/12 of the beat, against at the beat (log)",
-    "attack at 4/12 of the beat, against at the beat (log)",
-    "attack at 5/12 of the beat, against at the beat (log)",
-    "attack at 6/12 of the beat, against at the beat (log)",
-    "attack at 7/12 of the beat, against at the beat (log)",
-    "attack at 8/12 of the beat, against at the beat (log)",
-    "attack at 9/12 of the beat, against at the beat (log)",
-    "attack at 10/12 of the beat, against at the beat (log)",
-    "attack at 11/12 of the beat, against at the beat (log)",
     "log2(beat s / 0.5)",
     "bias",
 ];
@@ -247,80 +235,58 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    0.025129,  // harmonic change over 2 beats, best phase
-    -2.993081, // harmonic change over 3 beats, best phase
-    -0.873682, // harmonic change over 4 beats, best phase
-    -2.827054, // harmonic change over 5 beats, best phase
-    -1.861362, // harmonic change over 6 beats, best phase
-    -1.252776, // harmonic change over 7 beats, best phase
-    0.036084,  // harmonic change over 8 beats, best phase
-    0.994233,  // harmonic change, alternate beats' contrast (size)
-    -0.236758, // bass onset, alternate beats' contrast (size)
-    0.235615,  // onset, alternate beats' contrast (size)
-    -0.036289, // harmonic change, halved beats' alternate contrast (size)
-    -0.160920, // bass onset, halved beats' alternate contrast (size)
-    0.218329,  // onset, halved beats' alternate contrast (size)
-    -0.146568, // bar model's best score, kept
-    -0.188025, // bar kernel's best phase, kept
-    0.110467,  // bar model's best score, halved
-    0.037139,  // bar kernel's best phase, halved
-    -0.070718, // bar model's best score, doubled
-    -0.039001, // bar kernel's best phase, doubled
-    -0.581609, // attack at 1/12 of the beat, against at the beat (log)
-    0.004400,  // attack at 2/12 of the beat, against at the beat (log)
-    -0.231425, // attack at 3/12 of the beat, against at the beat (log)
-    -0.544243, // attack at 4/12 of the beat, against at the beat (log)
-    0.999306,  // attack at 5/12 of the beat, against at the beat (log)
-    -1.494046, // attack at 6/12 of the beat, against at the beat (log)
-    1.166603,  // attack at 7/12 of the beat, against at the beat (log)
-    -0.899597, // attack at 8/12 of the beat, against at the beat (log)
-    -0.445138, // attack at 9/12 of the beat, against at the beat (log)
-    0.057128,  // attack at 10/12 of the beat, against at the beat (log)
-    1.554280,  // attack at 11/12 of the beat, against at the beat (log)
-    -0.872493, // log2(beat s / 0.5)
-    2.305679,  // bias
+    -0.212885, // harmonic change over 2 beats, best phase
+    -3.081213, // harmonic change over 3 beats, best phase
+    -1.036158, // harmonic change over 4 beats, best phase
+    -2.682773, // harmonic change over 5 beats, best phase
+    -1.836355, // harmonic change over 6 beats, best phase
+    -1.824478, // harmonic change over 7 beats, best phase
+    0.268048,  // harmonic change over 8 beats, best phase
+    1.075747,  // harmonic change, alternate beats' contrast (size)
+    -0.388123, // bass onset, alternate beats' contrast (size)
+    0.387849,  // onset, alternate beats' contrast (size)
+    -0.208140, // harmonic change, halved beats' alternate contrast (size)
+    -0.137725, // bass onset, halved beats' alternate contrast (size)
+    0.130867,  // onset, halved beats' alternate contrast (size)
+    -0.166753, // bar model's best score, kept
+    -0.225824, // bar kernel's best phase, kept
+    0.115982,  // bar model's best score, halved
+    0.051115,  // bar kernel's best phase, halved
+    0.087121,  // bar model's best score, doubled
+    -0.053984, // bar kernel's best phase, doubled
+    -1.462532, // log2(beat s / 0.5)
+    1.438419,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    0.754651,  // harmonic change over 2 beats, best phase
-    0.013853,  // harmonic change over 3 beats, best phase
-    -0.530742, // harmonic change over 4 beats, best phase
-    2.883659,  // harmonic change over 5 beats, best phase
-    0.549742,  // harmonic change over 6 beats, best phase
-    0.139852,  // harmonic change over 7 beats, best phase
-    -0.178307, // harmonic change over 8 beats, best phase
-    0.746488,  // harmonic change, alternate beats' contrast (size)
-    0.080176,  // bass onset, alternate beats' contrast (size)
-    0.061865,  // onset, alternate beats' contrast (size)
-    -0.499965, // harmonic change, halved beats' alternate contrast (size)
-    -0.150077, // bass onset, halved beats' alternate contrast (size)
-    0.026507,  // onset, halved beats' alternate contrast (size)
-    -0.238426, // bar model's best score, kept
-    -0.007444, // bar kernel's best phase, kept
-    0.020810,  // bar model's best score, halved
-    0.065269,  // bar kernel's best phase, halved
-    -0.283349, // bar model's best score, doubled
-    0.389242,  // bar kernel's best phase, doubled
-    -0.574071, // attack at 1/12 of the beat, against at the beat (log)
-    0.110740,  // attack at 2/12 of the beat, against at the beat (log)
-    -0.301295, // attack at 3/12 of the beat, against at the beat (log)
-    0.141362,  // attack at 4/12 of the beat, against at the beat (log)
-    1.216975,  // attack at 5/12 of the beat, against at the beat (log)
-    0.549231,  // attack at 6/12 of the beat, against at the beat (log)
-    0.109709,  // attack at 7/12 of the beat, against at the beat (log)
-    -0.343420, // attack at 8/12 of the beat, against at the beat (log)
-    0.950805,  // attack at 9/12 of the beat, against at the beat (log)
-    -0.212758, // attack at 10/12 of the beat, against at the beat (log)
-    -0.005996, // attack at 11/12 of the beat, against at the beat (log)
-    0.291928,  // log2(beat s / 0.5)
-    -0.240651, // bias
+    1.212292,  // harmonic change over 2 beats, best phase
+    0.028074,  // harmonic change over 3 beats, best phase
+    -0.632618, // harmonic change over 4 beats, best phase
+    2.435716,  // harmonic change over 5 beats, best phase
+    -0.070248, // harmonic change over 6 beats, best phase
+    0.188116,  // harmonic change over 7 beats, best phase
+    -0.183333, // harmonic change over 8 beats, best phase
+    1.247160,  // harmonic change, alternate beats' contrast (size)
+    -0.028334, // bass onset, alternate beats' contrast (size)
+    0.046074,  // onset, alternate beats' contrast (size)
+    -0.455121, // harmonic change, halved beats' alternate contrast (size)
+    -0.127914, // bass onset, halved beats' alternate contrast (size)
+    -0.153859, // onset, halved beats' alternate contrast (size)
+    -0.101710, // bar model's best score, kept
+    -0.015926, // bar kernel's best phase, kept
+    -0.071668, // bar model's best score, halved
+    0.075647,  // bar kernel's best phase, halved
+    -0.404586, // bar model's best score, doubled
+    0.406995,  // bar kernel's best phase, doubled
+    0.609686,  // log2(beat s / 0.5)
+    -1.505103, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must
 /// score (chosen by the training's cross-validation).
-pub const LEVEL_MARGIN: f64 = 0.5;
+pub const LEVEL_MARGIN: f64 = 0.0;
 
 /// The beats' level the analysis goes on with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

@@ -42,12 +42,6 @@ pub struct Features {
     pub onset: Vec<f64>,
     /// The same below 200 Hz.
     pub low: Vec<f64>,
-    /// The attacks: new magnitude in each frequency bin from 40 Hz to
-    /// 8 kHz against the frame just before (one hop), log-compressed bin
-    /// by bin against the recording's level, not normalized. A ride's or a
-    /// hi-hat's stroke stands out in it, as it does not in the bands'
-    /// flux (see [`Analyzer::attack`]).
-    pub attack: Vec<f64>,
     /// Energy per pitch class (C, C♯, …, B).
     pub chroma: Vec<[f64; 12]>,
 }
@@ -69,10 +63,6 @@ pub struct Analyzer {
     lag: usize,
     fft: std::sync::Arc<dyn rustfft::Fft<f64>>,
     buf: Vec<Complex<f64>>,
-    /// The bins [`Analyzer::attack`] reads, and their compressed
-    /// magnitudes in the frame before.
-    attack_bins: std::ops::Range<usize>,
-    attack_before: Vec<f64>,
 }
 
 /// A frame's band powers (before compression).
@@ -117,7 +107,6 @@ impl Analyzer {
                 })
             })
             .collect();
-        let attack_bins = (LOWEST_HZ / bin_hz).ceil() as usize..((top / bin_hz).ceil() as usize).min(nyquist_bin + 1);
         Self {
             n,
             hop,
@@ -129,32 +118,7 @@ impl Analyzer {
             lag: (FLUX_LAG_S * rate).round().max(1.0) as usize,
             fft: FftPlanner::<f64>::new().plan_fft_forward(n),
             buf: vec![Complex::new(0.0, 0.0); n],
-            attack_before: vec![0.0; attack_bins.len()],
-            attack_bins,
         }
-    }
-
-    /// The root-mean-square magnitude of a bin of the frames of a signal
-    /// whose mean square is `mean_square` (Parseval: a bin's power is, on
-    /// average, the window's energy times the signal's mean square).
-    pub fn bin_level(&self, mean_square: f64) -> f64 {
-        (mean_square * self.window.iter().map(|w| w * w).sum::<f64>()).sqrt()
-    }
-
-    /// The attack of the frame [`Analyzer::frame`] last analysed: the new
-    /// magnitude in each bin of [`Features::attack`]'s range against the
-    /// frame before, each compressed as ln(1 + 100 m / `level`) (`level`:
-    /// [`Analyzer::bin_level`] of the recording). The first frame's is
-    /// against silence.
-    pub fn attack(&mut self, level: f64) -> f64 {
-        let scale = 100.0 / level.max(1e-12);
-        let mut sum = 0.0;
-        for (before, v) in self.attack_before.iter_mut().zip(&self.buf[self.attack_bins.clone()]) {
-            let now = (scale * v.norm()).ln_1p();
-            sum += (now - *before).max(0.0);
-            *before = now;
-        }
-        sum
     }
 
     /// The time of a frame's centre after its first sample, s.
@@ -224,16 +188,12 @@ pub fn features(samples: &[f32], sample_rate: u32) -> Features {
     } else {
         0
     };
-    let mean_square = samples.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / samples.len().max(1) as f64;
-    let level = a.bin_level(mean_square);
     let mut bands = Vec::with_capacity(frames);
     let mut chroma = Vec::with_capacity(frames);
-    let mut attack = Vec::with_capacity(frames);
     for k in 0..frames {
         let (b, c) = a.frame(&samples[k * hop..k * hop + n]);
         bands.push(b);
         chroma.push(c);
-        attack.push(a.attack(level));
     }
     // Log compression against the recording's own level, so that the
     // envelope does not depend on the gain.
@@ -253,7 +213,6 @@ pub fn features(samples: &[f32], sample_rate: u32) -> Features {
         offset_s: n as f64 / 2.0 / f64::from(sample_rate),
         onset: normalized(&onset, rate),
         low: normalized(&low, rate),
-        attack,
         chroma,
     }
 }

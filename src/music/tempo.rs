@@ -636,15 +636,12 @@ fn stronger_phase(x: &[f64]) -> usize {
 /// quarters, for eight at a bar of eighths), how the alternate beats
 /// differ in each cue, tracked and `halved` (the cues of the halved
 /// beats), how bar-like the beats are at each level
-/// ([`level_likeness`]), where the attacks fall inside the beat
-/// (`profile`: the [`beat_profile`] of [`Features::attack`]), and the
-/// tempo.
+/// ([`level_likeness`]), and the tempo.
 fn level_features(
     cues: &BeatCues,
     halved: &BeatCues,
     beat_s: f64,
     likeness: [(f64, f64); 3],
-    profile: [f64; PROFILE_POINTS],
 ) -> [f64; bar_model::LEVEL_FEATURES] {
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
@@ -660,59 +657,10 @@ fn level_features(
         f[spans + 6 + 2 * k] = length;
         f[spans + 7 + 2 * k] = phase;
     }
-    f[spans + 12..spans + 12 + PROFILE_POINTS].copy_from_slice(&profile);
-    f[spans + 12 + PROFILE_POINTS] = (beat_s / 0.5).log2();
-    f[spans + 13 + PROFILE_POINTS] = 1.0;
+    f[spans + 12] = (beat_s / 0.5).log2();
+    f[spans + 13] = 1.0;
     f
 }
-
-/// The parts of the beat at which [`beat_profile`] reads a cue: twelfths,
-/// which hold its halves, thirds, quarters and sixths.
-const PROFILE_PARTS: usize = 12;
-
-/// The points of the beat [`beat_profile`] gives, the beat itself left
-/// out (it is what they are measured against).
-const PROFILE_POINTS: usize = PROFILE_PARTS - 1;
-
-/// How a cue `x` (one value per frame) falls inside the beats `frames`
-/// (each `lead` frames before its frame: see [`ONSET_LAG_S`]): at each
-/// point k/12 of the way from a beat to the next (k = 1 to 11),
-/// the mean of `x` over the twelfth of the gap around it, summed over
-/// the gaps, as the log of its ratio to the same at the beats (k = 0),
-/// floored at ln 0.2 (all 0 where nothing falls on the beats). Where
-/// the half notes of a fast swing were tracked, its ride and its walking
-/// bass strike at the half (6/12); where the quarter notes of a slower
-/// swing were, its off-beat eighths strike at two thirds (8/12).
-fn beat_profile(x: &[f64], frames: &[usize], lead: f64) -> [f64; PROFILE_POINTS] {
-    let mut sums = [0.0; PROFILE_PARTS];
-    for w in frames.windows(2) {
-        let (start, gap) = (w[0] as f64 - lead, w[1].saturating_sub(w[0]) as f64);
-        let half = gap / (2 * PROFILE_PARTS) as f64;
-        for (k, sum) in sums.iter_mut().enumerate() {
-            let centre = start + gap * k as f64 / PROFILE_PARTS as f64;
-            let lo = ((centre - half).round().max(0.0) as usize).min(x.len());
-            let hi = ((centre + half).round() as usize).max(lo + 1).min(x.len());
-            if lo < hi {
-                *sum += x[lo..hi].iter().sum::<f64>() / (hi - lo) as f64;
-            }
-        }
-    }
-    let mut out = [0.0; PROFILE_POINTS];
-    if sums[0] > 0.0 {
-        for (o, sum) in out.iter_mut().zip(&sums[1..]) {
-            *o = (sum / sums[0]).max(PROFILE_FLOOR).ln();
-        }
-    }
-    out
-}
-
-/// The least ratio [`beat_profile`] gives: a point with less than a
-/// fifth of the beats' attack counts as one where nothing falls. (At
-/// 0.001, the empty points of a clean drum groove sat far below anything
-/// the training heard, and the synthesizer's 84 BPM swing was halved; at
-/// 0.2 the training's cross-validation is as good, 537 right of 604
-/// against 531.)
-const PROFILE_FLOOR: f64 = 0.2;
 
 /// How bar-like the tracked beats are kept (their cues `cues`), halved
 /// and doubled ([`BeatCues::bar_likeness`]: the bar model's best length's
@@ -765,9 +713,9 @@ fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64;
 const LEVEL_SPANS: (usize, usize) = (2, 8);
 
 // The spans, the three contrasts tracked and halved, the three levels'
-// bar likeness (two each), the attacks' beat profile, the tempo and the
-// bias are the level's features, in that order.
-const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + PROFILE_POINTS + 2 == bar_model::LEVEL_FEATURES);
+// bar likeness (two each), the tempo and the bias are the level's
+// features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
 /// (by the three cues), or with a frame halfway between each two added.
@@ -964,7 +912,7 @@ pub struct BarFeatures {
     pub found: Vec<f64>,
     /// What the level was chosen by (see
     /// [`bar_model::LEVEL_FEATURE_NAMES`]; none for too few beats).
-    pub level_features: Option<Vec<f64>>,
+    pub level_features: Option<[f64; bar_model::LEVEL_FEATURES]>,
     /// The level chosen: `leveled` are `found` kept, halved or doubled.
     pub level: bar_model::Level,
     /// The beats at that level, s.
@@ -1044,11 +992,7 @@ impl Tracked {
             .map(|level| BeatCues::new(&self.features, &at_level(&cues, &self.found, level)));
         let beat_s = self.beat_s();
         let likeness = level_likeness(&cues, &halved, &doubled, beat_s);
-        // The attacks peak where a note starts, the tracked frames (the
-        // bands' flux) a little after.
-        let lead = ONSET_LAG_S * self.features.rate;
-        let profile = beat_profile(&self.features.attack, &self.found, lead);
-        let features = level_features(&cues, &halved, beat_s, likeness, profile);
+        let features = level_features(&cues, &halved, beat_s, likeness);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
@@ -1099,7 +1043,7 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
     let cues = BeatCues::new(&t.features, &t.frames);
     Some(BarFeatures {
         found: t.found.iter().map(|&k| t.time(k)).collect(),
-        level_features: t.level.map(|(f, _)| f.to_vec()),
+        level_features: t.level.map(|(f, _)| f),
         level: t.level.map_or(bar_model::Level::Keep, |(_, l)| l),
         leveled: t.leveled.iter().map(|&k| t.time(k)).collect(),
         offbeat_features: t.offbeat.map(|(f, _)| f),
@@ -1368,8 +1312,7 @@ mod tests {
             between: 0.0,
             novelty2: vec![0.0; 6],
         };
-        let profile: [f64; PROFILE_POINTS] = std::array::from_fn(|k| 10.0 + k as f64);
-        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)], profile);
+        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
         assert_eq!(
             (f[7], f[8], f[9]),
             (1.0, 2.0, 0.0),
@@ -1381,35 +1324,7 @@ mod tests {
             "the halved beats' alternate contrasts, in size"
         );
         assert_eq!(f[13..19], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
-        assert_eq!(f[19..30], profile, "the attacks' beat profile");
-        assert_eq!((f[30], f[31]), (-1.0, 1.0), "tempo, bias");
-    }
-
-    /// A cue with an onset on every beat (frames 24, 48, …) and one half
-    /// as strong at two thirds of each gap: the profile is ln 0.5 at 8/12
-    /// and the floor elsewhere.
-    #[test]
-    fn the_beat_profile_finds_the_onsets_inside_the_beat() {
-        let frames: Vec<usize> = (1..=11).map(|b| 24 * b).collect();
-        let mut x = vec![0.0; 24 * 12 + 1];
-        for &b in &frames {
-            x[b] = 1.0;
-            x[b + 16] = 0.5;
-        }
-        // Each twelfth of a gap is 2 frames: the beat's reads frames b - 1
-        // and b, the one at 8/12 frames b + 15 and b + 16.
-        let p = beat_profile(&x, &frames, 0.0);
-        for (k, v) in p.iter().enumerate() {
-            let want = if k + 1 == 8 { 0.5f64.ln() } else { PROFILE_FLOOR.ln() };
-            assert!((v - want).abs() < 1e-12, "point {}/12: {v} (want {want})", k + 1);
-        }
-        // Nothing on the beats: no profile to read.
-        assert_eq!(beat_profile(&vec![0.0; 80], &[24, 48, 72], 0.0), [0.0; PROFILE_POINTS]);
-        // Quarter notes tracked as half notes: the half as strong as the beat.
-        let quarters: Vec<f64> = (0..=96).map(|k| if k % 12 == 0 { 1.0 } else { 0.0 }).collect();
-        let p = beat_profile(&quarters, &[24, 48, 72], 0.0);
-        assert!(p[5].abs() < 1e-12, "the half: {}", p[5]);
-        assert!(p.iter().enumerate().all(|(k, v)| k == 5 || *v == PROFILE_FLOOR.ln()));
+        assert_eq!((f[19], f[20]), (-1.0, 1.0), "tempo, bias");
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

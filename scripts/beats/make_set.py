@@ -452,15 +452,17 @@ SOUNDFONT_OF["heldout24"] = MUSESCORE
 HELDOUT25 = [song[:6] + ("jump",) + song[7:] for song in library_and_styles(21000, 25, 1)]
 SOUNDFONT_OF["heldout25"] = MUSESCORE
 
-# heldout26: defined at a session's start, before its change was chosen
-# (the level reading the onsets inside the beat, diagnosed on the training
-# songs alone).
+# heldout26: defined at a session's start, after its change (the level
+# reading where the onsets fall inside the beat) was diagnosed on the
+# training songs alone and before it was built; the suite then decided that
+# round (the nineteenth, not kept) though its figures here rose.
 HELDOUT26 = library_and_styles(22000, 26, 0)
 SOUNDFONT_OF["heldout26"] = MUSESCORE
 
 # heldout27: defined because the nineteenth round, which heldout26 was
-# scored on, failed the suite; defined before the next variant (the
-# attacks' beat profile with a higher floor) is built or scored.
+# scored on, failed the suite, and before the next variant (the attacks'
+# beat profile with a higher floor) was built; decided it (the twentieth
+# round, not kept: two songs moved each way).
 HELDOUT27 = library_and_styles(23000, 27, 1)
 SOUNDFONT_OF["heldout27"] = MUSESCORE
 

@@ -466,6 +466,10 @@ SOUNDFONT_OF["heldout26"] = MUSESCORE
 HELDOUT27 = library_and_styles(23000, 27, 1)
 SOUNDFONT_OF["heldout27"] = MUSESCORE
 
+# heldout28: defined at a session's start, before its change was chosen.
+HELDOUT28 = library_and_styles(24000, 28, 0)
+SOUNDFONT_OF["heldout28"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -470,6 +470,11 @@ SOUNDFONT_OF["heldout27"] = MUSESCORE
 HELDOUT28 = library_and_styles(24000, 28, 0)
 SOUNDFONT_OF["heldout28"] = MUSESCORE
 
+# heldout29: defined after heldout28 decided the twenty-first round, before
+# the next variant was built.
+HELDOUT29 = library_and_styles(25000, 29, 1)
+SOUNDFONT_OF["heldout29"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

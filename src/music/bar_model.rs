@@ -9,13 +9,13 @@
 //! [`OFFBEAT_WEIGHTS`], [`OFFBEAT_MARGIN`], [`PHASE_WEIGHTS`],
 //! [`KERNEL_WEIGHTS`], [`WEIGHTS`] and the lines below).
 //!
-//! TRAINED: 569 training songs (125 styles of dev, dev2 and the library grooves, 82 left out: no bar length reaches F 0.8),
-//! TRAINED: labels 2 beats: 36, 3 beats: 67, 4 beats: 463, 6 beats: 3;
-//! TRAINED: bar length right on 0.921 after fitting, 0.903 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.676 of bars with styles left out (the hand-set cue 0.624);
-//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.983 of 461 songs with styles left out (the per-beat cue 0.774);
-//! TRAINED: level: 593 songs (keep 450, halve 88, double 55), right on 502 with 4 folds of styles left out (kept as tracked: 450), margin 0.0;
-//! TRAINED: off-beats: 547 songs (36 tracked on the off-beats), 20 moved rightly and 5 wrongly with 4 folds of styles left out, margin 3.0.
+//! TRAINED: 528 training songs (120 styles of dev, dev2 and the library grooves, 123 left out: no bar length reaches F 0.8),
+//! TRAINED: labels 2 beats: 41, 3 beats: 64, 4 beats: 419, 6 beats: 4;
+//! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
+//! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
+//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
+//! TRAINED: level: 607 songs (keep 457, halve 91, double 59), right on 506 with 4 folds of styles left out (kept as tracked: 457), margin 0.0;
+//! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
 pub const FEATURES: usize = 27;
@@ -53,33 +53,33 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
 
 /// The learned weights, in the order of [`FEATURE_NAMES`].
 pub const WEIGHTS: [f64; FEATURES] = [
-    0.691719,  // harmonic change contrast
-    1.084025,  // bass onset contrast
-    0.476708,  // onset contrast
-    0.480439,  // half-bar share
-    -0.619317, // log2(bar s / 2)
-    -0.259144, // log2(bar s / 2)^2
-    -0.272717, // bar of 2
-    0.318221,  // bar of 3
-    1.478188,  // bar of 4
-    -0.499332, // bar of 5
-    -1.024360, // bar of 6
-    0.223710,  // log2(beat s / 0.5) at a bar of 2
-    0.174984,  // onset between beats (log ratio) at a bar of 2
-    0.338900,  // bars led by their harmonic change
-    0.389107,  // bars led by their bass onset
-    0.661923,  // harmonic change over half a bar, contrast
-    0.952702,  // harmonic change over half a bar, best phase's contrast
-    -0.220990, // bar of 2: alternate bars' harmonic change
-    0.073051,  // bar of 2: alternate bars' bass onset
-    0.238034,  // bar of 2: alternate bars' onset
-    0.423287,  // bar of 2: alternate bars' phase cue
-    0.245466,  // bar of 2: alternate bars' harmonic change over two beats
-    0.027608,  // bar of 3: alternate bars' harmonic change
-    0.359907,  // bar of 3: alternate bars' bass onset
-    -0.155539, // bar of 3: alternate bars' onset
-    -0.128140, // bar of 3: alternate bars' phase cue
-    -0.013536, // bar of 3: alternate bars' harmonic change over two beats
+    0.770778,  // harmonic change contrast
+    1.185346,  // bass onset contrast
+    0.403817,  // onset contrast
+    0.327595,  // half-bar share
+    -0.669619, // log2(bar s / 2)
+    -0.250964, // log2(bar s / 2)^2
+    -0.185686, // bar of 2
+    0.243546,  // bar of 3
+    1.457687,  // bar of 4
+    -0.503029, // bar of 5
+    -1.012519, // bar of 6
+    0.234959,  // log2(beat s / 0.5) at a bar of 2
+    0.248729,  // onset between beats (log ratio) at a bar of 2
+    0.458901,  // bars led by their harmonic change
+    0.457354,  // bars led by their bass onset
+    0.607435,  // harmonic change over half a bar, contrast
+    0.953489,  // harmonic change over half a bar, best phase's contrast
+    -0.376842, // bar of 2: alternate bars' harmonic change
+    0.125491,  // bar of 2: alternate bars' bass onset
+    0.241082,  // bar of 2: alternate bars' onset
+    0.271509,  // bar of 2: alternate bars' phase cue
+    0.211647,  // bar of 2: alternate bars' harmonic change over two beats
+    -0.059161, // bar of 3: alternate bars' harmonic change
+    0.379646,  // bar of 3: alternate bars' bass onset
+    -0.140217, // bar of 3: alternate bars' onset
+    -0.134182, // bar of 3: alternate bars' phase cue
+    0.003489,  // bar of 3: alternate bars' harmonic change over two beats
 ];
 
 /// Inputs of the phase cue per beat.
@@ -103,16 +103,16 @@ pub const PHASE_INPUT_NAMES: [&str; PHASE_INPUTS] = [
 /// The learned weights of the phase cue, in the order of
 /// [`PHASE_INPUT_NAMES`].
 pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
-    -0.201361, // harmonic change, beat before
-    -0.240860, // bass onset, beat before
-    0.156355,  // onset, beat before
-    0.334358,  // harmonic change
-    0.421359,  // bass onset
-    0.167761,  // onset
-    -0.175037, // harmonic change, beat after
-    -0.318888, // bass onset, beat after
-    -0.052029, // onset, beat after
-    0.452047,  // harmonic change over two beats
+    -0.192073, // harmonic change, beat before
+    -0.262736, // bass onset, beat before
+    0.165450,  // onset, beat before
+    0.339907,  // harmonic change
+    0.420247,  // bass onset
+    0.157771,  // onset
+    -0.197977, // harmonic change, beat after
+    -0.314094, // bass onset, beat after
+    -0.047909, // onset, beat after
+    0.435019,  // harmonic change over two beats
 ];
 
 /// The bar length whose phase has its own cue, a kernel over the whole
@@ -143,36 +143,36 @@ pub const KERNEL_INPUT_NAMES: [&str; KERNEL_INPUTS] = [
 /// [`KERNEL_INPUT_NAMES`]. Fitted as a choice among the bar's phases (a
 /// softmax over the mean kernel cue at each phase), not beat by beat.
 pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
-    5.654330,  // beat -2: harmonic change
-    -0.944406, // beat -2: bass onset
-    0.132384,  // beat -2: onset
-    -4.005746, // beat -2: harmonic change over two beats
-    4.046158,  // beat -2: harmonic change over a bar
-    8.856134,  // beat -1: harmonic change
-    -1.266676, // beat -1: bass onset
-    -4.950118, // beat -1: onset
-    13.025249, // beat -1: harmonic change over two beats
-    9.621644,  // beat -1: harmonic change over a bar
-    6.719289,  // beat: harmonic change
-    -1.807577, // beat: bass onset
-    -4.626006, // beat: onset
-    8.360936,  // beat: harmonic change over two beats
-    10.956974, // beat: harmonic change over a bar
-    4.926654,  // beat +1: harmonic change
-    -3.272930, // beat +1: bass onset
-    -4.564320, // beat +1: onset
-    7.003865,  // beat +1: harmonic change over two beats
-    10.887253, // beat +1: harmonic change over a bar
-    0.186424,  // beat +2: harmonic change
-    -1.735328, // beat +2: bass onset
-    -4.960520, // beat +2: onset
-    8.342183,  // beat +2: harmonic change over two beats
-    6.891144,  // beat +2: harmonic change over a bar
-    -3.276945, // beat +3: harmonic change
-    -2.025422, // beat +3: bass onset
-    0.257065,  // beat +3: onset
-    -6.208517, // beat +3: harmonic change over two beats
-    0.940781,  // beat +3: harmonic change over a bar
+    6.213250,  // beat -2: harmonic change
+    0.744279,  // beat -2: bass onset
+    0.425091,  // beat -2: onset
+    -3.867020, // beat -2: harmonic change over two beats
+    4.209049,  // beat -2: harmonic change over a bar
+    6.155229,  // beat -1: harmonic change
+    -1.771942, // beat -1: bass onset
+    -3.591097, // beat -1: onset
+    12.566165, // beat -1: harmonic change over two beats
+    8.446861,  // beat -1: harmonic change over a bar
+    6.524183,  // beat: harmonic change
+    -2.649023, // beat: bass onset
+    -5.667101, // beat: onset
+    7.369961,  // beat: harmonic change over two beats
+    11.008824, // beat: harmonic change over a bar
+    4.928534,  // beat +1: harmonic change
+    -4.554294, // beat +1: bass onset
+    -5.944718, // beat +1: onset
+    6.273352,  // beat +1: harmonic change over two beats
+    11.975734, // beat +1: harmonic change over a bar
+    -0.646894, // beat +2: harmonic change
+    -4.051291, // beat +2: bass onset
+    -7.129491, // beat +2: onset
+    7.960293,  // beat +2: harmonic change over two beats
+    7.460284,  // beat +2: harmonic change over a bar
+    -1.109692, // beat +3: harmonic change
+    -2.433158, // beat +3: bass onset
+    -2.251175, // beat +3: onset
+    -6.281425, // beat +3: harmonic change over two beats
+    3.061708,  // beat +3: harmonic change over a bar
 ];
 
 /// How much the kernel says that a bar of [`KERNEL_LENGTH`] starts at the
@@ -235,53 +235,53 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    -0.551665, // harmonic change over 2 beats, best phase
-    -3.373405, // harmonic change over 3 beats, best phase
-    -0.835003, // harmonic change over 4 beats, best phase
-    -3.768934, // harmonic change over 5 beats, best phase
-    -1.683498, // harmonic change over 6 beats, best phase
-    -1.336526, // harmonic change over 7 beats, best phase
-    0.185442,  // harmonic change over 8 beats, best phase
-    1.167679,  // harmonic change, alternate beats' contrast (size)
-    -0.343048, // bass onset, alternate beats' contrast (size)
-    0.305102,  // onset, alternate beats' contrast (size)
-    -0.235891, // harmonic change, halved beats' alternate contrast (size)
-    -0.204971, // bass onset, halved beats' alternate contrast (size)
-    0.130527,  // onset, halved beats' alternate contrast (size)
-    -0.179486, // bar model's best score, kept
-    -0.245250, // bar kernel's best phase, kept
-    0.117023,  // bar model's best score, halved
-    0.052690,  // bar kernel's best phase, halved
-    0.085723,  // bar model's best score, doubled
-    -0.061353, // bar kernel's best phase, doubled
-    -1.407978, // log2(beat s / 0.5)
-    1.802547,  // bias
+    -0.212885, // harmonic change over 2 beats, best phase
+    -3.081213, // harmonic change over 3 beats, best phase
+    -1.036158, // harmonic change over 4 beats, best phase
+    -2.682773, // harmonic change over 5 beats, best phase
+    -1.836355, // harmonic change over 6 beats, best phase
+    -1.824478, // harmonic change over 7 beats, best phase
+    0.268048,  // harmonic change over 8 beats, best phase
+    1.075747,  // harmonic change, alternate beats' contrast (size)
+    -0.388123, // bass onset, alternate beats' contrast (size)
+    0.387849,  // onset, alternate beats' contrast (size)
+    -0.208140, // harmonic change, halved beats' alternate contrast (size)
+    -0.137725, // bass onset, halved beats' alternate contrast (size)
+    0.130867,  // onset, halved beats' alternate contrast (size)
+    -0.166753, // bar model's best score, kept
+    -0.225824, // bar kernel's best phase, kept
+    0.115982,  // bar model's best score, halved
+    0.051115,  // bar kernel's best phase, halved
+    0.087121,  // bar model's best score, doubled
+    -0.053984, // bar kernel's best phase, doubled
+    -1.462532, // log2(beat s / 0.5)
+    1.438419,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    1.017479,  // harmonic change over 2 beats, best phase
-    0.483111,  // harmonic change over 3 beats, best phase
-    -0.666048, // harmonic change over 4 beats, best phase
-    2.977360,  // harmonic change over 5 beats, best phase
-    0.320308,  // harmonic change over 6 beats, best phase
-    0.211584,  // harmonic change over 7 beats, best phase
-    -0.120642, // harmonic change over 8 beats, best phase
-    1.233180,  // harmonic change, alternate beats' contrast (size)
-    0.110110,  // bass onset, alternate beats' contrast (size)
-    0.109288,  // onset, alternate beats' contrast (size)
-    -0.234291, // harmonic change, halved beats' alternate contrast (size)
-    -0.307998, // bass onset, halved beats' alternate contrast (size)
-    0.136888,  // onset, halved beats' alternate contrast (size)
-    -0.198678, // bar model's best score, kept
-    -0.025868, // bar kernel's best phase, kept
-    -0.012946, // bar model's best score, halved
-    0.059230,  // bar kernel's best phase, halved
-    -0.365137, // bar model's best score, doubled
-    0.375341,  // bar kernel's best phase, doubled
-    0.576225,  // log2(beat s / 0.5)
-    -1.832803, // bias
+    1.212292,  // harmonic change over 2 beats, best phase
+    0.028074,  // harmonic change over 3 beats, best phase
+    -0.632618, // harmonic change over 4 beats, best phase
+    2.435716,  // harmonic change over 5 beats, best phase
+    -0.070248, // harmonic change over 6 beats, best phase
+    0.188116,  // harmonic change over 7 beats, best phase
+    -0.183333, // harmonic change over 8 beats, best phase
+    1.247160,  // harmonic change, alternate beats' contrast (size)
+    -0.028334, // bass onset, alternate beats' contrast (size)
+    0.046074,  // onset, alternate beats' contrast (size)
+    -0.455121, // harmonic change, halved beats' alternate contrast (size)
+    -0.127914, // bass onset, halved beats' alternate contrast (size)
+    -0.153859, // onset, halved beats' alternate contrast (size)
+    -0.101710, // bar model's best score, kept
+    -0.015926, // bar kernel's best phase, kept
+    -0.071668, // bar model's best score, halved
+    0.075647,  // bar kernel's best phase, halved
+    -0.404586, // bar model's best score, doubled
+    0.406995,  // bar kernel's best phase, doubled
+    0.609686,  // log2(beat s / 0.5)
+    -1.505103, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must
@@ -331,11 +331,11 @@ pub const OFFBEAT_FEATURE_NAMES: [&str; OFFBEAT_FEATURES] = [
 /// them (they were tracked on the off-beats), against 0 for leaving them,
 /// in the order of [`OFFBEAT_FEATURE_NAMES`].
 pub const OFFBEAT_WEIGHTS: [f64; OFFBEAT_FEATURES] = [
-    1.730406,  // share of beats the point after has the stronger bass onset
-    7.215436,  // share of beats the point after has the stronger onset
-    0.783210,  // bar model's best score, points between less beats
-    0.727097,  // bar kernel's best phase, points between less beats
-    -2.672126, // bias
+    3.872152,  // share of beats the point after has the stronger bass onset
+    3.923856,  // share of beats the point after has the stronger onset
+    0.808027,  // bar model's best score, points between less beats
+    0.600670,  // bar kernel's best phase, points between less beats
+    -2.406120, // bias
 ];
 
 /// How much the move must score (chosen by the training's

@@ -466,12 +466,16 @@ SOUNDFONT_OF["heldout26"] = MUSESCORE
 HELDOUT27 = library_and_styles(23000, 27, 1)
 SOUNDFONT_OF["heldout27"] = MUSESCORE
 
-# heldout28: defined at a session's start, before its change was chosen.
+# heldout28: defined at a session's start, before its change was chosen;
+# decided the twenty-first round (the beat chain's tightness, not kept by
+# its rule).
 HELDOUT28 = library_and_styles(24000, 28, 0)
 SOUNDFONT_OF["heldout28"] = MUSESCORE
 
 # heldout29: defined after heldout28 decided the twenty-first round, before
-# the next variant was built.
+# the next variant was built. That one (the twenty-second round) failed the
+# suite before it was scored; heldout29 then decided the twenty-third (the
+# tightness again, by a rule that counts the tempo: kept).
 HELDOUT29 = library_and_styles(25000, 29, 1)
 SOUNDFONT_OF["heldout29"] = MUSESCORE
 

@@ -310,13 +310,26 @@ const LOCAL_WINDOW_S: f64 = 8.0;
 /// the sixteenth round.
 const LOCAL_MULTIPLES: usize = 4;
 
+/// How much [`track_beats`] charges a spacing other than the local period:
+/// this times the squared log of their ratio, against an envelope of unit
+/// RMS. At Ellis's 100 a gap 5 % short cost 0.26, less than the peaks of a
+/// groove with a strong note on every sixteenth: a march at 139 BPM was
+/// tracked with its beats sliding through the bar (F 0.41). Chosen on the
+/// training songs (one machine's rendering; mean F, F ≥ 0.9, tempo right,
+/// downbeats right): 0.877 / 526 / 628 / 516 at 100, 0.878 / 529 / 628 /
+/// 519 at 200, 0.879 / 529 / 628 / 519 at 400, 0.876 / 524 / 622 / 515 at
+/// 800. Tighter, the chain cannot follow rubato: at 1600 the tempo is
+/// right on 82 of the 103 rubato songs (97 at 100 and at 400). Not kept by heldout28's rule (the tempo uncounted);
+/// kept by heldout29's: docs/results.md, section i, the twenty-first and
+/// twenty-third rounds.
+const BEAT_TIGHTNESS: f64 = 400.0;
+
 /// Beat frames by dynamic programming over the envelope (Ellis 2007): each
 /// frame's score is its onset plus the best predecessor's score less a
 /// penalty for a spacing other than the local period there (none if no
 /// chain is worth continuing).
 fn track_beats(env: &[f64], periods: &[f64]) -> Vec<usize> {
     let n = env.len();
-    let tightness = 100.0;
     let mut score = vec![f64::NEG_INFINITY; n];
     let mut back = vec![usize::MAX; n];
     for t in 0..n {
@@ -329,7 +342,7 @@ fn track_beats(env: &[f64], periods: &[f64]) -> Vec<usize> {
             if score[p] == f64::NEG_INFINITY {
                 continue;
             }
-            let penalty = tightness * (gap as f64 / period).ln().powi(2);
+            let penalty = BEAT_TIGHTNESS * (gap as f64 / period).ln().powi(2);
             let s = score[p] - penalty;
             if s > best {
                 best = s;

@@ -479,6 +479,11 @@ SOUNDFONT_OF["heldout28"] = MUSESCORE
 HELDOUT29 = library_and_styles(25000, 29, 1)
 SOUNDFONT_OF["heldout29"] = MUSESCORE
 
+# heldout30: defined after heldout29 decided the twenty-third round, before
+# the next change was chosen.
+HELDOUT30 = library_and_styles(26000, 30, 0)
+SOUNDFONT_OF["heldout30"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -319,8 +319,9 @@ const LOCAL_MULTIPLES: usize = 4;
 /// downbeats right): 0.877 / 526 / 628 / 516 at 100, 0.878 / 529 / 628 /
 /// 519 at 200, 0.879 / 529 / 628 / 519 at 400, 0.876 / 524 / 622 / 515 at
 /// 800. Tighter, the chain cannot follow rubato: at 1600 the tempo is
-/// right on 82 of the 103 rubato songs (97 at 100 and at 400). Not kept by heldout28's rule (the tempo uncounted);
-/// kept by heldout29's: docs/results.md, section i, the twenty-first and
+/// right on 82 of the 103 rubato songs (97 at 100 and at 400). Not kept
+/// by heldout28's rule (which did not count the tempo); kept by
+/// heldout29's: docs/results.md, section i, the twenty-first and
 /// twenty-third rounds.
 const BEAT_TIGHTNESS: f64 = 400.0;
 

@@ -194,21 +194,6 @@ def training_songs(per_style, fast_per_style=FAST_PER_STYLE, library_per_style=L
     return songs
 
 
-def rendered_songs(out, per_style, fast_per_style=FAST_PER_STYLE, library_per_style=LIBRARY_PER_STYLE):
-    """The training songs (`training_songs`), rendered into `out` where
-    they are not there yet; those with no music to render are left out."""
-    songs = training_songs(per_style, fast_per_style, library_per_style)
-    for groove, song, soundfont in songs:
-        if not os.path.exists(os.path.join(out, song[0] + ".json")):
-            try:
-                make_set.render(song, out, soundfont=soundfont)
-            except make_set.NoMusic as e:
-                print("skipped", e, flush=True)
-                continue
-            print("rendered", song[0], flush=True)
-    return [s for s in songs if os.path.exists(os.path.join(out, s[1][0] + ".json"))]
-
-
 def library_variants(path, groove):
     """The groove and its variants in its own library file (not the intros,
     endings and fills), the groove first."""
@@ -355,7 +340,7 @@ def collect(chorus, out, songs):
     """Each song's tracked beats, bar candidates and phase inputs, with
     its labels; songs whose beats allow no bar at F 0.8 are left out."""
     kept = []
-    for groove, meta, found, _ in analyzed(chorus, out, songs):
+    for groove, meta, found in analyzed(chorus, out, songs):
         f, length, phase = label(meta, found["beats"])
         if length is None or f < 0.8:
             continue
@@ -384,47 +369,25 @@ def level_label(meta, found):
 
 
 def analyzed(chorus, out, songs):
-    """(style, notated beats and bars, `chorus tempo --bar-features`, name)
-    for each song the binary finds beats in."""
+    """(style, notated beats and bars, `chorus tempo --bar-features`) for
+    each song the binary finds beats in."""
     for groove, song, _ in songs:
         wav = os.path.join(out, song[0] + ".wav")
         meta = json.load(open(os.path.join(out, song[0] + ".json")))
         run = subprocess.run([chorus, "tempo", wav, "--bar-features"], capture_output=True, text=True)
         if run.returncode == 0:
-            yield groove, meta, json.loads(run.stdout), song[0]
-
-
-# The level features the beat net gives (bar_model.rs's names), read from
-# train_beat_net.py's out-of-fold cues instead of the binary's.
-NET_CUES = ["beat net, alternate beats' contrast (size)", "beat net, points halfway over beats"]
-
-
-def net_cues(out):
-    """train_beat_net.py's cues per song (OUT_DIR/beat_net_cues.json):
-    each from a net fitted with the song's style left out."""
-    path = os.path.join(os.path.dirname(out), "beat_net_cues.json")
-    if not os.path.exists(path):
-        sys.exit("%s is missing: run scripts/beats/train_beat_net.py %s first" % (path, os.path.dirname(out)))
-    with open(path) as f:
-        return json.load(f)
+            yield groove, meta, json.loads(run.stdout)
 
 
 def collect_levels(chorus, out, songs):
     """Each song's level features and label (songs whose tracked beats no
-    level puts right, or too few to weigh, are left out). The beat net's
-    cues are the out-of-fold ones (`net_cues`): the binary's net heard
-    every training song."""
-    cues = net_cues(out)
-    at = [names_of("LEVEL_FEATURE_NAMES").index(n) for n in NET_CUES]
+    level puts right, or too few to weigh, are left out)."""
     kept = []
-    for groove, meta, found, name in analyzed(chorus, out, songs):
+    for groove, meta, found in analyzed(chorus, out, songs):
         right = level_label(meta, found["found"])
-        if right is None or found["level_features"] is None or name not in cues:
+        if right is None or found["level_features"] is None:
             continue
-        features = list(found["level_features"])
-        for i, v in zip(at, cues[name]):
-            features[i] = v
-        kept.append({"style": groove, "features": features, "right": right})
+        kept.append({"style": groove, "features": found["level_features"], "right": right})
     return kept
 
 
@@ -511,7 +474,7 @@ def collect_offbeats(chorus, out, songs):
     """Each song's off-beat features and label, at the level the binary
     chooses (songs labelled None, or too short to weigh, left out)."""
     kept = []
-    for groove, meta, found, _ in analyzed(chorus, out, songs):
+    for groove, meta, found in analyzed(chorus, out, songs):
         right = offbeat_label(meta, found)
         if right is None or found["offbeat_features"] is None:
             continue
@@ -693,7 +656,16 @@ def main():
     if a.only_level and a.only_offbeat:
         p.error("--only-level and --only-offbeat run one stage each: give one")
     out = os.path.join(a.out, "train")
-    songs = rendered_songs(out, a.songs_per_style, a.fast_per_style, a.library_per_style)
+    songs = training_songs(a.songs_per_style, a.fast_per_style, a.library_per_style)
+    for groove, song, soundfont in songs:
+        if not os.path.exists(os.path.join(out, song[0] + ".json")):
+            try:
+                make_set.render(song, out, soundfont=soundfont)
+            except make_set.NoMusic as e:
+                print("skipped", e, flush=True)
+                continue
+            print("rendered", song[0], flush=True)
+    songs = [s for s in songs if os.path.exists(os.path.join(out, s[1][0] + ".json"))]
     # Stage 0: the beats' level (the bars are read from the beats it gives).
     if a.only_offbeat:
         offbeat_w, offbeat_margin, offbeat_report = train_offbeat(collect_offbeats(a.chorus, out, songs))

@@ -228,11 +228,6 @@ pub struct TempoArgs {
     /// features (the training data of scripts/beats/train_bars.py).
     #[arg(long, conflicts_with = "live")]
     bar_features: bool,
-    /// Print what the beat net hears and says, as JSON: its inputs and
-    /// activation per net frame, and the beats as tracked (the training
-    /// data of scripts/beats/train_beat_net.py).
-    #[arg(long, conflicts_with_all = ["live", "bar_features"])]
-    beat_net: bool,
 }
 
 pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
@@ -271,11 +266,6 @@ pub fn tempo(a: TempoArgs) -> anyhow::Result<()> {
             a.file.display()
         )
     };
-    if a.beat_net {
-        let v = tempo::beat_net_view(&pcm.to_mono(), pcm.rate()).with_context(too_short)?;
-        outln!("{}", serde_json::to_string(&v)?);
-        return Ok(());
-    }
     if a.bar_features {
         let f = tempo::bar_features(&pcm.to_mono(), pcm.rate()).with_context(too_short)?;
         outln!("{}", serde_json::to_string(&f)?);

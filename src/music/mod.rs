@@ -6,8 +6,6 @@
 //!   tempo-free intro; every beat's time is known.
 //! * [`wav`]: 16-bit PCM WAV out, PCM or float WAV in.
 //! * [`bar_model`]: the learned choice of a bar's length in beats.
-//! * [`beat_net`]: a small learned model of how much a moment sounds like a
-//!   notated beat, one of the cues of the beats' level.
 //! * [`tempo`]: onset envelope, tempo by a comb over the envelope's
 //!   autocorrelation, beats by dynamic programming, and the MIREX beat
 //!   F-measure.
@@ -20,7 +18,6 @@
 //! * [`wave`]: a recording's outline for drawing under a time line (pure).
 
 pub mod bar_model;
-pub mod beat_net;
 pub mod grid;
 pub mod leader;
 pub mod live;

@@ -21,9 +21,6 @@ pub fn hop(sample_rate: u32) -> (usize, f64) {
 pub const BANDS: usize = 36;
 const LOWEST_HZ: f64 = 40.0;
 const HIGHEST_HZ: f64 = 8000.0;
-/// Groups of neighbouring bands whose flux [`Features::rises`] keeps.
-pub const RISE_GROUPS: usize = 12;
-const _: () = assert!(BANDS % RISE_GROUPS == 0);
 /// The kick and the bass: bands below this.
 const LOW_HZ: f64 = 200.0;
 /// Chroma from these frequencies (C2 to C7).
@@ -47,10 +44,6 @@ pub struct Features {
     pub low: Vec<f64>,
     /// Energy per pitch class (C, C♯, …, B).
     pub chroma: Vec<[f64; 12]>,
-    /// The new energy ([`Analyzer::rises`]) per group of
-    /// `BANDS / RISE_GROUPS` neighbouring bands, low to high, as it is
-    /// (not normalized): what the beat net hears.
-    pub rises: Vec<[f64; RISE_GROUPS]>,
 }
 
 /// One frame's analysis, shared by the whole-file features and the live
@@ -159,25 +152,23 @@ impl Analyzer {
         (bands, chroma)
     }
 
-    /// The new energy in each band from `before` to `now` (log-compressed
-    /// band powers), against the loudest neighbouring band a moment before:
-    /// a vibrato or a glide is not a new note.
-    pub fn rises(&self, now: &Bands, before: &Bands) -> Bands {
-        let mut rises = [0.0; BANDS];
-        for (b, rise) in rises.iter_mut().enumerate() {
+    /// The flux from `before` to `now` (log-compressed band powers): the
+    /// new energy over every band, and below 200 Hz. Against the loudest
+    /// neighbouring band a moment before: a vibrato or a glide is not a
+    /// new note.
+    pub fn flux(&self, now: &Bands, before: &Bands) -> (f64, f64) {
+        let (mut all, mut low) = (0.0, 0.0);
+        for b in 0..BANDS {
             let prev = before[b.saturating_sub(1)..(b + 2).min(BANDS)]
                 .iter()
                 .fold(f64::NEG_INFINITY, |m, v| m.max(*v));
-            *rise = (now[b] - prev).max(0.0);
+            let rise = (now[b] - prev).max(0.0);
+            all += rise;
+            if b < self.low_bands {
+                low += rise;
+            }
         }
-        rises
-    }
-
-    /// The flux from `before` to `now`: the [`Analyzer::rises`] summed over
-    /// every band, and below 200 Hz.
-    pub fn flux(&self, now: &Bands, before: &Bands) -> (f64, f64) {
-        let rises = self.rises(now, before);
-        (rises.iter().sum(), rises[..self.low_bands].iter().sum())
+        (all, low)
     }
 }
 
@@ -214,14 +205,8 @@ pub fn features(samples: &[f32], sample_rate: u32) -> Features {
     let lag = a.lag();
     let mut onset = vec![0.0; frames];
     let mut low = vec![0.0; frames];
-    let mut rises = vec![[0.0; RISE_GROUPS]; frames];
     for k in lag..frames {
-        let r = a.rises(&bands[k], &bands[k - lag]);
-        onset[k] = r.iter().sum();
-        low[k] = r[..a.low_bands].iter().sum();
-        for (group, bands) in rises[k].iter_mut().zip(r.chunks_exact(BANDS / RISE_GROUPS)) {
-            *group = bands.iter().sum();
-        }
+        (onset[k], low[k]) = a.flux(&bands[k], &bands[k - lag]);
     }
     Features {
         rate,
@@ -229,7 +214,6 @@ pub fn features(samples: &[f32], sample_rate: u32) -> Features {
         onset: normalized(&onset, rate),
         low: normalized(&low, rate),
         chroma,
-        rises,
     }
 }
 

@@ -16,7 +16,6 @@
 //! dynamic programming. The MIREX beat F-measure scores the result.
 
 use super::bar_model;
-use super::beat_net;
 use super::spectrum::{self, Features};
 
 /// The tempo search range, BPM.
@@ -651,14 +650,12 @@ fn stronger_phase(x: &[f64]) -> usize {
 /// quarters, for eight at a bar of eighths), how the alternate beats
 /// differ in each cue, tracked and `halved` (the cues of the halved
 /// beats), how bar-like the beats are at each level
-/// ([`level_likeness`]), what the beat net says of the beats
-/// ([`net_level_cues`]), and the tempo.
+/// ([`level_likeness`]), and the tempo.
 fn level_features(
     cues: &BeatCues,
     halved: &BeatCues,
     beat_s: f64,
     likeness: [(f64, f64); 3],
-    net: [f64; 2],
 ) -> [f64; bar_model::LEVEL_FEATURES] {
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
@@ -674,30 +671,9 @@ fn level_features(
         f[spans + 6 + 2 * k] = length;
         f[spans + 7 + 2 * k] = phase;
     }
-    f[spans + 12] = net[0];
-    f[spans + 13] = net[1];
-    f[spans + 14] = (beat_s / 0.5).log2();
-    f[spans + 15] = 1.0;
+    f[spans + 12] = (beat_s / 0.5).log2();
+    f[spans + 13] = 1.0;
     f
-}
-
-/// What the beat net's `scores` say of the beat `frames`' level: how much
-/// more beat-like one phase of every other beat is than the other (the
-/// size of the difference of their mean scores: eighths tracked, every
-/// other one a notated beat), and how beat-like the points halfway between
-/// them are against the beats (the difference of the means: half notes
-/// tracked, a notated beat between each two).
-fn net_level_cues(scores: &[f64], frames: &[usize]) -> [f64; 2] {
-    let mean = |v: &mut dyn Iterator<Item = f64>| {
-        let (sum, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-        sum / n.max(1) as f64
-    };
-    let at = |k: &usize| beat_net::at(scores, *k);
-    let even = mean(&mut frames.iter().step_by(2).map(at));
-    let odd = mean(&mut frames.iter().skip(1).step_by(2).map(at));
-    let beats = mean(&mut frames.iter().map(at));
-    let mids = mean(&mut midpoints(frames).iter().map(at));
-    [(even - odd).abs(), mids - beats]
 }
 
 /// How bar-like the tracked beats are kept (their cues `cues`), halved
@@ -751,9 +727,9 @@ fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64;
 const LEVEL_SPANS: (usize, usize) = (2, 8);
 
 // The spans, the three contrasts tracked and halved, the three levels'
-// bar likeness (two each), the beat net's two cues, the tempo and the
-// bias are the level's features, in that order.
-const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 2 + 2 == bar_model::LEVEL_FEATURES);
+// bar likeness (two each), the tempo and the bias are the level's
+// features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
 /// (by the three cues), or with a frame halfway between each two added.
@@ -980,8 +956,6 @@ struct Tracked {
     /// beats were moved.
     offbeat: Option<([f64; bar_model::OFFBEAT_FEATURES], bool)>,
     period: f64,
-    /// The beat net's scores ([`beat_net::scores`]).
-    net: Vec<f64>,
 }
 
 fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
@@ -1005,7 +979,6 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
     // Silence, or one onset: no beat to keep.
     (frames.len() >= 2).then(|| {
         Tracked {
-            net: beat_net::scores(&features),
             features,
             found: frames.clone(),
             leveled: frames.clone(),
@@ -1033,8 +1006,7 @@ impl Tracked {
             .map(|level| BeatCues::new(&self.features, &at_level(&cues, &self.found, level)));
         let beat_s = self.beat_s();
         let likeness = level_likeness(&cues, &halved, &doubled, beat_s);
-        let net = net_level_cues(&self.net, &self.found);
-        let features = level_features(&cues, &halved, beat_s, likeness, net);
+        let features = level_features(&cues, &halved, beat_s, likeness);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
@@ -1094,36 +1066,6 @@ pub fn bar_features(samples: &[f32], sample_rate: u32) -> Option<BarFeatures> {
         candidates: candidates(&cues, &cues.phase_cue(), t.beat_s()),
         phase_inputs: (0..cues.change.len()).map(|i| cues.phase_inputs(i)).collect(),
         kernel_inputs: cues.kernel_inputs(bar_model::KERNEL_LENGTH),
-    })
-}
-
-/// What the beat net hears in a recording and says of it (`chorus tempo
-/// --beat-net`, the training data of scripts/beats/train_beat_net.py).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct BeatNetView {
-    /// Feature frames per second.
-    pub frame_rate: f64,
-    /// The beat time of feature frame 0, s (frame k is a beat at
-    /// `k / frame_rate + frame0_s`).
-    pub frame0_s: f64,
-    /// The net's inputs per net frame ([`beat_net::inputs`]).
-    pub inputs: Vec<[f64; beat_net::GROUPS]>,
-    /// Its score per net frame ([`beat_net::scores`]).
-    pub scores: Vec<f64>,
-    /// The beats as tracked, before their level was chosen (feature
-    /// frames).
-    pub found: Vec<usize>,
-}
-
-/// What the beat net hears and says (see [`BeatNetView`]).
-pub fn beat_net_view(samples: &[f32], sample_rate: u32) -> Option<BeatNetView> {
-    let t = track(samples, sample_rate)?;
-    Some(BeatNetView {
-        frame_rate: t.features.rate,
-        frame0_s: t.features.offset_s - ONSET_LAG_S,
-        inputs: beat_net::inputs(&t.features.rises),
-        scores: t.net,
-        found: t.found,
     })
 }
 
@@ -1384,7 +1326,7 @@ mod tests {
             between: 0.0,
             novelty2: vec![0.0; 6],
         };
-        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)], [0.5, -0.25]);
+        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
         assert_eq!(
             (f[7], f[8], f[9]),
             (1.0, 2.0, 0.0),
@@ -1396,28 +1338,7 @@ mod tests {
             "the halved beats' alternate contrasts, in size"
         );
         assert_eq!(f[13..19], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
-        assert_eq!((f[19], f[20]), (0.5, -0.25), "the beat net's cues");
-        assert_eq!((f[21], f[22]), (-1.0, 1.0), "tempo, bias");
-    }
-
-    /// The beat net's cues: eighths tracked, where every other beat is
-    /// what the net hears as a beat, differ in size between the phases;
-    /// half notes tracked, with the net's beats between them, score the
-    /// points halfway as high as the beats; quarters tracked do neither.
-    #[test]
-    fn the_beat_nets_cues_read_the_alternate_beats_and_the_points_between() {
-        // A beat net that hears a beat on every tenth net frame (every 40
-        // feature frames).
-        let scores: Vec<f64> = (0..200).map(|j| if j % 10 == 0 { 6.0 } else { -4.0 }).collect();
-        let quarters: Vec<usize> = (0..19).map(|i| 40 * i).collect();
-        let eighths: Vec<usize> = (0..37).map(|i| 20 * i).collect();
-        let halves: Vec<usize> = (0..9).map(|i| 80 * i).collect();
-        let [q_alt, q_mid] = net_level_cues(&scores, &quarters);
-        let [e_alt, _] = net_level_cues(&scores, &eighths);
-        let [_, h_mid] = net_level_cues(&scores, &halves);
-        assert!(q_alt < 1e-9 && (q_mid + 10.0).abs() < 1e-9, "quarters: {q_alt} {q_mid}");
-        assert!((e_alt - 10.0).abs() < 1e-9, "eighths: {e_alt}");
-        assert!(h_mid.abs() < 1e-9, "the beats between half notes: {h_mid}");
+        assert_eq!((f[19], f[20]), (-1.0, 1.0), "tempo, bias");
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

@@ -14,7 +14,7 @@
 //! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
 //! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
 //! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
-//! TRAINED: level: 607 songs (keep 457, halve 91, double 59), right on 506 with 4 folds of styles left out (kept as tracked: 457), margin 0.0;
+//! TRAINED: level: 593 songs (keep 450, halve 88, double 55), right on 529 with 4 folds of styles left out (kept as tracked: 450), margin 0.0;
 //! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
@@ -199,14 +199,14 @@ fn dot(features: &[f64], weights: &[f64]) -> f64 {
 
 /// Features of the beats' level, weighed once per song before the bars
 /// (see `tempo::level_features`).
-pub const LEVEL_FEATURES: usize = 21;
+pub const LEVEL_FEATURES: usize = 24;
 
 /// What each level feature is: the harmony's periodicity (the harmonic
 /// change over each span of beats at the span's best phase), how every
 /// other tracked beat differs from the beats between in each cue (and
 /// every other beat of the halved beats), how bar-like the beats are at
 /// each level (the bar model's best score, the bar kernel's best phase),
-/// the tempo.
+/// how regularly the music repeats at half the tracked beat, the tempo.
 pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "harmonic change over 2 beats, best phase",
     "harmonic change over 3 beats, best phase",
@@ -227,6 +227,9 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
     "bar kernel's best phase, halved",
     "bar model's best score, doubled",
     "bar kernel's best phase, doubled",
+    "bass onset repeats at half the beat",
+    "onset repeats at half the beat",
+    "harmonic change repeats at half the beat",
     "log2(beat s / 0.5)",
     "bias",
 ];
@@ -235,53 +238,59 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    -0.212885, // harmonic change over 2 beats, best phase
-    -3.081213, // harmonic change over 3 beats, best phase
-    -1.036158, // harmonic change over 4 beats, best phase
-    -2.682773, // harmonic change over 5 beats, best phase
-    -1.836355, // harmonic change over 6 beats, best phase
-    -1.824478, // harmonic change over 7 beats, best phase
-    0.268048,  // harmonic change over 8 beats, best phase
-    1.075747,  // harmonic change, alternate beats' contrast (size)
-    -0.388123, // bass onset, alternate beats' contrast (size)
-    0.387849,  // onset, alternate beats' contrast (size)
-    -0.208140, // harmonic change, halved beats' alternate contrast (size)
-    -0.137725, // bass onset, halved beats' alternate contrast (size)
-    0.130867,  // onset, halved beats' alternate contrast (size)
-    -0.166753, // bar model's best score, kept
-    -0.225824, // bar kernel's best phase, kept
-    0.115982,  // bar model's best score, halved
-    0.051115,  // bar kernel's best phase, halved
-    0.087121,  // bar model's best score, doubled
-    -0.053984, // bar kernel's best phase, doubled
-    -1.462532, // log2(beat s / 0.5)
-    1.438419,  // bias
+    -0.446159, // harmonic change over 2 beats, best phase
+    -3.376418, // harmonic change over 3 beats, best phase
+    -0.949770, // harmonic change over 4 beats, best phase
+    -3.313197, // harmonic change over 5 beats, best phase
+    -1.802130, // harmonic change over 6 beats, best phase
+    -1.344591, // harmonic change over 7 beats, best phase
+    0.166271,  // harmonic change over 8 beats, best phase
+    1.145093,  // harmonic change, alternate beats' contrast (size)
+    -0.285215, // bass onset, alternate beats' contrast (size)
+    0.378139,  // onset, alternate beats' contrast (size)
+    -0.102713, // harmonic change, halved beats' alternate contrast (size)
+    -0.183974, // bass onset, halved beats' alternate contrast (size)
+    0.209377,  // onset, halved beats' alternate contrast (size)
+    -0.161988, // bar model's best score, kept
+    -0.214759, // bar kernel's best phase, kept
+    0.101313,  // bar model's best score, halved
+    0.049129,  // bar kernel's best phase, halved
+    -0.015046, // bar model's best score, doubled
+    -0.092279, // bar kernel's best phase, doubled
+    -1.368198, // bass onset repeats at half the beat
+    -2.140130, // onset repeats at half the beat
+    1.410886,  // harmonic change repeats at half the beat
+    -1.182231, // log2(beat s / 0.5)
+    2.337298,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    1.212292,  // harmonic change over 2 beats, best phase
-    0.028074,  // harmonic change over 3 beats, best phase
-    -0.632618, // harmonic change over 4 beats, best phase
-    2.435716,  // harmonic change over 5 beats, best phase
-    -0.070248, // harmonic change over 6 beats, best phase
-    0.188116,  // harmonic change over 7 beats, best phase
-    -0.183333, // harmonic change over 8 beats, best phase
-    1.247160,  // harmonic change, alternate beats' contrast (size)
-    -0.028334, // bass onset, alternate beats' contrast (size)
-    0.046074,  // onset, alternate beats' contrast (size)
-    -0.455121, // harmonic change, halved beats' alternate contrast (size)
-    -0.127914, // bass onset, halved beats' alternate contrast (size)
-    -0.153859, // onset, halved beats' alternate contrast (size)
-    -0.101710, // bar model's best score, kept
-    -0.015926, // bar kernel's best phase, kept
-    -0.071668, // bar model's best score, halved
-    0.075647,  // bar kernel's best phase, halved
-    -0.404586, // bar model's best score, doubled
-    0.406995,  // bar kernel's best phase, doubled
-    0.609686,  // log2(beat s / 0.5)
-    -1.505103, // bias
+    0.221435,  // harmonic change over 2 beats, best phase
+    0.628556,  // harmonic change over 3 beats, best phase
+    -0.492415, // harmonic change over 4 beats, best phase
+    2.637145,  // harmonic change over 5 beats, best phase
+    0.668230,  // harmonic change over 6 beats, best phase
+    0.332442,  // harmonic change over 7 beats, best phase
+    -0.103971, // harmonic change over 8 beats, best phase
+    0.907247,  // harmonic change, alternate beats' contrast (size)
+    0.089633,  // bass onset, alternate beats' contrast (size)
+    0.047256,  // onset, alternate beats' contrast (size)
+    -0.334941, // harmonic change, halved beats' alternate contrast (size)
+    -0.324777, // bass onset, halved beats' alternate contrast (size)
+    0.095061,  // onset, halved beats' alternate contrast (size)
+    -0.211185, // bar model's best score, kept
+    -0.041023, // bar kernel's best phase, kept
+    -0.021323, // bar model's best score, halved
+    0.064005,  // bar kernel's best phase, halved
+    -0.132684, // bar model's best score, doubled
+    0.366639,  // bar kernel's best phase, doubled
+    1.719374,  // bass onset repeats at half the beat
+    -0.225561, // onset repeats at half the beat
+    3.150688,  // harmonic change repeats at half the beat
+    0.693277,  // log2(beat s / 0.5)
+    -3.068409, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must

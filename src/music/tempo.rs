@@ -650,12 +650,14 @@ fn stronger_phase(x: &[f64]) -> usize {
 /// quarters, for eight at a bar of eighths), how the alternate beats
 /// differ in each cue, tracked and `halved` (the cues of the halved
 /// beats), how bar-like the beats are at each level
-/// ([`level_likeness`]), and the tempo.
+/// ([`level_likeness`]), how regularly the music repeats at half the
+/// tracked beat (`under`: [`under_the_beat`]), and the tempo.
 fn level_features(
     cues: &BeatCues,
     halved: &BeatCues,
     beat_s: f64,
     likeness: [(f64, f64); 3],
+    under: [f64; 3],
 ) -> [f64; bar_model::LEVEL_FEATURES] {
     let mut f = [0.0; bar_model::LEVEL_FEATURES];
     for (k, w) in (LEVEL_SPANS.0..=LEVEL_SPANS.1).enumerate() {
@@ -671,9 +673,76 @@ fn level_features(
         f[spans + 6 + 2 * k] = length;
         f[spans + 7 + 2 * k] = phase;
     }
-    f[spans + 12] = (beat_s / 0.5).log2();
-    f[spans + 13] = 1.0;
+    f[spans + 12..spans + 15].copy_from_slice(&under);
+    f[spans + 15] = (beat_s / 0.5).log2();
+    f[spans + 16] = 1.0;
     f
+}
+
+/// How regularly the music repeats at half the tracked beat: the
+/// autocorrelation ([`repeat_at`]) at half `period` (frames) of the bass
+/// onset, the onset and the harmonic change frame by frame
+/// ([`harmonic_change_frames`]). Under beats tracked at the notated level
+/// the eighths sound; under tracked eighths the sixteenths seldom do;
+/// under tracked half notes the quarters always do, and the chords move
+/// on them.
+fn under_the_beat(features: &Features, period: f64) -> [f64; 3] {
+    let half_width = (UNDER_SMOOTH_S * features.rate / 2.0).round() as usize;
+    let change = harmonic_change_frames(&features.chroma, half_width);
+    [&features.low, &features.onset, &change].map(|x| repeat_at(x, period / 2.0))
+}
+
+/// The span, s, over which [`harmonic_change_frames`] averages the chroma
+/// before comparing neighbouring frames.
+const UNDER_SMOOTH_S: f64 = 0.1;
+
+/// Each frame's harmonic change: one less the cosine between the chroma
+/// averaged over the `half_width` frames either side of it and of the
+/// frame before (0 at the first frame), each frame's chroma at unit length
+/// first so that a loud attack counts as much as the chord it sounds.
+fn harmonic_change_frames(chroma: &[[f64; 12]], half_width: usize) -> Vec<f64> {
+    let n = chroma.len();
+    let mut prefix = vec![[0.0f64; 12]; n + 1];
+    for (i, c) in chroma.iter().enumerate() {
+        let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for j in 0..12 {
+            prefix[i + 1][j] = prefix[i][j] + if norm > 0.0 { c[j] / norm } else { 0.0 };
+        }
+    }
+    let smooth = |k: usize| {
+        let (a, b) = (k.saturating_sub(half_width), (k + half_width + 1).min(n));
+        std::array::from_fn::<f64, 12, _>(|j| prefix[b][j] - prefix[a][j])
+    };
+    (0..n)
+        .map(|k| {
+            if k == 0 {
+                0.0
+            } else {
+                1.0 - cosine(&smooth(k - 1), &smooth(k))
+            }
+        })
+        .collect()
+}
+
+/// The autocorrelation of `x` at `lag` frames (linear between whole lags),
+/// its mean removed, over its value at lag 0: 1 for a signal that repeats
+/// exactly at `lag`, 0 for one that does not repeat there (or is flat, or
+/// too short).
+fn repeat_at(x: &[f64], lag: f64) -> f64 {
+    let n = x.len();
+    if lag < 0.0 || lag + 1.0 >= n as f64 {
+        return 0.0;
+    }
+    let mean = x.iter().sum::<f64>() / n as f64;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
+    if var <= 0.0 {
+        return 0.0;
+    }
+    let at_lag =
+        |l: usize| x[l..].iter().zip(x).map(|(a, b)| (a - mean) * (b - mean)).sum::<f64>() / (n - l) as f64 / var;
+    let i = lag.floor() as usize;
+    let f = lag - i as f64;
+    at_lag(i) * (1.0 - f) + at_lag(i + 1) * f
 }
 
 /// How bar-like the tracked beats are kept (their cues `cues`), halved
@@ -727,9 +796,9 @@ fn offbeat_features(features: &Features, frames: &[usize], beat_s: f64) -> [f64;
 const LEVEL_SPANS: (usize, usize) = (2, 8);
 
 // The spans, the three contrasts tracked and halved, the three levels'
-// bar likeness (two each), the tempo and the bias are the level's
-// features, in that order.
-const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 2 == bar_model::LEVEL_FEATURES);
+// bar likeness (two each), the three repeats under the beat, the tempo and
+// the bias are the level's features, in that order.
+const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 3 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
 /// (by the three cues), or with a frame halfway between each two added.
@@ -1006,7 +1075,8 @@ impl Tracked {
             .map(|level| BeatCues::new(&self.features, &at_level(&cues, &self.found, level)));
         let beat_s = self.beat_s();
         let likeness = level_likeness(&cues, &halved, &doubled, beat_s);
-        let features = level_features(&cues, &halved, beat_s, likeness);
+        let under = under_the_beat(&self.features, beat_s * self.features.rate);
+        let features = level_features(&cues, &halved, beat_s, likeness, under);
         let level = bar_model::level(&features);
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
@@ -1326,7 +1396,13 @@ mod tests {
             between: 0.0,
             novelty2: vec![0.0; 6],
         };
-        let f = level_features(&cues, &halved, 0.25, [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]);
+        let f = level_features(
+            &cues,
+            &halved,
+            0.25,
+            [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)],
+            [0.1, 0.2, 0.3],
+        );
         assert_eq!(
             (f[7], f[8], f[9]),
             (1.0, 2.0, 0.0),
@@ -1338,7 +1414,57 @@ mod tests {
             "the halved beats' alternate contrasts, in size"
         );
         assert_eq!(f[13..19], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "the levels' bar likeness");
-        assert_eq!((f[19], f[20]), (-1.0, 1.0), "tempo, bias");
+        assert_eq!(f[19..22], [0.1, 0.2, 0.3], "the repeats under the beat");
+        assert_eq!((f[22], f[23]), (-1.0, 1.0), "tempo, bias");
+    }
+
+    /// A click every 20 frames repeats at 20 and not at 10: beats tracked
+    /// at 20 have nothing halfway; a click every 10 repeats at both.
+    #[test]
+    fn repeats_are_read_at_a_lag_and_not_between() {
+        let clicks = |every: usize| -> Vec<f64> { (0..2000).map(|k| f64::from(u8::from(k % every == 0))).collect() };
+        let (beats, eighths) = (clicks(20), clicks(10));
+        assert!(repeat_at(&beats, 20.0) > 0.95, "{}", repeat_at(&beats, 20.0));
+        assert!(repeat_at(&beats, 10.0) < 0.0, "{}", repeat_at(&beats, 10.0));
+        assert!(repeat_at(&eighths, 10.0) > 0.95);
+        // Between whole lags: linear, so halfway to a peak is about half of it.
+        assert!((repeat_at(&beats, 19.5) - 0.5 * (repeat_at(&beats, 19.0) + repeat_at(&beats, 20.0))).abs() < 1e-12);
+        assert_eq!(repeat_at(&[1.0; 100], 10.0), 0.0, "a flat signal does not repeat");
+        assert_eq!(repeat_at(&beats[..15], 20.0), 0.0, "too short for the lag");
+    }
+
+    /// The harmonic change frame by frame: none while a chord holds (at any
+    /// loudness), a bump where it changes, widest where the smoothing
+    /// windows straddle the change.
+    #[test]
+    fn harmonic_change_frames_peak_at_the_chord_change() {
+        let mut c_major = [0.0; 12];
+        let mut f_major = [0.0; 12];
+        for p in [0, 4, 7] {
+            c_major[p] = 1.0;
+        }
+        for p in [5, 9, 0] {
+            f_major[p] = 1.0;
+        }
+        let loud_c = c_major.map(|v| 10.0 * v);
+        let chroma: Vec<[f64; 12]> = (0..200)
+            .map(|k| match k {
+                0..=49 => c_major,
+                50..=99 => loud_c,
+                _ => f_major,
+            })
+            .collect();
+        let change = harmonic_change_frames(&chroma, 5);
+        assert!(
+            change[..95].iter().all(|v| v.abs() < 1e-12),
+            "the chord held, louder: no change"
+        );
+        let top = (0..200).max_by(|&a, &b| change[a].total_cmp(&change[b])).unwrap_or(0);
+        assert!((95..=105).contains(&top), "the change peaks at frame {top}");
+        assert!(
+            change[110..].iter().all(|v| v.abs() < 1e-12),
+            "no change once both windows hold F"
+        );
     }
 
     /// Silence has no beat map (it used to give one beat at 120 BPM).

@@ -480,7 +480,9 @@ HELDOUT29 = library_and_styles(25000, 29, 1)
 SOUNDFONT_OF["heldout29"] = MUSESCORE
 
 # heldout30: defined after heldout29 decided the twenty-third round, before
-# the next change was chosen.
+# the next change was chosen; the twenty-fourth failed the suite before it
+# was scored, and it decided the twenty-fifth (the level hears what sounds
+# halfway through the beat: kept).
 HELDOUT30 = library_and_styles(26000, 30, 0)
 SOUNDFONT_OF["heldout30"] = MUSESCORE
 

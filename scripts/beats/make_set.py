@@ -486,6 +486,11 @@ SOUNDFONT_OF["heldout29"] = MUSESCORE
 HELDOUT30 = library_and_styles(26000, 30, 0)
 SOUNDFONT_OF["heldout30"] = MUSESCORE
 
+# heldout31: defined after heldout30 decided the twenty-fifth round, before
+# the next change was chosen.
+HELDOUT31 = library_and_styles(27000, 31, 1)
+SOUNDFONT_OF["heldout31"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

@@ -5,7 +5,8 @@
 //! spacing other than the local period penalized), the beats' level
 //! (kept, halved where eighths were tracked or doubled where half notes
 //! were, by a learned score over the harmony's periodicity, how alternate
-//! beats differ and the tempo: [`bar_model::level`]), their place (moved
+//! beats differ, what repeats halfway through the beat and the tempo:
+//! [`bar_model::level`]), their place (moved
 //! onto the points between them where they were tracked on the off-beats,
 //! by a learned score over the bass and the onsets between and how
 //! bar-like each grid is: [`bar_model::offbeat`]), and the bars (meter
@@ -730,7 +731,8 @@ fn harmonic_change_frames(chroma: &[[f64; 12]], half_width: usize) -> Vec<f64> {
 /// too short).
 fn repeat_at(x: &[f64], lag: f64) -> f64 {
     let n = x.len();
-    if lag < 0.0 || lag + 1.0 >= n as f64 {
+    // (A lag that is not a number is out of range too.)
+    if !(0.0..n as f64 - 1.0).contains(&lag) {
         return 0.0;
     }
     let mean = x.iter().sum::<f64>() / n as f64;
@@ -1431,6 +1433,7 @@ mod tests {
         assert!((repeat_at(&beats, 19.5) - 0.5 * (repeat_at(&beats, 19.0) + repeat_at(&beats, 20.0))).abs() < 1e-12);
         assert_eq!(repeat_at(&[1.0; 100], 10.0), 0.0, "a flat signal does not repeat");
         assert_eq!(repeat_at(&beats[..15], 20.0), 0.0, "too short for the lag");
+        assert_eq!(repeat_at(&beats, f64::NAN), 0.0, "no lag");
     }
 
     /// The harmonic change frame by frame: none while a chord holds (at any

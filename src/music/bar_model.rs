@@ -9,13 +9,13 @@
 //! [`OFFBEAT_WEIGHTS`], [`OFFBEAT_MARGIN`], [`PHASE_WEIGHTS`],
 //! [`KERNEL_WEIGHTS`], [`WEIGHTS`] and the lines below).
 //!
-//! TRAINED: 577 training songs (125 styles of dev, dev2 and the library grooves, 74 left out: no bar length reaches F 0.8),
-//! TRAINED: labels 2 beats: 24, 3 beats: 67, 4 beats: 483, 6 beats: 3;
-//! TRAINED: bar length right on 0.945 after fitting, 0.943 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.670 of bars with styles left out (the hand-set cue 0.620);
-//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.969 of 483 songs with styles left out (the per-beat cue 0.772);
+//! TRAINED: 528 training songs (120 styles of dev, dev2 and the library grooves, 123 left out: no bar length reaches F 0.8),
+//! TRAINED: labels 2 beats: 41, 3 beats: 64, 4 beats: 419, 6 beats: 4;
+//! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
+//! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
+//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
 //! TRAINED: level: 593 songs (keep 450, halve 88, double 55), right on 529 with 4 folds of styles left out (kept as tracked: 450), margin 0.0;
-//! TRAINED: off-beats: 568 songs (37 tracked on the off-beats), 19 moved rightly and 4 wrongly with 4 folds of styles left out, margin 3.5.
+//! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
 pub const FEATURES: usize = 27;
@@ -53,33 +53,33 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
 
 /// The learned weights, in the order of [`FEATURE_NAMES`].
 pub const WEIGHTS: [f64; FEATURES] = [
-    0.620535,  // harmonic change contrast
-    1.024815,  // bass onset contrast
-    0.552159,  // onset contrast
-    0.541291,  // half-bar share
-    -0.528498, // log2(bar s / 2)
-    -0.206775, // log2(bar s / 2)^2
-    -0.384371, // bar of 2
-    0.345611,  // bar of 3
-    1.579574,  // bar of 4
-    -0.501422, // bar of 5
-    -1.039392, // bar of 6
-    0.124155,  // log2(beat s / 0.5) at a bar of 2
-    0.081208,  // onset between beats (log ratio) at a bar of 2
-    0.371044,  // bars led by their harmonic change
-    0.397721,  // bars led by their bass onset
-    0.698922,  // harmonic change over half a bar, contrast
-    0.982442,  // harmonic change over half a bar, best phase's contrast
-    -0.249775, // bar of 2: alternate bars' harmonic change
-    0.104845,  // bar of 2: alternate bars' bass onset
-    0.082631,  // bar of 2: alternate bars' onset
-    0.408753,  // bar of 2: alternate bars' phase cue
-    0.185308,  // bar of 2: alternate bars' harmonic change over two beats
-    0.038275,  // bar of 3: alternate bars' harmonic change
-    0.350614,  // bar of 3: alternate bars' bass onset
-    -0.135505, // bar of 3: alternate bars' onset
-    -0.140510, // bar of 3: alternate bars' phase cue
-    -0.004843, // bar of 3: alternate bars' harmonic change over two beats
+    0.770778,  // harmonic change contrast
+    1.185346,  // bass onset contrast
+    0.403817,  // onset contrast
+    0.327595,  // half-bar share
+    -0.669619, // log2(bar s / 2)
+    -0.250964, // log2(bar s / 2)^2
+    -0.185686, // bar of 2
+    0.243546,  // bar of 3
+    1.457687,  // bar of 4
+    -0.503029, // bar of 5
+    -1.012519, // bar of 6
+    0.234959,  // log2(beat s / 0.5) at a bar of 2
+    0.248729,  // onset between beats (log ratio) at a bar of 2
+    0.458901,  // bars led by their harmonic change
+    0.457354,  // bars led by their bass onset
+    0.607435,  // harmonic change over half a bar, contrast
+    0.953489,  // harmonic change over half a bar, best phase's contrast
+    -0.376842, // bar of 2: alternate bars' harmonic change
+    0.125491,  // bar of 2: alternate bars' bass onset
+    0.241082,  // bar of 2: alternate bars' onset
+    0.271509,  // bar of 2: alternate bars' phase cue
+    0.211647,  // bar of 2: alternate bars' harmonic change over two beats
+    -0.059161, // bar of 3: alternate bars' harmonic change
+    0.379646,  // bar of 3: alternate bars' bass onset
+    -0.140217, // bar of 3: alternate bars' onset
+    -0.134182, // bar of 3: alternate bars' phase cue
+    0.003489,  // bar of 3: alternate bars' harmonic change over two beats
 ];
 
 /// Inputs of the phase cue per beat.
@@ -103,16 +103,16 @@ pub const PHASE_INPUT_NAMES: [&str; PHASE_INPUTS] = [
 /// The learned weights of the phase cue, in the order of
 /// [`PHASE_INPUT_NAMES`].
 pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
-    -0.202232, // harmonic change, beat before
-    -0.228363, // bass onset, beat before
-    0.160474,  // onset, beat before
-    0.339599,  // harmonic change
-    0.417990,  // bass onset
-    0.177884,  // onset
-    -0.180454, // harmonic change, beat after
-    -0.317018, // bass onset, beat after
-    -0.050469, // onset, beat after
-    0.444973,  // harmonic change over two beats
+    -0.192073, // harmonic change, beat before
+    -0.262736, // bass onset, beat before
+    0.165450,  // onset, beat before
+    0.339907,  // harmonic change
+    0.420247,  // bass onset
+    0.157771,  // onset
+    -0.197977, // harmonic change, beat after
+    -0.314094, // bass onset, beat after
+    -0.047909, // onset, beat after
+    0.435019,  // harmonic change over two beats
 ];
 
 /// The bar length whose phase has its own cue, a kernel over the whole
@@ -143,36 +143,36 @@ pub const KERNEL_INPUT_NAMES: [&str; KERNEL_INPUTS] = [
 /// [`KERNEL_INPUT_NAMES`]. Fitted as a choice among the bar's phases (a
 /// softmax over the mean kernel cue at each phase), not beat by beat.
 pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
-    6.032270,  // beat -2: harmonic change
-    -0.392052, // beat -2: bass onset
-    0.062819,  // beat -2: onset
-    -4.241887, // beat -2: harmonic change over two beats
-    3.596002,  // beat -2: harmonic change over a bar
-    8.946130,  // beat -1: harmonic change
-    -2.455130, // beat -1: bass onset
-    -6.301309, // beat -1: onset
-    13.847111, // beat -1: harmonic change over two beats
-    9.552790,  // beat -1: harmonic change over a bar
-    6.612844,  // beat: harmonic change
-    -2.009473, // beat: bass onset
-    -4.601509, // beat: onset
-    7.621998,  // beat: harmonic change over two beats
-    10.265883, // beat: harmonic change over a bar
-    4.591864,  // beat +1: harmonic change
-    -3.721965, // beat +1: bass onset
-    -5.097023, // beat +1: onset
-    6.551693,  // beat +1: harmonic change over two beats
-    11.014605, // beat +1: harmonic change over a bar
-    -0.501893, // beat +2: harmonic change
-    -2.845505, // beat +2: bass onset
-    -5.372287, // beat +2: onset
-    8.119801,  // beat +2: harmonic change over two beats
-    7.291621,  // beat +2: harmonic change over a bar
-    -4.145098, // beat +3: harmonic change
-    -0.933847, // beat +3: bass onset
-    1.390567,  // beat +3: onset
-    -7.460355, // beat +3: harmonic change over two beats
-    0.895465,  // beat +3: harmonic change over a bar
+    6.213250,  // beat -2: harmonic change
+    0.744279,  // beat -2: bass onset
+    0.425091,  // beat -2: onset
+    -3.867020, // beat -2: harmonic change over two beats
+    4.209049,  // beat -2: harmonic change over a bar
+    6.155229,  // beat -1: harmonic change
+    -1.771942, // beat -1: bass onset
+    -3.591097, // beat -1: onset
+    12.566165, // beat -1: harmonic change over two beats
+    8.446861,  // beat -1: harmonic change over a bar
+    6.524183,  // beat: harmonic change
+    -2.649023, // beat: bass onset
+    -5.667101, // beat: onset
+    7.369961,  // beat: harmonic change over two beats
+    11.008824, // beat: harmonic change over a bar
+    4.928534,  // beat +1: harmonic change
+    -4.554294, // beat +1: bass onset
+    -5.944718, // beat +1: onset
+    6.273352,  // beat +1: harmonic change over two beats
+    11.975734, // beat +1: harmonic change over a bar
+    -0.646894, // beat +2: harmonic change
+    -4.051291, // beat +2: bass onset
+    -7.129491, // beat +2: onset
+    7.960293,  // beat +2: harmonic change over two beats
+    7.460284,  // beat +2: harmonic change over a bar
+    -1.109692, // beat +3: harmonic change
+    -2.433158, // beat +3: bass onset
+    -2.251175, // beat +3: onset
+    -6.281425, // beat +3: harmonic change over two beats
+    3.061708,  // beat +3: harmonic change over a bar
 ];
 
 /// How much the kernel says that a bar of [`KERNEL_LENGTH`] starts at the
@@ -340,16 +340,16 @@ pub const OFFBEAT_FEATURE_NAMES: [&str; OFFBEAT_FEATURES] = [
 /// them (they were tracked on the off-beats), against 0 for leaving them,
 /// in the order of [`OFFBEAT_FEATURE_NAMES`].
 pub const OFFBEAT_WEIGHTS: [f64; OFFBEAT_FEATURES] = [
-    3.227666,  // share of beats the point after has the stronger bass onset
-    6.136223,  // share of beats the point after has the stronger onset
-    0.606811,  // bar model's best score, points between less beats
-    0.691184,  // bar kernel's best phase, points between less beats
-    -2.588645, // bias
+    3.872152,  // share of beats the point after has the stronger bass onset
+    3.923856,  // share of beats the point after has the stronger onset
+    0.808027,  // bar model's best score, points between less beats
+    0.600670,  // bar kernel's best phase, points between less beats
+    -2.406120, // bias
 ];
 
 /// How much the move must score (chosen by the training's
 /// cross-validation).
-pub const OFFBEAT_MARGIN: f64 = 3.5;
+pub const OFFBEAT_MARGIN: f64 = 3.0;
 
 /// Whether the beats were tracked on the off-beats: the move onto the
 /// points between them scores above [`OFFBEAT_MARGIN`].

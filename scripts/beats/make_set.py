@@ -487,7 +487,8 @@ HELDOUT30 = library_and_styles(26000, 30, 0)
 SOUNDFONT_OF["heldout30"] = MUSESCORE
 
 # heldout31: defined after heldout30 decided the twenty-fifth round, before
-# the next change was chosen.
+# the next change was chosen; the twenty-sixth failed the suite before it
+# was scored, so it is still fresh.
 HELDOUT31 = library_and_styles(27000, 31, 1)
 SOUNDFONT_OF["heldout31"] = MUSESCORE
 

@@ -736,15 +736,12 @@ fn repeat_at(x: &[f64], lag: f64) -> f64 {
         return 0.0;
     }
     let mean = x.iter().sum::<f64>() / n as f64;
-    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
-    if var <= 0.0 {
+    let centred: Vec<f64> = x.iter().map(|v| v - mean).collect();
+    let ac = autocorrelation(&centred, lag.ceil() as usize + 1);
+    if ac[0] <= 0.0 {
         return 0.0;
     }
-    let at_lag =
-        |l: usize| x[l..].iter().zip(x).map(|(a, b)| (a - mean) * (b - mean)).sum::<f64>() / (n - l) as f64 / var;
-    let i = lag.floor() as usize;
-    let f = lag - i as f64;
-    at_lag(i) * (1.0 - f) + at_lag(i + 1) * f
+    at(&ac, lag) / ac[0]
 }
 
 /// How bar-like the tracked beats are kept (their cues `cues`), halved

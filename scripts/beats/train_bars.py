@@ -4,7 +4,7 @@
 halfway on where they were tracked on the off-beats), where a song's bars start
 (the phase cue) and how many of those beats (2 to 6) they hold.
 
-    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write] [--only-level | --only-offbeat]
+    scripts/beats/train_bars.py OUT_DIR [--chorus BIN] [--songs-per-style K] [--library-per-style L] [--write] [--only-level | --only-offbeat | --only-bars]
 
 1. Generates the training songs into OUT_DIR/train: the styles of the dev
    sets (`dev`, `dev2` of make_set.py; never a held-out style), each
@@ -75,7 +75,9 @@ halfway on where they were tracked on the off-beats), where a song's bars start
 5. Stage 2, the length: a softmax over the five lengths (a linear score per
    length, L2-penalized). Both fits are gradient descent in pure Python,
    no dependency. Reports the accuracy with 4 folds of styles left out;
-   with --write, writes the weights and rebuilds.
+   with --write, writes the weights and rebuilds. With --only-bars
+   stages 1 to 2 alone run, at the level and the off-beat move the file
+   holds (their TRAINED lines kept).
 """
 
 import argparse
@@ -522,6 +524,15 @@ def write_report_line(line):
     write_model(text)
 
 
+def trained_line(head):
+    """The TRAINED line of src/music/bar_model.rs that starts with `head`,
+    without its prefix and its closing punctuation."""
+    for line in read_model().splitlines():
+        if line.startswith("//! TRAINED: " + head):
+            return line[len("//! TRAINED: ") :].rstrip(";.")
+    raise SystemExit("no TRAINED line starts with %r in %s" % (head, MODEL))
+
+
 def write_margin(margin, const="LEVEL_MARGIN"):
     """Rewrites `pub const CONST: f64` in src/music/bar_model.rs, atomically."""
     text = read_model()
@@ -652,9 +663,14 @@ def main():
     )
     p.add_argument("--only-level", action="store_true", help="run stage 0 (the level) alone, reading the bar model the file holds")
     p.add_argument("--only-offbeat", action="store_true", help="run stage 0b (the off-beats) alone, at the level the file holds")
+    p.add_argument(
+        "--only-bars",
+        action="store_true",
+        help="run stages 1, 1b and 2 (the phase cue, the bar kernel, the length) alone, at the level and the off-beat move the file holds",
+    )
     a = p.parse_args()
-    if a.only_level and a.only_offbeat:
-        p.error("--only-level and --only-offbeat run one stage each: give one")
+    if sum((a.only_level, a.only_offbeat, a.only_bars)) > 1:
+        p.error("--only-level, --only-offbeat and --only-bars run one stage each: give one")
     out = os.path.join(a.out, "train")
     songs = training_songs(a.songs_per_style, a.fast_per_style, a.library_per_style)
     for groove, song, soundfont in songs:
@@ -678,26 +694,31 @@ def main():
             write_report_line(offbeat_report + ".")
             build()
         return
-    halve_w, double_w, margin, level_report = train_level(collect_levels(a.chorus, out, songs))
-    print(level_report, flush=True)
-    if a.write:
-        write_weights("HALVE_WEIGHTS", halve_w, names_of("LEVEL_FEATURE_NAMES"))
-        write_weights("DOUBLE_WEIGHTS", double_w, names_of("LEVEL_FEATURE_NAMES"))
-        write_margin(margin)
-        build()
-    if a.only_level:
+    if a.only_bars:
+        # The level's and the off-beats' lines stay as the file has them.
+        level_report, offbeat_report = (trained_line("level:"), trained_line("off-beats:"))
+        halve_w, double_w, offbeat_w = [], [], []
+    else:
+        halve_w, double_w, margin, level_report = train_level(collect_levels(a.chorus, out, songs))
+        print(level_report, flush=True)
         if a.write:
-            write_report_line(level_report + ";")
-        return
-    # Stage 0b: the beats moved onto the off-beats (read at the level
-    # stage 0 gives, and by the bar model as it stands: how bar-like each
-    # grid is).
-    offbeat_w, offbeat_margin, offbeat_report = train_offbeat(collect_offbeats(a.chorus, out, songs))
-    print(offbeat_report, flush=True)
-    if a.write:
-        write_weights("OFFBEAT_WEIGHTS", offbeat_w, names_of("OFFBEAT_FEATURE_NAMES"))
-        write_margin(offbeat_margin, "OFFBEAT_MARGIN")
-        build()
+            write_weights("HALVE_WEIGHTS", halve_w, names_of("LEVEL_FEATURE_NAMES"))
+            write_weights("DOUBLE_WEIGHTS", double_w, names_of("LEVEL_FEATURE_NAMES"))
+            write_margin(margin)
+            build()
+        if a.only_level:
+            if a.write:
+                write_report_line(level_report + ";")
+            return
+        # Stage 0b: the beats moved onto the off-beats (read at the level
+        # stage 0 gives, and by the bar model as it stands: how bar-like
+        # each grid is).
+        offbeat_w, offbeat_margin, offbeat_report = train_offbeat(collect_offbeats(a.chorus, out, songs))
+        print(offbeat_report, flush=True)
+        if a.write:
+            write_weights("OFFBEAT_WEIGHTS", offbeat_w, names_of("OFFBEAT_FEATURE_NAMES"))
+            write_margin(offbeat_margin, "OFFBEAT_MARGIN")
+            build()
     # Stage 1: the phase cue (it picks each length's phase, which the
     # length's features are read at).
     data, skipped = collect(a.chorus, out, songs)

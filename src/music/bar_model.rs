@@ -9,12 +9,12 @@
 //! [`OFFBEAT_WEIGHTS`], [`OFFBEAT_MARGIN`], [`PHASE_WEIGHTS`],
 //! [`KERNEL_WEIGHTS`], [`WEIGHTS`] and the lines below).
 //!
-//! TRAINED: 528 training songs (120 styles of dev, dev2 and the library grooves, 123 left out: no bar length reaches F 0.8),
-//! TRAINED: labels 2 beats: 41, 3 beats: 64, 4 beats: 419, 6 beats: 4;
-//! TRAINED: bar length right on 0.903 after fitting, 0.894 with 4 folds of styles left out;
-//! TRAINED: phase cue: the bar's first beat leads 0.674 of bars with styles left out (the hand-set cue 0.627);
-//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.964 of 421 songs with styles left out (the per-beat cue 0.762);
-//! TRAINED: level: 593 songs (keep 450, halve 88, double 55), right on 529 with 4 folds of styles left out (kept as tracked: 450), margin 0.0;
+//! TRAINED: 577 training songs (125 styles of dev, dev2 and the library grooves, 74 left out: no bar length reaches F 0.8),
+//! TRAINED: labels 2 beats: 24, 3 beats: 67, 4 beats: 483, 6 beats: 3;
+//! TRAINED: bar length right on 0.945 after fitting, 0.943 with 4 folds of styles left out;
+//! TRAINED: phase cue: the bar's first beat leads 0.672 of bars with styles left out (the hand-set cue 0.623);
+//! TRAINED: bar kernel: the phase of a bar of 4 right on 0.971 of 482 songs with styles left out (the per-beat cue 0.774);
+//! TRAINED: level: 593 songs (keep 450, halve 88, double 55), right on 528 with 4 folds of styles left out (kept as tracked: 450), margin 0.0;
 //! TRAINED: off-beats: 495 songs (25 tracked on the off-beats), 13 moved rightly and 2 wrongly with 4 folds of styles left out, margin 3.0.
 
 /// Features per bar length.
@@ -53,33 +53,33 @@ pub const FEATURE_NAMES: [&str; FEATURES] = [
 
 /// The learned weights, in the order of [`FEATURE_NAMES`].
 pub const WEIGHTS: [f64; FEATURES] = [
-    0.770778,  // harmonic change contrast
-    1.185346,  // bass onset contrast
-    0.403817,  // onset contrast
-    0.327595,  // half-bar share
-    -0.669619, // log2(bar s / 2)
-    -0.250964, // log2(bar s / 2)^2
-    -0.185686, // bar of 2
-    0.243546,  // bar of 3
-    1.457687,  // bar of 4
-    -0.503029, // bar of 5
-    -1.012519, // bar of 6
-    0.234959,  // log2(beat s / 0.5) at a bar of 2
-    0.248729,  // onset between beats (log ratio) at a bar of 2
-    0.458901,  // bars led by their harmonic change
-    0.457354,  // bars led by their bass onset
-    0.607435,  // harmonic change over half a bar, contrast
-    0.953489,  // harmonic change over half a bar, best phase's contrast
-    -0.376842, // bar of 2: alternate bars' harmonic change
-    0.125491,  // bar of 2: alternate bars' bass onset
-    0.241082,  // bar of 2: alternate bars' onset
-    0.271509,  // bar of 2: alternate bars' phase cue
-    0.211647,  // bar of 2: alternate bars' harmonic change over two beats
-    -0.059161, // bar of 3: alternate bars' harmonic change
-    0.379646,  // bar of 3: alternate bars' bass onset
-    -0.140217, // bar of 3: alternate bars' onset
-    -0.134182, // bar of 3: alternate bars' phase cue
-    0.003489,  // bar of 3: alternate bars' harmonic change over two beats
+    0.620264,  // harmonic change contrast
+    1.020518,  // bass onset contrast
+    0.552750,  // onset contrast
+    0.543971,  // half-bar share
+    -0.528446, // log2(bar s / 2)
+    -0.207212, // log2(bar s / 2)^2
+    -0.385128, // bar of 2
+    0.348670,  // bar of 3
+    1.576138,  // bar of 4
+    -0.501046, // bar of 5
+    -1.038634, // bar of 6
+    0.124470,  // log2(beat s / 0.5) at a bar of 2
+    0.081627,  // onset between beats (log ratio) at a bar of 2
+    0.373725,  // bars led by their harmonic change
+    0.392795,  // bars led by their bass onset
+    0.701090,  // harmonic change over half a bar, contrast
+    0.979312,  // harmonic change over half a bar, best phase's contrast
+    -0.246068, // bar of 2: alternate bars' harmonic change
+    0.103181,  // bar of 2: alternate bars' bass onset
+    0.081620,  // bar of 2: alternate bars' onset
+    0.410115,  // bar of 2: alternate bars' phase cue
+    0.185162,  // bar of 2: alternate bars' harmonic change over two beats
+    0.040796,  // bar of 3: alternate bars' harmonic change
+    0.350192,  // bar of 3: alternate bars' bass onset
+    -0.134361, // bar of 3: alternate bars' onset
+    -0.146142, // bar of 3: alternate bars' phase cue
+    -0.004862, // bar of 3: alternate bars' harmonic change over two beats
 ];
 
 /// Inputs of the phase cue per beat.
@@ -103,16 +103,16 @@ pub const PHASE_INPUT_NAMES: [&str; PHASE_INPUTS] = [
 /// The learned weights of the phase cue, in the order of
 /// [`PHASE_INPUT_NAMES`].
 pub const PHASE_WEIGHTS: [f64; PHASE_INPUTS] = [
-    -0.192073, // harmonic change, beat before
-    -0.262736, // bass onset, beat before
-    0.165450,  // onset, beat before
-    0.339907,  // harmonic change
-    0.420247,  // bass onset
-    0.157771,  // onset
-    -0.197977, // harmonic change, beat after
-    -0.314094, // bass onset, beat after
-    -0.047909, // onset, beat after
-    0.435019,  // harmonic change over two beats
+    -0.201313, // harmonic change, beat before
+    -0.224692, // bass onset, beat before
+    0.154753,  // onset, beat before
+    0.339241,  // harmonic change
+    0.420933,  // bass onset
+    0.176474,  // onset
+    -0.179751, // harmonic change, beat after
+    -0.321854, // bass onset, beat after
+    -0.048241, // onset, beat after
+    0.445040,  // harmonic change over two beats
 ];
 
 /// The bar length whose phase has its own cue, a kernel over the whole
@@ -143,36 +143,36 @@ pub const KERNEL_INPUT_NAMES: [&str; KERNEL_INPUTS] = [
 /// [`KERNEL_INPUT_NAMES`]. Fitted as a choice among the bar's phases (a
 /// softmax over the mean kernel cue at each phase), not beat by beat.
 pub const KERNEL_WEIGHTS: [f64; KERNEL_OFFSETS.len() * KERNEL_INPUTS] = [
-    6.213250,  // beat -2: harmonic change
-    0.744279,  // beat -2: bass onset
-    0.425091,  // beat -2: onset
-    -3.867020, // beat -2: harmonic change over two beats
-    4.209049,  // beat -2: harmonic change over a bar
-    6.155229,  // beat -1: harmonic change
-    -1.771942, // beat -1: bass onset
-    -3.591097, // beat -1: onset
-    12.566165, // beat -1: harmonic change over two beats
-    8.446861,  // beat -1: harmonic change over a bar
-    6.524183,  // beat: harmonic change
-    -2.649023, // beat: bass onset
-    -5.667101, // beat: onset
-    7.369961,  // beat: harmonic change over two beats
-    11.008824, // beat: harmonic change over a bar
-    4.928534,  // beat +1: harmonic change
-    -4.554294, // beat +1: bass onset
-    -5.944718, // beat +1: onset
-    6.273352,  // beat +1: harmonic change over two beats
-    11.975734, // beat +1: harmonic change over a bar
-    -0.646894, // beat +2: harmonic change
-    -4.051291, // beat +2: bass onset
-    -7.129491, // beat +2: onset
-    7.960293,  // beat +2: harmonic change over two beats
-    7.460284,  // beat +2: harmonic change over a bar
-    -1.109692, // beat +3: harmonic change
-    -2.433158, // beat +3: bass onset
-    -2.251175, // beat +3: onset
-    -6.281425, // beat +3: harmonic change over two beats
-    3.061708,  // beat +3: harmonic change over a bar
+    6.048789,  // beat -2: harmonic change
+    -0.393824, // beat -2: bass onset
+    0.090866,  // beat -2: onset
+    -4.237567, // beat -2: harmonic change over two beats
+    3.603903,  // beat -2: harmonic change over a bar
+    8.889018,  // beat -1: harmonic change
+    -2.489742, // beat -1: bass onset
+    -6.321808, // beat -1: onset
+    13.850534, // beat -1: harmonic change over two beats
+    9.612549,  // beat -1: harmonic change over a bar
+    6.622663,  // beat: harmonic change
+    -2.003710, // beat: bass onset
+    -4.624511, // beat: onset
+    7.625582,  // beat: harmonic change over two beats
+    10.276289, // beat: harmonic change over a bar
+    4.597716,  // beat +1: harmonic change
+    -3.749871, // beat +1: bass onset
+    -5.087539, // beat +1: onset
+    6.565118,  // beat +1: harmonic change over two beats
+    11.016386, // beat +1: harmonic change over a bar
+    -0.507557, // beat +2: harmonic change
+    -2.864523, // beat +2: bass onset
+    -5.392386, // beat +2: onset
+    8.119818,  // beat +2: harmonic change over two beats
+    7.287735,  // beat +2: harmonic change over a bar
+    -4.075982, // beat +3: harmonic change
+    -0.904490, // beat +3: bass onset
+    1.394993,  // beat +3: onset
+    -7.465450, // beat +3: harmonic change over two beats
+    0.849863,  // beat +3: harmonic change over a bar
 ];
 
 /// How much the kernel says that a bar of [`KERNEL_LENGTH`] starts at the
@@ -238,59 +238,59 @@ pub const LEVEL_FEATURE_NAMES: [&str; LEVEL_FEATURES] = [
 /// tracked: every other one is the beat), against 0 for keeping them, in
 /// the order of [`LEVEL_FEATURE_NAMES`].
 pub const HALVE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    -0.446159, // harmonic change over 2 beats, best phase
-    -3.376418, // harmonic change over 3 beats, best phase
-    -0.949770, // harmonic change over 4 beats, best phase
-    -3.313197, // harmonic change over 5 beats, best phase
-    -1.802130, // harmonic change over 6 beats, best phase
-    -1.344591, // harmonic change over 7 beats, best phase
-    0.166271,  // harmonic change over 8 beats, best phase
-    1.145093,  // harmonic change, alternate beats' contrast (size)
-    -0.285215, // bass onset, alternate beats' contrast (size)
-    0.378139,  // onset, alternate beats' contrast (size)
-    -0.102713, // harmonic change, halved beats' alternate contrast (size)
-    -0.183974, // bass onset, halved beats' alternate contrast (size)
-    0.209377,  // onset, halved beats' alternate contrast (size)
-    -0.161988, // bar model's best score, kept
-    -0.214759, // bar kernel's best phase, kept
-    0.101313,  // bar model's best score, halved
-    0.049129,  // bar kernel's best phase, halved
-    -0.015046, // bar model's best score, doubled
-    -0.092279, // bar kernel's best phase, doubled
-    -1.368198, // bass onset repeats at half the beat
-    -2.140130, // onset repeats at half the beat
-    1.410886,  // harmonic change repeats at half the beat
-    -1.182231, // log2(beat s / 0.5)
-    2.337298,  // bias
+    -0.463918, // harmonic change over 2 beats, best phase
+    -3.466202, // harmonic change over 3 beats, best phase
+    -0.936097, // harmonic change over 4 beats, best phase
+    -3.352461, // harmonic change over 5 beats, best phase
+    -1.820307, // harmonic change over 6 beats, best phase
+    -1.396614, // harmonic change over 7 beats, best phase
+    0.134899,  // harmonic change over 8 beats, best phase
+    1.099584,  // harmonic change, alternate beats' contrast (size)
+    -0.348231, // bass onset, alternate beats' contrast (size)
+    0.388354,  // onset, alternate beats' contrast (size)
+    -0.086415, // harmonic change, halved beats' alternate contrast (size)
+    -0.193277, // bass onset, halved beats' alternate contrast (size)
+    0.197178,  // onset, halved beats' alternate contrast (size)
+    -0.138954, // bar model's best score, kept
+    -0.204664, // bar kernel's best phase, kept
+    0.087498,  // bar model's best score, halved
+    0.059592,  // bar kernel's best phase, halved
+    -0.030490, // bar model's best score, doubled
+    -0.048148, // bar kernel's best phase, doubled
+    -1.430476, // bass onset repeats at half the beat
+    -2.214104, // onset repeats at half the beat
+    1.475079,  // harmonic change repeats at half the beat
+    -1.247433, // log2(beat s / 0.5)
+    2.181719,  // bias
 ];
 
 /// The learned score of doubling them (their half notes were tracked: a
 /// beat falls halfway between each two), against 0 for keeping them.
 pub const DOUBLE_WEIGHTS: [f64; LEVEL_FEATURES] = [
-    0.221435,  // harmonic change over 2 beats, best phase
-    0.628556,  // harmonic change over 3 beats, best phase
-    -0.492415, // harmonic change over 4 beats, best phase
-    2.637145,  // harmonic change over 5 beats, best phase
-    0.668230,  // harmonic change over 6 beats, best phase
-    0.332442,  // harmonic change over 7 beats, best phase
-    -0.103971, // harmonic change over 8 beats, best phase
-    0.907247,  // harmonic change, alternate beats' contrast (size)
-    0.089633,  // bass onset, alternate beats' contrast (size)
-    0.047256,  // onset, alternate beats' contrast (size)
-    -0.334941, // harmonic change, halved beats' alternate contrast (size)
-    -0.324777, // bass onset, halved beats' alternate contrast (size)
-    0.095061,  // onset, halved beats' alternate contrast (size)
-    -0.211185, // bar model's best score, kept
-    -0.041023, // bar kernel's best phase, kept
-    -0.021323, // bar model's best score, halved
-    0.064005,  // bar kernel's best phase, halved
-    -0.132684, // bar model's best score, doubled
-    0.366639,  // bar kernel's best phase, doubled
-    1.719374,  // bass onset repeats at half the beat
-    -0.225561, // onset repeats at half the beat
-    3.150688,  // harmonic change repeats at half the beat
-    0.693277,  // log2(beat s / 0.5)
-    -3.068409, // bias
+    0.179622,  // harmonic change over 2 beats, best phase
+    0.634589,  // harmonic change over 3 beats, best phase
+    -0.495613, // harmonic change over 4 beats, best phase
+    2.691475,  // harmonic change over 5 beats, best phase
+    0.629475,  // harmonic change over 6 beats, best phase
+    0.431852,  // harmonic change over 7 beats, best phase
+    -0.073505, // harmonic change over 8 beats, best phase
+    0.918483,  // harmonic change, alternate beats' contrast (size)
+    0.029289,  // bass onset, alternate beats' contrast (size)
+    0.060580,  // onset, alternate beats' contrast (size)
+    -0.358345, // harmonic change, halved beats' alternate contrast (size)
+    -0.354402, // bass onset, halved beats' alternate contrast (size)
+    0.106829,  // onset, halved beats' alternate contrast (size)
+    -0.187598, // bar model's best score, kept
+    -0.033684, // bar kernel's best phase, kept
+    -0.047401, // bar model's best score, halved
+    0.055862,  // bar kernel's best phase, halved
+    -0.149480, // bar model's best score, doubled
+    0.343389,  // bar kernel's best phase, doubled
+    1.733089,  // bass onset repeats at half the beat
+    -0.226488, // onset repeats at half the beat
+    3.174349,  // harmonic change repeats at half the beat
+    0.781162,  // log2(beat s / 0.5)
+    -2.857631, // bias
 ];
 
 /// How much more than keeping the tracked beats a change of level must

@@ -488,9 +488,15 @@ SOUNDFONT_OF["heldout30"] = MUSESCORE
 
 # heldout31: defined after heldout30 decided the twenty-fifth round, before
 # the next change was chosen; the twenty-sixth failed the suite before it
-# was scored, so it is still fresh.
+# was scored, and it decided the twenty-seventh (the bar stages refitted,
+# then the level: kept).
 HELDOUT31 = library_and_styles(27000, 31, 1)
 SOUNDFONT_OF["heldout31"] = MUSESCORE
+
+# heldout32: defined after heldout31 decided the twenty-seventh round,
+# before the next change was chosen.
+HELDOUT32 = library_and_styles(28000, 32, 0)
+SOUNDFONT_OF["heldout32"] = MUSESCORE
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 

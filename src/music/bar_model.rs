@@ -307,6 +307,10 @@ pub enum Level {
     Halve,
     /// The tracked beats and the points halfway between them.
     Double,
+    /// Every third tracked beat: a halving of beats whose onsets group in
+    /// threes (the triplets of a 12/8 feel tracked). [`level`] never
+    /// gives it; `tempo` turns a halving into it.
+    Third,
 }
 
 /// The level scored highest, keeping the tracked beats unless a change

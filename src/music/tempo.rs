@@ -800,7 +800,8 @@ const LEVEL_SPANS: (usize, usize) = (2, 8);
 const _: () = assert!(LEVEL_SPANS.1 - LEVEL_SPANS.0 + 1 + 6 + 6 + 3 + 2 == bar_model::LEVEL_FEATURES);
 
 /// The beat frames at `level`: every other one from the stronger phase
-/// (by the three cues), or with a frame halfway between each two added.
+/// (by the three cues), every third from the phase of the strongest onsets,
+/// or with a frame halfway between each two added.
 fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<usize> {
     match level {
         bar_model::Level::Keep => frames.to_vec(),
@@ -810,6 +811,12 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
             .step_by(2)
             .copied()
             .collect(),
+        bar_model::Level::Third => {
+            let phase = (0..3)
+                .max_by(|a, b| contrast(&cues.onset, 3, *a).total_cmp(&contrast(&cues.onset, 3, *b)))
+                .unwrap_or(0);
+            frames.iter().skip(phase).step_by(3).copied().collect()
+        }
         bar_model::Level::Double => {
             let mut out = Vec::with_capacity(frames.len() * 2);
             for (&beat, mid) in frames.iter().zip(midpoints(frames)) {
@@ -821,6 +828,31 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
         }
     }
 }
+
+/// Whether the onsets at the beats `cues` were read at group in threes
+/// rather than twos: the onset's contrast ([`contrast`], z-scored) at its
+/// best phase of three beats exceeds its contrast at its best phase of two
+/// by more than [`THIRDS_MARGIN`]. A 12/8 ballad tracked on its triplet
+/// eighths accents every third of them, where a halving's every other one
+/// crosses the beat.
+fn groups_in_threes(cues: &BeatCues) -> bool {
+    let best = |length: usize| {
+        (0..length)
+            .map(|phase| contrast(&cues.onset, length, phase))
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    best(3) - best(2) > THIRDS_MARGIN
+}
+
+/// How much more the onset must stand out every third beat than every
+/// other for a halving to keep every third beat ([`groups_in_threes`]).
+/// Looked at before it was built (the binary's cues at the tracked beats;
+/// docs/results.md, section i, the twenty-eighth round): among the 178
+/// songs of the training and the steered sets heldout25 to heldout31 that
+/// the level halves and that are not tracked on triplets, the difference
+/// is at most 0.31 (0.26 on the training songs); Ballad128 tracked on its
+/// triplets, 1.21 to 1.40 on three sets.
+const THIRDS_MARGIN: f64 = 0.5;
 
 /// One bar length considered: its best phase (by the phase cue) and what
 /// [`bar_model`] weighs (see [`bar_model::FEATURES`]).
@@ -995,7 +1027,8 @@ pub struct BarFeatures {
     /// What the level was chosen by (see
     /// [`bar_model::LEVEL_FEATURE_NAMES`]; none for too few beats).
     pub level_features: Option<[f64; bar_model::LEVEL_FEATURES]>,
-    /// The level chosen: `leveled` are `found` kept, halved or doubled.
+    /// The level chosen: `leveled` are `found` kept, halved, doubled or
+    /// every third of them.
     pub level: bar_model::Level,
     /// The beats at that level, s.
     pub leveled: Vec<f64>,
@@ -1064,7 +1097,9 @@ fn track(samples: &[f32], sample_rate: u32) -> Option<Tracked> {
 const LEVEL_MIN_BEATS: usize = 8;
 
 impl Tracked {
-    /// The beats at the level [`bar_model::level`] chooses for them.
+    /// The beats at the level [`bar_model::level`] chooses for them (a
+    /// halving of beats whose onsets group in threes keeps every third:
+    /// [`groups_in_threes`]).
     fn leveled(mut self) -> Self {
         if self.found.len() < LEVEL_MIN_BEATS {
             return self;
@@ -1076,7 +1111,10 @@ impl Tracked {
         let likeness = level_likeness(&cues, &halved, &doubled, beat_s);
         let under = under_the_beat(&self.features, beat_s * self.features.rate);
         let features = level_features(&cues, &halved, beat_s, likeness, under);
-        let level = bar_model::level(&features);
+        let level = match bar_model::level(&features) {
+            bar_model::Level::Halve if groups_in_threes(&cues) => bar_model::Level::Third,
+            level => level,
+        };
         self.frames = at_level(&cues, &self.found, level);
         self.leveled = self.frames.clone();
         self.level = Some((features, level));
@@ -1385,6 +1423,24 @@ mod tests {
             [10, 20, 30, 40, 50]
         );
         assert_eq!(at_level(&cues, &frames, bar_model::Level::Keep), frames);
+        // Every third beat from the phase of the strongest onsets.
+        let accents = |length: usize, on: usize| BeatCues {
+            change: vec![0.0; n],
+            bass: vec![0.0; n],
+            onset: (0..n).map(|i| if i % length == on { 2.0 } else { -1.0 }).collect(),
+            chroma: vec![[0.0; 12]; n],
+            between: 0.0,
+            novelty2: vec![0.0; n],
+        };
+        assert_eq!(
+            at_level(&accents(3, 2), &frames, bar_model::Level::Third),
+            [50, 110, 170, 230]
+        );
+        // Onsets accented every third beat group in threes; every other
+        // beat, or every fourth (which a bar of two also reads), in twos.
+        assert!(groups_in_threes(&accents(3, 2)));
+        assert!(!groups_in_threes(&accents(2, 1)));
+        assert!(!groups_in_threes(&accents(4, 0)));
         // Halved, the kept beats alternate in the bass and not in the
         // harmonic change.
         let halved = BeatCues {

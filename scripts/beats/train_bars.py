@@ -41,10 +41,12 @@ halfway on where they were tracked on the off-beats), where a song's bars start
    include how bar-like the beats are kept, halved and doubled, read by
    the bar model as the file holds it; with --only-level this stage alone
    runs (its TRAINED line rewritten), so that the level is fitted reading
-   the bar model it will run with. The shipped level weights are that run
-   with the level's 24 features, on the training songs as this machine
-   rendered them (docs/results.md, section i, the twenty-fifth round; the
-   renderings of two machines differ a little, and so would the weights).
+   the bar model it will run with. The shipped weights are, from those of
+   the twenty-fifth round (this stage alone, the level's 24 features),
+   a run of --only-bars and then of --only-level, on the training songs
+   as this machine rendered them (docs/results.md, section i, the
+   twenty-seventh round; the renderings of two machines differ a little,
+   and so would the weights).
    Stage 0b, the off-beats: each song whose beats at that level miss the
    notated ones (F under 0.5) while the points halfway between them hit
    them (F 0.8) is labelled "move", each song whose beats hit them

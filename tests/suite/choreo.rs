@@ -304,18 +304,16 @@ fn files_round_trip_exactly_and_saves_are_atomic() {
     assert_eq!(back, c, "every value, tangent and flag survives");
     assert_eq!(choreo::to_ron(&back).expect("ron"), text, "and writes the same text");
 
-    let dir = std::env::temp_dir().join(format!("chorus-choreo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = super::scratch::Scratch::new("choreo");
     let file = dir.join("dance.ron");
     choreo::save(&c, &file).expect("save");
     assert_eq!(choreo::load(&file).expect("load"), c);
-    let names: Vec<_> = std::fs::read_dir(&dir)
+    let names: Vec<_> = std::fs::read_dir(dir.path())
         .expect("dir")
         .flatten()
         .map(|e| e.file_name())
         .collect();
     assert_eq!(names.len(), 1, "no temporary file left: {names:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -407,8 +405,7 @@ fn check_sample_import_and_export_commands() {
     let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("choreographies/demo.ron");
     let ok = chorus().arg("check").arg(&demo).output().expect("run");
     assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stdout));
-    let dir = std::env::temp_dir().join(format!("chorus-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = super::scratch::Scratch::new("cli");
     let out = dir.join("vangelis.ron");
     let imp = chorus()
         .arg("import")
@@ -458,7 +455,6 @@ fn check_sample_import_and_export_commands() {
     assert!(std::fs::read_to_string(&py)
         .expect("py")
         .contains("names.append(\"HeadYaw\")"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Input decides how deep the Python importer's lists nest: 200 000 `[`
@@ -513,8 +509,7 @@ fn a_closed_pipe_and_an_os_error_are_said_plainly() {
 /// joint's limits stops it before it connects or moves, naming the errors.
 #[test]
 fn the_agent_refuses_a_dance_that_does_not_validate() {
-    let dir = std::env::temp_dir().join(format!("chorus-broken-dance-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = super::scratch::Scratch::new("broken-dance");
     let path = dir.join("broken.ron");
     std::fs::write(
         &path,
@@ -543,7 +538,6 @@ fn the_agent_refuses_a_dance_that_does_not_validate() {
         .err()
         .expect("a broken dance made a Dancer");
     assert!(e.to_string().contains("HeadYaw"), "{e}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A value that is not a finite number (XAR `value="nan"`, Python `1e999`,
@@ -772,8 +766,7 @@ fn a_xar_nested_deep_does_not_overflow() {
 /// command the robot is sent stays within the motor's speed.
 #[test]
 fn the_agent_holds_each_command_to_the_motor_s_speed() {
-    let dir = std::env::temp_dir().join(format!("chorus-fast-dance-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = super::scratch::Scratch::new("fast-dance");
     let path = dir.join("fast.ron");
     std::fs::write(
         &path,
@@ -835,5 +828,4 @@ fn the_agent_holds_each_command_to_the_motor_s_speed() {
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| (a.min(r.1), b.max(r.1)));
     assert!(lo < -1.9 && hi > 1.9, "{lo}..{hi}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -452,8 +452,7 @@ fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
     assert!(Path::new(LIBFAKETIME).exists(), "{LIBFAKETIME} is missing");
     let _one = procs::one_timing_test();
     let (_server, addr) = server();
-    let dir = std::env::temp_dir().join(format!("chorus-clocks-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = super::scratch::Scratch::new("clocks");
     for (extra, expected_s) in [(None, 0.0), (Some("--no-clock-sync"), 2.0)] {
         let trace = dir.join("r.csv");
         let mut c = bin();
@@ -477,7 +476,6 @@ fn a_robot_stamps_the_server_s_time_unless_told_not_to() {
             "{extra:?}: its trace is {ahead:+.3} s off the true clock, expected {expected_s:+.1} s"
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The music's leader on a machine whose clock is 1.5 s ahead of the
@@ -552,8 +550,7 @@ fn robots_follow_a_music_leader_whose_clock_is_seconds_off() {
 #[test]
 fn robots_follow_a_band_heard_live() {
     let _one = procs::one_timing_test();
-    let dir = std::env::temp_dir().join(format!("chorus-live-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = super::scratch::Scratch::new("live");
     let rate = 22_050u32;
     let seconds = 16.0;
     let mut clicks = vec![0.0f32; (seconds * f64::from(rate)) as usize];
@@ -623,5 +620,4 @@ fn robots_follow_a_band_heard_live() {
             "a robot is {g:+.2} ms off the live leader: {gaps_ms:.2?}"
         );
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -39,11 +39,8 @@ fn robot(addr: &str, name: &str, trace: &Path, extra: &[&str]) -> Proc {
     Proc(child)
 }
 
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("chorus-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
+fn temp_dir(test: &str) -> super::scratch::Scratch {
+    super::scratch::Scratch::new(test)
 }
 
 fn traces(paths: &[PathBuf]) -> Vec<Vec<TraceRow>> {

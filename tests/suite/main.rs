@@ -11,6 +11,7 @@ mod music;
 mod nao;
 mod procs;
 mod protocol_doc;
+mod scratch;
 #[cfg(feature = "studio")]
 mod shaders;
 mod show;

@@ -37,12 +37,6 @@ fn python() -> String {
     "python3".into()
 }
 
-pub(crate) fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("chorus-nao-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d.join(name)
-}
-
 /// A virtual NAO on `port` (0: any); its URL.
 pub(crate) fn virtual_nao(calls: &Path, port: u16) -> (Child, String) {
     let mut child = Command::new(python())
@@ -172,8 +166,9 @@ fn each_move_is_a_fresh_command(moves: &[(f64, Vec<String>, Vec<f64>)], trace: &
 fn the_agent_dances_the_demo_on_a_virtual_nao() {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let calls_file = temp("calls.json");
-    let osc = temp("osc.csv");
+    let scratch = super::scratch::Scratch::new("nao-demo");
+    let calls_file = scratch.join("calls.json");
+    let osc = scratch.join("osc.csv");
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on(&server, &url, 5.0, &osc);
     assert!(robot.wait().expect("robot").success(), "chorus robot failed");
@@ -233,7 +228,12 @@ fn the_agent_survives_a_nao_that_goes_away() {
         .and_then(|l| l.local_addr())
         .expect("a free port")
         .port();
-    let (first_file, second_file, osc) = (temp("first.json"), temp("second.json"), temp("osc2.csv"));
+    let scratch = super::scratch::Scratch::new("nao-away");
+    let (first_file, second_file, osc) = (
+        scratch.join("first.json"),
+        scratch.join("second.json"),
+        scratch.join("osc2.csv"),
+    );
     let (nao, url) = virtual_nao(&first_file, port);
     let mut robot = dance_on(&server, &url, 9.0, &osc);
     std::thread::sleep(Duration::from_millis(3_500));
@@ -292,7 +292,8 @@ fn the_agent_survives_a_nao_that_goes_away() {
 fn ctrl_c_puts_the_nao_to_rest() {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let (calls_file, osc) = (temp("ctrlc.json"), temp("osc3.csv"));
+    let scratch = super::scratch::Scratch::new("nao-ctrl-c");
+    let (calls_file, osc) = (scratch.join("ctrlc.json"), scratch.join("osc3.csv"));
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on(&server, &url, 60.0, &osc);
     std::thread::sleep(Duration::from_millis(3_000));
@@ -328,7 +329,8 @@ fn ctrl_c_puts_the_nao_to_rest() {
 fn a_rest_the_nao_does_not_confirm_fails_the_run() {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let server = EmbeddedServer::start(ServerConfig::default()).expect("server");
-    let (calls_file, osc) = (temp("unrested.json"), temp("osc4.csv"));
+    let scratch = super::scratch::Scratch::new("nao-unrested");
+    let (calls_file, osc) = (scratch.join("unrested.json"), scratch.join("osc4.csv"));
     let (mut nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on(&server, &url, 3.0, &osc);
     std::thread::sleep(Duration::from_millis(1_500));
@@ -391,7 +393,8 @@ fn an_emergency_stop_rests_the_nao_and_holds_until_released() {
     })
     .expect("server");
     let addr = server.addr.to_string();
-    let (calls_file, osc) = (temp("estop.json"), temp("osc5.csv"));
+    let scratch = super::scratch::Scratch::new("nao-estop");
+    let (calls_file, osc) = (scratch.join("estop.json"), scratch.join("osc5.csv"));
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on(&server, &url, 60.0, &osc);
     // The slow move to the first pose takes 2 s; then it dances.
@@ -431,7 +434,7 @@ fn an_emergency_stop_rests_the_nao_and_holds_until_released() {
     assert_eq!(calls[calls.len() - 1][3].as_f64(), Some(0.0), "stiffness off");
     // A NAO whose agent starts while the stop holds is stopped at its
     // first broadcast, long before its 30 s, and never stiffened or moved.
-    let (late_calls, late_osc) = (temp("estop-late.json"), temp("osc5-late.csv"));
+    let (late_calls, late_osc) = (scratch.join("estop-late.json"), scratch.join("osc5-late.csv"));
     let (late_nao, late_url) = virtual_nao(&late_calls, 0);
     let mut late = dance_on(&server, &late_url, 30.0, &late_osc);
     let start = Instant::now();
@@ -481,7 +484,8 @@ fn a_nao_reports_its_body_and_blinks_when_asked() {
     })
     .expect("server");
     let addr = server.addr.to_string();
-    let (calls_file, osc) = (temp("body.json"), temp("osc6.csv"));
+    let scratch = super::scratch::Scratch::new("nao-body");
+    let (calls_file, osc) = (scratch.join("body.json"), scratch.join("osc6.csv"));
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on(&server, &url, 30.0, &osc);
     let watcher = chorus::live::Watcher::start(server.addr, "test", None).expect("watcher");

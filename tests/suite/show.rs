@@ -17,12 +17,6 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("chorus-show-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d.join(name)
-}
-
 fn robot(server: &EmbeddedServer, name: &str, seconds: f64, commands: &Path) -> Child {
     Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", name, "--server", &server.addr.to_string()])
@@ -104,7 +98,8 @@ fn armed_robots_hold_the_first_pose_and_all_start_the_dance_together() {
         ..ServerConfig::default()
     })
     .expect("server");
-    let files: Vec<PathBuf> = (1..=3).map(|i| temp(&format!("nao{i}.csv"))).collect();
+    let scratch = super::scratch::Scratch::new("show");
+    let files: Vec<PathBuf> = (1..=3).map(|i| scratch.join(format!("nao{i}.csv"))).collect();
     let mut robots: Vec<Child> = files
         .iter()
         .enumerate()
@@ -118,7 +113,7 @@ fn armed_robots_hold_the_first_pose_and_all_start_the_dance_together() {
     cue(&server, &["start", "--in", "2"]);
     // A robot that comes after the start, while the others dance.
     std::thread::sleep(Duration::from_millis(2_500));
-    let late_file = temp("late.csv");
+    let late_file = scratch.join("late.csv");
     let mut late = robot(&server, "late", 5.0, &late_file);
     std::thread::sleep(Duration::from_millis(4_500));
     let ended = chorus::clock::unix_now();
@@ -193,7 +188,6 @@ fn armed_robots_hold_the_first_pose_and_all_start_the_dance_together() {
             i + 1
         );
     }
-    let _ = std::fs::remove_dir_all(temp("x").parent().expect("dir"));
 }
 
 /// `chorus leader` away from the studio follows the cues itself: armed,

@@ -305,9 +305,10 @@ fn viewport_snapshot() {
 fn a_real_robot_appears_and_greys_out_when_it_stops() {
     let mut studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
+    let scratch = super::scratch::Scratch::new("studio-robot");
     let mut robot = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "nao-test", "--trace"])
-        .arg(std::env::temp_dir().join(format!("chorus-studio-{}.trace.csv", std::process::id())))
+        .arg(scratch.join("trace.csv"))
         .args(["--server", &addr.to_string(), "--no-join"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -1089,9 +1090,10 @@ fn the_emergency_stop_button_halts_the_show_and_the_release_resumes_it() {
         token: "op-token".into(),
         ..live_config()
     };
+    let scratch = super::scratch::Scratch::new("estop");
     let studio = Studio::live(config, Box::new(chorus::clock::unix_now))
         .expect("live studio")
-        .with_event_log(std::env::temp_dir().join(format!("chorus-estop-{}.events.log", std::process::id())));
+        .with_event_log(scratch.join("events.log"));
     let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));
     step_until(&mut h, Duration::from_secs(10), "both robots joined", |s| {
         logged(s, "sim1 joined") && logged(s, "sim2 joined")
@@ -1439,11 +1441,12 @@ fn operator_screenshot_of_a_degraded_show() {
 /// NAO: the NAO is put to rest, stiffness off.
 #[test]
 fn the_studio_s_emergency_stop_rests_a_virtual_nao() {
-    use crate::nao::{calls_of, dance_on_at, method, moves, temp, virtual_nao, ONE};
+    use crate::nao::{calls_of, dance_on_at, method, moves, virtual_nao, ONE};
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
-    let (calls_file, osc) = (temp("studio-estop.json"), temp("osc-studio.csv"));
+    let scratch = super::scratch::Scratch::new("studio-nao-estop");
+    let (calls_file, osc) = (scratch.join("calls.json"), scratch.join("osc.csv"));
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on_at(addr, &url, 60.0, &osc);
     let mut h = studio_harness([1280.0, 720.0], move |rs| studio.with_gpu(Some(rs)));

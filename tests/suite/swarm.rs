@@ -469,7 +469,8 @@ fn the_lab_s_command_line_drops_nothing_silently() {
     assert!(!lag(&without), "--leader=false left the leader in");
     // A scenario's NTP start (no coupling: nothing sent) undone by
     // `--ntp-start=false`.
-    let ntp = std::env::temp_dir().join(format!("chorus-ntp-{}.ron", std::process::id()));
+    let scratch = super::scratch::Scratch::new("ntp");
+    let ntp = scratch.join("ntp.ron");
     std::fs::write(&ntp, "(robots: 4, duration_s: 2.0, uncoupled: true)").expect("scenario");
     let ntp = ntp.to_string_lossy().to_string();
     let sent = |o: &std::process::Output| {

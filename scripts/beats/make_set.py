@@ -494,9 +494,15 @@ HELDOUT31 = library_and_styles(27000, 31, 1)
 SOUNDFONT_OF["heldout31"] = MUSESCORE
 
 # heldout32: defined after heldout31 decided the twenty-seventh round,
-# before the next change was chosen.
+# before the next change was chosen; it decided the twenty-eighth (a
+# halving keeps every third beat where the onsets group in threes: kept).
 HELDOUT32 = library_and_styles(28000, 32, 0)
 SOUNDFONT_OF["heldout32"] = MUSESCORE
+
+# heldout33: defined after heldout32 decided the twenty-eighth round, before
+# the next change was chosen.
+HELDOUT33 = library_and_styles(29000, 33, 1)
+SOUNDFONT_OF["heldout33"] = MUSESCORE
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 

@@ -811,12 +811,12 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
             .step_by(2)
             .copied()
             .collect(),
-        bar_model::Level::Third => {
-            let phase = (0..3)
-                .max_by(|a, b| contrast(&cues.onset, 3, *a).total_cmp(&contrast(&cues.onset, 3, *b)))
-                .unwrap_or(0);
-            frames.iter().skip(phase).step_by(3).copied().collect()
-        }
+        bar_model::Level::Third => frames
+            .iter()
+            .skip(best_contrast(&cues.onset, 3).0)
+            .step_by(3)
+            .copied()
+            .collect(),
         bar_model::Level::Double => {
             let mut out = Vec::with_capacity(frames.len() * 2);
             for (&beat, mid) in frames.iter().zip(midpoints(frames)) {
@@ -829,19 +829,22 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
     }
 }
 
-/// Whether the onsets at the beats `cues` were read at group in threes
-/// rather than twos: the onset's contrast ([`contrast`], z-scored) at its
-/// best phase of three beats exceeds its contrast at its best phase of two
-/// by more than [`THIRDS_MARGIN`]. A 12/8 ballad tracked on its triplet
-/// eighths accents every third of them, where a halving's every other one
-/// crosses the beat.
+/// The phase of a bar of `length` beats where `x`'s [`contrast`] is
+/// largest (the first on a tie), and that contrast.
+fn best_contrast(x: &[f64], length: usize) -> (usize, f64) {
+    (0..length.max(1))
+        .map(|phase| (phase, contrast(x, length.max(1), phase)))
+        .fold((0, f64::NEG_INFINITY), |best, c| if c.1 > best.1 { c } else { best })
+}
+
+/// Whether the onsets at the beats of `cues` group in threes rather than
+/// twos: the onset's contrast (z-scored) at its best phase of three
+/// beats exceeds its contrast at its best phase of two by more than
+/// [`THIRDS_MARGIN`] ([`best_contrast`]). A 12/8 ballad tracked on its
+/// triplet eighths accents every third of them, where a halving's every
+/// other one crosses the beat.
 fn groups_in_threes(cues: &BeatCues) -> bool {
-    let best = |length: usize| {
-        (0..length)
-            .map(|phase| contrast(&cues.onset, length, phase))
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    best(3) - best(2) > THIRDS_MARGIN
+    best_contrast(&cues.onset, 3).1 - best_contrast(&cues.onset, 2).1 > THIRDS_MARGIN
 }
 
 /// How much more the onset must stand out every third beat than every
@@ -1398,8 +1401,10 @@ mod tests {
     }
 
     /// Halving keeps every other beat from the phase whose cues are
-    /// stronger; doubling adds a beat halfway between each two; the
-    /// level's features read how the alternate beats differ.
+    /// stronger, or every third from the phase of the strongest onsets
+    /// where the onsets group in threes; doubling adds a beat halfway
+    /// between each two; the level's features read how the alternate
+    /// beats differ.
     #[test]
     fn a_change_of_level_keeps_the_stronger_beats_or_adds_the_middles() {
         let n = 12;

@@ -638,12 +638,6 @@ fn phase_means(x: &[f64], length: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Every other beat from the phase where the sum of `x` is larger (the
-/// first on a tie).
-fn stronger_phase(x: &[f64]) -> usize {
-    usize::from(contrast(x, 2, 1) > contrast(x, 2, 0))
-}
-
 /// What [`bar_model::level`] weighs (see
 /// [`bar_model::LEVEL_FEATURE_NAMES`]): the harmony's periodicity (for
 /// each span of 2 to 8 beats, the harmonic change at that scale at its
@@ -807,7 +801,7 @@ fn at_level(cues: &BeatCues, frames: &[usize], level: bar_model::Level) -> Vec<u
         bar_model::Level::Keep => frames.to_vec(),
         bar_model::Level::Halve => frames
             .iter()
-            .skip(stronger_phase(&cues.strength()))
+            .skip(best_contrast(&cues.strength(), 2).0)
             .step_by(2)
             .copied()
             .collect(),

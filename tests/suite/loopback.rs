@@ -18,6 +18,7 @@ const OMEGA: f64 = TAU / PERIOD_S;
 const TOKEN: &str = "test-token";
 
 use super::procs::{bin, Proc};
+use super::scratch::Scratch;
 
 /// A server with the operator token on `listen`, and its address.
 fn server(listen: &str, extra: &[&str]) -> (Proc, String) {
@@ -37,10 +38,6 @@ fn robot(addr: &str, name: &str, trace: &Path, extra: &[&str]) -> Proc {
         .spawn()
         .expect("spawn a robot");
     Proc(child)
-}
-
-fn temp_dir(test: &str) -> super::scratch::Scratch {
-    super::scratch::Scratch::new(test)
 }
 
 fn traces(paths: &[PathBuf]) -> Vec<Vec<TraceRow>> {
@@ -73,7 +70,7 @@ fn all_coupled_from(traces: &[Vec<TraceRow>]) -> f64 {
 #[test]
 fn four_robots_converge_within_the_contraction_bound() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("converge");
+    let dir = Scratch::new("converge");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let phases = [0.0, 1.2, 2.4, 3.6];
     let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
@@ -151,7 +148,7 @@ fn wait_exit(p: &mut Proc, limit: Duration) {
 #[test]
 fn a_killed_robot_rejoins_through_the_initialization() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("rejoin");
+    let dir = Scratch::new("rejoin");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let stayers: Vec<Proc> = (0..3)
@@ -196,7 +193,7 @@ fn a_killed_robot_rejoins_through_the_initialization() {
 #[test]
 fn robots_survive_a_server_outage() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("outage");
+    let dir = Scratch::new("outage");
     let (server1, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let robots: Vec<Proc> = (0..4)
@@ -267,7 +264,7 @@ fn read_until(stream: &mut TcpStream, want: &str, limit: Duration) -> String {
 #[test]
 fn garbage_from_one_client_harms_no_one() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("garbage");
+    let dir = Scratch::new("garbage");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let robots: Vec<Proc> = (0..4)
@@ -538,7 +535,7 @@ fn means_go_back_the_way_the_states_come() {
 #[test]
 fn well_formed_lies_are_refused_and_move_no_one() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("lies");
+    let dir = Scratch::new("lies");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..2).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let robots: Vec<Proc> = (0..2)
@@ -623,7 +620,7 @@ fn well_formed_lies_are_refused_and_move_no_one() {
 #[test]
 fn only_those_who_hold_the_show_key_take_part() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("show-key");
+    let dir = Scratch::new("show-key");
     let key = dir.join("show.key");
     std::fs::write(&key, "a key for the spring tour, 32 b\n").expect("key");
     let leader_key = dir.join("leader.key");
@@ -792,7 +789,7 @@ fn lie(addr: &str, how: Lie, until: f64) -> std::thread::JoinHandle<u64> {
 fn an_admitted_liar_moves_no_one() {
     let _machine = super::procs::beside_others();
     let run = |how: Lie, paper: bool| {
-        let dir = temp_dir(&format!(
+        let dir = Scratch::new(&format!(
             "liar-{}-{paper}",
             format!("{how:?}").replace(['(', ')', '.'], "")
         ));
@@ -841,7 +838,7 @@ fn an_admitted_liar_moves_no_one() {
 #[test]
 fn kappa_changes_need_the_token_and_reach_every_robot() {
     let _machine = super::procs::beside_others();
-    let dir = temp_dir("kappa");
+    let dir = Scratch::new("kappa");
     let (_server, addr) = server("127.0.0.1:0", &[]);
     let paths: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("r{i}.csv"))).collect();
     let robots: Vec<Proc> = (0..3)

@@ -504,6 +504,16 @@ SOUNDFONT_OF["heldout32"] = MUSESCORE
 HELDOUT33 = library_and_styles(29000, 33, 1)
 SOUNDFONT_OF["heldout33"] = MUSESCORE
 
+# heldout34: defined at the start of the twenty-ninth round, before its
+# change was chosen, because two of heldout33's songs (jazz54, blues128)
+# had their tracked meter and tempo printed while the misses were looked
+# at; the same half of the styles as heldout33, so that the round is
+# decided on songs no one has seen. Rendered once on this machine before
+# MMA's draws were seeded (a render from this file now gives another draw
+# of them).
+HELDOUT34 = library_and_styles(30000, 34, 1)
+SOUNDFONT_OF["heldout34"] = MUSESCORE
+
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
 

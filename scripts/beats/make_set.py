@@ -12,7 +12,11 @@ styles, tempi and meters; drum-free songs, rubato, ramps and jumps).
 writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
 {"beats": [...], "downbeats": [...], "meter": N, "bpm": notated median,
  "style": ..., "drums": bool, "tempo": "const" | "ramp" | "jump" | "rubato"}.
-Deterministic: each song's chords and rubato come from its own seed.
+Deterministic: each song's chords, rubato and MMA's humanizing (its
+random timing and loudness of the notes) come from its own seed, so a
+render is the same byte for byte. (Until the twenty-ninth round MMA's
+draws were not seeded: every set rendered before it is one draw of them,
+and rendering it again gives another; docs/results.md, section i.)
 """
 
 import argparse
@@ -528,7 +532,12 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=Fal
     if looped:
         progression = rng.sample(CHORDS, rng.choice([2, 4, 4, 8]))
         span = rng.choice([1, 1, 2])
-    lines = ["Tempo %d" % bpm]
+    # MMA's own random draws (the grooves' RTime, RVolume, RSkip: a played
+    # note's timing, loudness, whether it sounds) from the song's seed too:
+    # unseeded, MMA (Python's random) takes a new seed each run, and each
+    # render of a song differed from the last (the twenty-ninth round found
+    # it).
+    lines = ["RndSeed %d" % seed, "Tempo %d" % bpm]
     if ":" in groove:
         # A groove of another library: loaded by its file, then named.
         path, groove = groove.split(":")

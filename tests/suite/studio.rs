@@ -11,6 +11,8 @@ use chorus::studio::{Music, Studio, StudioConfig, DEMO_DANCE};
 use egui_kittest::kittest::Queryable as _;
 use egui_kittest::{Harness, SnapshotOptions};
 
+use super::scratch::Scratch;
+
 /// The one place snapshot tolerances are set: software renderers differ in
 /// the last bit of antialiasing, never in what is drawn.
 fn snapshot_options() -> SnapshotOptions {
@@ -305,7 +307,7 @@ fn viewport_snapshot() {
 fn a_real_robot_appears_and_greys_out_when_it_stops() {
     let mut studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
-    let scratch = super::scratch::Scratch::new("studio-robot");
+    let scratch = Scratch::new("studio-robot");
     let mut robot = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args(["robot", "--name", "nao-test", "--trace"])
         .arg(scratch.join("trace.csv"))
@@ -352,8 +354,7 @@ fn a_real_robot_appears_and_greys_out_when_it_stops() {
 #[test]
 fn render_command_draws_the_formation() {
     use chorus::render::{formation_position, OrbitCamera};
-    let dir = std::env::temp_dir().join(format!("chorus-render-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = Scratch::new("render");
     let out = dir.join("frame.png");
     let (w, h) = (480u32, 270u32);
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
@@ -395,15 +396,13 @@ fn render_command_draws_the_formation() {
     let (x, y) = project(mid);
     let c = px(x, y);
     assert!(c.iter().all(|v| *v < 90), "background at ({x:.0}, {y:.0}) is {c:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `chorus render --phase-circle` draws the phase panel: the circle and a
 /// dot of each robot's colour at the dance's phase.
 #[test]
 fn render_phase_circle_draws_the_panel() {
-    let dir = std::env::temp_dir().join(format!("chorus-phase-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = Scratch::new("phase");
     let out = dir.join("phase.png");
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_chorus"))
         .args([
@@ -442,7 +441,6 @@ fn render_phase_circle_draws_the_panel() {
         top > 10 && bottom == 0,
         "pixels of the robot's colour: {top} at the top, {bottom} at the bottom"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The live studio plays the music as the leader: the leader joins the
@@ -505,19 +503,13 @@ fn author_harness(doc: chorus::choreo::edit::Document, music: Option<Music>) -> 
     })
 }
 
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("chorus-author-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("temp dir");
-    d
-}
-
 /// Authoring on the real app: store a pose, drag a key, undo, redo, save,
 /// and read the file back.
 #[test]
 fn author_stores_moves_undoes_redoes_and_saves() {
     use chorus::choreo::edit::Document;
     use chorus::studio::timeline::{HEADER_H, NAME_W, ROW_H, TRACKS_TOP};
-    let dir = temp_dir("edit");
+    let dir = Scratch::new("author-edit");
     let path = dir.join("dance.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
     let doc = Document::open(&path).expect("open");
@@ -585,7 +577,6 @@ fn author_stores_moves_undoes_redoes_and_saves() {
         .iter()
         .filter(|t| t.joint != "HeadYaw")
         .all(|t| t.keys[0].t == 0.0));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The Vangelis dance (1 721 keys) in the dope sheet and the curve view, with
@@ -640,7 +631,7 @@ fn timeline_and_curve_view_snapshot() {
 fn roles_are_chosen_in_the_panel_and_saved_with_the_show() {
     use chorus::choreo::edit::Document;
     use chorus::choreo::show::Show;
-    let dir = temp_dir("roles");
+    let dir = Scratch::new("author-roles");
     let dance_path = dir.join("dance.ron");
     choreo::save(&dance(), &dance_path).expect("save the dance");
     let doc = Document::open(&dance_path).expect("open");
@@ -673,7 +664,6 @@ fn roles_are_chosen_in_the_panel_and_saved_with_the_show() {
         show.roles
     );
     assert!(show.roles.iter().skip(1).all(|r| !r.mirror));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The Author mode's window: toolbar, pose sliders, validation, the 3D
@@ -779,9 +769,9 @@ fn phases_are_read_on_the_servers_clock() {
 /// The author's panel on a new dance saved in a temporary folder (`name`),
 /// with the paused demo music: the harness, the folder and the dance's
 /// file.
-fn grid_harness(name: &str) -> (Harness<'static, Studio>, std::path::PathBuf, std::path::PathBuf) {
+fn grid_harness(name: &str) -> (Harness<'static, Studio>, Scratch, std::path::PathBuf) {
     use chorus::choreo::edit::Document;
-    let dir = temp_dir(name);
+    let dir = Scratch::new(&format!("author-{name}"));
     let path = dir.join("dance.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
     let doc = Document::open(&path).expect("open");
@@ -808,7 +798,7 @@ fn dance_grid(h: &mut Harness<'static, Studio>) -> chorus::choreo::BeatGrid {
 /// section, shown on the strip, and undone like any other.
 #[test]
 fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
-    let (mut h, dir, path) = grid_harness("grid");
+    let (mut h, _dir, path) = grid_harness("grid");
     h.get_by_label("beats: 120.0 BPM from the dance");
     // The demo grid: 120 BPM from 0 s, bars from 0 s. Bar 1 a beat later.
     h.state_mut().music().expect("music").transport().seek(5.5);
@@ -833,7 +823,6 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
     h.run();
     h.run();
     h.get_by_label("beats: 120.0 BPM from the dance");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The tempo halved and doubled by hand, for a grid at the wrong level
@@ -844,7 +833,7 @@ fn the_beat_grid_is_corrected_by_hand_and_saved_with_the_dance() {
 /// Both are edits saved with the dance and undone like any other.
 #[test]
 fn the_tempo_is_halved_and_doubled_by_hand() {
-    let (mut h, dir, path) = grid_harness("halve");
+    let (mut h, _dir, path) = grid_harness("halve");
     h.get_by_label("beats: 120.0 BPM from the dance");
     h.state_mut().music().expect("music").transport().seek(5.5);
     h.run();
@@ -871,7 +860,6 @@ fn the_tempo_is_halved_and_doubled_by_hand() {
     h.run();
     h.run();
     h.get_by_label("beats: 120.0 BPM from the dance");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The tap and the shift-drag on the strip, as a choreographer does them
@@ -882,7 +870,7 @@ fn the_tempo_is_halved_and_doubled_by_hand() {
 #[test]
 fn the_grid_is_tapped_and_a_beat_dragged_along_the_strip() {
     use chorus::music::grid::nearest;
-    let (mut h, dir, path) = grid_harness("tap");
+    let (mut h, _dir, path) = grid_harness("tap");
     for t in [2.0, 2.6, 3.2, 3.8] {
         h.state_mut().music().expect("music").transport().seek(t);
         h.run();
@@ -945,7 +933,6 @@ fn the_grid_is_tapped_and_a_beat_dragged_along_the_strip() {
     h.state_mut().author().doc.save().expect("save");
     let saved = chorus::choreo::load(&path).expect("load");
     assert_eq!(saved.music.and_then(|m| m.grid), Some(moved));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Two groups half a cycle apart (issue 18, item 1): the console says
@@ -1047,8 +1034,8 @@ fn logged_as(s: &Studio, kind: &str, text: &str) -> bool {
 /// back clears them.
 #[test]
 fn a_network_cut_raises_an_alarm_and_its_return_clears_it() {
-    let log = std::env::temp_dir().join(format!("chorus-alarm-{}.events.log", std::process::id()));
-    let _ = std::fs::remove_file(&log);
+    let scratch = Scratch::new("alarm");
+    let log = scratch.join("events.log");
     let config = StudioConfig {
         robots: 2,
         ..live_config()
@@ -1076,7 +1063,6 @@ fn a_network_cut_raises_an_alarm_and_its_return_clears_it() {
     for want in ["\tjoined\tsim1 joined", "\tALARM\tsim1 lost", "\tcleared\tsim1 lost"] {
         assert!(text.contains(want), "{want:?} not in the log file:\n{text}");
     }
-    let _ = std::fs::remove_file(&log);
 }
 
 /// The operator panel's emergency stop halts the show through the server:
@@ -1090,7 +1076,7 @@ fn the_emergency_stop_button_halts_the_show_and_the_release_resumes_it() {
         token: "op-token".into(),
         ..live_config()
     };
-    let scratch = super::scratch::Scratch::new("estop");
+    let scratch = Scratch::new("estop");
     let studio = Studio::live(config, Box::new(chorus::clock::unix_now))
         .expect("live studio")
         .with_event_log(scratch.join("events.log"));
@@ -1445,7 +1431,7 @@ fn the_studio_s_emergency_stop_rests_a_virtual_nao() {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let studio = Studio::live(live_config(), Box::new(chorus::clock::unix_now)).expect("live studio");
     let addr = studio.server().expect("embedded server");
-    let scratch = super::scratch::Scratch::new("studio-nao-estop");
+    let scratch = Scratch::new("studio-nao-estop");
     let (calls_file, osc) = (scratch.join("calls.json"), scratch.join("osc.csv"));
     let (nao, url) = virtual_nao(&calls_file, 0);
     let mut robot = dance_on_at(addr, &url, 60.0, &osc);
@@ -1527,7 +1513,7 @@ fn the_editor_stores_only_valid_values_and_the_playhead_keeps_to_frames() {
 #[test]
 fn saving_a_dance_with_errors_asks_first() {
     use chorus::choreo::edit::Document;
-    let dir = temp_dir("broken");
+    let dir = Scratch::new("author-broken");
     let path = dir.join("dance.ron");
     Document::empty("d", 8.0, 4).save_as(&path).expect("save");
     let before = std::fs::read_to_string(&path).expect("file");
@@ -1560,7 +1546,6 @@ fn saving_a_dance_with_errors_asks_first() {
         std::fs::read_to_string(&path).expect("file").contains("LShoulderPitch"),
         "not written: {after:?}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 // ----- the editor's second pass (issue 19) -----
@@ -1779,9 +1764,8 @@ fn the_inspector_sets_a_key_exactly() {
     use chorus::choreo::{Joint, Tangent};
     use chorus::studio::files::Remembered;
     use chorus::studio::timeline::Units;
-    let dir = temp_dir("inspector");
+    let dir = Scratch::new("author-inspector");
     let kept = dir.join("studio.ron");
-    let _ = std::fs::remove_file(&kept);
     let mut doc = long_doc();
     let t = doc.track_of(Joint::HeadYaw).expect("track");
     let first = doc.keys_in(&[t], 0.5, 1.5);
@@ -1831,7 +1815,6 @@ fn the_inspector_sets_a_key_exactly() {
     }
     let k = doc.dance().tracks[t].keys[0];
     assert_eq!((k.t, k.v), (1.52, 0.1), "one undo step per typed value");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A click and drag on a Linear key in the curve view moves its value; it
@@ -1880,7 +1863,7 @@ fn a_drag_on_a_linear_key_moves_its_value_not_a_handle() {
 #[test]
 fn save_as_browses_and_the_title_follows_the_file() {
     use chorus::choreo::edit::Document;
-    let dir = temp_dir("browse");
+    let dir = Scratch::new("author-browse");
     let path = dir.join("dance.ron");
     let other = dir.join("other.ron");
     Document::empty("new dance", 8.0, 4).save_as(&path).expect("save");
@@ -1902,7 +1885,6 @@ fn save_as_browses_and_the_title_follows_the_file() {
     h.run();
     assert_eq!(h.state_mut().window_title(), "other.ron — Chorus studio");
     assert_eq!(h.state_mut().author().recent().first(), Some(&other));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Import offers a XAR's timelines (the importer's list) and imports the
@@ -1962,7 +1944,7 @@ fn the_pose_sliders_are_grouped_by_body_part() {
 #[test]
 fn the_dance_dialog_sets_the_frame_and_the_music() {
     use chorus::choreo::edit::Document;
-    let dir = temp_dir("dance-dialog");
+    let dir = Scratch::new("author-dance-dialog");
     let path = dir.join("dance.ron");
     long_doc().save_as(&path).expect("save");
     // Four seconds of a click track beside it.
@@ -2012,7 +1994,6 @@ fn the_dance_dialog_sets_the_frame_and_the_music() {
     let d = h.state_mut().author().doc.dance().clone();
     assert_eq!((d.name.as_str(), d.key_count()), ("untitled two", 0));
     assert_eq!(h.state_mut().author().doc.path(), None);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The formation editor: a place dragged in the top view stands there
@@ -2165,9 +2146,8 @@ fn a_time_typed_in_the_inspector_is_one_edit() {
 /// and New forgotten).
 #[test]
 fn new_goes_on_after_the_save_it_asked_for() {
-    let dir = temp_dir("after-save");
+    let dir = Scratch::new("author-after-save");
     let path = dir.join("kept.ron");
-    let _ = std::fs::remove_file(&path);
     let mut h = author_harness(long_doc(), None);
     h.run();
     h.get_by_label("New…").click();
@@ -2193,5 +2173,4 @@ fn new_goes_on_after_the_save_it_asked_for() {
     let d = h.state_mut().author().doc.dance().clone();
     assert_eq!((d.name.as_str(), d.key_count()), ("untitled", 0), "then the new dance");
     assert_eq!(h.state_mut().author().doc.path(), None);
-    let _ = std::fs::remove_dir_all(&dir);
 }

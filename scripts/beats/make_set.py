@@ -508,15 +508,22 @@ SOUNDFONT_OF["heldout32"] = MUSESCORE
 HELDOUT33 = library_and_styles(29000, 33, 1)
 SOUNDFONT_OF["heldout33"] = MUSESCORE
 
-# heldout34: defined at the start of the twenty-ninth round, before its
+# heldout34: defined at the start of the twenty-ninth session, before a
 # change was chosen, because two of heldout33's songs (jazz54, blues128)
 # had their tracked meter and tempo printed while the misses were looked
-# at; the same half of the styles as heldout33, so that the round is
-# decided on songs no one has seen. Rendered once on this machine before
+# at; the same half of the styles as heldout33. No change was found worth
+# a round, so it and heldout33 measured the tracker as round 28 left it
+# (docs/results.md, section i). Rendered once on this machine before
 # MMA's draws were seeded (a render from this file now gives another draw
 # of them).
 HELDOUT34 = library_and_styles(30000, 34, 1)
 SOUNDFONT_OF["heldout34"] = MUSESCORE
+
+# heldout35: defined after heldout33 and heldout34 measured the tracker
+# as round 28 left it (the twenty-ninth session changed no stage of it),
+# before the next change was chosen; the styles' other half (as heldout32).
+HELDOUT35 = library_and_styles(31000, 35, 0)
+SOUNDFONT_OF["heldout35"] = MUSESCORE
 
 CHORDS = ["C", "Am", "F", "G", "Dm", "Em", "G7", "E7", "A7", "D7", "Bb", "Fmaj7", "Cmaj7", "Am7"]
 
@@ -567,11 +574,33 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=Fal
     return "\n".join(lines) + "\n"
 
 
-def reference(mid, per_bar, bars):
+# Grooves whose MMA beat is not the notated beat: the notated beats per
+# bar and the notated beat in MMA's beats. Ballad68 is written in MMA's
+# `Time 4` under a 6/8 signature (its author found triplets easier to
+# program): its chords and snare strike six evenly spaced eighths over
+# MMA's four beats (1, 1.66, 2.33, 3, 3.66, 4.33), its kick and bass the
+# two dotted quarters (1 and 3), and nothing plays on MMA's beats 2 and 4.
+# Its notated beats are the eighths, six to the bar, as 68Swing and
+# Blues68 (written in `Time 6`) have theirs. (Until the twenty-ninth round
+# its references were MMA's four beats: docs/results.md, section i.)
+NOTATED_BEATS = {g: (6, 2.0 / 3.0) for g in ("ballad68", "ballad68plus", "ballad68sus", "ballad68susplus")}
+
+
+def notated(groove, per_bar):
+    """The notated beats per bar of a song on `groove` charted with
+    `per_bar` of MMA's beats to the bar, and the notated beat in MMA's
+    beats (NOTATED_BEATS, else MMA's beat)."""
+    return NOTATED_BEATS.get(groove.split(":")[-1].lower(), (per_bar, 1.0))
+
+
+def reference(mid, per_bar, bars, unit=1.0):
+    """The notated beats (s), the downbeats and the median tempo of `mid`:
+    `per_bar` beats to each of its `bars` bars, each `unit` of MMA's
+    beats (MIDI quarter notes) long."""
     division, tempos, notes = midi.read(mid)
     if not notes:
         raise RuntimeError("%s: no notes" % mid)
-    beats = [midi.seconds(k * division, division, tempos) for k in range(per_bar * bars)]
+    beats = [midi.seconds(k * division * unit, division, tempos) for k in range(per_bar * bars)]
     downbeats = beats[::per_bar]
     gaps = sorted(b - a for a, b in zip(beats, beats[1:]))
     return beats, downbeats, 60.0 / gaps[len(gaps) // 2]
@@ -606,11 +635,12 @@ def render(song, out_dir, rate=RATE, soundfont=SOUNDFONT):
         subprocess.run(
             ["sox", stereo, "-c", "1", "-b", "16", wav], check=True, capture_output=True
         ) if has("sox") else mono(stereo, wav)
-        beats, downbeats, median_bpm = reference(mid, per_bar, bars)
+        meter, unit = notated(groove, per_bar)
+        beats, downbeats, median_bpm = reference(mid, meter, bars, unit)
     meta = {
         "beats": beats,
         "downbeats": downbeats,
-        "meter": per_bar,
+        "meter": meter,
         "bpm": median_bpm,
         "style": groove,
         "drums": drums,

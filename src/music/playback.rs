@@ -677,17 +677,11 @@ fn silent_output(transport: &Arc<Transport>, reason: String) -> Output {
     let thread = std::thread::Builder::new()
         .name("chorus-silent-audio".into())
         .spawn(move || {
-            let rate = f64::from(t.pcm.rate);
             let start = Instant::now();
             let mut pulled: u64 = 0;
             let mut block = Vec::new();
             while !flag.load(Ordering::Relaxed) {
-                let now = Instant::now();
-                let due = (now.duration_since(start).as_secs_f64() * rate) as u64;
-                if due > pulled {
-                    t.pull(&mut block, (due - pulled) as usize, now);
-                    pulled = due;
-                }
+                pulled = pull_due(&t, &mut block, start, pulled, Instant::now());
                 std::thread::sleep(Duration::from_millis(1));
             }
         });
@@ -705,6 +699,20 @@ fn silent_output(transport: &Arc<Transport>, reason: String) -> Output {
                 thread: None,
             }
         }
+    }
+}
+
+/// The silent output's step at `now`: pulls from `t` every frame due
+/// since `start` at the track's rate that is not pulled yet (`pulled` so
+/// far) and gives the new count. The frames consumed follow the wall time
+/// however late the thread wakes: a late step pulls all it missed.
+fn pull_due(t: &Transport, block: &mut Vec<f32>, start: Instant, pulled: u64, now: Instant) -> u64 {
+    let due = (now.saturating_duration_since(start).as_secs_f64() * f64::from(t.pcm.rate)) as u64;
+    if due > pulled {
+        t.pull(block, (due - pulled) as usize, now);
+        due
+    } else {
+        pulled
     }
 }
 
@@ -832,7 +840,31 @@ mod tests {
     }
 
     #[test]
-    fn the_silent_output_consumes_in_real_time() {
+    fn the_silent_output_pulls_what_the_wall_time_is_due_however_late_it_wakes() {
+        let t = Transport::new(ramp(48_000 * 4, 48_000), false, 0.0);
+        let start = Instant::now();
+        let at = |s: f64| start + Duration::from_secs_f64(s);
+        let mut block = Vec::new();
+        t.play();
+        let mut pulled = pull_due(&t, &mut block, start, 0, at(0.1));
+        assert_eq!(pulled, 4_800);
+        // Woken 250 ms late, the step pulls the whole 250 ms at once...
+        pulled = pull_due(&t, &mut block, start, pulled, at(0.35));
+        assert_eq!((pulled, block.len()), (16_800, 12_000 * 2));
+        // ... a step with nothing due pulls nothing ...
+        assert_eq!(pull_due(&t, &mut block, start, pulled, at(0.35)), pulled);
+        // ... and one millisecond on, the clock reads the wall time less
+        // that millisecond's pull (a block is heard from when it is pulled).
+        pulled = pull_due(&t, &mut block, start, pulled, at(0.351));
+        assert_eq!(pulled, 16_848);
+        let r = t.reading_at(at(0.351));
+        assert!((r.position_s - 0.35).abs() < 1e-9, "{r:?}");
+    }
+
+    #[test]
+    fn the_silent_output_runs_on_its_own_thread_and_never_ahead_of_the_wall_time() {
+        // Before the output opens: its thread, and so its clock, start after.
+        let opened = Instant::now();
         let p = Playback::open(
             ramp(48_000 * 4, 48_000),
             &PlaybackOptions {
@@ -842,18 +874,26 @@ mod tests {
         );
         assert!(p.no_device_reason().is_some());
         let t = p.transport().clone();
-        let start = Instant::now();
         t.play();
-        std::thread::sleep(Duration::from_millis(300));
-        let r = t.reading();
-        let elapsed = start.elapsed().as_secs_f64();
-        assert!(r.playing);
-        // Within a couple of pulls (1 ms each) of the wall time.
-        assert!(
-            (r.position_s - elapsed).abs() < 0.005,
-            "{} against {elapsed}",
-            r.position_s
-        );
+        // Bounded: the thread advances the clock by itself. How closely it
+        // follows the wall time is the step's (above): here the scheduler
+        // decides when it runs, and only what that cannot change is checked.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            let r = t.reading();
+            let wall = opened.elapsed().as_secs_f64();
+            assert!(r.playing);
+            assert!(r.position_s <= wall + 1e-6, "{} s played after {wall} s", r.position_s);
+            if r.position_s >= 0.2 {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the silent clock stood at {} s",
+                r.position_s
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     #[test]

@@ -14,7 +14,7 @@ writes OUT_DIR/SET/NAME.wav (mono, 22 050 Hz or --rate) and NAME.json:
  "style": ..., "drums": bool, "tempo": "const" | "ramp" | "jump" | "rubato"}.
 Deterministic: each song's chords, rubato and MMA's humanizing (its
 random timing and loudness of the notes) come from its own seed, so a
-render is the same byte for byte. (Until the twenty-ninth round MMA's
+render is the same byte for byte. (Until the twenty-ninth session MMA's
 draws were not seeded: every set rendered before it is one draw of them,
 and rendering it again gives another; docs/results.md, section i.)
 """
@@ -542,7 +542,7 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=Fal
     # MMA's own random draws (the grooves' RTime, RVolume, RSkip: a played
     # note's timing, loudness, whether it sounds) from the song's seed too:
     # unseeded, MMA (Python's random) takes a new seed each run, and each
-    # render of a song differed from the last (the twenty-ninth round found
+    # render of a song differed from the last (the twenty-ninth session found
     # it).
     lines = ["RndSeed %d" % seed, "Tempo %d" % bpm]
     if ":" in groove:
@@ -581,7 +581,7 @@ def chart(groove, per_bar, bpm, bars, drums, plan, seed, split=False, looped=Fal
 # MMA's four beats (1, 1.66, 2.33, 3, 3.66, 4.33), its kick and bass the
 # two dotted quarters (1 and 3), and nothing plays on MMA's beats 2 and 4.
 # Its notated beats are the eighths, six to the bar, as 68Swing and
-# Blues68 (written in `Time 6`) have theirs. (Until the twenty-ninth round
+# Blues68 (written in `Time 6`) have theirs. (Until the twenty-ninth session
 # its references were MMA's four beats: docs/results.md, section i.)
 NOTATED_BEATS = {g: (6, 2.0 / 3.0) for g in ("ballad68", "ballad68plus", "ballad68sus", "ballad68susplus")}
 

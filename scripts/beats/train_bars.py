@@ -46,7 +46,7 @@ halfway on where they were tracked on the off-beats), where a song's bars start
    a run of --only-bars and then of --only-level, on the training songs
    as this machine rendered them (docs/results.md, section i, the
    twenty-seventh round; MMA drew its humanizing unseeded until the
-   twenty-ninth round, so a render of those songs now differs a little,
+   twenty-ninth session, so a render of those songs now differs a little,
    and so would the weights).
    Stage 0b, the off-beats: each song whose beats at that level miss the
    notated ones (F under 0.5) while the points halfway between them hit
